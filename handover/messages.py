@@ -1,0 +1,91 @@
+"""The handover vocabulary: what agents tell each other, and what the engine consumes.
+
+These are plain frozen dataclasses with no I/O; ``protocol.codec`` maps them to and from
+the wire and validates everything that arrives. Times are the time the data refers to
+(seconds, swarm clock), never the time a message arrived. Speeds are m/s, headings are
+radians (``atan2(dy, dx)`` in the ground frame), positions are ground metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Offer:
+    """Agent ``sender`` saw vehicle ``gid`` in the overlap of edge sender -> receiver.
+
+    ``t_first`` is when the vehicle was first seen inside the overlap; ``t``, ``s``,
+    ``y_rel``, ``speed`` and ``heading`` describe its latest state there. An offer is sent
+    again (with a new ``seq``) as a refresh while the vehicle stays in the overlap.
+    """
+
+    sender: str
+    receiver: str
+    seq: int
+    gid: str
+    zone: str
+    t_first: float
+    t: float
+    s: float
+    y_rel: float
+    speed: float
+    heading: float
+
+
+@dataclass(frozen=True)
+class Claim:
+    """Agent ``sender`` took ``gid`` (offered by ``receiver``) for its local track ``local_id``."""
+
+    sender: str
+    receiver: str
+    gid: str
+    t: float
+    local_id: int
+
+
+@dataclass(frozen=True)
+class Watermark:
+    """Every offer of ``sender`` with ``t_first <= t`` has been sent.
+
+    ``last_seq`` maps each receiver to the sequence number of the last offer sent to it, so
+    a receiver knows whether it has all of them even when the network reorders messages.
+    """
+
+    sender: str
+    t: float
+    last_seq: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TrackState:
+    """One local track of an agent, with its global ID when it is known."""
+
+    local_id: int
+    gid: str | None
+    x: float
+    y: float
+    speed: float
+    heading: float
+    moving: bool
+
+
+@dataclass(frozen=True)
+class TrackUpdate:
+    """The current tracks of ``sender`` at time ``t`` (for monitors and exports)."""
+
+    sender: str
+    t: float
+    tracks: tuple[TrackState, ...] = ()
+
+
+@dataclass(frozen=True)
+class PeerState:
+    """Local event (never on the wire): a neighbour came up or went away."""
+
+    agent: str
+    alive: bool
+
+
+WireMessage = Offer | Claim | Watermark | TrackUpdate
+InboxItem = Offer | Claim | Watermark | TrackUpdate | PeerState
