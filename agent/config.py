@@ -1,0 +1,38 @@
+"""Loading configuration files at the edge: TOML in, validated frozen objects out.
+
+Every problem with a file (unreadable, not TOML, invalid content) raises ``ConfigError``
+whose message starts with the file name and says why.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+
+from handover.topology import Swarm, TopologyError, parse_swarm
+
+
+class ConfigError(Exception):
+    """A configuration file cannot be used; the message names the file and the reason."""
+
+
+def load_swarm_file(path: str | os.PathLike[str], *, footprint_tolerance_m: float = 5.0) -> Swarm:
+    """Read and validate a swarm file (layout: ``handover.topology``).
+
+    ``footprint_tolerance_m``: how far (m) an overlap polygon may reach outside a drone's
+    nominal footprint.
+    """
+    name = os.fspath(path)
+    try:
+        with open(name, "rb") as f:
+            mapping = tomllib.load(f)
+    except OSError as e:
+        raise ConfigError(f"{name}: cannot read swarm file: {e.strerror or e}") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{name}: TOML syntax error: {e}") from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{name}: not UTF-8 text: {e}") from e
+    try:
+        return parse_swarm(mapping, footprint_tolerance_m=footprint_tolerance_m)
+    except TopologyError as e:
+        raise ConfigError(f"{name}: invalid swarm: {e}") from e

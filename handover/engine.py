@@ -1,0 +1,364 @@
+"""The per-agent handover engine: ``step(observations, inbox, now) -> outbox``.
+
+One engine runs per drone. It owns the outgoing buffers of the agent's downstream edges and a
+copy of each upstream buffer. It has no I/O, no clock and no randomness: the same inputs in the
+same order give the same outputs, so the same object runs in the agent process, in the
+in-process simulator and in unit tests.
+
+Determinism under network delay rests on three rules:
+- offers carry samples taken in data time, published once the vehicle's ID is known;
+- an entry is decided only once every upstream's watermark has passed its horizon (entry
+  window end + ``time_gate_s``) and every numbered offer up to that watermark has arrived,
+  or the upstream is gone, or ``max_wait_s`` has passed;
+- entries are decided window by window in time order, against samples up to the horizon.
+Minted IDs come from the local track ID (``uav2-17``), not from a counter, so they do not
+depend on the order in which decisions happen.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from handover.matching import Candidate, Entry, Match, assign
+from handover.messages import (
+    Claim,
+    InboxItem,
+    Offer,
+    PeerState,
+    TrackState,
+    TrackUpdate,
+    Watermark,
+    WireMessage,
+)
+from handover.offers import OfferSample, OutgoingOffer, UpstreamView
+from handover.params import HandoverParams
+from handover.topology import Swarm
+
+MAX_UNDRAINED_ASSIGNMENTS = 100_000
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One confirmed local track at the current frame, in the ground frame."""
+
+    local_id: int
+    x: float
+    y: float
+    speed: float  # m/s
+    heading: float  # radians, atan2(dy, dx)
+    moving: bool = True
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """A local track got its global ID: handed over from ``upstream``, or minted (``None``)."""
+
+    local_id: int
+    gid: str
+    t_entry: float
+    t_decided: float
+    upstream: str | None
+    cost: float
+
+
+@dataclass
+class _Track:
+    local_id: int
+    first_t: float
+    last_t: float
+    gid: str | None = None
+    observation: Observation | None = None
+
+
+@dataclass
+class _PendingEntry:
+    """An entry whose attributes settle during its first ``entry_settle_s``."""
+
+    local_id: int
+    t: float
+    s: float
+    y_rel: float
+    upstreams: tuple[str, ...]
+    zone: str | None = None
+    heading: float = 0.0
+
+    def freeze(self, direction: int) -> Entry:
+        return Entry(
+            self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
+            direction, self.upstreams,
+        )
+
+
+class HandoverEngine:
+    def __init__(
+        self, agent_id: str, swarm: Swarm, params: HandoverParams, epoch: int = 0
+    ) -> None:
+        if agent_id not in swarm.agents:
+            raise ValueError(f"agent {agent_id!r} is not in swarm {swarm.name!r}")
+        self.agent_id = agent_id
+        self.params = params
+        self._swarm = swarm
+        self._id_prefix = agent_id if epoch == 0 else f"{agent_id}.{epoch}"
+        self._upstream_edges = swarm.upstream_edges(agent_id)
+        self._downstream_edges = swarm.downstream_edges(agent_id)
+        self._entry_areas = [edge.polygon.buffer(params.entry_margin_m) for edge in self._upstream_edges]
+        for area in self._entry_areas:
+            shapely.prepare(area)
+        self.upstreams = {
+            edge.source: UpstreamView(
+                edge.source, agent_id, params.max_offers_per_upstream, params.max_samples_per_offer
+            )
+            for edge in self._upstream_edges
+        }
+        self._tracks: dict[int, _Track] = {}
+        self._pending: dict[int, list[_PendingEntry]] = {}  # joint window -> entries
+        self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
+        self._outgoing: dict[tuple[int, str], OutgoingOffer] = {}  # (local_id, target)
+        self._outgoing_by_gid: dict[tuple[str, str], tuple[int, str]] = {}  # (target, gid)
+        self._next_seq = {edge.target: 0 for edge in self._downstream_edges}
+        self._next_track_update = -math.inf
+        self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
+        self.claims_unknown = 0  # claims for gids this agent never offered
+
+    # -- public API -------------------------------------------------------------------------
+
+    def step(
+        self, observations: list[Observation], inbox: list[InboxItem], now: float
+    ) -> list[WireMessage]:
+        """Consume the inbox, observe the current tracks at ``now``, return what to publish."""
+        for item in inbox:
+            self._receive(item)
+        self._observe(observations, now)
+        outbox: list[WireMessage] = self._decide_ready(now, force=False)
+        outbox += self._publish_offers(now)
+        self._prune(now)
+        return outbox
+
+    def flush(self, now: float) -> list[WireMessage]:
+        """Decide every pending entry now (end of a run), and publish what is left."""
+        outbox: list[WireMessage] = self._decide_ready(now, force=True)
+        return outbox + self._publish_offers(now)
+
+    def take_assignments(self) -> list[Assignment]:
+        """The assignments made since the last call (oldest first)."""
+        taken = list(self._assignments)
+        self._assignments.clear()
+        return taken
+
+    def gid_of(self, local_id: int) -> str | None:
+        track = self._tracks.get(local_id)
+        return track.gid if track else None
+
+    def outgoing_buffer(self, target: str) -> list[OutgoingOffer]:
+        """The live (unclaimed) offers to ``target``, for resync queries."""
+        return [o for (_, t), o in self._outgoing.items() if t == target and not o.claimed]
+
+    @property
+    def pending_entries(self) -> int:
+        return sum(len(entries) for entries in self._pending.values())
+
+    # -- inbox ------------------------------------------------------------------------------
+
+    def _receive(self, item: InboxItem) -> None:
+        if isinstance(item, Offer):
+            view = self.upstreams.get(item.sender)
+            if view is not None and item.receiver == self.agent_id:
+                view.ingest_offer(item)
+        elif isinstance(item, Watermark):
+            view = self.upstreams.get(item.sender)
+            if view is not None:
+                view.ingest_watermark(item)
+        elif isinstance(item, Claim):
+            key = self._outgoing_by_gid.get((item.sender, item.gid))
+            if key is None or item.receiver != self.agent_id:
+                self.claims_unknown += 1
+            else:
+                self._outgoing[key].claimed = True  # idempotent
+        elif isinstance(item, PeerState):
+            view = self.upstreams.get(item.agent)
+            if view is not None:
+                view.alive = item.alive
+
+    # -- observation ------------------------------------------------------------------------
+
+    def _observe(self, observations: list[Observation], now: float) -> None:
+        if not observations:
+            return
+        xy = np.array([[o.x, o.y] for o in observations], dtype=float)
+        road = self._swarm.road
+        s_all, d_all = road.to_road(xy)
+        for obs, s, d in zip(observations, s_all, d_all):
+            s, d = float(s), float(d)
+            zone = self._swarm.zones.classify(s, d, obs.heading, road)
+            y_rel = float(road.y_rel(d))
+            track = self._tracks.get(obs.local_id)
+            if track is None:
+                track = self._tracks[obs.local_id] = _Track(obs.local_id, now, now)
+                self._start_track(track, obs, s, y_rel, now)
+            track.last_t = now
+            track.observation = obs
+            self._settle_entry(obs, zone, now)
+            sample = OfferSample(now, s, y_rel, obs.speed, obs.heading)
+            self._sample_outgoing(track, obs, zone, sample)
+
+    def _start_track(
+        self, track: _Track, obs: Observation, s: float, y_rel: float, now: float
+    ) -> None:
+        upstreams = tuple(
+            edge.source
+            for edge, area in zip(self._upstream_edges, self._entry_areas)
+            if shapely.contains_xy(area, obs.x, obs.y)
+        )
+        if not upstreams:
+            self._set_gid(track.local_id, self._mint(track.local_id), now, now, None, 0.0)
+            return
+        entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams, None, obs.heading)
+        window = math.floor(now / self.params.joint_window_s)
+        self._pending.setdefault(window, []).append(entry)
+        self._settling[obs.local_id] = entry
+
+    def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
+        """Zone and heading of a new track firm up over its first frames (data time only)."""
+        entry = self._settling.get(obs.local_id)
+        if entry is None:
+            return
+        if now - entry.t > self.params.entry_settle_s:
+            del self._settling[obs.local_id]
+            return
+        entry.zone = zone or entry.zone
+        entry.heading = obs.heading
+
+    def _sample_outgoing(
+        self, track: _Track, obs: Observation, zone: str | None, sample: OfferSample
+    ) -> None:
+        for edge in self._downstream_edges:
+            key = (track.local_id, edge.target)
+            offer = self._outgoing.get(key)
+            if offer is None:
+                if zone in edge.zones and shapely.contains_xy(edge.polygon, obs.x, obs.y):
+                    samples = deque([sample], maxlen=self.params.max_samples_per_offer)
+                    offer = self._outgoing[key] = OutgoingOffer(
+                        edge.target, zone, sample.t, samples, gid=track.gid
+                    )
+                    if track.gid is not None:
+                        self._outgoing_by_gid[(edge.target, track.gid)] = key
+                continue
+            due = sample.t - offer.last_t >= self.params.refresh_interval_s
+            if self.params.refreshes and due and not offer.claimed:
+                if shapely.contains_xy(edge.polygon, obs.x, obs.y):
+                    offer.samples.append(sample)
+
+    # -- decisions --------------------------------------------------------------------------
+
+    def _decide_ready(self, now: float, force: bool) -> list[WireMessage]:
+        outbox: list[WireMessage] = []
+        for window in sorted(self._pending):
+            entries = self._pending[window]
+            window_end = (window + 1) * self.params.joint_window_s
+            horizon = window_end + self.params.time_gate_s
+            views = [self.upstreams[u] for u in sorted({u for e in entries for u in e.upstreams})]
+            if not force:
+                if now < window_end + self.params.entry_settle_s:
+                    break
+                if not all(view.complete_until(horizon) for view in views):
+                    if now < horizon + self.params.max_wait_s:
+                        break
+                    for view in views:
+                        view.give_up_missing()
+            del self._pending[window]
+            outbox += self._decide(entries, views, horizon, now)
+        return outbox
+
+    def _decide(
+        self, pending: list[_PendingEntry], views: list[UpstreamView], horizon: float, now: float
+    ) -> list[WireMessage]:
+        entries = [
+            p.freeze(self._swarm.zones.direction_of(p.zone) if p.zone else 0) for p in pending
+        ]
+        candidates = [Candidate(view.name, offer) for view in views for offer in view.offers.values()]
+        claims: list[WireMessage] = []
+        for match in assign(entries, candidates, self.params, horizon):
+            claims += self._apply(match, now)
+        return claims
+
+    def _apply(self, match: Match, now: float) -> list[WireMessage]:
+        entry = match.entry
+        if match.candidate is None:
+            self._set_gid(entry.local_id, self._mint(entry.local_id), entry.t, now, None, 0.0)
+            return []
+        gid, upstream = match.candidate.offer.gid, match.candidate.upstream
+        self.upstreams[upstream].take(gid, now)
+        self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
+        return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
+
+    def _mint(self, local_id: int) -> str:
+        return f"{self._id_prefix}-{local_id}"
+
+    def _set_gid(
+        self, local_id: int, gid: str, t_entry: float, now: float, upstream: str | None, cost: float
+    ) -> None:
+        track = self._tracks.get(local_id)
+        if track is not None:
+            track.gid = gid
+        for edge in self._downstream_edges:
+            key = (local_id, edge.target)
+            if key in self._outgoing:
+                self._outgoing[key].gid = gid
+                self._outgoing_by_gid[(edge.target, gid)] = key
+        self._assignments.append(Assignment(local_id, gid, t_entry, now, upstream, cost))
+
+    # -- publication ------------------------------------------------------------------------
+
+    def _publish_offers(self, now: float) -> list[WireMessage]:
+        outbox: list[WireMessage] = []
+        held_back = math.inf  # first sighting of an offer whose ID is not known yet
+        for offer in self._outgoing.values():
+            if offer.gid is None:
+                held_back = min(held_back, offer.t_first)
+                continue
+            for sample in offer.unsent():
+                self._next_seq[offer.target] += 1
+                outbox.append(Offer(
+                    self.agent_id, offer.target, self._next_seq[offer.target], offer.gid,
+                    offer.zone, offer.t_first, sample.t, sample.s, sample.y_rel, sample.speed,
+                    sample.heading,
+                ))
+            offer.sent = len(offer.samples)
+        if self._downstream_edges:
+            watermark_t = now if math.isinf(held_back) else math.nextafter(held_back, -math.inf)
+            outbox.append(Watermark(self.agent_id, min(now, watermark_t), dict(self._next_seq)))
+        outbox += self._track_update(now)
+        return outbox
+
+    def _track_update(self, now: float) -> list[WireMessage]:
+        interval = self.params.track_update_interval_s
+        if interval <= 0 or now < self._next_track_update:
+            return []
+        self._next_track_update = now + interval
+        tracks = tuple(
+            TrackState(t.local_id, t.gid, o.x, o.y, o.speed, o.heading, o.moving)
+            for t in self._tracks.values()
+            if t.last_t == now and (o := t.observation) is not None
+        )
+        return [TrackUpdate(self.agent_id, now, tracks)]
+
+    # -- bounded state ----------------------------------------------------------------------
+
+    def _prune(self, now: float) -> None:
+        forget = self.params.track_forget_s
+        for local_id in [i for i, t in self._tracks.items() if now - t.last_t > forget]:
+            del self._tracks[local_id]
+            self._settling.pop(local_id, None)
+        for key, offer in list(self._outgoing.items()):
+            expired = now - offer.last_t > self.params.ttl_s(offer.samples[-1].speed) + forget
+            if offer.gid is not None and (expired or offer.claimed and key[0] not in self._tracks):
+                del self._outgoing[key]
+                self._outgoing_by_gid.pop((offer.target, offer.gid), None)
+        keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.max_wait_s
+        for view in self.upstreams.values():
+            view.prune(now, keep_s)

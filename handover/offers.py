@@ -1,0 +1,135 @@
+"""Both ends of an edge's buffer: what an agent offers downstream and its copy of what upstream offered.
+
+An offer is a vehicle's global ID plus samples of its state while it was in the overlap. The
+upstream agent samples in data time (the first sighting, then every ``refresh_interval_s``),
+and publishes the samples once the vehicle's global ID is known, so what the downstream agent
+receives does not depend on when anything was decided.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+from handover.messages import Offer, Watermark
+
+
+@dataclass(frozen=True)
+class OfferSample:
+    """The offered vehicle's state at time ``t`` (road frame, m/s, radians)."""
+
+    t: float
+    s: float
+    y_rel: float
+    speed: float
+    heading: float
+
+
+@dataclass
+class OutgoingOffer:
+    """One local track of this agent inside the overlap of one downstream edge."""
+
+    target: str
+    zone: str
+    t_first: float
+    samples: deque[OfferSample]
+    gid: str | None = None
+    sent: int = 0  # samples already published
+    claimed: bool = False
+
+    @property
+    def last_t(self) -> float:
+        return self.samples[-1].t
+
+    def unsent(self) -> list[OfferSample]:
+        return list(self.samples)[self.sent :]
+
+
+@dataclass
+class InboundOffer:
+    """This agent's copy of one upstream offer: the samples received so far, sorted by time."""
+
+    gid: str
+    zone: str
+    t_first: float
+    samples: list[OfferSample] = field(default_factory=list)
+
+    def add(self, sample: OfferSample, max_samples: int) -> None:
+        if any(existing.t == sample.t for existing in self.samples):
+            return  # a duplicate delivery
+        self.samples.append(sample)
+        self.samples.sort(key=lambda item: item.t)
+        del self.samples[: max(0, len(self.samples) - max_samples)]
+
+    def samples_until(self, horizon: float) -> list[OfferSample]:
+        return [item for item in self.samples if item.t <= horizon]
+
+
+class UpstreamView:
+    """What this agent knows of one upstream neighbour: its offers, watermark and liveliness.
+
+    Sequence numbers make the watermark safe under reordering: the upstream is complete up to
+    its watermark once every offer it numbered up to then has arrived.
+    """
+
+    def __init__(self, name: str, me: str, max_offers: int, max_samples: int) -> None:
+        self.name = name
+        self._me = me
+        self._max_offers = max_offers
+        self._max_samples = max_samples
+        self.offers: dict[str, InboundOffer] = {}  # insertion order is arrival of first sample
+        self._claimed: dict[str, float] = {}  # gids this agent took, with the time it took them
+        self._contiguous_seq = 0
+        self._seen_above: set[int] = set()
+        self.watermark_t = -math.inf
+        self._watermark_seq = 0
+        self.alive: bool | None = None  # None until liveliness says otherwise
+        self.offers_lost = 0  # sequence numbers given up on
+
+    def ingest_offer(self, offer: Offer) -> None:
+        if offer.seq <= self._contiguous_seq or offer.seq in self._seen_above:
+            return  # duplicate
+        self._seen_above.add(offer.seq)
+        while self._contiguous_seq + 1 in self._seen_above:
+            self._contiguous_seq += 1
+            self._seen_above.discard(self._contiguous_seq)
+        if offer.gid in self._claimed:
+            return  # a late refresh of a vehicle already taken
+        entry = self.offers.get(offer.gid)
+        if entry is None:
+            if len(self.offers) >= self._max_offers:
+                self.offers.pop(next(iter(self.offers)))  # bounded: the oldest goes
+            entry = self.offers[offer.gid] = InboundOffer(offer.gid, offer.zone, offer.t_first)
+        sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading)
+        entry.add(sample, self._max_samples)
+
+    def ingest_watermark(self, watermark: Watermark) -> None:
+        if watermark.t >= self.watermark_t:
+            self.watermark_t = watermark.t
+            self._watermark_seq = max(self._watermark_seq, watermark.last_seq.get(self._me, 0))
+
+    def complete_until(self, horizon: float) -> bool:
+        """True once every offer with a first sighting up to ``horizon`` is known to be here."""
+        if self.alive is False:
+            return True
+        return self.watermark_t >= horizon and self._contiguous_seq >= self._watermark_seq
+
+    def give_up_missing(self) -> None:
+        """Stop waiting for numbered offers that never came (lost on the network)."""
+        if self._contiguous_seq < self._watermark_seq:
+            missing = self._watermark_seq - self._contiguous_seq
+            self.offers_lost += missing - len([s for s in self._seen_above if s <= self._watermark_seq])
+            self._seen_above = {s for s in self._seen_above if s > self._watermark_seq}
+            self._contiguous_seq = self._watermark_seq
+
+    def take(self, gid: str, now: float) -> None:
+        self.offers.pop(gid, None)
+        self._claimed[gid] = now
+
+    def prune(self, now: float, keep_s: float) -> None:
+        """Forget offers and claims no entry can use any more (bounded state)."""
+        for gid in [g for g, o in self.offers.items() if now - o.samples[-1].t > keep_s]:
+            del self.offers[gid]
+        for gid in [g for g, t in self._claimed.items() if now - t > keep_s]:
+            del self._claimed[gid]

@@ -1,0 +1,95 @@
+"""Handover parameters: every threshold named, with its unit, validated on construction."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Literal
+
+Mode = Literal["fifo", "paper", "skyrelay"]
+MODES: tuple[str, ...] = ("fifo", "paper", "skyrelay")
+
+
+@dataclass(frozen=True)
+class HandoverParams:
+    """How one agent offers its vehicles downstream and matches the ones arriving from upstream.
+
+    ``mode`` selects the method:
+    - ``fifo``: the oldest live offer of the entry's zone wins (strict FIFO), static TTL.
+    - ``paper``: Algorithm 1 of Ye et al.: per entry, the lateral argmin among offers that pass
+      the time, direction and lateral gates; static TTL counted from the first sighting.
+    - ``skyrelay``: the paper's gates plus a longitudinal term, joint assignment of entries
+      decided together, offers refreshed while the vehicle is in the overlap, and a TTL that
+      grows while the vehicle is slow.
+    """
+
+    mode: Mode = "skyrelay"
+    time_gate_s: float = 3.0  # paper's dt: |t_a - t_b| < dt
+    cos_direction_min: float = 0.5  # paper's gamma_dir: cos(heading_a - heading_b) > this
+    lateral_gate: float = 0.15  # paper's eps_lat, in y_rel units (fraction of the road width)
+    ttl_static_s: float = 10.0  # paper's eps_time
+    ttl_max_s: float = 180.0  # the adaptive TTL never exceeds this
+    slow_reference_mps: float = 0.5  # adaptive TTL: speed floor for the time-to-clear estimate
+    ttl_clear_distance_m: float = 50.0  # adaptive TTL: distance a slow vehicle must clear
+    refresh_interval_s: float = 1.0  # state samples of a vehicle in the overlap (skyrelay only)
+    max_samples_per_offer: int = 240  # bound on refresh samples kept per (vehicle, edge)
+    longitudinal_weight_per_m: float = 0.02  # cost per metre of longitudinal error
+    longitudinal_gate_m: float = 40.0  # reject candidates predicted farther than this
+    entry_margin_m: float = 10.0  # a new track this close to an upstream overlap is an entry
+    entry_settle_s: float = 0.5  # entry attributes are taken from this first stretch of track
+    joint_window_s: float = 0.5  # entries in the same window are assigned jointly
+    max_wait_s: float = 5.0  # past the horizon, decide without the watermark after this long
+    max_offers_per_upstream: int = 1024  # bound on the inbound copy of each upstream buffer
+    track_forget_s: float = 5.0  # a local track unseen this long is forgotten
+    track_update_interval_s: float = 1.0  # period of TrackUpdate messages; 0 disables them
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"handover mode must be one of {MODES}, got {self.mode!r}")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "mode":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"handover {f.name} must be a number, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"handover {f.name} must be finite and >= 0, got {value!r}")
+        if not -1.0 <= self.cos_direction_min <= 1.0:
+            raise ValueError(
+                f"handover cos_direction_min must be in [-1, 1], got {self.cos_direction_min!r}"
+            )
+        if self.ttl_max_s < self.ttl_static_s:
+            raise ValueError(
+                f"handover ttl_max_s ({self.ttl_max_s!r}) must be >= ttl_static_s "
+                f"({self.ttl_static_s!r})"
+            )
+        for name in ("time_gate_s", "joint_window_s", "slow_reference_mps"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"handover {name} must be > 0, got {getattr(self, name)!r}")
+        if self.max_samples_per_offer < 1 or self.max_offers_per_upstream < 1:
+            raise ValueError("handover max_samples_per_offer and max_offers_per_upstream must be >= 1")
+
+    @classmethod
+    def from_mapping(cls, mapping: dict[str, Any]) -> HandoverParams:
+        """Build from a config table, rejecting unknown keys by name."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise ValueError(f"unknown handover parameter(s): {', '.join(unknown)}")
+        return cls(**mapping)
+
+    @property
+    def refreshes(self) -> bool:
+        return self.mode == "skyrelay"
+
+    def ttl_s(self, speed_mps: float) -> float:
+        """How long an offer stays valid after its vehicle was last seen in the overlap.
+
+        Static in ``fifo`` and ``paper`` mode. In ``skyrelay`` mode a slow vehicle keeps its
+        offer alive for about the time it needs to clear the overlap, so a stopped queue keeps
+        its IDs (the paper's congestion failure and its future work).
+        """
+        if self.mode != "skyrelay":
+            return self.ttl_static_s
+        time_to_clear = self.ttl_clear_distance_m / max(speed_mps, self.slow_reference_mps)
+        return min(self.ttl_max_s, max(self.ttl_static_s, time_to_clear))

@@ -1,0 +1,191 @@
+"""Directional zones: which traffic stream a vehicle belongs to.
+
+This generalises the paper's ``y < Y_split`` split of opposing traffic. A zone is one side
+of the centreline (``side``: +1 left, -1 right, the sign of ``d``) travelled in one
+direction (``direction``: +1 towards increasing ``s``, -1 towards decreasing ``s``).
+
+A vehicle at ``(s, d)`` with heading ``h`` belongs to the zone whose side is ``sign(d)``
+and whose direction agrees with its heading: ``cos(h - tangent_heading(s)) * direction >
+cos_min``. Within ``lateral_deadband_m`` of the centreline the side is decided by heading
+alone (a vehicle there joins the zone travelling its way; if both sides have such a zone,
+the sign of ``d`` breaks the tie, and ``d == 0`` gives no zone). Everything else — wrong
+side beyond the deadband, heading across the road, non-finite inputs — gives no zone
+(``None``). Because ``cos_min >= 0``, a zone never holds vehicles heading opposite ways.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from handover.road import RoadFrame
+
+ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+# Rounding slack on the cosine gate: cos(+-90 deg) evaluates to ~6e-17, not 0, so without it
+# a heading exactly across the road and its reverse would both pass cos_min = 0.
+_COS_SLACK = 1e-9
+
+
+def _check_unit_sign(name: str, value: object, what: str) -> None:
+    if isinstance(value, bool) or value not in (-1, 1):
+        raise ValueError(f"zone {what} must be +1 or -1, got {name}={value!r}")
+
+
+@dataclass(frozen=True)
+class Zone:
+    """One traffic stream: a side of the centreline (+1 left / -1 right) and a direction
+    (+1 towards increasing ``s`` / -1 towards decreasing ``s``)."""
+
+    id: str
+    side: int
+    direction: int
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.id, str) or not ID_PATTERN.fullmatch(self.id):
+            raise ValueError(
+                f"zone id must match {ID_PATTERN.pattern} (letters, digits, '_', '.', '-'), "
+                f"got {self.id!r}"
+            )
+        _check_unit_sign("side", self.side, f"{self.id!r} side")
+        _check_unit_sign("direction", self.direction, f"{self.id!r} direction")
+
+
+@dataclass(frozen=True, eq=False)
+class ZoneSet:
+    """The zones of a swarm and the rule that classifies vehicles into them.
+
+    ``lateral_deadband_m``: half-width (m) of the band around the centreline where the
+    side is decided by heading. ``cos_min``: the cosine of the heading relative to the
+    road tangent, times the zone's direction, must exceed it (0 means within 90 degrees);
+    in ``[0, 1)`` so that opposing streams never share a zone.
+    """
+
+    zones: tuple[Zone, ...]
+    lateral_deadband_m: float = 1.0
+    cos_min: float = 0.0
+    _index: dict[str, int] = field(init=False, repr=False)
+    _side: np.ndarray = field(init=False, repr=False)
+    _direction: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        zones = tuple(self.zones)
+        if not zones:
+            raise ValueError("a zone set needs at least one zone")
+        index: dict[str, int] = {}
+        streams: dict[tuple[int, int], str] = {}
+        for i, zone in enumerate(zones):
+            if not isinstance(zone, Zone):
+                raise TypeError(f"zones[{i}] must be a Zone, got {type(zone).__name__}")
+            if zone.id in index:
+                raise ValueError(f"duplicate zone id {zone.id!r}")
+            key = (zone.side, zone.direction)
+            if key in streams:
+                raise ValueError(
+                    f"zones {streams[key]!r} and {zone.id!r} are the same stream "
+                    f"(side={zone.side}, direction={zone.direction})"
+                )
+            index[zone.id] = i
+            streams[key] = zone.id
+        if not _is_number(self.lateral_deadband_m) or self.lateral_deadband_m < 0.0:
+            raise ValueError(
+                f"lateral_deadband_m must be a finite number >= 0, got {self.lateral_deadband_m!r}"
+            )
+        if not _is_number(self.cos_min) or not 0.0 <= self.cos_min < 1.0:
+            raise ValueError(f"cos_min must be in [0, 1), got {self.cos_min!r}")
+        set_ = object.__setattr__
+        set_(self, "zones", zones)
+        set_(self, "lateral_deadband_m", float(self.lateral_deadband_m))
+        set_(self, "cos_min", float(self.cos_min))
+        set_(self, "_index", index)
+        set_(self, "_side", np.array([z.side for z in zones]))
+        set_(self, "_direction", np.array([z.direction for z in zones]))
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(z.id for z in self.zones)
+
+    def __iter__(self) -> Iterator[Zone]:
+        return iter(self.zones)
+
+    def __len__(self) -> int:
+        return len(self.zones)
+
+    def __contains__(self, zone_id: object) -> bool:
+        return zone_id in self._index
+
+    def zone(self, zone_id: str) -> Zone:
+        """The zone with this id (``KeyError`` naming it if unknown)."""
+        try:
+            return self.zones[self._index[zone_id]]
+        except KeyError:
+            raise KeyError(f"unknown zone {zone_id!r} (known: {', '.join(self.ids)})") from None
+
+    def direction_of(self, zone_id: str) -> int:
+        """+1 if the zone travels towards increasing ``s``, -1 otherwise."""
+        return self.zone(zone_id).direction
+
+    def side_of(self, zone_id: str) -> int:
+        """+1 if the zone lies left of the centreline (``d > 0``), -1 if right."""
+        return self.zone(zone_id).side
+
+    def classify(self, s: float, d: float, heading: float, road: RoadFrame) -> str | None:
+        """Zone id of one vehicle at ``(s, d)`` (m) with ``heading`` (rad), or ``None``.
+
+        The same rule as ``classify_indices``, in plain Python for per-vehicle calls.
+        """
+        if not (math.isfinite(s) and math.isfinite(d) and math.isfinite(heading)):
+            return None
+        along = math.cos(heading - road.tangent_heading(float(s)))
+        gate = self.cos_min + _COS_SLACK
+        matches = [z for z in self.zones if along * z.direction > gate]
+        if abs(d) <= self.lateral_deadband_m and len(matches) == 1:
+            return matches[0].id
+        side = 1 if d > 0.0 else -1 if d < 0.0 else 0
+        return next((z.id for z in matches if z.side == side), None)
+
+    def classify_many(
+        self,
+        s: Iterable[float] | np.ndarray,
+        d: Iterable[float] | np.ndarray,
+        heading: Iterable[float] | np.ndarray,
+        road: RoadFrame,
+    ) -> list[str | None]:
+        """Zone ids (or ``None``) of vehicles given as equal-length arrays."""
+        ids = self.ids
+        return [ids[i] if i >= 0 else None for i in self.classify_indices(s, d, heading, road)]
+
+    def classify_indices(
+        self,
+        s: Iterable[float] | np.ndarray,
+        d: Iterable[float] | np.ndarray,
+        heading: Iterable[float] | np.ndarray,
+        road: RoadFrame,
+    ) -> np.ndarray:
+        """Index into ``zones`` of each vehicle, -1 where it belongs to no zone."""
+        s_arr, d_arr, h_arr = (np.asarray(v, dtype=float).reshape(-1) for v in (s, d, heading))
+        if not len(s_arr) == len(d_arr) == len(h_arr):
+            raise ValueError(
+                f"s, d and heading must have equal lengths, got {len(s_arr)}, {len(d_arr)}, "
+                f"{len(h_arr)}"
+            )
+        finite = np.isfinite(s_arr) & np.isfinite(d_arr) & np.isfinite(h_arr)
+        tangent = np.asarray(road.tangent_heading(np.where(finite, s_arr, 0.0)))
+        along = np.cos(h_arr - tangent)  # > 0: towards increasing s
+        gate = self.cos_min + _COS_SLACK
+        direction_ok = along[:, None] * self._direction[None, :] > gate  # (M, Z)
+        side_ok = np.sign(d_arr)[:, None] == self._side[None, :]
+        in_band = np.abs(d_arr) <= self.lateral_deadband_m
+        by_heading = direction_ok.sum(axis=1) == 1
+        ok = np.where((in_band & by_heading)[:, None], direction_ok, direction_ok & side_ok)
+        ok &= finite[:, None]
+        # (side, direction) pairs are unique, so at most one zone is left per vehicle.
+        return np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)

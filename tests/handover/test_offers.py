@@ -1,0 +1,59 @@
+from __future__ import annotations
+
+import math
+
+from handover.messages import Offer, Watermark
+from handover.offers import UpstreamView
+
+
+def offer(seq: int, gid: str = "uav1-1", t: float = 1.0) -> Offer:
+    return Offer("uav1", "uav2", seq, gid, "eastbound", 1.0, t, 160.0, -0.125, 10.0, 0.0)
+
+
+def view() -> UpstreamView:
+    return UpstreamView("uav1", "uav2", max_offers=4, max_samples=3)
+
+
+def test_watermark_counts_only_once_every_numbered_offer_arrived():
+    v = view()
+    v.ingest_watermark(Watermark("uav1", 5.0, {"uav2": 2}))
+    assert not v.complete_until(5.0)  # offers 1 and 2 are still in flight
+    v.ingest_offer(offer(2, "uav1-2"))
+    assert not v.complete_until(5.0)
+    v.ingest_offer(offer(1, "uav1-1"))
+    assert v.complete_until(5.0)
+    assert not v.complete_until(5.1)
+
+
+def test_a_gone_upstream_is_complete_and_a_lost_offer_is_counted():
+    v = view()
+    v.ingest_watermark(Watermark("uav1", 5.0, {"uav2": 3}))
+    v.ingest_offer(offer(3))
+    v.give_up_missing()
+    assert v.offers_lost == 2 and v.complete_until(5.0)
+    w = view()
+    w.alive = False
+    assert w.complete_until(math.inf)
+
+
+def test_duplicates_refreshes_and_claimed_ids():
+    v = view()
+    v.ingest_offer(offer(1, t=1.0))
+    v.ingest_offer(offer(1, t=1.0))  # duplicate delivery
+    v.ingest_offer(offer(2, t=2.0))  # refresh
+    assert [s.t for s in v.offers["uav1-1"].samples] == [1.0, 2.0]
+    v.take("uav1-1", now=3.0)
+    v.ingest_offer(offer(3, t=3.0))  # late refresh of a taken vehicle
+    assert "uav1-1" not in v.offers
+
+
+def test_state_is_bounded():
+    v = view()
+    for seq in range(1, 10):
+        v.ingest_offer(offer(seq, gid=f"uav1-{seq}"))
+    assert len(v.offers) == 4 and "uav1-9" in v.offers
+    for seq in range(10, 20):
+        v.ingest_offer(offer(seq, gid="uav1-9", t=float(seq)))
+    assert len(v.offers["uav1-9"].samples) == 3
+    v.prune(now=100.0, keep_s=10.0)
+    assert not v.offers

@@ -1,0 +1,64 @@
+"""The layering of DESIGN.md: each package imports only what it is allowed to."""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+STDLIB = set(sys.stdlib_module_names)
+
+ALLOWED = {
+    "handover": {"numpy", "scipy", "shapely", "handover"},
+    "perception": {"numpy", "scipy", "shapely", "cv2", "onnxruntime", "handover", "perception"},
+    "protocol": {"numpy", "msgpack", "handover", "protocol"},
+}
+ZENOH_ONLY_IN = {"protocol/zenoh_bus.py"}
+# Pure layers must not touch files, clocks, sockets or the environment.
+FORBIDDEN_IN_PURE = {"socket", "time", "datetime", "random", "pathlib", "subprocess", "threading"}
+
+
+def imported_roots(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    roots = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            roots |= {alias.name.split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            roots.add(node.module.split(".")[0])
+    return roots
+
+
+def test_packages_import_only_their_allowed_dependencies():
+    problems = []
+    for package, allowed in ALLOWED.items():
+        for path in sorted((ROOT / package).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            extra = {"zenoh"} if rel in ZENOH_ONLY_IN else set()
+            for root in imported_roots(path) - STDLIB - allowed - extra - {"__future__"}:
+                problems.append(f"{rel} imports {root}")
+    assert not problems, "\n".join(problems)
+
+
+def test_handover_has_no_io():
+    problems = [
+        f"{path.relative_to(ROOT)} imports {root}"
+        for path in sorted((ROOT / "handover").rglob("*.py"))
+        for root in imported_roots(path) & FORBIDDEN_IN_PURE
+    ]
+    assert not problems, "\n".join(problems)
+
+
+def test_libsumo_and_pymavlink_stay_in_their_modules():
+    allowed = {"libsumo": {"sim_fleet/traffic.py"},
+               "pymavlink": {"sim_fleet/telemetry.py", "agent/telemetry.py"}}
+    problems = []
+    for path in sorted(ROOT.glob("*/**/*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel.startswith((".venv", "tests/", "bench/")):
+            continue
+        for module, places in allowed.items():
+            if module in imported_roots(path) and rel not in places:
+                problems.append(f"{rel} imports {module}")
+    assert not problems, "\n".join(problems)
