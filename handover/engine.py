@@ -86,11 +86,12 @@ class _PendingEntry:
     upstreams: tuple[str, ...]
     zone: str | None = None
     heading: float = 0.0
+    speed: float = 0.0
 
     def freeze(self, direction: int) -> Entry:
         return Entry(
             self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
-            direction, self.upstreams,
+            self.speed, direction, self.upstreams,
         )
 
 
@@ -217,7 +218,7 @@ class HandoverEngine:
         if not upstreams:
             self._set_gid(track.local_id, self._mint(track.local_id), now, now, None, 0.0)
             return
-        entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams, None, obs.heading)
+        entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams, None, obs.heading, obs.speed)
         window = math.floor(now / self.params.joint_window_s)
         self._pending.setdefault(window, []).append(entry)
         self._settling[obs.local_id] = entry
@@ -232,6 +233,7 @@ class HandoverEngine:
             return
         entry.zone = zone or entry.zone
         entry.heading = obs.heading
+        entry.speed = obs.speed
 
     def _sample_outgoing(
         self, track: _Track, obs: Observation, zone: str | None, sample: OfferSample
@@ -260,7 +262,7 @@ class HandoverEngine:
         for window in sorted(self._pending):
             entries = self._pending[window]
             window_end = (window + 1) * self.params.joint_window_s
-            horizon = window_end + self.params.time_gate_s
+            horizon = window_end + max(self.params.time_gate_for(e.speed) for e in entries)
             views = [self.upstreams[u] for u in sorted({u for e in entries for u in e.upstreams})]
             if not force:
                 if now < window_end + self.params.entry_settle_s:

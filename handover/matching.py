@@ -28,6 +28,7 @@ class Entry:
     y_rel: float
     zone: str
     heading: float
+    speed: float
     direction: int  # +1 travelling towards increasing s, -1 towards decreasing s
     upstreams: tuple[str, ...]
 
@@ -78,7 +79,7 @@ def _skyrelay_cost(
     last = samples[-1]
     # The vehicle was in the upstream overlap from t_first to last.t: no gap inside that span.
     gap = max(0.0, t_first - entry.t, entry.t - last.t)
-    if gap >= params.time_gate_s or entry.t - last.t > params.ttl_s(last.speed):
+    if gap >= params.time_gate_for(entry.speed) or entry.t - last.t > params.ttl_s(last.speed):
         return math.inf
     nearest = min(samples, key=lambda item: abs(item.t - entry.t))
     lateral = _lateral_cost(entry, nearest, params)

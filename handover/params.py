@@ -35,7 +35,9 @@ class HandoverParams:
     max_samples_per_offer: int = 240  # bound on refresh samples kept per (vehicle, edge)
     longitudinal_weight_per_m: float = 0.02  # cost per metre of longitudinal error
     longitudinal_gate_m: float = 40.0  # reject candidates predicted farther than this
-    entry_margin_m: float = 10.0  # a new track this close to an upstream overlap is an entry
+    entry_margin_m: float = 25.0  # a new track this close to an upstream overlap is an entry
+    calibration_slack_m: float = 20.0  # how far a calibrated overlap may be off (skyrelay only)
+    max_gap_s: float = 30.0  # bound on the time gate that the calibration slack widens
     entry_settle_s: float = 0.5  # entry attributes are taken from this first stretch of track
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
     max_wait_s: float = 5.0  # past the horizon, decide without the watermark after this long
@@ -57,6 +59,11 @@ class HandoverParams:
         if not -1.0 <= self.cos_direction_min <= 1.0:
             raise ValueError(
                 f"handover cos_direction_min must be in [-1, 1], got {self.cos_direction_min!r}"
+            )
+        if self.max_gap_s < self.time_gate_s:
+            raise ValueError(
+                f"handover max_gap_s ({self.max_gap_s!r}) must be >= time_gate_s "
+                f"({self.time_gate_s!r})"
             )
         if self.ttl_max_s < self.ttl_static_s:
             raise ValueError(
@@ -81,6 +88,17 @@ class HandoverParams:
     @property
     def refreshes(self) -> bool:
         return self.mode == "skyrelay"
+
+    def time_gate_for(self, speed_mps: float) -> float:
+        """Largest allowed gap between the upstream sighting and the entry.
+
+        In ``skyrelay`` mode a slow vehicle may need long to cover the calibration error of
+        the overlap polygon, so the gate widens with ``calibration_slack_m / speed``.
+        """
+        if self.mode != "skyrelay":
+            return self.time_gate_s
+        slack_s = self.calibration_slack_m / max(speed_mps, self.slow_reference_mps)
+        return min(self.max_gap_s, self.time_gate_s + slack_s)
 
     def ttl_s(self, speed_mps: float) -> float:
         """How long an offer stays valid after its vehicle was last seen in the overlap.

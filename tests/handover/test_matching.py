@@ -10,7 +10,7 @@ from handover.params import HandoverParams
 
 
 def entry(local_id=1, t=10.0, s=160.0, y_rel=-0.125, zone="eastbound", heading=0.0):
-    return Entry(local_id, t, s, y_rel, zone, heading, 1, ("uav1",))
+    return Entry(local_id, t, s, y_rel, zone, heading, 10.0, 1, ("uav1",))
 
 
 def candidate(gid="uav1-1", t=9.8, s=158.0, y_rel=-0.125, speed=10.0, heading=0.0,
