@@ -1,6 +1,6 @@
 """Handover engine speed: microseconds per entry decision, and events per second.
 
-    .venv/bin/python bench/handover.py
+    .venv/bin/python -m bench.handover
 
 Decisions are timed through the engine (uav2 of deploy/swarm-3.toml) with 10, 100 and 1000
 pending offers from uav1 in the entry's zone; throughput runs a busy scripted corridor
@@ -9,21 +9,18 @@ through three engines without the codec.
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from agent.config import load_swarm_file  # noqa: E402
-from handover.engine import HandoverEngine, Observation  # noqa: E402
-from handover.messages import Offer, Watermark  # noqa: E402
-from handover.params import HandoverParams  # noqa: E402
-from protocol.memory_bus import InMemoryNetwork  # noqa: E402
-from sim_fleet.inprocess import run_in_process  # noqa: E402
-from sim_fleet.scripted import cruise, ideal_trackers  # noqa: E402
+from agent.config import load_swarm_file
+from handover.engine import HandoverEngine, Observation
+from handover.messages import Offer, Watermark
+from handover.params import HandoverParams
+from protocol.memory_bus import InMemoryNetwork
+from sim_fleet.inprocess import run_in_process
+from sim_fleet.scripted import cruise, ideal_trackers
 
 SWARM = load_swarm_file(Path(__file__).resolve().parents[1] / "deploy" / "swarm-3.toml")
 

@@ -1,0 +1,375 @@
+"""ByteTrack (Zhang et al., ECCV 2022): associate every detection box, the weak ones too.
+
+The steps of one frame follow the reference ``BYTETracker.update``:
+
+1. predict the confirmed and lost tracks one frame ahead (Kalman filter, ``kalman.py``);
+2. associate the high-score detections with them by IoU fused with the detection score;
+3. associate the low-score detections with the confirmed tracks left over, by IoU alone;
+   the confirmed tracks still unmatched become lost;
+4. associate the high-score detections left over with the unconfirmed tracks (those seen on
+   one frame only); unmatched unconfirmed tracks are removed;
+5. start tracks from the high-score detections still left over, if they score enough;
+6. remove lost tracks older than the buffer, then duplicates between tracked and lost ones.
+
+Tracks are rows of arrays, not objects, so each step is a few vectorised numpy calls.
+Association is class-agnostic; a track takes the class and score of its last detection.
+Differences from the reference, all at boundaries: a score equal to ``track_high_thresh``
+counts as high (the reference drops it), boxes with zero width or height are ignored (they
+have no aspect ratio), and IoU uses continuous coordinates (no ``+1`` pixel).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from perception.detections import Detections
+from perception.kalman import KalmanXYAH, xyah_to_xyxy, xyxy_to_xyah
+
+_TRACKED, _LOST = 1, 2
+
+
+@dataclass(frozen=True)
+class ByteTrackParams:
+    """Thresholds of ByteTrack, defaults those of the reference for MOT17.
+
+    Scores are detection confidences in ``[0, 1]``. Match thresholds are the largest
+    accepted cost, a distance in ``[0, 1)``: ``1 - IoU``, or ``1 - IoU * score`` when
+    ``fuse_score`` is set (the reference's ``mot20=False``).
+    """
+
+    track_high_thresh: float = 0.5  # score >= this: first association
+    track_low_thresh: float = 0.1  # low < score < high: second association; below: ignored
+    new_track_thresh: float = 0.6  # an unmatched high detection scoring >= this starts a track
+    match_thresh: float = 0.8  # first association, high detections vs confirmed + lost
+    low_match_thresh: float = 0.5  # second association, low detections vs confirmed (IoU)
+    unconfirmed_match_thresh: float = 0.7  # high detections left vs unconfirmed tracks
+    duplicate_thresh: float = 0.15  # tracked and lost tracks closer than this are duplicates
+    track_buffer: int = 30  # frames at 30 fps that a lost track is kept
+    frame_rate: float = 30.0  # frames per second of the input, scales track_buffer
+    fuse_score: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("track_high_thresh", "track_low_thresh", "new_track_thresh"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+                raise ValueError(f"bytetrack {name} must be in [0, 1], got {value!r}")
+        # Below 1, so boxes that do not overlap (cost 1) never match.
+        for name in ("match_thresh", "low_match_thresh", "unconfirmed_match_thresh",
+                     "duplicate_thresh"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value < 1.0):
+                raise ValueError(f"bytetrack {name} must be in [0, 1), got {value!r}")
+        if not self.track_low_thresh < self.track_high_thresh:
+            raise ValueError(
+                f"bytetrack track_low_thresh {self.track_low_thresh!r} must be below "
+                f"track_high_thresh {self.track_high_thresh!r}"
+            )
+        if self.new_track_thresh < self.track_high_thresh:
+            raise ValueError(
+                f"bytetrack new_track_thresh {self.new_track_thresh!r} must be at least "
+                f"track_high_thresh {self.track_high_thresh!r} (only high detections start tracks)"
+            )
+        if isinstance(self.track_buffer, bool) or not (
+            isinstance(self.track_buffer, int) and self.track_buffer >= 0
+        ):
+            raise ValueError(
+                f"bytetrack track_buffer must be a non-negative int, got {self.track_buffer!r}"
+            )
+        if not (isinstance(self.frame_rate, (int, float)) and math.isfinite(self.frame_rate)
+                and self.frame_rate > 0.0):
+            raise ValueError(f"bytetrack frame_rate must be positive, got {self.frame_rate!r}")
+        if not isinstance(self.fuse_score, bool):
+            raise TypeError(f"bytetrack fuse_score must be a bool, got {self.fuse_score!r}")
+
+    @property
+    def max_frames_lost(self) -> int:
+        """Frames a lost track is kept, ``track_buffer`` rescaled to ``frame_rate``."""
+        return int(self.frame_rate / 30.0 * self.track_buffer)
+
+
+@dataclass(frozen=True, eq=False)
+class TrackSet:
+    """The confirmed tracks seen on this frame, one column per field, ordered by ID.
+
+    ``xyxy`` is the filtered box (pixels); ``det_index`` is the row of the input
+    ``Detections`` that the track matched on this frame.
+    """
+
+    track_id: np.ndarray  # (N,) int64, from 1, per tracker
+    xyxy: np.ndarray  # (N, 4) float64
+    score: np.ndarray  # (N,) float64
+    class_id: np.ndarray  # (N,) int64
+    tracklet_len: np.ndarray  # (N,) int64, frames since the track started or was re-found
+    det_index: np.ndarray  # (N,) int64
+
+    def __len__(self) -> int:
+        return self.track_id.shape[0]
+
+
+_TRACK = np.dtype([
+    ("mean", np.float64, (8,)),
+    ("cov", np.float64, (4, 3)),  # covariance in 2x2 blocks, see kalman.py
+    ("track_id", np.int64),
+    ("state", np.int8),
+    ("activated", np.bool_),  # confirmed: matched on two frames, or started on frame 1
+    ("score", np.float64),
+    ("class_id", np.int64),
+    ("tracklet_len", np.int64),
+    ("start_frame", np.int64),
+    ("last_frame", np.int64),  # last frame with a matched detection
+    ("det_index", np.int64),  # detection matched on this frame, or -1
+])
+_IGNORED, _LOW, _HIGH = 0, 1, 2
+
+
+@dataclass(eq=False)
+class _Frame:
+    """One update's association state: overlapping pairs and what is already taken."""
+
+    detections: Detections
+    category: np.ndarray  # per detection: _IGNORED, _LOW or _HIGH
+    track: np.ndarray  # the overlapping (track row, detection row) pairs and their IoU
+    det: np.ndarray
+    iou: np.ndarray
+    track_matched: np.ndarray
+    det_used: np.ndarray
+    matched_tracks: list[np.ndarray]
+    matched_dets: list[np.ndarray]
+
+    def match(self, pairs: np.ndarray, fuse: bool, thresh: float) -> None:
+        """Assign among the selected pairs on ``1 - IoU`` (times the score if ``fuse``)."""
+        track, det, similarity = self.track[pairs], self.det[pairs], self.iou[pairs]
+        if fuse:
+            similarity = similarity * self.detections.confidence[det]
+        rows, cols = assign(track, det, 1.0 - similarity, thresh)
+        self.track_matched[rows] = True
+        self.det_used[cols] = True
+        self.matched_tracks.append(rows)
+        self.matched_dets.append(cols)
+
+
+class ByteTrack:
+    """One camera's ByteTrack. ``update`` once per frame, in order."""
+
+    def __init__(self, params: ByteTrackParams | None = None, kalman: KalmanXYAH | None = None):
+        self.params = params if params is not None else ByteTrackParams()
+        self._kf = kalman if kalman is not None else KalmanXYAH()
+        self._tracks = np.empty(0, dtype=_TRACK)  # live tracks, in creation (so ID) order
+        self._frame = 0
+        self._next_id = 1
+
+    @property
+    def frame(self) -> int:
+        """Frames seen so far."""
+        return self._frame
+
+    def update(self, detections: Detections) -> TrackSet:
+        self._frame += 1
+        tracks = self._tracks
+        tracks["det_index"] = -1
+        was_lost = tracks["state"] == _LOST
+        frame = self._begin(detections, self._predict())
+        self._associate_high(frame)
+        self._associate_low(frame)
+        dropped = self._associate_unconfirmed(frame)
+        self._apply_matches(frame, was_lost)
+        expired = was_lost & (tracks["state"] == _LOST) & (
+            self._frame - tracks["last_frame"] > self.params.max_frames_lost
+        )
+        self._tracks = tracks[~(expired | dropped)]
+        self._init_new(frame)
+        self._remove_duplicates()
+        return self._output()
+
+    def _predict(self) -> np.ndarray:
+        """Predict confirmed and lost tracks; return every track's box ``(T, 4)``.
+
+        Unconfirmed tracks are not predicted, as in the reference. A lost track's height
+        velocity is zeroed first, so its box does not keep growing or shrinking.
+        """
+        tracks = self._tracks
+        rows = np.flatnonzero(tracks["activated"])
+        if rows.size:
+            mean = tracks["mean"][rows]
+            mean[tracks["state"][rows] != _TRACKED, 7] = 0.0
+            tracks["mean"][rows], tracks["cov"][rows] = self._kf.predict_blocks(
+                mean, tracks["cov"][rows]
+            )
+        return xyah_to_xyxy(tracks["mean"][:, :4])
+
+    def _begin(self, detections: Detections, boxes: np.ndarray) -> _Frame:
+        """Sort detections by score (boxes without area are ignored); pair them with tracks."""
+        p = self.params
+        score, xyxy = detections.confidence, detections.xyxy
+        usable = (xyxy[:, 2] > xyxy[:, 0]) & (xyxy[:, 3] > xyxy[:, 1])
+        category = np.where(score >= p.track_high_thresh, _HIGH,
+                            np.where(score > p.track_low_thresh, _LOW, _IGNORED))
+        category[~usable] = _IGNORED
+        track, det, iou = iou_pairs(boxes, xyxy)
+        n_tracks, n_dets = len(self._tracks), len(detections)
+        return _Frame(detections, category, track, det, iou, np.zeros(n_tracks, dtype=bool),
+                      np.zeros(n_dets, dtype=bool), [], [])
+
+    def _associate_high(self, frame: _Frame) -> None:
+        """Step 2: high detections vs confirmed and lost tracks (the activated ones)."""
+        pairs = (frame.category[frame.det] == _HIGH) & self._tracks["activated"][frame.track]
+        frame.match(pairs, self.params.fuse_score, self.params.match_thresh)
+
+    def _associate_low(self, frame: _Frame) -> None:
+        """Step 3: low detections vs confirmed tracks left; the unmatched ones become lost."""
+        tracks = self._tracks
+        confirmed = tracks["activated"] & (tracks["state"] == _TRACKED)
+        pairs = ((frame.category[frame.det] == _LOW) & confirmed[frame.track]
+                 & ~frame.track_matched[frame.track])
+        frame.match(pairs, False, self.params.low_match_thresh)
+        tracks["state"][confirmed & ~frame.track_matched] = _LOST
+
+    def _associate_unconfirmed(self, frame: _Frame) -> np.ndarray:
+        """Step 4: high detections left vs unconfirmed tracks; return those to drop."""
+        unconfirmed = ~self._tracks["activated"]
+        pairs = (unconfirmed[frame.track] & (frame.category[frame.det] == _HIGH)
+                 & ~frame.det_used[frame.det])
+        frame.match(pairs, self.params.fuse_score, self.params.unconfirmed_match_thresh)
+        return unconfirmed & ~frame.track_matched
+
+    def _apply_matches(self, frame: _Frame, was_lost: np.ndarray) -> None:
+        """Kalman-update every matched track at once; a re-found track restarts its length."""
+        rows = np.concatenate(frame.matched_tracks)
+        dets = np.concatenate(frame.matched_dets)
+        if rows.size == 0:
+            return
+        tracks, detections = self._tracks, frame.detections
+        tracks["mean"][rows], tracks["cov"][rows] = self._kf.update_blocks(
+            tracks["mean"][rows], tracks["cov"][rows], xyxy_to_xyah(detections.xyxy[dets])
+        )
+        tracks["tracklet_len"][rows] = np.where(was_lost[rows], 0,
+                                                tracks["tracklet_len"][rows] + 1)
+        tracks["state"][rows] = _TRACKED
+        tracks["activated"][rows] = True
+        tracks["last_frame"][rows] = self._frame
+        tracks["score"][rows] = detections.confidence[dets]
+        tracks["class_id"][rows] = detections.class_id[dets]
+        tracks["det_index"][rows] = dets
+
+    def _init_new(self, frame: _Frame) -> None:
+        """Step 5: a track per high detection left that scores >= new_track_thresh.
+
+        New tracks are unconfirmed until matched again, except on the first frame.
+        """
+        confidence = frame.detections.confidence
+        dets = np.flatnonzero((frame.category == _HIGH) & ~frame.det_used
+                              & (confidence >= self.params.new_track_thresh))
+        if dets.size == 0:
+            return
+        new = np.zeros(dets.size, dtype=_TRACK)
+        new["mean"], new["cov"] = self._kf.initiate_blocks(
+            xyxy_to_xyah(frame.detections.xyxy[dets])
+        )
+        new["track_id"] = np.arange(self._next_id, self._next_id + dets.size)
+        new["state"] = _TRACKED
+        new["activated"] = self._frame == 1
+        new["score"] = confidence[dets]
+        new["class_id"] = frame.detections.class_id[dets]
+        new["start_frame"] = new["last_frame"] = self._frame
+        new["det_index"] = dets
+        tracks = np.empty(len(self._tracks) + dets.size, dtype=_TRACK)
+        tracks[: len(self._tracks)] = self._tracks  # faster than concatenating records
+        tracks[len(self._tracks) :] = new
+        self._tracks = tracks
+        self._next_id += dets.size
+
+    def _remove_duplicates(self) -> None:
+        """Step 6: a tracked and a lost track on the same box: keep the longer-lived one."""
+        tracks = self._tracks
+        tracked = np.flatnonzero(tracks["state"] == _TRACKED)
+        lost = np.flatnonzero(tracks["state"] == _LOST)
+        if tracked.size == 0 or lost.size == 0:
+            return
+        boxes = xyah_to_xyxy(tracks["mean"][:, :4])
+        p, q, iou = iou_pairs(boxes[tracked], boxes[lost])
+        close = 1.0 - iou < self.params.duplicate_thresh
+        if not close.any():
+            return
+        p, q = tracked[p[close]], lost[q[close]]
+        age = tracks["last_frame"] - tracks["start_frame"]
+        lost_is_younger = age[p] > age[q]
+        drop = np.zeros(len(tracks), dtype=bool)
+        drop[q[lost_is_younger]] = True
+        drop[p[~lost_is_younger]] = True
+        self._tracks = tracks[~drop]
+
+    def _output(self) -> TrackSet:
+        shown = self._tracks[self._tracks["activated"] & (self._tracks["state"] == _TRACKED)]
+        return TrackSet(
+            track_id=shown["track_id"],
+            xyxy=xyah_to_xyxy(shown["mean"][:, :4]),
+            score=shown["score"],
+            class_id=shown["class_id"],
+            tracklet_len=shown["tracklet_len"],
+            det_index=shown["det_index"],
+        )
+
+
+def iou_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs of boxes ``a (N, 4)`` x ``b (M, 4)`` that overlap: ``(i, j, IoU > 0)``.
+
+    A dense ``N x M`` matrix is mostly zeros on a wide image; sweeping ``b`` sorted by ``x1``
+    finds the candidates whose x-ranges can meet, and only those are computed.
+    """
+    if len(a) == 0 or len(b) == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0)
+    order = np.argsort(b[:, 0])
+    b = b[order]
+    size_b = b[:, 2:] - b[:, :2]
+    # b meets a in x only if a.x1 - (widest b) < b.x1 < a.x2.
+    lo = np.searchsorted(b[:, 0], a[:, 0] - size_b[:, 0].max(), side="right")
+    counts = np.searchsorted(b[:, 0], a[:, 2]) - lo
+    np.maximum(counts, 0, out=counts)
+    i = np.repeat(np.arange(len(a)), counts)
+    k = np.arange(i.size) + np.repeat(lo - np.cumsum(counts) + counts, counts)
+    pa, pb = a[i], b[k]
+    wh = np.minimum(pa[:, 2:], pb[:, 2:]) - np.maximum(pa[:, :2], pb[:, :2])
+    np.maximum(wh, 0.0, out=wh)
+    inter = wh[:, 0] * wh[:, 1]
+    hit = np.flatnonzero(inter)
+    i, k, inter = i[hit], k[hit], inter[hit]
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    union = area_a[i] + (size_b[:, 0] * size_b[:, 1])[k] - inter
+    return i, order[k], inter / union
+
+
+def assign(
+    rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, thresh: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-cost partial assignment on the sparse pairs ``(rows, cols, cost)``.
+
+    Pairs not listed cannot be taken, nor can pairs costing more than ``thresh``. This is
+    what ``lap.lapjv(cost, extend_cost=True, cost_limit=thresh)`` solves in the reference:
+    leaving a row and a column unmatched costs ``thresh``, so the optimum minimises the sum
+    of ``cost - thresh`` over the pairs taken. A pair alone in its row and column is taken
+    directly; the rest (components of two pairs or more) goes to the solver as one matrix.
+    Returns the matched rows and columns.
+    """
+    feasible = cost <= thresh
+    rows, cols, cost = rows[feasible], cols[feasible], cost[feasible]
+    if rows.size == 0:
+        return rows, cols
+    row_deg = np.bincount(rows)
+    col_deg = np.bincount(cols)
+    alone = (row_deg[rows] == 1) & (col_deg[cols] == 1)
+    if alone.all():
+        return rows, cols
+    rest_rows, ri = np.unique(rows[~alone], return_inverse=True)
+    rest_cols, ci = np.unique(cols[~alone], return_inverse=True)
+    listed = np.zeros((rest_rows.size, rest_cols.size), dtype=bool)
+    listed[ri, ci] = True
+    excess = np.zeros(listed.shape)
+    excess[ri, ci] = cost[~alone] - thresh
+    r, c = linear_sum_assignment(excess)
+    taken = listed[r, c]
+    return (np.concatenate([rows[alone], rest_rows[r[taken]]]),
+            np.concatenate([cols[alone], rest_cols[c[taken]]]))

@@ -1,0 +1,91 @@
+"""One drone's local stage, as its agent runs it: detections -> ByteTrack -> ground -> kinematics.
+
+The harness runs it once per drone and shares the result between all handover methods, so the
+methods differ only in how they hand IDs over.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from handover.camera import CameraSpec, NadirCamera
+from handover.engine import Observation
+from perception.bytetrack import ByteTrack, ByteTrackParams
+from perception.detections import Detections
+from perception.kinematics import KinematicsEstimator, KinematicsParams, box_ground_points
+from sim_fleet.drones import PoseTrack
+from sim_fleet.motformat import MotTable
+
+
+@dataclass(frozen=True, eq=False)
+class DroneTracks:
+    """Confirmed local tracks of one drone, one row per track per frame (frames from 1)."""
+
+    drone_id: str
+    frame: np.ndarray  # (N,) int64
+    t: np.ndarray  # (N,) float64, s
+    track_id: np.ndarray  # (N,) int64
+    xyxy: np.ndarray  # (N, 4) float64, pixels
+    x: np.ndarray  # ground metres
+    y: np.ndarray
+    speed: np.ndarray  # m/s
+    heading: np.ndarray  # rad
+    moving: np.ndarray  # bool
+
+    def observations_by_time(self) -> dict[float, list[Observation]]:
+        """The engine's input: every frame's observations, keyed by frame time."""
+        out: dict[float, list[Observation]] = {}
+        for i in range(len(self.frame)):
+            out.setdefault(float(self.t[i]), []).append(Observation(
+                int(self.track_id[i]), float(self.x[i]), float(self.y[i]), float(self.speed[i]),
+                float(self.heading[i]), bool(self.moving[i]),
+            ))
+        return out
+
+
+def detections_of_frame(det: MotTable, rows: np.ndarray) -> Detections:
+    """MOT det rows (x, y, w, h, conf, class) to a ``Detections``."""
+    sel = det.select(rows)
+    conf = np.clip(sel.conf, 0.0, 1.0)
+    return Detections.from_xywh(sel.xywh(), conf, sel.class_id.astype(np.int64))
+
+
+def track_drone(
+    drone_id: str,
+    camera: CameraSpec,
+    poses: PoseTrack,
+    det: MotTable,
+    frame_rate_hz: float,
+    tracker: ByteTrackParams | None = None,
+    kinematics: KinematicsParams | None = None,
+) -> DroneTracks:
+    """Run the drone's local stage over its detections; ``poses.t[k]`` is frame ``k + 1``."""
+    bytetrack = ByteTrack(tracker or ByteTrackParams(frame_rate=frame_rate_hz))
+    motion = KinematicsEstimator(kinematics or KinematicsParams())
+    order = np.argsort(det.frame, kind="stable")
+    bounds = np.searchsorted(det.frame[order], np.arange(1, len(poses.t) + 2))
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in (
+        "frame", "t", "track_id", "xyxy", "x", "y", "speed", "heading", "moving")}
+    for k, t in enumerate(poses.t):
+        rows = order[bounds[k]:bounds[k + 1]]
+        tracks = bytetrack.update(detections_of_frame(det, rows))
+        if len(tracks) == 0:
+            motion.update(float(t), np.zeros(0, np.int64), np.zeros((0, 2)))
+            continue
+        ground = box_ground_points(tracks.xyxy, NadirCamera(camera, poses.pose(k)))
+        state = motion.update(float(t), tracks.track_id, ground)
+        n = len(tracks)
+        for name, values in (
+            ("frame", np.full(n, k + 1)), ("t", np.full(n, float(t))),
+            ("track_id", tracks.track_id), ("xyxy", tracks.xyxy), ("x", ground[:, 0]),
+            ("y", ground[:, 1]), ("speed", state.speed_mps), ("heading", state.heading_rad),
+            ("moving", state.moving),
+        ):
+            columns[name].append(values)
+    joined = {
+        k: np.concatenate(v) if v else np.zeros((0, 4) if k == "xyxy" else 0)
+        for k, v in columns.items()
+    }
+    return DroneTracks(drone_id, **joined)
