@@ -52,6 +52,7 @@ class Observation:
     speed: float  # m/s
     heading: float  # radians, atan2(dy, dx)
     moving: bool = True
+    heading_known: bool = True  # False on a track's first frame, before any motion estimate
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,9 @@ class _Track:
     last_t: float
     gid: str | None = None
     observation: Observation | None = None
+    zone: str | None = None
+    follows: int | None = None  # the broken local track this one continues
+    succeeded: bool = False  # a later track continues this one
 
 
 @dataclass
@@ -110,6 +114,8 @@ class HandoverEngine:
         self._entry_areas = [edge.polygon.buffer(params.entry_margin_m) for edge in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
+        self._view = swarm.footprint(agent_id)
+        shapely.prepare(self._view)
         self.upstreams = {
             edge.source: UpstreamView(
                 edge.source, agent_id, params.max_offers_per_upstream, params.max_samples_per_offer
@@ -195,21 +201,38 @@ class HandoverEngine:
         s_all, d_all = road.to_road(xy)
         for obs, s, d in zip(observations, s_all, d_all):
             s, d = float(s), float(d)
-            zone = self._swarm.zones.classify(s, d, obs.heading, road)
+            zone = self._zone_of(s, d, obs)
             y_rel = float(road.y_rel(d))
             track = self._tracks.get(obs.local_id)
             if track is None:
                 track = self._tracks[obs.local_id] = _Track(obs.local_id, now, now)
-                self._start_track(track, obs, s, y_rel, now)
+                self._start_track(track, obs, s, d, zone, now)
             track.last_t = now
             track.observation = obs
+            track.zone = zone or track.zone
             self._settle_entry(obs, zone, now)
             sample = OfferSample(now, s, y_rel, obs.speed, obs.heading)
             self._sample_outgoing(track, obs, zone, sample)
 
+    def _zone_of(self, s: float, d: float, obs: Observation) -> str | None:
+        zones = self._swarm.zones
+        if obs.heading_known:
+            return zones.classify(s, d, obs.heading, self._swarm.road)
+        # No heading yet: the side of the road decides, where only one zone lies on it.
+        side = [z for z in zones.ids if zones.side_of(z) == (1 if d > 0 else -1)]
+        return side[0] if len(side) == 1 else None
+
     def _start_track(
-        self, track: _Track, obs: Observation, s: float, y_rel: float, now: float
+        self, track: _Track, obs: Observation, s: float, d: float, zone: str | None, now: float
     ) -> None:
+        leader = self._broken_track_near(s, d, zone, now)
+        if leader is not None:
+            leader.succeeded = True
+            if leader.gid is None:
+                track.follows = leader.local_id  # takes the ID when the leader gets it
+            else:
+                self._set_gid(track.local_id, leader.gid, now, now, None, 0.0)
+            return
         upstreams = tuple(
             edge.source
             for edge, area in zip(self._upstream_edges, self._entry_areas)
@@ -218,10 +241,41 @@ class HandoverEngine:
         if not upstreams:
             self._set_gid(track.local_id, self._mint(track.local_id), now, now, None, 0.0)
             return
+        y_rel = float(self._swarm.road.y_rel(d))
         entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams, None, obs.heading, obs.speed)
         window = math.floor(now / self.params.joint_window_s)
         self._pending.setdefault(window, []).append(entry)
         self._settling[obs.local_id] = entry
+
+    def _broken_track_near(
+        self, s: float, d: float, zone: str | None, now: float
+    ) -> _Track | None:
+        """The recently lost local track that a new one at ``(s, d)`` continues, if any.
+
+        Only a track of the same zone, lost while its predicted position is still in view,
+        close along the road and closer than a lane across it: a vehicle that drove out of the
+        frame is never continued by another one driving in.
+        """
+        p = self.params
+        if not p.continues_tracks or zone is None:
+            return None
+        best, best_m = None, p.continuation_along_m
+        for track in self._tracks.values():
+            last = track.observation
+            age = now - track.last_t
+            if track.succeeded or last is None or track.zone != zone:
+                continue
+            if not 0 < age <= p.continuation_window_s:
+                continue
+            x = last.x + last.speed * age * math.cos(last.heading)
+            y = last.y + last.speed * age * math.sin(last.heading)
+            if not shapely.contains_xy(self._view, x, y):
+                continue
+            (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
+            along, across = abs(s - s_pred), abs(d - d_pred)
+            if across < p.continuation_lateral_m and along < best_m:
+                best, best_m = track, along
+        return best
 
     def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
         """Zone and heading of a new track firm up over its first frames (data time only)."""
@@ -232,8 +286,9 @@ class HandoverEngine:
             del self._settling[obs.local_id]
             return
         entry.zone = zone or entry.zone
-        entry.heading = obs.heading
-        entry.speed = obs.speed
+        if obs.heading_known:
+            entry.heading = obs.heading
+            entry.speed = obs.speed
 
     def _sample_outgoing(
         self, track: _Track, obs: Observation, zone: str | None, sample: OfferSample
@@ -307,6 +362,9 @@ class HandoverEngine:
         track = self._tracks.get(local_id)
         if track is not None:
             track.gid = gid
+        for follower in [t for t in self._tracks.values() if t.follows == local_id]:
+            follower.follows = None
+            self._set_gid(follower.local_id, gid, t_entry, now, None, 0.0)
         for edge in self._downstream_edges:
             key = (local_id, edge.target)
             if key in self._outgoing:

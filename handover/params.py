@@ -19,8 +19,8 @@ class HandoverParams:
     - ``paper``: Algorithm 1 of Ye et al.: per entry, the lateral argmin among offers that pass
       the time, direction and lateral gates; static TTL counted from the first sighting.
     - ``skyrelay``: the paper's gates plus a longitudinal term, joint assignment of entries
-      decided together, offers refreshed while the vehicle is in the overlap, and a TTL that
-      grows while the vehicle is slow.
+      decided together, offers refreshed while the vehicle is in the overlap, a TTL that
+      grows while the vehicle is slow, and local continuation of broken tracks.
     """
 
     mode: Mode = "skyrelay"
@@ -39,6 +39,9 @@ class HandoverParams:
     calibration_slack_m: float = 20.0  # how far a calibrated overlap may be off (skyrelay only)
     max_gap_s: float = 30.0  # bound on the time gate that the calibration slack widens
     entry_settle_s: float = 0.5  # entry attributes are taken from this first stretch of track
+    continuation_window_s: float = 2.0  # a new track may continue one lost this recently ...
+    continuation_along_m: float = 6.0  # ... this close along the road to where it should be,
+    continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
     max_wait_s: float = 5.0  # past the horizon, decide without the watermark after this long
     max_offers_per_upstream: int = 1024  # bound on the inbound copy of each upstream buffer
@@ -88,6 +91,11 @@ class HandoverParams:
     @property
     def refreshes(self) -> bool:
         return self.mode == "skyrelay"
+
+    @property
+    def continues_tracks(self) -> bool:
+        """Local track continuation: a broken local track passes its ID to its successor."""
+        return self.mode == "skyrelay" and self.continuation_window_s > 0
 
     def time_gate_for(self, speed_mps: float) -> float:
         """Largest allowed gap between the upstream sighting and the entry.

@@ -51,6 +51,10 @@ class ByteTrackParams:
     track_buffer: int = 30  # frames at 30 fps that a lost track is kept
     frame_rate: float = 30.0  # frames per second of the input, scales track_buffer
     fuse_score: bool = True
+    # The reference does not predict unconfirmed tracks, so their first update cannot learn a
+    # velocity; where objects move far per frame (4K drone video at a low detection rate) the
+    # third detection then misses the lagging box and the track breaks. True predicts them.
+    predict_unconfirmed: bool = False
 
     def __post_init__(self) -> None:
         for name in ("track_high_thresh", "track_low_thresh", "new_track_thresh"):
@@ -82,8 +86,9 @@ class ByteTrackParams:
         if not (isinstance(self.frame_rate, (int, float)) and math.isfinite(self.frame_rate)
                 and self.frame_rate > 0.0):
             raise ValueError(f"bytetrack frame_rate must be positive, got {self.frame_rate!r}")
-        if not isinstance(self.fuse_score, bool):
-            raise TypeError(f"bytetrack fuse_score must be a bool, got {self.fuse_score!r}")
+        for name in ("fuse_score", "predict_unconfirmed"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"bytetrack {name} must be a bool, got {getattr(self, name)!r}")
 
     @property
     def max_frames_lost(self) -> int:
@@ -188,11 +193,12 @@ class ByteTrack:
     def _predict(self) -> np.ndarray:
         """Predict confirmed and lost tracks; return every track's box ``(T, 4)``.
 
-        Unconfirmed tracks are not predicted, as in the reference. A lost track's height
-        velocity is zeroed first, so its box does not keep growing or shrinking.
+        Unconfirmed tracks are not predicted, as in the reference, unless
+        ``predict_unconfirmed``. A lost track's height velocity is zeroed first, so its box
+        does not keep growing or shrinking.
         """
         tracks = self._tracks
-        rows = np.flatnonzero(tracks["activated"])
+        rows = np.flatnonzero(tracks["activated"] | self.params.predict_unconfirmed)
         if rows.size:
             mean = tracks["mean"][rows]
             mean[tracks["state"][rows] != _TRACKED, 7] = 0.0
@@ -312,6 +318,24 @@ class ByteTrack:
             tracklet_len=shown["tracklet_len"],
             det_index=shown["det_index"],
         )
+
+
+DRONE_VIDEO_LOST_S = 2.0  # how long a lost vehicle is kept, in seconds of video
+
+
+def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None) -> ByteTrack:
+    """ByteTrack set up for nadir drone video of vehicles at ``frame_rate_hz`` detections/s.
+
+    At 4K and a low detection rate a vehicle moves a third of its length between frames, so
+    unconfirmed tracks are predicted and the first velocity is learnt from the second
+    detection (wide initial velocity uncertainty); score fusion is off because it breaks
+    tracks on a single weak detection of a fast mover.
+    """
+    params = params or ByteTrackParams(
+        frame_rate=frame_rate_hz, track_buffer=round(30 * DRONE_VIDEO_LOST_S),
+        fuse_score=False, predict_unconfirmed=True,
+    )
+    return ByteTrack(params, KalmanXYAH(initial_velocity_weight=1.0))
 
 
 def iou_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

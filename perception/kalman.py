@@ -36,6 +36,10 @@ class KalmanXYAH:
 
     std_weight_position: float = 1.0 / 20.0
     std_weight_velocity: float = 1.0 / 160.0
+    # Initial velocity uncertainty, a fraction of the height per frame (the reference: 10/160).
+    # Raise it where objects move far per frame relative to their size (4K drone video at a
+    # low detection rate), so that the second detection sets the velocity.
+    initial_velocity_weight: float = 10.0 / 160.0
     std_aspect_position: float = 1e-2  # initial and process noise on a
     std_aspect_velocity: float = 1e-5  # initial and process noise on va
     std_aspect_measurement: float = 1e-1  # measurement noise on a
@@ -44,6 +48,7 @@ class KalmanXYAH:
         for name in (
             "std_weight_position",
             "std_weight_velocity",
+            "initial_velocity_weight",
             "std_aspect_position",
             "std_aspect_velocity",
             "std_aspect_measurement",
@@ -60,7 +65,7 @@ class KalmanXYAH:
 
     def _initial_std(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return (self._noise_std(h, 2.0 * self.std_weight_position, self.std_aspect_position),
-                self._noise_std(h, 10.0 * self.std_weight_velocity, self.std_aspect_velocity))
+                self._noise_std(h, self.initial_velocity_weight, self.std_aspect_velocity))
 
     def _process_std(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return (self._noise_std(h, self.std_weight_position, self.std_aspect_position),

@@ -12,7 +12,7 @@ import numpy as np
 
 from handover.camera import CameraSpec, NadirCamera
 from handover.engine import Observation
-from perception.bytetrack import ByteTrack, ByteTrackParams
+from perception.bytetrack import ByteTrackParams, drone_video_tracker
 from perception.detections import Detections
 from perception.kinematics import KinematicsEstimator, KinematicsParams, box_ground_points
 from sim_fleet.drones import PoseTrack
@@ -33,6 +33,7 @@ class DroneTracks:
     speed: np.ndarray  # m/s
     heading: np.ndarray  # rad
     moving: np.ndarray  # bool
+    estimated: np.ndarray  # bool: speed and heading come from an estimate
 
     def observations_by_time(self) -> dict[float, list[Observation]]:
         """The engine's input: every frame's observations, keyed by frame time."""
@@ -40,7 +41,7 @@ class DroneTracks:
         for i in range(len(self.frame)):
             out.setdefault(float(self.t[i]), []).append(Observation(
                 int(self.track_id[i]), float(self.x[i]), float(self.y[i]), float(self.speed[i]),
-                float(self.heading[i]), bool(self.moving[i]),
+                float(self.heading[i]), bool(self.moving[i]), bool(self.estimated[i]),
             ))
         return out
 
@@ -62,12 +63,12 @@ def track_drone(
     kinematics: KinematicsParams | None = None,
 ) -> DroneTracks:
     """Run the drone's local stage over its detections; ``poses.t[k]`` is frame ``k + 1``."""
-    bytetrack = ByteTrack(tracker or ByteTrackParams(frame_rate=frame_rate_hz))
+    bytetrack = drone_video_tracker(frame_rate_hz, tracker)
     motion = KinematicsEstimator(kinematics or KinematicsParams())
     order = np.argsort(det.frame, kind="stable")
     bounds = np.searchsorted(det.frame[order], np.arange(1, len(poses.t) + 2))
     columns: dict[str, list[np.ndarray]] = {k: [] for k in (
-        "frame", "t", "track_id", "xyxy", "x", "y", "speed", "heading", "moving")}
+        "frame", "t", "track_id", "xyxy", "x", "y", "speed", "heading", "moving", "estimated")}
     for k, t in enumerate(poses.t):
         rows = order[bounds[k]:bounds[k + 1]]
         tracks = bytetrack.update(detections_of_frame(det, rows))
@@ -81,7 +82,7 @@ def track_drone(
             ("frame", np.full(n, k + 1)), ("t", np.full(n, float(t))),
             ("track_id", tracks.track_id), ("xyxy", tracks.xyxy), ("x", ground[:, 0]),
             ("y", ground[:, 1]), ("speed", state.speed_mps), ("heading", state.heading_rad),
-            ("moving", state.moving),
+            ("moving", state.moving), ("estimated", state.estimated),
         ):
             columns[name].append(values)
     joined = {

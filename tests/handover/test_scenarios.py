@@ -48,7 +48,7 @@ def _queue_stopped_in_overlap(stop_s: float) -> list[ScriptedVehicle]:
     cars = []
     for i, x_stop in enumerate((176.0, 168.0, 160.0)):
         t_arrive = (x_stop - 60.0) / 10.0
-        t_go = t_arrive + stop_s
+        t_go = 12.0 + stop_s + 0.8 * i  # the queue starts from its head
         cars.append(ScriptedVehicle(
             i, ((0.0, 60.0, EAST_LANES[0]), (t_arrive, x_stop, EAST_LANES[0]),
                 (t_go, x_stop, EAST_LANES[0]), (t_go + (520.0 - x_stop) / 10.0, 520.0, EAST_LANES[0])),

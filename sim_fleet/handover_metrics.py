@@ -1,0 +1,140 @@
+"""Handover metrics from ground truth: HOSR, false and missed handovers, latency, global MOT.
+
+A transit is a vehicle that drove from drone A into drone B across edge A -> B (seen by A's
+ground truth first) and that both drones tracked with a confirmed local track. It succeeds
+when B's first track of the vehicle carries the global ID of A's last track of it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from handover.engine import Assignment
+from handover.topology import Swarm
+from sim_fleet.local_tracking import DroneTracks
+from sim_fleet.mot_metrics import MotAccumulator, iou_distance, summarize
+from sim_fleet.motformat import MotTable
+from sim_fleet.truth_matching import TrackTruth
+
+
+@dataclass
+class EdgeCounts:
+    transits: int = 0
+    successes: int = 0
+    missed: int = 0  # B minted a new ID
+    wrong: int = 0  # B took another vehicle's ID
+
+    @property
+    def hosr(self) -> float:
+        return self.successes / self.transits if self.transits else math.nan
+
+
+@dataclass
+class HandoverReport:
+    per_edge: dict[str, EdgeCounts] = field(default_factory=dict)
+    false_handovers: int = 0  # IDs passed to the wrong vehicle (or to a false track)
+    handovers: int = 0  # IDs taken from upstream
+    latencies_s: list[float] = field(default_factory=list)
+
+    @property
+    def transits(self) -> int:
+        return sum(c.transits for c in self.per_edge.values())
+
+    @property
+    def hosr(self) -> float:
+        total = self.transits
+        return sum(c.successes for c in self.per_edge.values()) / total if total else math.nan
+
+    @property
+    def missed_handovers(self) -> int:
+        return sum(c.missed for c in self.per_edge.values())
+
+
+def score_handovers(
+    swarm: Swarm,
+    truth: dict[str, TrackTruth],
+    gids: dict[str, dict[int, str]],
+    assignments: dict[str, list[Assignment]],
+) -> HandoverReport:
+    report = HandoverReport()
+    by_track = {a: {x.local_id: x for x in items} for a, items in assignments.items()}
+    for edge in swarm.edges:
+        counts = report.per_edge.setdefault(f"{edge.source}->{edge.target}", EdgeCounts())
+        up, down = truth[edge.source], truth[edge.target]
+        for vehicle, t_up in up.vehicle_first_seen.items():
+            t_down = down.vehicle_first_seen.get(vehicle)
+            up_tracks, down_tracks = up.tracks_of(vehicle), down.tracks_of(vehicle)
+            if t_down is None or t_down <= t_up or not up_tracks or not down_tracks:
+                continue
+            counts.transits += 1
+            gid_up = gids[edge.source].get(up_tracks[-1])
+            gid_down = gids[edge.target].get(down_tracks[0])
+            assignment = by_track[edge.target].get(down_tracks[0])
+            if gid_up is not None and gid_down == gid_up:
+                counts.successes += 1
+                if assignment is not None:
+                    report.latencies_s.append(assignment.t_decided - assignment.t_entry)
+            elif assignment is None or assignment.upstream is None:
+                counts.missed += 1
+            else:
+                counts.wrong += 1
+    owners = {
+        agent: {gids[agent][tid]: v for tid, v in truth[agent].vehicle_of.items() if tid in gids[agent]}
+        for agent in truth
+    }
+    for agent, items in assignments.items():
+        for a in items:
+            if a.upstream is None:
+                continue
+            report.handovers += 1
+            owner = owners[a.upstream].get(a.gid)
+            if owner is None or truth[agent].vehicle_of.get(a.local_id) != owner:
+                report.false_handovers += 1
+    return report
+
+
+def global_mot(
+    tracks: dict[str, DroneTracks],
+    gts: dict[str, MotTable],
+    gt_to_vehicle: dict[str, dict[int, int]],
+    gids: dict[str, dict[int, str]],
+    n_frames: int,
+):
+    """IDF1 and CLEAR MOT over all drones at once, global IDs against vehicle IDs.
+
+    Frames are taken in time order, drone by drone within a frame, so an ID change when a
+    vehicle passes from one drone to the next counts as an ID switch.
+    """
+    acc = MotAccumulator()
+    agents = sorted(tracks)
+    split_gt = {a: _split(gts[a].frame, n_frames) for a in agents}
+    split_tr = {a: _split(tracks[a].frame, n_frames) for a in agents}
+    for k in range(1, n_frames + 1):
+        for agent in agents:
+            g, p = split_gt[agent][k], split_tr[agent][k]
+            gt, tr = gts[agent], tracks[agent]
+            gt_ids = [gt_to_vehicle[agent][int(i)] for i in gt.id[g]]
+            pred_ids = [gids[agent].get(int(i), f"{agent}-unassigned-{int(i)}")
+                        for i in tr.track_id[p]]
+            pred_xywh = tr.xyxy[p].copy()
+            pred_xywh[:, 2:] -= pred_xywh[:, :2]
+            dist = iou_distance(gt.xywh()[g], pred_xywh, 0.5)
+            acc.update(gt_ids, pred_ids, dist, frame=(k, agent))
+    return summarize(acc)
+
+
+def _split(frames: np.ndarray, n_frames: int) -> list[np.ndarray]:
+    """Row indices per frame number 0..n_frames (index 0 unused)."""
+    order = np.argsort(frames, kind="stable")
+    bounds = np.searchsorted(frames[order], np.arange(0, n_frames + 2))
+    return [order[bounds[k]:bounds[k + 1]] for k in range(n_frames + 1)]
+
+
+def latency_summary(latencies: list[float]) -> dict[str, float]:
+    if not latencies:
+        return {"p50_s": math.nan, "p95_s": math.nan}
+    values = np.asarray(latencies)
+    return {"p50_s": float(np.percentile(values, 50)), "p95_s": float(np.percentile(values, 95))}

@@ -1,0 +1,110 @@
+"""The evaluation harness: one world, the same local tracks, every handover method, scored.
+
+    world -> per-drone ByteTrack + kinematics (shared) -> method -> global IDs -> metrics
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from handover.engine import Assignment
+from handover.params import HandoverParams
+from sim_fleet.handover_metrics import global_mot, latency_summary, score_handovers
+from sim_fleet.inprocess import run_in_process
+from sim_fleet.local_tracking import DroneTracks, track_drone
+from sim_fleet.truth_matching import TrackTruth, match_tracks_to_truth
+from sim_fleet.world import FRAME_RATE_HZ, World
+
+ENGINE_MODES = ("fifo", "paper", "skyrelay")
+METHODS = ("none", "fifo", "paper", "reid", "skyrelay")
+
+
+@dataclass
+class MethodResult:
+    method: str
+    gids: dict[str, dict[int, str]]
+    assignments: dict[str, list[Assignment]]
+    metrics: dict = field(default_factory=dict)
+
+
+@dataclass
+class LocalStage:
+    tracks: dict[str, DroneTracks]
+    truth: dict[str, TrackTruth]
+
+
+def local_stage(world: World) -> LocalStage:
+    tracks, truth = {}, {}
+    for agent, output in world.outputs.items():
+        tracks[agent] = track_drone(agent, output.camera, world.poses[agent], output.det,
+                                    FRAME_RATE_HZ)
+        truth[agent] = match_tracks_to_truth(tracks[agent], output.gt, output.gt_to_vehicle,
+                                             world.frame_times)
+    return LocalStage(tracks, truth)
+
+
+def run_method(world: World, stage: LocalStage, method: str,
+               params: HandoverParams | None = None) -> MethodResult:
+    if method == "none":
+        gids = {a: {int(t): f"{a}-{int(t)}" for t in set(tr.track_id.tolist())}
+                for a, tr in stage.tracks.items()}
+        return MethodResult(method, gids, {a: [] for a in gids})
+    if method == "reid":
+        from sim_fleet.reid import run_reid
+
+        gids, assignments = run_reid(world, stage.tracks)
+        return MethodResult(method, gids, assignments)
+    if method not in ENGINE_MODES:
+        raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
+    params = params or HandoverParams.from_mapping({**world.swarm.handover_params, "mode": method})
+    observations = {a: tr.observations_by_time() for a, tr in stage.tracks.items()}
+    run = run_in_process(world.swarm, params, [float(t) for t in world.frame_times],
+                         lambda agent, t: observations[agent].get(t, []))
+    return MethodResult(method, run.gids, run.assignments)
+
+
+def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
+    report = score_handovers(world.swarm, stage.truth, result.gids, result.assignments)
+    mot = global_mot(
+        stage.tracks, {a: o.gt for a, o in world.outputs.items()},
+        {a: o.gt_to_vehicle for a, o in world.outputs.items()}, result.gids, len(world.frame_times),
+    )
+    return {
+        "hosr": report.hosr,
+        "idf1": mot.idf1,
+        "mota": mot.mota,
+        "handovers": report.handovers,
+        "false_handovers": report.false_handovers,
+        "missed_handovers": report.missed_handovers,
+        "transits": report.transits,
+        "id_switches": mot.num_switches,
+        "latency": latency_summary(report.latencies_s),
+        "per_edge": {
+            name: {"transits": c.transits, "hosr": c.hosr, "missed": c.missed, "wrong": c.wrong}
+            for name, c in report.per_edge.items()
+        },
+    }
+
+
+def evaluate(world: World, methods: tuple[str, ...] = METHODS,
+             progress: Callable[[str], None] | None = None) -> dict[str, MethodResult]:
+    stage = local_stage(world)
+    results = {}
+    for method in methods:
+        if progress:
+            progress(method)
+        result = run_method(world, stage, method)
+        result.metrics = score(world, stage, result)
+        results[method] = result
+    return results
+
+
+def nan_to_none(value):
+    """JSON has no NaN: rates over zero transits are written as null."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: nan_to_none(v) for k, v in value.items()}
+    return value
