@@ -47,6 +47,10 @@ LIGHT_CELL_PX = 32  # the light field (clouds, global change) is computed on thi
 GAIN_UNIT = 128.0  # uint8 gain value meaning "unchanged"
 ATMOSPHERE_STREAM, NOISE_STREAM = 10, 11  # sub-streams of the renderer's seed
 CLOUD_BLOBS = 3  # gaussian blobs per cloud shadow
+CLOUD_BLOB_SPREAD = 0.5  # blob offsets from the cloud centre: normal, std in cloud radii
+CLOUD_BLOB_SIGMA = (0.35, 0.6)  # blob gaussian sigma, in cloud radii
+CLOUD_BLOB_DARKNESS = (0.15, 0.6)  # a blob's darkness, in shares of cloud_darkness
+CLOUD_REACH_SIGMAS = 3.0  # a cloud blob darkens nothing beyond this many sigmas
 NOISE_PAD_PX = 48  # the noise bank exceeds the frame by this much: 49 * 49 distinct windows
 
 
@@ -56,7 +60,7 @@ class RenderStyle:
 
     Clouds: ``cloud_count`` shadows of radius in ``cloud_radius_m``, each removing up to
     ``cloud_darkness`` of the light, drifting with ``wind_mps`` (ENU, m/s) over a pattern that
-    repeats every ``cloud_period_m``. Global light: ``brightness`` times
+    repeats every ``cloud_period_m`` (keep it over twice the footprint's diagonal). Global light: ``brightness`` times
     ``1 + light_amplitude * sin(2 pi t / light_period_s + phase)``. Sensor noise: gaussian,
     ``sensor_noise_dn`` digital numbers (0..255 scale) standard deviation.
     """
@@ -65,11 +69,11 @@ class RenderStyle:
     vehicles: VehicleStyle = field(default_factory=VehicleStyle)
     sun_azimuth_deg: float = 135.0
     sun_elevation_deg: float = 55.0
-    cloud_count: int = 5
+    cloud_count: int = 12
     cloud_radius_m: tuple[float, float] = (40.0, 110.0)
     cloud_darkness: float = 0.3
     wind_mps: tuple[float, float] = (2.5, 1.0)
-    cloud_period_m: float = 1500.0
+    cloud_period_m: float = 1200.0
     brightness: float = 1.0
     light_amplitude: float = 0.05
     light_period_s: float = 120.0
@@ -164,14 +168,14 @@ class NadirRenderer:
         self.canvases_painted = 0
         rng = np.random.default_rng([rng_seed, ATMOSPHERE_STREAM])
         self._light_phase = rng.uniform(0.0, 2.0 * math.pi)
+        # Cloud shadows: CLOUD_BLOBS gaussian blobs each, overlapping to irregular shapes.
         n = style.cloud_count * CLOUD_BLOBS
         radius = np.repeat(rng.uniform(*style.cloud_radius_m, style.cloud_count), CLOUD_BLOBS)
-        spread = rng.normal(0.0, 0.5, (n, 2)) * radius[:, None]
-        self._cloud_xy = np.repeat(rng.uniform(0.0, style.cloud_period_m, (style.cloud_count, 2)),
-                                   CLOUD_BLOBS, axis=0) + spread
-        self._cloud_sigma = radius * rng.uniform(0.35, 0.6, n)
-        self._cloud_dark = np.repeat(rng.uniform(0.3, 1.0, style.cloud_count), CLOUD_BLOBS)
-        self._cloud_dark *= style.cloud_darkness / CLOUD_BLOBS ** 0.5
+        centre = rng.uniform(0.0, style.cloud_period_m, (style.cloud_count, 2))
+        spread = rng.normal(0.0, CLOUD_BLOB_SPREAD, (n, 2)) * radius[:, None]
+        self._cloud_xy = np.repeat(centre, CLOUD_BLOBS, axis=0) + spread
+        self._cloud_sigma = radius * rng.uniform(*CLOUD_BLOB_SIGMA, n)
+        self._cloud_dark = style.cloud_darkness * rng.uniform(*CLOUD_BLOB_DARKNESS, n)
         self._noise_bank: tuple[np.ndarray, np.ndarray] | None = None
 
     def render(self, camera: NadirCamera, vehicles: TrajectoryTable, t: float,
@@ -230,10 +234,15 @@ class NadirRenderer:
         ground = grid @ to_ground[:, :2].T + to_ground[:, 2]
         st = self.style
         period = st.cloud_period_m
-        centres = self._cloud_xy + np.asarray(st.wind_mps) * t
-        d = (ground[:, None, :] - centres[None, :, :] + period / 2.0) % period - period / 2.0
-        r2 = (d ** 2).sum(axis=2) / (2.0 * self._cloud_sigma ** 2)
-        light = np.prod(1.0 - self._cloud_dark * np.exp(-r2), axis=1)
+        # Each cloud's periodic copy nearest the frame centre; the farther ones are too far.
+        middle = ground.mean(axis=0)
+        centres = self._cloud_xy + np.asarray(st.wind_mps) * t - middle
+        centres = (centres + period / 2.0) % period - period / 2.0 + middle
+        reach = np.hypot(*(ground - middle).T).max() + CLOUD_REACH_SIGMAS * self._cloud_sigma
+        near = np.hypot(*(centres - middle).T) < reach
+        r2 = ((ground[:, None, :] - centres[None, near, :]) ** 2).sum(axis=2)
+        fade = np.exp(-r2 / (2.0 * self._cloud_sigma[near] ** 2))
+        light = np.prod(1.0 - self._cloud_dark[near] * fade, axis=1)
         light *= st.brightness * (1.0 + st.light_amplitude * math.sin(
             2.0 * math.pi * t / st.light_period_s + self._light_phase))
         gain = np.clip(light * GAIN_UNIT + 0.5, 0, 255).astype(np.uint8).reshape(gh, gw, 1)

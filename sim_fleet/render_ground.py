@@ -28,12 +28,21 @@ SHIFT_SCALE = float(1 << SHIFT_BITS)
 AA_BLEED_PX = 0.7
 LINE_COVER_PX = 1.8
 CIRCLE_BLEED_PX = 0.6  # the same, for the radius of an anti-aliased disc
+MIN_BLUR_PX = 0.3  # blurs narrower than this are skipped
+REDUCED_BLUR_SIGMA_PX = 1.5  # wider blurs run on a copy reduced to about this sigma
 TILE_PX = 256  # side of a periodic noise tile
 TILE_SCALE = 40.0  # uint8 noise tile: value = 128 + TILE_SCALE * (unit-variance noise)
 # Noise octaves: (metres per tile pixel, correlation length in tile pixels).
 OCTAVES = ((3.0, 4.0), (0.4, 3.0), (0.08, 1.0))
 COARSE, MID, FINE = range(3)
 CANOPY_BLOBS = 7  # sub-discs that make a canopy's outline bumpy
+# Texture recipes: weights of the noise octaves (unit-variance each) in each surface.
+GRASS_DETAIL_MIX = (0.6, 0.8)  # mid, fine
+ASPHALT_COARSE_WEIGHT = 0.3  # added to the grass detail mix
+CANOPY_MID_WEIGHT = 0.7  # added to the fine octave
+DRY_GRASS_SHARE = (0.3, 0.35)  # share of dry grass: mean, and per unit of coarse noise
+LEAF_BLUR_M = 0.3  # softens the seams between a canopy's blobs
+CANOPY_FILL_SHADE = 0.85  # the outline blobs' colour, relative to a tree's tint
 TEXTURE_STREAM, CANOPY_STREAM = 0, 1  # sub-streams of the painter's seed
 
 
@@ -116,7 +125,7 @@ class GroundPainter:
         self._tiles = [_periodic_noise(rng, corr) for _, corr in OCTAVES]
         # Colour by noise value: grass between green and dry by the coarse octave; asphalt.
         level = (np.arange(256, dtype=float) - 128.0) / TILE_SCALE
-        dry = np.clip(0.3 + 0.35 * level, 0.0, 1.0)[:, None]
+        dry = np.clip(DRY_GRASS_SHARE[0] + DRY_GRASS_SHARE[1] * level, 0.0, 1.0)[:, None]
         grass = _rgb(style.grass_rgb) + dry * (_rgb(style.dry_grass_rgb) - _rgb(style.grass_rgb))
         asphalt = _rgb(style.asphalt_rgb) * (1.0 + style.asphalt_texture * level[:, None])
         self._grass_lut = _lut(grass)
@@ -135,16 +144,17 @@ class GroundPainter:
         st = self.style
         px_per_m = math.sqrt(abs(np.linalg.det(affine[:, :2])))
         coarse, mid, fine = (self._sample(i, affine, size) for i in range(len(OCTAVES)))
-        detail = _mix(mid, 0.6, fine, 0.8)
+        detail = _mix(mid, GRASS_DETAIL_MIX[0], fine, GRASS_DETAIL_MIX[1])
         grass = _modulate(cv2.LUT(_merge3(coarse), self._grass_lut), detail, st.grass_texture)
-        asphalt = cv2.LUT(_merge3(_mix(detail, 1.0, coarse, 0.3)), self._asphalt_lut)
+        asphalt = cv2.LUT(_merge3(_mix(detail, 1.0, coarse, ASPHALT_COARSE_WEIGHT)),
+                          self._asphalt_lut)
         road, marks = self._road_masks(affine, size)
         img = _blend(asphalt, grass, road)
         worn = marks * np.clip(1.0 - st.marking_wear * (0.5 + (fine - 128.0) / (2 * TILE_SCALE)),
                                0.0, 1.0)
         img = _blend(_solid(st.marking_rgb, size), img, worn.astype(np.float32))
 
-        near = self._trees_near(affine, size)
+        near = self._trees_near(affine, size, shadow_per_height)
         heights = st.tree_height_per_radius * self.trees[near, 2]
         shade = np.zeros((h, w), np.uint8)
         offsets = heights[:, None] * shadow_per_height[None, :]
@@ -156,7 +166,7 @@ class GroundPainter:
 
         alpha = np.zeros((h, w), np.uint8)
         # Outside the canopies: a generic dark leaf colour, so the blur leaves no black rims.
-        canopy = _solid(0.85 * _rgb(st.canopy_rgb), size)
+        canopy = _solid(CANOPY_FILL_SHADE * _rgb(st.canopy_rgb), size)
         for i in np.flatnonzero(near):
             centres, radii, colours = self._canopy[i]
             centres_px = apply_affine(affine, self.trees[i, :2] + centres)
@@ -164,8 +174,8 @@ class GroundPainter:
             _discs(alpha, centres_px[outline], radii[outline] * px_per_m,
                    [255] * (CANOPY_BLOBS + 1))
             _discs(canopy, centres_px, radii * px_per_m, colours)
-        canopy = _modulate(_blur(canopy, 0.3 * px_per_m), _mix(fine, 1.0, mid, 0.7),
-                           st.canopy_texture)  # the blur softens the seams between blobs
+        canopy = _modulate(_blur(canopy, LEAF_BLUR_M * px_per_m),
+                           _mix(fine, 1.0, mid, CANOPY_MID_WEIGHT), st.canopy_texture)
         top = _blend(canopy, below, alpha.astype(np.float32))
         return GroundCanvas(affine, cv2.merge([*cv2.split(top), alpha]),
                             cv2.merge([*cv2.split(below), light]))
@@ -221,7 +231,7 @@ class GroundPainter:
             else:
                 dashed.append(0.0)
             for d in dashed:
-                _fill(inner, _dashes(road, d, half, st.dash_length_m - 2.0 * inset_m,
+                _fill(inner, _dashes(road, d, half, max(st.dash_length_m - 2.0 * inset_m, 0.0),
                                      st.dash_gap_m + 2.0 * inset_m), affine, opacity)
             for j, other in enumerate(surfaces):
                 if j != i:
@@ -234,12 +244,15 @@ class GroundPainter:
             road_mask = cv2.max(road_mask, other)
         return road_mask.astype(np.float32), marks.astype(np.float32)
 
-    def _trees_near(self, affine: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    def _trees_near(self, affine: np.ndarray, size: tuple[int, int],
+                    shadow_per_height: np.ndarray) -> np.ndarray:
         """Mask of the trees whose canopy or shadow may reach the canvas."""
         w, h = size
         px = apply_affine(affine, self.trees[:, :2])
         px_per_m = math.sqrt(abs(np.linalg.det(affine[:, :2])))
-        reach = (self.trees[:, 2] * (2.0 + self.style.tree_height_per_radius)) * px_per_m
+        radius = self.trees[:, 2]
+        shadow_m = self.style.tree_height_per_radius * radius * np.hypot(*shadow_per_height)
+        reach = (2.0 * radius + shadow_m) * px_per_m
         return ((px[:, 0] > -reach) & (px[:, 0] < w + reach)
                 & (px[:, 1] > -reach) & (px[:, 1] < h + reach))
 
@@ -272,8 +285,8 @@ def _canopy_blobs(rng: np.random.Generator, trees: np.ndarray, base_rgb: tuple[i
                                                 [-0.35 * radius, 0.35 * radius]]])
         radii = np.r_[0.8 * radius, np.full(CANOPY_BLOBS, 0.38 * radius),
                       0.55 * radius, 0.28 * radius]
-        colours = np.clip(np.vstack([np.tile(0.85 * tint, (CANOPY_BLOBS + 1, 1)), tint, 1.2 * tint]),
-                          0, 255)
+        outline = np.tile(CANOPY_FILL_SHADE * tint, (CANOPY_BLOBS + 1, 1))
+        colours = np.clip(np.vstack([outline, tint, 1.2 * tint]), 0, 255)
         out.append((centres, radii, colours))
     return out
 
@@ -323,7 +336,17 @@ def _discs(img: np.ndarray, centres_px: np.ndarray, radii_px: np.ndarray,
 
 
 def _blur(img: np.ndarray, sigma_px: float) -> np.ndarray:
-    return cv2.GaussianBlur(img, (0, 0), sigma_px) if sigma_px >= 0.3 else img
+    """Gaussian blur; a wide one runs on a reduced copy (shadows and leaves are smooth)."""
+    if sigma_px < MIN_BLUR_PX:
+        return img
+    factor = max(1, math.floor(sigma_px / REDUCED_BLUR_SIGMA_PX))
+    if factor == 1:
+        return cv2.GaussianBlur(img, (0, 0), sigma_px)
+    h, w = img.shape[:2]
+    small = cv2.resize(img, (math.ceil(w / factor), math.ceil(h / factor)),
+                       interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma_px / factor)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 def _rgb(colour: tuple[int, int, int] | np.ndarray) -> np.ndarray:

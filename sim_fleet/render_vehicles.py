@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.sparse.csgraph import connected_components
 
 from sim_fleet.render_ground import (
     AA_BLEED_PX,
+    MIN_BLUR_PX,
     SHIFT_BITS,
     apply_affine,
     require_in,
@@ -32,7 +32,8 @@ DETAIL_RGB = (168, 170, 172)  # roof units of buses
 GAP_RGB = (38, 38, 40)  # between a truck's cab and its box
 RIDER_RGB = (36, 36, 40)
 HELMET_RGB = (205, 205, 205)
-LIGHT_BODY_LUMA = 180.0  # above it a roof is drawn darker than the body, below it lighter
+LIGHT_BODY_LUMA = 180.0
+STACK_BLUR_PER_SIGMA = 2.0  # half kernel of OpenCV's stack blur, in gaussian sigmas  # above it a roof is drawn darker than the body, below it lighter
 
 
 @dataclass(frozen=True)
@@ -211,30 +212,38 @@ def composite_vehicles(frame: np.ndarray, canopy_alpha: np.ndarray, below: np.nd
         under = cv2.warpAffine(below, roi_to_canvas, (x1 - x0, y1 - y0),
                                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                borderMode=cv2.BORDER_REPLICATE)
-        ground = under[..., :3].astype(np.float32)
-        light = under[..., 3:].astype(np.float32) / 255.0
-        shade = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        ground = cv2.cvtColor(under, cv2.COLOR_RGBA2RGB)
+        light = cv2.extractChannel(under, 3)  # tree shadows, 255 = full light
+        shade = np.zeros(light.shape, np.uint8)
         for i in members:
             hull = cv2.convexHull(to_cv_points(both[i] - origin))
             cv2.fillConvexPoly(shade, hull, 255, cv2.LINE_AA, SHIFT_BITS)
-        if blur_px >= 0.3:
-            shade = cv2.GaussianBlur(shade, (0, 0), blur_px)
-        dark = shade[..., None].astype(np.float32) * (style.shadow_strength / 255.0)
-        # Ground in a tree's shadow gets no darker than the darker of the two shadows.
-        patch = np.clip(ground * np.minimum(1.0, (1.0 - dark) / light) + 0.5, 0, 255)
-        patch = patch.astype(np.uint8)
-        mask = np.zeros(shade.shape, np.uint8)
+        if blur_px >= MIN_BLUR_PX:
+            kernel = 2 * round(STACK_BLUR_PER_SIGMA * blur_px) + 1
+            shade = cv2.stackBlur(shade, (kernel, kernel))
+        # Ground in a tree's shadow gets no darker than the darker of the two shadows:
+        # ground * min(1, vehicle light / tree light).
+        vehicle_light = cv2.addWeighted(shade, -style.shadow_strength, shade, 0.0, 255.0)
+        patch = _scale(ground, cv2.divide(vehicle_light, light, scale=255.0))
+        mask = np.zeros(light.shape, np.uint8)
         for i in members:
             pts, colours = shapes.parts[i]
             for poly, colour in zip(pts, colours):
                 cv2.fillPoly(patch, [poly], colour, cv2.LINE_AA, SHIFT_BITS, offset)
             cv2.fillPoly(mask, [pts[0]], 255, cv2.LINE_AA, SHIFT_BITS, offset)
-        cover = mask[..., None].astype(np.float32) / 255.0
-        drawn = patch.astype(np.float32) * (1.0 - cover * (1.0 - light))
+        # Tree shadows darken the vehicles too: by (1 - light) where the mask covers.
+        drawn = _scale(patch, cv2.subtract(255, cv2.multiply(mask, cv2.subtract(255, light),
+                                                              scale=1.0 / 255.0)))
+        # view = a * canopy + (1 - a) * ground, so swapping the ground keeps the canopy:
+        # view - (1 - a) * ground + (1 - a) * drawn.
+        clear = cv2.subtract(255, canopy_alpha[y0:y1, x0:x1])
         view = frame[y0:y1, x0:x1]
-        opacity = canopy_alpha[y0:y1, x0:x1, None].astype(np.float32) / 255.0
-        # view = a * canopy + (1 - a) * ground, so replacing the ground keeps the canopy.
-        view[:] = np.clip(view + (1.0 - opacity) * (drawn - ground) + 0.5, 0, 255)
+        view[:] = cv2.add(cv2.subtract(view, _scale(ground, clear)), _scale(drawn, clear))
+
+
+def _scale(img: np.ndarray, gain: np.ndarray) -> np.ndarray:
+    """RGB ``img * gain / 255`` for a one-channel uint8 ``gain``."""
+    return cv2.multiply(img, cv2.cvtColor(gain, cv2.COLOR_GRAY2RGB), scale=1.0 / 255.0)
 
 
 def _merge_boxes(boxes: np.ndarray, ids: np.ndarray) -> list[tuple[np.ndarray, list[int]]]:
@@ -244,12 +253,19 @@ def _merge_boxes(boxes: np.ndarray, ids: np.ndarray) -> list[tuple[np.ndarray, l
         b = np.array([g[0] for g in groups])
         overlap = ((b[:, None, 0] < b[None, :, 2]) & (b[None, :, 0] < b[:, None, 2])
                    & (b[:, None, 1] < b[None, :, 3]) & (b[None, :, 1] < b[:, None, 3]))
-        count, label = connected_components(overlap, directed=False)
-        if count == len(groups):
+        # Connected components: each box takes the lowest label among its neighbours.
+        label = np.arange(len(groups))
+        while True:
+            lowest = np.where(overlap, label[None, :], len(groups)).min(axis=1)
+            if np.array_equal(lowest, label):
+                break
+            label = lowest
+        roots = np.unique(label)
+        if len(roots) == len(groups):
             break
         merged = []
-        for k in range(count):
-            rows = np.flatnonzero(label == k)
+        for root in roots.tolist():
+            rows = np.flatnonzero(label == root)
             box = np.concatenate([b[rows, :2].min(axis=0), b[rows, 2:].max(axis=0)])
             merged.append((box, [m for r in rows.tolist() for m in groups[r][1]]))
         groups = merged

@@ -46,8 +46,13 @@ CURVE_STEP_M = 10.0  # vertex spacing of a curved centreline
 LANE_WIDTH_M = 3.5
 MIN_GAP_M = 1.0  # bumper to bumper
 TREE_CLEARANCE_M = 1.0  # a tree's centre stays this far outside any other road's carriageway
-COLOUR_JITTER = 10.0  # per-channel, RGB units
+COLOUR_JITTER = (8.0, 3.0)  # RGB units: common to the three channels, then per channel
 CAMERA_OFFSET_M = (60.0, 30.0)  # camera centre: up to this far along / across the main road
+# Lateral and heading noise of a vehicle in its lane; a few cars and vans change lanes.
+LATERAL_JITTER_M = 0.15
+HEADING_JITTER_RAD = 0.015
+LANE_CHANGE_SHARE = 0.05
+LANE_CHANGE_RAD = 0.07
 DIMENSION_JITTER = {"car": 0.1, "van": 0.12, "truck": 0.35, "bus": 0.12}  # share of length
 
 
@@ -228,13 +233,15 @@ def _random_vehicles(rng: np.random.Generator, config: TrainingSetConfig,
                     length, width = _dimensions(rng, cls)
                     s += length / 2.0
                     if 0.0 <= s <= road.length_m:
-                        d = -direction * (k + 0.5) * LANE_WIDTH_M + rng.normal(0.0, 0.25)
+                        d = (-direction * (k + 0.5) * LANE_WIDTH_M
+                             + rng.normal(0.0, LATERAL_JITTER_M))
                         xy = road.to_ground(s, d)[0]
                         if i == 0 or _off_road(roads[0], xy):
                             rows["x"].append(xy[0])
                             rows["y"].append(xy[1])
-                            turn = rng.normal(0.0, 0.02) + (
-                                rng.choice([-0.08, 0.08]) if rng.random() < 0.05 else 0.0)
+                            turn = rng.normal(0.0, HEADING_JITTER_RAD)
+                            if cls in ("car", "van") and rng.random() < LANE_CHANGE_SHARE:
+                                turn += rng.choice([-1.0, 1.0]) * LANE_CHANGE_RAD
                             rows["heading"].append(road.tangent_heading(s) + turn
                                                    + (0.0 if direction > 0 else math.pi))
                             rows["cls"].append(cls)
@@ -245,7 +252,8 @@ def _random_vehicles(rng: np.random.Generator, config: TrainingSetConfig,
     palette = np.array([c.rgb for c in DEFAULT_COLOUR_MIX], float)
     shares = np.array([c.share for c in DEFAULT_COLOUR_MIX])
     colour = palette[rng.choice(len(palette), n, p=shares / shares.sum())]
-    colour = np.clip(colour + rng.normal(0.0, COLOUR_JITTER, (n, 3)), 0, 255)
+    colour += rng.normal(0.0, COLOUR_JITTER[0], (n, 1)) + rng.normal(0.0, COLOUR_JITTER[1], (n, 3))
+    colour = np.clip(colour, 0, 255)
     return TrajectoryTable(
         t=np.zeros(n), vehicle_id=np.arange(n), x=rows["x"], y=rows["y"],
         heading=rows["heading"], speed=np.zeros(n), length=rows["length"],

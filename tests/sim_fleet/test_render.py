@@ -77,6 +77,21 @@ def test_same_seed_and_time_give_the_same_frame_and_others_do_not():
     assert not np.array_equal(a, frame(FLEET, seed=4))
 
 
+def test_clouds_drift_with_the_wind_and_the_light_changes_slowly():
+    quiet = replace(STYLE, sensor_noise_dn=0.0, light_amplitude=0.0, cloud_count=30,
+                    cloud_darkness=0.45)
+    still = replace(quiet, wind_mps=(0.0, 0.0))
+    assert np.array_equal(frame(FLEET, style=still, t=0.0), frame(FLEET, style=still, t=60.0))
+    moved = np.abs(frame(FLEET, style=quiet, t=0.0).astype(int)
+                   - frame(FLEET, style=quiet, t=60.0)).mean()
+    assert moved > 1.0
+    light = replace(STYLE, sensor_noise_dn=0.0, cloud_count=0, light_amplitude=0.2)
+    means = [frame(FLEET, style=light, t=t).mean() for t in np.arange(4) * light.light_period_s / 4]
+    assert max(means) / min(means) > 1.15
+    assert frame(FLEET, style=light, t=0.0).mean() == pytest.approx(
+        frame(FLEET, style=light, t=0.5).mean(), rel=0.01)
+
+
 def test_a_cached_canvas_gives_the_frame_a_fresh_render_gives():
     renderer = NadirRenderer(NO_TREES, STYLE, 3)
     jitter = [(0.0, 0.0, 0.0), (0.3, -0.2, 0.004), (-0.25, 0.3, -0.005), (0.1, 0.1, 0.002)]
