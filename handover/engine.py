@@ -75,7 +75,6 @@ class _Track:
     gid: str | None = None
     observation: Observation | None = None
     zone: str | None = None
-    follows: int | None = None  # the broken local track this one continues
     succeeded: bool = False  # a later track continues this one
 
 
@@ -89,8 +88,8 @@ class _PendingEntry:
     y_rel: float
     upstreams: tuple[str, ...]
     zone: str | None = None
-    heading: float = 0.0
-    speed: float = 0.0
+    heading: float | None = None  # None while no motion estimate exists
+    speed: float | None = None
 
     def freeze(self, direction: int) -> Entry:
         return Entry(
@@ -123,8 +122,10 @@ class HandoverEngine:
             for edge in self._upstream_edges
         }
         self._tracks: dict[int, _Track] = {}
-        self._pending: dict[int, list[_PendingEntry]] = {}  # joint window -> entries
+        # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
+        self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
+        self._followers: dict[int, list[int]] = {}  # pending leader -> tracks continuing it
         self._outgoing: dict[tuple[int, str], OutgoingOffer] = {}  # (local_id, target)
         self._outgoing_by_gid: dict[tuple[str, str], tuple[int, str]] = {}  # (target, gid)
         self._next_seq = {edge.target: 0 for edge in self._downstream_edges}
@@ -207,12 +208,17 @@ class HandoverEngine:
             if track is None:
                 track = self._tracks[obs.local_id] = _Track(obs.local_id, now, now)
                 self._start_track(track, obs, s, d, zone, now)
+            elif track.succeeded and track.last_t < now:
+                # A track already continued by another came back: it must not share the ID.
+                track.succeeded = False
+                self._set_gid(track.local_id, self._mint(track.local_id), now, now, None, 0.0)
             track.last_t = now
             track.observation = obs
             track.zone = zone or track.zone
             self._settle_entry(obs, zone, now)
-            sample = OfferSample(now, s, y_rel, obs.speed, obs.heading)
-            self._sample_outgoing(track, obs, zone, sample)
+            if obs.heading_known:  # an offer needs the vehicle's motion
+                sample = OfferSample(now, s, y_rel, obs.speed, obs.heading)
+                self._sample_outgoing(track, obs, zone, sample)
 
     def _zone_of(self, s: float, d: float, obs: Observation) -> str | None:
         zones = self._swarm.zones
@@ -228,8 +234,8 @@ class HandoverEngine:
         leader = self._broken_track_near(s, d, zone, now)
         if leader is not None:
             leader.succeeded = True
-            if leader.gid is None:
-                track.follows = leader.local_id  # takes the ID when the leader gets it
+            if leader.gid is None:  # takes the ID when the leader gets it
+                self._followers.setdefault(leader.local_id, []).append(track.local_id)
             else:
                 self._set_gid(track.local_id, leader.gid, now, now, None, 0.0)
             return
@@ -242,10 +248,11 @@ class HandoverEngine:
             self._set_gid(track.local_id, self._mint(track.local_id), now, now, None, 0.0)
             return
         y_rel = float(self._swarm.road.y_rel(d))
-        entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams, None, obs.heading, obs.speed)
-        window = math.floor(now / self.params.joint_window_s)
-        self._pending.setdefault(window, []).append(entry)
+        entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams)
         self._settling[obs.local_id] = entry
+        window = math.floor(now / self.params.joint_window_s)
+        horizon = (window + 1) * self.params.joint_window_s + self.params.time_gate_s
+        self._pending.setdefault((horizon, window, 1), []).append(entry)
 
     def _broken_track_near(
         self, s: float, d: float, zone: str | None, now: float
@@ -313,13 +320,14 @@ class HandoverEngine:
     # -- decisions --------------------------------------------------------------------------
 
     def _decide_ready(self, now: float, force: bool) -> list[WireMessage]:
+        """Decide entry groups in order of their horizon, as far as the upstreams allow."""
         outbox: list[WireMessage] = []
-        for window in sorted(self._pending):
-            entries = self._pending[window]
-            window_end = (window + 1) * self.params.joint_window_s
-            horizon = window_end + max(self.params.time_gate_for(e.speed) for e in entries)
+        for key in sorted(self._pending):
+            horizon, window, _ = key
+            entries = self._pending[key]
             views = [self.upstreams[u] for u in sorted({u for e in entries for u in e.upstreams})]
             if not force:
+                window_end = (window + 1) * self.params.joint_window_s
                 if now < window_end + self.params.entry_settle_s:
                     break
                 if not all(view.complete_until(horizon) for view in views):
@@ -327,20 +335,32 @@ class HandoverEngine:
                         break
                     for view in views:
                         view.give_up_missing()
-            del self._pending[window]
-            outbox += self._decide(entries, views, horizon, now)
+            del self._pending[key]
+            outbox += self._decide(entries, views, key, now, force)
         return outbox
 
     def _decide(
-        self, pending: list[_PendingEntry], views: list[UpstreamView], horizon: float, now: float
+        self, pending: list[_PendingEntry], views: list[UpstreamView],
+        key: tuple[float, int, int], now: float, force: bool,
     ) -> list[WireMessage]:
+        """Assign a group jointly. An entry left without a candidate waits for a later,
+        speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
+        otherwise it gets a new ID."""
+        horizon, window, stage = key
         entries = [
             p.freeze(self._swarm.zones.direction_of(p.zone) if p.zone else 0) for p in pending
         ]
         candidates = [Candidate(view.name, offer) for view in views for offer in view.offers.values()]
+        window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
+        by_id = {p.local_id: p for p in pending}
         for match in assign(entries, candidates, self.params, horizon):
-            claims += self._apply(match, now)
+            entry = by_id[match.entry.local_id]
+            later = window_end + self.params.time_gate_for(entry.speed)
+            if match.candidate is None and stage == 1 and later > horizon and not force:
+                self._pending.setdefault((later, window, 2), []).append(entry)
+            else:
+                claims += self._apply(match, now)
         return claims
 
     def _apply(self, match: Match, now: float) -> list[WireMessage]:
@@ -362,9 +382,8 @@ class HandoverEngine:
         track = self._tracks.get(local_id)
         if track is not None:
             track.gid = gid
-        for follower in [t for t in self._tracks.values() if t.follows == local_id]:
-            follower.follows = None
-            self._set_gid(follower.local_id, gid, t_entry, now, None, 0.0)
+        for follower in self._followers.pop(local_id, []):
+            self._set_gid(follower, gid, t_entry, now, None, 0.0)
         for edge in self._downstream_edges:
             key = (local_id, edge.target)
             if key in self._outgoing:

@@ -27,8 +27,8 @@ class Entry:
     s: float
     y_rel: float
     zone: str
-    heading: float
-    speed: float
+    heading: float | None  # None: never estimated (the direction gate is then left to the zone)
+    speed: float | None  # None: never estimated
     direction: int  # +1 travelling towards increasing s, -1 towards decreasing s
     upstreams: tuple[str, ...]
 
@@ -67,7 +67,8 @@ def pair_cost(entry: Entry, candidate: Candidate, params: HandoverParams, horizo
 
 
 def _lateral_cost(entry: Entry, sample: OfferSample, params: HandoverParams) -> float:
-    if math.cos(sample.heading - entry.heading) <= params.cos_direction_min:
+    heading = entry.heading
+    if heading is not None and math.cos(sample.heading - heading) <= params.cos_direction_min:
         return math.inf
     lateral = abs(sample.y_rel - entry.y_rel)
     return lateral if lateral < params.lateral_gate else math.inf
@@ -104,7 +105,7 @@ def assign(
         [[_allowed_cost(e, c, params, horizon) for c in candidates] for e in entries], dtype=float
     ).reshape(len(entries), len(candidates))
     if params.mode == "skyrelay":
-        return _joint(entries, candidates, costs)
+        return _joint(entries, candidates, costs, params.new_id_cost)
     return _sequential(entries, candidates, costs)
 
 
@@ -114,11 +115,22 @@ def _allowed_cost(entry: Entry, candidate: Candidate, params: HandoverParams, ho
     return pair_cost(entry, candidate, params, horizon)
 
 
-def _joint(entries: list[Entry], candidates: list[Candidate], costs: np.ndarray) -> list[Match]:
-    chosen: dict[int, int] = {}
-    if costs.size:
-        rows, cols = linear_sum_assignment(np.where(np.isfinite(costs), costs, _GATED))
-        chosen = {r: c for r, c in zip(rows, cols) if np.isfinite(costs[r, c])}
+def _joint(
+    entries: list[Entry], candidates: list[Candidate], costs: np.ndarray, new_id_cost: float
+) -> list[Match]:
+    """Minimum total cost, where each entry may also take a new ID at ``new_id_cost``.
+
+    Without that option the solver would force every entry onto some candidate, and one
+    entry with only bad candidates would push its neighbours onto the wrong vehicles.
+    """
+    n = len(entries)
+    new_ids = np.full((n, n), _GATED)
+    np.fill_diagonal(new_ids, new_id_cost)
+    augmented = np.hstack([np.where(np.isfinite(costs), costs, _GATED), new_ids])
+    rows, cols = linear_sum_assignment(augmented)
+    chosen = {
+        r: c for r, c in zip(rows, cols) if c < len(candidates) and np.isfinite(costs[r, c])
+    }
     return [
         Match(e, candidates[chosen[i]], float(costs[i, chosen[i]])) if i in chosen
         else Match(e, None, math.inf)

@@ -35,6 +35,7 @@ class HandoverParams:
     max_samples_per_offer: int = 240  # bound on refresh samples kept per (vehicle, edge)
     longitudinal_weight_per_m: float = 0.02  # cost per metre of longitudinal error
     longitudinal_gate_m: float = 40.0  # reject candidates predicted farther than this
+    new_id_cost: float = 0.5  # joint assignment: an entry takes a new ID rather than pay more
     entry_margin_m: float = 25.0  # a new track this close to an upstream overlap is an entry
     calibration_slack_m: float = 20.0  # how far a calibrated overlap may be off (skyrelay only)
     max_gap_s: float = 30.0  # bound on the time gate that the calibration slack widens
@@ -97,13 +98,14 @@ class HandoverParams:
         """Local track continuation: a broken local track passes its ID to its successor."""
         return self.mode == "skyrelay" and self.continuation_window_s > 0
 
-    def time_gate_for(self, speed_mps: float) -> float:
+    def time_gate_for(self, speed_mps: float | None) -> float:
         """Largest allowed gap between the upstream sighting and the entry.
 
         In ``skyrelay`` mode a slow vehicle may need long to cover the calibration error of
-        the overlap polygon, so the gate widens with ``calibration_slack_m / speed``.
+        the overlap polygon, so the gate widens with ``calibration_slack_m / speed``; a
+        vehicle whose speed is unknown gets the plain gate.
         """
-        if self.mode != "skyrelay":
+        if self.mode != "skyrelay" or speed_mps is None:
             return self.time_gate_s
         slack_s = self.calibration_slack_m / max(speed_mps, self.slow_reference_mps)
         return min(self.max_gap_s, self.time_gate_s + slack_s)

@@ -17,6 +17,7 @@ from handover.topology import Swarm
 from sim_fleet.local_tracking import DroneTracks
 from sim_fleet.mot_metrics import MotAccumulator, iou_distance, summarize
 from sim_fleet.motformat import MotTable
+from sim_fleet.trajectories import TrajectoryTable
 from sim_fleet.truth_matching import TrackTruth
 
 
@@ -53,14 +54,30 @@ class HandoverReport:
         return sum(c.missed for c in self.per_edge.values())
 
 
+def _travel_directions(swarm: Swarm, table: TrajectoryTable) -> dict[int, int]:
+    """Each vehicle's net direction along the road (+1 towards increasing s, -1 back)."""
+    s, _ = swarm.road.to_road(np.column_stack([table.x, table.y]))
+    out = {}
+    for vehicle in np.unique(table.vehicle_id):
+        rows = np.flatnonzero(table.vehicle_id == vehicle)
+        out[int(vehicle)] = 1 if s[rows[-1]] >= s[rows[0]] else -1
+    return out
+
+
 def score_handovers(
     swarm: Swarm,
     truth: dict[str, TrackTruth],
     gids: dict[str, dict[int, str]],
     assignments: dict[str, list[Assignment]],
+    truth_table: TrajectoryTable,
 ) -> HandoverReport:
+    """Transits count only for vehicles whose travel direction is one the edge carries."""
     report = HandoverReport()
+    directions = _travel_directions(swarm, truth_table)
     by_track = {a: {x.local_id: x for x in items} for a, items in assignments.items()}
+    edge_directions = {
+        (e.source, e.target): {swarm.zones.direction_of(z) for z in e.zones} for e in swarm.edges
+    }
     for edge in swarm.edges:
         counts = report.per_edge.setdefault(f"{edge.source}->{edge.target}", EdgeCounts())
         up, down = truth[edge.source], truth[edge.target]
@@ -69,6 +86,8 @@ def score_handovers(
             up_tracks, down_tracks = up.tracks_of(vehicle), down.tracks_of(vehicle)
             if t_down is None or t_down <= t_up or not up_tracks or not down_tracks:
                 continue
+            if directions.get(vehicle) not in edge_directions[edge.source, edge.target]:
+                continue  # e.g. queued in the overlap from the start, or crossing it sideways
             counts.transits += 1
             gid_up = gids[edge.source].get(up_tracks[-1])
             gid_down = gids[edge.target].get(down_tracks[0])
@@ -105,25 +124,37 @@ def global_mot(
 ):
     """IDF1 and CLEAR MOT over all drones at once, global IDs against vehicle IDs.
 
-    Frames are taken in time order, drone by drone within a frame, so an ID change when a
-    vehicle passes from one drone to the next counts as an ID switch.
+    Frames are taken drone by drone (all of uav1's, then uav2's, ...), so a vehicle's ID
+    change from one drone to the next counts as one ID switch, however long it stays in an
+    overlap where both drones see it. IDF1 does not depend on the order.
     """
     acc = MotAccumulator()
     agents = sorted(tracks)
     split_gt = {a: _split(gts[a].frame, n_frames) for a in agents}
     split_tr = {a: _split(tracks[a].frame, n_frames) for a in agents}
-    for k in range(1, n_frames + 1):
-        for agent in agents:
+    for agent in agents:
+        for k in range(1, n_frames + 1):
             g, p = split_gt[agent][k], split_tr[agent][k]
             gt, tr = gts[agent], tracks[agent]
             gt_ids = [gt_to_vehicle[agent][int(i)] for i in gt.id[g]]
-            pred_ids = [gids[agent].get(int(i), f"{agent}-unassigned-{int(i)}")
-                        for i in tr.track_id[p]]
+            pred_ids = _unique_in_frame(
+                [gids[agent].get(int(i), f"{agent}-unassigned-{int(i)}") for i in tr.track_id[p]]
+            )
             pred_xywh = tr.xyxy[p].copy()
             pred_xywh[:, 2:] -= pred_xywh[:, :2]
             dist = iou_distance(gt.xywh()[g], pred_xywh, 0.5)
-            acc.update(gt_ids, pred_ids, dist, frame=(k, agent))
+            acc.update(gt_ids, pred_ids, dist, frame=(agent, k))
     return summarize(acc)
+
+
+def _unique_in_frame(ids: list[str]) -> list[str]:
+    """Two tracks showing one global ID at once: the second copy counts as another ID."""
+    seen: dict[str, int] = {}
+    out = []
+    for gid in ids:
+        seen[gid] = seen.get(gid, 0) + 1
+        out.append(gid if seen[gid] == 1 else f"{gid}#copy{seen[gid]}")
+    return out
 
 
 def _split(frames: np.ndarray, n_frames: int) -> list[np.ndarray]:

@@ -66,7 +66,8 @@ def run_method(world: World, stage: LocalStage, method: str,
 
 
 def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
-    report = score_handovers(world.swarm, stage.truth, result.gids, result.assignments)
+    report = score_handovers(world.swarm, stage.truth, result.gids, result.assignments,
+                             world.truth)
     mot = global_mot(
         stage.tracks, {a: o.gt for a, o in world.outputs.items()},
         {a: o.gt_to_vehicle for a, o in world.outputs.items()}, result.gids, len(world.frame_times),
