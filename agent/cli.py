@@ -1,10 +1,24 @@
-"""The ``skyrelay`` command line. Each subcommand lives in its own module."""
+"""The ``skyrelay`` command line. Each subcommand lives in its own module under ``agent/``.
+
+A command module exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``;
+it is imported only when its command runs, so ``skyrelay --help`` stays fast.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from importlib.metadata import PackageNotFoundError, version
+
+# (command, module, one-line help). Modules are imported lazily.
+COMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("demo", "agent.demo", "scripted three-drone handover, printing each handover"),
+)
+
+
+class CliError(Exception):
+    """A bad argument or unreadable input: printed as one line, exit code 2."""
 
 
 def _version() -> str:
@@ -14,27 +28,34 @@ def _version() -> str:
         return "unknown"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
     parser = argparse.ArgumentParser(
         prog="skyrelay",
         description="Serverless multi-drone vehicle tracking with topology-aware ID handover.",
     )
     parser.add_argument("--version", action="version", version=f"skyrelay {_version()}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
-    demo = commands.add_parser("demo", help="scripted three-drone handover, printing each handover")
-    demo.add_argument("--duration", type=float, default=50.0, help="seconds of traffic")
-    return parser
+    modules = {}
+    for name, module, help_text in COMMANDS:
+        sub = commands.add_parser(name, help=help_text, description=help_text)
+        importlib.import_module(module).add_arguments(sub)
+        modules[name] = module
+    return parser, modules
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser, modules = build_parser()
     args = parser.parse_args(argv)
-    if args.command == "demo":
-        from agent import demo
-
-        return demo.main(duration_s=args.duration)
-    parser.print_help()
-    return 2
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return importlib.import_module(modules[args.command]).run(args)
+    except CliError as error:
+        print(f"skyrelay {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
 
 
 if __name__ == "__main__":

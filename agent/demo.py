@@ -33,6 +33,14 @@ def demo_vehicles() -> list[ScriptedVehicle]:
     ]
 
 
+def add_arguments(parser) -> None:
+    parser.add_argument("--duration", type=float, default=50.0, help="seconds of traffic")
+
+
+def run(args) -> int:
+    return main(duration_s=args.duration)
+
+
 def main(duration_s: float = 50.0, out=sys.stdout) -> int:
     swarm = load_swarm_file(DEMO_SWARM)
     vehicles = demo_vehicles()
