@@ -198,12 +198,13 @@ class HandoverEngine:
         if not observations:
             return
         xy = np.array([[o.x, o.y] for o in observations], dtype=float)
+        heading = np.array([o.heading for o in observations], dtype=float)
         road = self._swarm.road
         s_all, d_all = road.to_road(xy)
-        for obs, s, d in zip(observations, s_all, d_all):
-            s, d = float(s), float(d)
-            zone = self._zone_of(s, d, obs)
-            y_rel = float(road.y_rel(d))
+        zones = self._zones_of(s_all, d_all, heading, observations)
+        inside = [shapely.contains_xy(e.polygon, xy[:, 0], xy[:, 1]) for e in self._downstream_edges]
+        for i, obs in enumerate(observations):
+            s, d, zone = float(s_all[i]), float(d_all[i]), zones[i]
             track = self._tracks.get(obs.local_id)
             if track is None:
                 track = self._tracks[obs.local_id] = _Track(obs.local_id, now, now)
@@ -217,16 +218,23 @@ class HandoverEngine:
             track.zone = zone or track.zone
             self._settle_entry(obs, zone, now)
             if obs.heading_known:  # an offer needs the vehicle's motion
-                sample = OfferSample(now, s, y_rel, obs.speed, obs.heading)
-                self._sample_outgoing(track, obs, zone, sample)
+                sample = OfferSample(now, s, float(road.y_rel(d)), obs.speed, obs.heading)
+                self._sample_outgoing(track, zone, sample, [bool(m[i]) for m in inside])
 
-    def _zone_of(self, s: float, d: float, obs: Observation) -> str | None:
+    def _zones_of(
+        self, s: np.ndarray, d: np.ndarray, heading: np.ndarray, observations: list[Observation]
+    ) -> list[str | None]:
         zones = self._swarm.zones
-        if obs.heading_known:
-            return zones.classify(s, d, obs.heading, self._swarm.road)
+        by_motion = zones.classify_many(s, d, heading, self._swarm.road)
         # No heading yet: the side of the road decides, where only one zone lies on it.
-        side = [z for z in zones.ids if zones.side_of(z) == (1 if d > 0 else -1)]
-        return side[0] if len(side) == 1 else None
+        by_side = {}
+        for side in (-1, 1):
+            on_side = [z for z in zones.ids if zones.side_of(z) == side]
+            by_side[side] = on_side[0] if len(on_side) == 1 else None
+        return [
+            zone if obs.heading_known else by_side[1 if di > 0 else -1]
+            for zone, obs, di in zip(by_motion, observations, d)
+        ]
 
     def _start_track(
         self, track: _Track, obs: Observation, s: float, d: float, zone: str | None, now: float
@@ -298,13 +306,14 @@ class HandoverEngine:
             entry.speed = obs.speed
 
     def _sample_outgoing(
-        self, track: _Track, obs: Observation, zone: str | None, sample: OfferSample
+        self, track: _Track, zone: str | None, sample: OfferSample, inside: list[bool]
     ) -> None:
-        for edge in self._downstream_edges:
+        """Sample the track for each downstream overlap it is in (``inside``, per edge)."""
+        for edge, in_overlap in zip(self._downstream_edges, inside):
             key = (track.local_id, edge.target)
             offer = self._outgoing.get(key)
             if offer is None:
-                if zone in edge.zones and shapely.contains_xy(edge.polygon, obs.x, obs.y):
+                if zone in edge.zones and in_overlap:
                     samples = deque([sample], maxlen=self.params.max_samples_per_offer)
                     offer = self._outgoing[key] = OutgoingOffer(
                         edge.target, zone, sample.t, samples, gid=track.gid
@@ -313,9 +322,8 @@ class HandoverEngine:
                         self._outgoing_by_gid[(edge.target, track.gid)] = key
                 continue
             due = sample.t - offer.last_t >= self.params.refresh_interval_s
-            if self.params.refreshes and due and not offer.claimed:
-                if shapely.contains_xy(edge.polygon, obs.x, obs.y):
-                    offer.samples.append(sample)
+            if self.params.refreshes and due and not offer.claimed and in_overlap:
+                offer.samples.append(sample)
 
     # -- decisions --------------------------------------------------------------------------
 

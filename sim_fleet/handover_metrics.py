@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from handover.engine import Assignment
 from handover.topology import Swarm
@@ -19,6 +20,9 @@ from sim_fleet.mot_metrics import MotAccumulator, iou_distance, summarize
 from sim_fleet.motformat import MotTable
 from sim_fleet.trajectories import TrajectoryTable
 from sim_fleet.truth_matching import TrackTruth
+
+
+EVAL_MIN_VISIBILITY = 0.5  # ground truth less visible than this is "don't care" in MOT scores
 
 
 @dataclass
@@ -127,11 +131,18 @@ def global_mot(
     Frames are taken drone by drone (all of uav1's, then uav2's, ...), so a vehicle's ID
     change from one drone to the next counts as one ID switch, however long it stays in an
     overlap where both drones see it. IDF1 does not depend on the order.
+
+    Ground-truth boxes less than ``EVAL_MIN_VISIBILITY`` visible (cut by the frame edge or
+    under a canopy) are "don't care", as MOTChallenge treats distractors: they are no misses,
+    and a prediction that covers one is no false positive.
     """
     acc = MotAccumulator()
     agents = sorted(tracks)
     split_gt = {a: _split(gts[a].frame, n_frames) for a in agents}
     split_tr = {a: _split(tracks[a].frame, n_frames) for a in agents}
+    gt_xywh = {a: gts[a].xywh() for a in agents}
+    pred_xywh_all = {a: np.hstack([t.xyxy[:, :2], t.xyxy[:, 2:] - t.xyxy[:, :2]])
+                     for a, t in tracks.items()}
     for agent in agents:
         for k in range(1, n_frames + 1):
             g, p = split_gt[agent][k], split_tr[agent][k]
@@ -140,11 +151,22 @@ def global_mot(
             pred_ids = _unique_in_frame(
                 [gids[agent].get(int(i), f"{agent}-unassigned-{int(i)}") for i in tr.track_id[p]]
             )
-            pred_xywh = tr.xyxy[p].copy()
-            pred_xywh[:, 2:] -= pred_xywh[:, :2]
-            dist = iou_distance(gt.xywh()[g], pred_xywh, 0.5)
-            acc.update(gt_ids, pred_ids, dist, frame=(agent, k))
+            dist = iou_distance(gt_xywh[agent][g], pred_xywh_all[agent][p], 0.5)
+            care = gt.visibility[g] >= EVAL_MIN_VISIBILITY
+            keep = ~_covers(dist[~care])
+            acc.update([i for i, c in zip(gt_ids, care) if c],
+                       [i for i, k in zip(pred_ids, keep) if k],
+                       dist[care][:, keep], frame=(agent, k))
     return summarize(acc)
+
+
+def _covers(dist: np.ndarray) -> np.ndarray:
+    """Which predictions (columns) are matched one-to-one to the given gt rows."""
+    covered = np.zeros(dist.shape[1], dtype=bool)
+    if dist.size:
+        rows, cols = linear_sum_assignment(np.where(np.isfinite(dist), dist, 1e6))
+        covered[cols[np.isfinite(dist[rows, cols])]] = True
+    return covered
 
 
 def _unique_in_frame(ids: list[str]) -> list[str]:

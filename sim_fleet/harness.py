@@ -58,7 +58,9 @@ def run_method(world: World, stage: LocalStage, method: str,
         return MethodResult(method, gids, assignments)
     if method not in ENGINE_MODES:
         raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
-    params = params or HandoverParams.from_mapping({**world.swarm.handover_params, "mode": method})
+    # TrackUpdates feed monitors, not IDs: the in-process reference leaves them out.
+    params = params or HandoverParams.from_mapping(
+        {**world.swarm.handover_params, "mode": method, "track_update_interval_s": 0.0})
     observations = {a: tr.observations_by_time() for a, tr in stage.tracks.items()}
     run = run_in_process(world.swarm, params, [float(t) for t in world.frame_times],
                          lambda agent, t: observations[agent].get(t, []))

@@ -1,0 +1,87 @@
+"""skyrelay's detector network: a small CenterNet (Zhou et al., 2019) at stride 8, in torch.
+
+Backbone: plain 3x3 convolutions with batch norm and ReLU down to stride 8, two residual
+blocks there, and a stride-16 branch for context added back before the head. The head gives,
+per stride-8 cell, ``nc`` class heatmaps (logits), the box size as ``log(size / stride)`` and
+the sub-cell offset of the box centre. About 350 k parameters.
+
+``ExportWrapper`` puts the decoding inside the graph, so the ONNX output is in the layout of
+an ultralytics YOLO export, ``1 x (4 + nc) x N`` with ``N = (H / 8) * (W / 8)``: columns
+``cx, cy, w, h`` in input pixels and the class scores after a sigmoid, zeroed except at the
+peaks of the class-wise maximum (a 3x3 max-pool, CenterNet's NMS). Any YOLO decoder then reads
+it; the few surviving neighbours of a peak are left to its NMS.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+STRIDE_PX = 8
+HEATMAP_PRIOR = 0.01  # initial probability of a vehicle centre in a cell (CenterNet's bias)
+PEAK_WINDOW = 3  # cells, of the max-pool that picks peaks
+
+
+def _conv(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
+                         nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
+
+
+class _Residual(nn.Module):
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.body = nn.Sequential(_conv(channels, channels),
+                                  nn.Conv2d(channels, channels, 3, 1, 1, bias=False),
+                                  nn.BatchNorm2d(channels))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.relu(x + self.body(x))
+
+
+class CenterNet(nn.Module):
+    """``forward(images (B, 3, H, W) in [0, 1])`` -> ``(B, nc + 4, H/8, W/8)``: heatmap
+    logits, log size (w, h) in stride units, centre offset (x, y) in cells."""
+
+    def __init__(self, num_classes: int, width: int = 64, context_width: int = 96) -> None:
+        super().__init__()
+        self.num_classes = num_classes
+        self.stem = nn.Sequential(_conv(3, 16, 2), _conv(16, 32, 2), _Residual(32),
+                                  _conv(32, width, 2), _Residual(width), _Residual(width))
+        self.context = nn.Sequential(_conv(width, context_width, 2),
+                                     _conv(context_width, context_width))
+        self.lateral = nn.Conv2d(context_width, width, 1)
+        self.head = nn.Sequential(_conv(width, 48), nn.Conv2d(48, num_classes + 4, 1))
+        with torch.no_grad():
+            bias = self.head[-1].bias
+            bias.zero_()
+            bias[:num_classes] = -torch.log(torch.tensor((1 - HEATMAP_PRIOR) / HEATMAP_PRIOR))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        x = self.stem(images)
+        context = self.lateral(self.context(x))
+        x = x + nn.functional.interpolate(context, size=x.shape[-2:], mode="nearest")
+        return self.head(x)
+
+
+class ExportWrapper(nn.Module):
+    """The network with peak picking and box decoding, for ONNX export."""
+
+    def __init__(self, net: CenterNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        out = self.net(images)
+        nc = self.net.num_classes
+        heat = torch.sigmoid(out[:, :nc])
+        best = heat.amax(dim=1, keepdim=True)
+        pooled = nn.functional.max_pool2d(best, PEAK_WINDOW, 1, PEAK_WINDOW // 2)
+        scores = heat * (best >= pooled).to(heat.dtype)
+        b, _, h, w = out.shape
+        ys = torch.arange(h, dtype=out.dtype, device=out.device).view(1, 1, h, 1).expand(b, 1, h, w)
+        xs = torch.arange(w, dtype=out.dtype, device=out.device).view(1, 1, 1, w).expand(b, 1, h, w)
+        cx = (xs + out[:, nc + 2:nc + 3]) * STRIDE_PX
+        cy = (ys + out[:, nc + 3:nc + 4]) * STRIDE_PX
+        size = torch.exp(out[:, nc:nc + 2]) * STRIDE_PX
+        boxes = torch.cat([cx, cy, size, scores], dim=1)
+        return boxes.flatten(2)
