@@ -14,6 +14,7 @@ from importlib.metadata import PackageNotFoundError, version
 # (command, module, one-line help). Modules are imported lazily.
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("demo", "agent.demo", "scripted three-drone handover, printing each handover"),
+    ("eval", "agent.eval_cmd", "evaluate the handover methods on a simulated or real corridor"),
 )
 
 

@@ -83,7 +83,8 @@ def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
         "missed_handovers": report.missed_handovers,
         "transits": report.transits,
         "id_switches": mot.num_switches,
-        "latency": latency_summary(report.latencies_s),
+        # Offline baselines decide with hindsight: no latency to speak of.
+        "latency": latency_summary(report.latencies_s if result.method in ENGINE_MODES else []),
         "per_edge": {
             name: {"transits": c.transits, "hosr": c.hosr, "missed": c.missed, "wrong": c.wrong}
             for name, c in report.per_edge.items()
@@ -92,8 +93,9 @@ def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
 
 
 def evaluate(world: World, methods: tuple[str, ...] = METHODS,
-             progress: Callable[[str], None] | None = None) -> dict[str, MethodResult]:
-    stage = local_stage(world)
+             progress: Callable[[str], None] | None = None,
+             stage: LocalStage | None = None) -> dict[str, MethodResult]:
+    stage = stage or local_stage(world)
     results = {}
     for method in methods:
         if progress:
