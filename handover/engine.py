@@ -75,7 +75,7 @@ class _Track:
     gid: str | None = None
     observation: Observation | None = None
     zone: str | None = None
-    succeeded: bool = False  # a later track continues this one
+    successor: int | None = None  # the later local track that continues this one
 
 
 @dataclass
@@ -209,10 +209,13 @@ class HandoverEngine:
             if track is None:
                 track = self._tracks[obs.local_id] = _Track(obs.local_id, now, now)
                 self._start_track(track, obs, s, d, zone, now)
-            elif track.succeeded and track.last_t < now:
-                # A track already continued by another came back: it must not share the ID.
-                track.succeeded = False
-                self._set_gid(track.local_id, self._mint(track.local_id), now, now, None, 0.0)
+            elif track.successor is not None and track.last_t < now:
+                # A continued track came back: it keeps its ID, its successor gets a new one.
+                successor, track.successor = track.successor, None
+                followers = self._followers.get(track.local_id, [])
+                if successor in followers:
+                    followers.remove(successor)
+                self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
             track.last_t = now
             track.observation = obs
             track.zone = zone or track.zone
@@ -241,7 +244,7 @@ class HandoverEngine:
     ) -> None:
         leader = self._broken_track_near(s, d, zone, now)
         if leader is not None:
-            leader.succeeded = True
+            leader.successor = track.local_id
             if leader.gid is None:  # takes the ID when the leader gets it
                 self._followers.setdefault(leader.local_id, []).append(track.local_id)
             else:
@@ -278,7 +281,7 @@ class HandoverEngine:
         for track in self._tracks.values():
             last = track.observation
             age = now - track.last_t
-            if track.succeeded or last is None or track.zone != zone:
+            if track.successor is not None or last is None or track.zone != zone:
                 continue
             if not 0 < age <= p.continuation_window_s:
                 continue

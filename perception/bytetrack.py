@@ -55,9 +55,6 @@ class ByteTrackParams:
     # velocity; where objects move far per frame (4K drone video at a low detection rate) the
     # third detection then misses the lagging box and the track breaks. True predicts them.
     predict_unconfirmed: bool = False
-    # Report a lost track's predicted box for this many frames after its last detection
-    # (0 in the reference): one missed detection then does not drop the vehicle.
-    coast_frames: int = 0
 
     def __post_init__(self) -> None:
         for name in ("track_high_thresh", "track_low_thresh", "new_track_thresh"):
@@ -79,12 +76,6 @@ class ByteTrackParams:
             raise ValueError(
                 f"bytetrack new_track_thresh {self.new_track_thresh!r} must be at least "
                 f"track_high_thresh {self.track_high_thresh!r} (only high detections start tracks)"
-            )
-        if isinstance(self.coast_frames, bool) or not (
-            isinstance(self.coast_frames, int) and self.coast_frames >= 0
-        ):
-            raise ValueError(
-                f"bytetrack coast_frames must be a non-negative int, got {self.coast_frames!r}"
             )
         if isinstance(self.track_buffer, bool) or not (
             isinstance(self.track_buffer, int) and self.track_buffer >= 0
@@ -318,10 +309,7 @@ class ByteTrack:
         self._tracks = tracks[~drop]
 
     def _output(self) -> TrackSet:
-        tracks = self._tracks
-        coasting = (tracks["state"] == _LOST) & (
-            self._frame - tracks["last_frame"] <= self.params.coast_frames)
-        shown = tracks[tracks["activated"] & ((tracks["state"] == _TRACKED) | coasting)]
+        shown = self._tracks[self._tracks["activated"] & (self._tracks["state"] == _TRACKED)]
         return TrackSet(
             track_id=shown["track_id"],
             xyxy=xyah_to_xyxy(shown["mean"][:, :4]),
@@ -333,7 +321,6 @@ class ByteTrack:
 
 
 DRONE_VIDEO_LOST_S = 2.0  # how long a lost vehicle is kept, in seconds of video
-DRONE_VIDEO_COAST_FRAMES = 1  # frames a lost vehicle is still reported on its prediction
 
 
 def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None) -> ByteTrack:
@@ -346,7 +333,7 @@ def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = N
     """
     params = params or ByteTrackParams(
         frame_rate=frame_rate_hz, track_buffer=round(30 * DRONE_VIDEO_LOST_S),
-        fuse_score=False, predict_unconfirmed=True, coast_frames=DRONE_VIDEO_COAST_FRAMES,
+        fuse_score=False, predict_unconfirmed=True,
     )
     return ByteTrack(params, KalmanXYAH(initial_velocity_weight=1.0))
 

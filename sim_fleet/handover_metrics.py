@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 from scipy.optimize import linear_sum_assignment
 
 from handover.engine import Assignment
@@ -58,14 +59,17 @@ class HandoverReport:
         return sum(c.missed for c in self.per_edge.values())
 
 
-def _travel_directions(swarm: Swarm, table: TrajectoryTable) -> dict[int, int]:
-    """Each vehicle's net direction along the road (+1 towards increasing s, -1 back)."""
-    s, _ = swarm.road.to_road(np.column_stack([table.x, table.y]))
-    out = {}
-    for vehicle in np.unique(table.vehicle_id):
-        rows = np.flatnonzero(table.vehicle_id == vehicle)
-        out[int(vehicle)] = 1 if s[rows[-1]] >= s[rows[0]] else -1
-    return out
+def _vehicles_crossing(swarm: Swarm, table: TrajectoryTable) -> dict[tuple[str, str], set[int]]:
+    """Per edge, the vehicles the ground truth shows inside the drones' true overlap (their
+    nominal footprints' intersection, not the calibrated polygon) in one of the edge's zones."""
+    s, d = swarm.road.to_road(np.column_stack([table.x, table.y]))
+    zones = np.array(swarm.zones.classify_many(s, d, table.heading, swarm.road), dtype=object)
+    crossing = {}
+    for edge in swarm.edges:
+        overlap = swarm.footprint(edge.source).intersection(swarm.footprint(edge.target))
+        rows = shapely.contains_xy(overlap, table.x, table.y) & np.isin(zones, edge.zones)
+        crossing[edge.source, edge.target] = set(np.unique(table.vehicle_id[rows]).tolist())
+    return crossing
 
 
 def score_handovers(
@@ -75,13 +79,10 @@ def score_handovers(
     assignments: dict[str, list[Assignment]],
     truth_table: TrajectoryTable,
 ) -> HandoverReport:
-    """Transits count only for vehicles whose travel direction is one the edge carries."""
+    """Transits count only vehicles that drove through the edge's overlap in its zones."""
     report = HandoverReport()
-    directions = _travel_directions(swarm, truth_table)
+    crossing = _vehicles_crossing(swarm, truth_table)
     by_track = {a: {x.local_id: x for x in items} for a, items in assignments.items()}
-    edge_directions = {
-        (e.source, e.target): {swarm.zones.direction_of(z) for z in e.zones} for e in swarm.edges
-    }
     for edge in swarm.edges:
         counts = report.per_edge.setdefault(f"{edge.source}->{edge.target}", EdgeCounts())
         up, down = truth[edge.source], truth[edge.target]
@@ -90,8 +91,8 @@ def score_handovers(
             up_tracks, down_tracks = up.tracks_of(vehicle), down.tracks_of(vehicle)
             if t_down is None or t_down <= t_up or not up_tracks or not down_tracks:
                 continue
-            if directions.get(vehicle) not in edge_directions[edge.source, edge.target]:
-                continue  # e.g. queued in the overlap from the start, or crossing it sideways
+            if vehicle not in crossing[edge.source, edge.target]:
+                continue  # it never drove through this edge's overlap in the edge's direction
             counts.transits += 1
             gid_up = gids[edge.source].get(up_tracks[-1])
             gid_down = gids[edge.target].get(down_tracks[0])

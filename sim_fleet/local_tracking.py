@@ -6,13 +6,13 @@ methods differ only in how they hand IDs over.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from handover.camera import CameraSpec, NadirCamera
 from handover.engine import Observation
-from perception.bytetrack import ByteTrackParams, TrackSet, drone_video_tracker
+from perception.bytetrack import ByteTrackParams, drone_video_tracker
 from perception.detections import Detections
 from perception.kinematics import KinematicsEstimator, KinematicsParams, box_ground_points
 from sim_fleet.drones import PoseTrack
@@ -53,16 +53,6 @@ def detections_of_frame(det: MotTable, rows: np.ndarray) -> Detections:
     return Detections.from_xywh(sel.xywh(), conf, sel.class_id.astype(np.int64))
 
 
-def _in_view(tracks: TrackSet, camera: CameraSpec) -> TrackSet:
-    """Drop coasting predictions that have left the image (a vehicle driving out of view)."""
-    cx = 0.5 * (tracks.xyxy[:, 0] + tracks.xyxy[:, 2])
-    cy = 0.5 * (tracks.xyxy[:, 1] + tracks.xyxy[:, 3])
-    keep = (cx >= 0) & (cx < camera.width_px) & (cy >= 0) & (cy < camera.height_px)
-    if keep.all():
-        return tracks
-    return TrackSet(*(getattr(tracks, f.name)[keep] for f in fields(TrackSet)))
-
-
 def track_drone(
     drone_id: str,
     camera: CameraSpec,
@@ -81,7 +71,7 @@ def track_drone(
         "frame", "t", "track_id", "xyxy", "x", "y", "speed", "heading", "moving", "estimated")}
     for k, t in enumerate(poses.t):
         rows = order[bounds[k]:bounds[k + 1]]
-        tracks = _in_view(bytetrack.update(detections_of_frame(det, rows)), camera)
+        tracks = bytetrack.update(detections_of_frame(det, rows))
         if len(tracks) == 0:
             motion.update(float(t), np.zeros(0, np.int64), np.zeros((0, 2)))
             continue
