@@ -113,6 +113,10 @@ class HandoverEngine:
         self._entry_areas = [edge.polygon.buffer(params.entry_margin_m) for edge in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
+        # Calibrated overlaps are approximate: offer a little early, accept entries a little wide.
+        self._offer_areas = [e.polygon.buffer(params.offer_margin_m) for e in self._downstream_edges]
+        for area in self._offer_areas:
+            shapely.prepare(area)
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {
@@ -202,7 +206,7 @@ class HandoverEngine:
         road = self._swarm.road
         s_all, d_all = road.to_road(xy)
         zones = self._zones_of(s_all, d_all, heading, observations)
-        inside = [shapely.contains_xy(e.polygon, xy[:, 0], xy[:, 1]) for e in self._downstream_edges]
+        inside = [shapely.contains_xy(area, xy[:, 0], xy[:, 1]) for area in self._offer_areas]
         for i, obs in enumerate(observations):
             s, d, zone = float(s_all[i]), float(d_all[i]), zones[i]
             track = self._tracks.get(obs.local_id)

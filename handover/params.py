@@ -37,6 +37,7 @@ class HandoverParams:
     longitudinal_gate_m: float = 40.0  # reject candidates predicted farther than this
     new_id_cost: float = 0.5  # joint assignment: an entry takes a new ID rather than pay more
     entry_margin_m: float = 25.0  # a new track this close to an upstream overlap is an entry
+    offer_margin_m: float = 10.0  # a vehicle this close to a downstream overlap is offered
     calibration_slack_m: float = 20.0  # how far a calibrated overlap may be off (skyrelay only)
     max_gap_s: float = 30.0  # bound on the time gate that the calibration slack widens
     entry_settle_s: float = 0.5  # entry attributes are taken from this first stretch of track
