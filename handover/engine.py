@@ -257,7 +257,7 @@ class HandoverEngine:
         upstreams = tuple(
             edge.source
             for edge, area in zip(self._upstream_edges, self._entry_areas)
-            if shapely.contains_xy(area, obs.x, obs.y)
+            if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
         )
         if not upstreams:
             self._set_gid(track.local_id, self._mint(track.local_id), now, now, None, 0.0)

@@ -1,0 +1,85 @@
+"""End to end: SUMO (or real trajectories) -> detections -> ByteTrack -> handover -> scores.
+
+Short runs, so the bounds leave room for start-up effects (the corridor is already full of
+traffic when the drones start); the README has the 10-minute figures.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from agent.cli import main as cli
+from sim_fleet.harness import evaluate
+from sim_fleet.world import WorldConfig, build_world
+
+NGSIM = Path(__file__).resolve().parents[3] / "shared" / "data" / "ngsim_i80" / "trajectories.csv"
+
+# scenario -> (skyrelay HOSR at least, paper HOSR at most or None)
+BOUNDS = {
+    "free-flow": (0.95, None),
+    "overtaking": (0.95, 0.8),
+    "merge": (0.9, 0.8),
+    "congestion": (0.75, 0.4),
+}
+
+
+@pytest.mark.parametrize("scenario", sorted(BOUNDS))
+def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
+    world = build_world(WorldConfig(scenario=scenario, duration_s=60.0, seed=1))
+    results = evaluate(world, ("none", "paper", "skyrelay"))
+    sky, paper, none = (results[m].metrics for m in ("skyrelay", "paper", "none"))
+    least, paper_most = BOUNDS[scenario]
+    assert sky["transits"] >= 10
+    assert sky["hosr"] >= least, sky
+    assert none["hosr"] == 0.0 and none["handovers"] == 0
+    assert sky["idf1"] > none["idf1"]
+    if paper_most is not None:
+        assert paper["hosr"] <= paper_most, paper  # the published method's weak regimes
+
+
+def test_real_ngsim_trajectories_run_through_the_same_pipeline():
+    if not NGSIM.is_file():
+        pytest.skip(f"shared data not found at {NGSIM}")
+    world = build_world(WorldConfig(trajectories=NGSIM, duration_s=60.0))
+    assert len(world.swarm.edges) == 2  # one direction of travel: uav1 -> uav2 -> uav3
+    results = evaluate(world, ("paper", "skyrelay"))
+    assert results["skyrelay"].metrics["hosr"] >= 0.95
+    assert results["skyrelay"].metrics["hosr"] > results["paper"].metrics["hosr"]
+
+
+def test_eval_cli_writes_json_report_and_mot_files(tmp_path, capsys):
+    out = tmp_path / "result.json"
+    code = cli(["eval", "--scenario", "free-flow", "--duration", "20", "--method", "skyrelay",
+                "--json", str(out), "--report", str(tmp_path / "report"),
+                "--out", str(tmp_path / "mot")])
+    assert code == 0
+    document = json.loads(out.read_text())
+    assert document["scenario"] == "free-flow"
+    assert set(document["skyrelay"]) >= {"hosr", "idf1", "mota", "handovers",
+                                         "false_handovers", "missed_handovers"}
+    assert 0.0 <= document["skyrelay"]["idf1"] <= 1.0
+    assert (tmp_path / "report" / "report.md").is_file()
+    assert (tmp_path / "report" / "hosr_by_method.png").stat().st_size > 1000
+    assert (tmp_path / "mot" / "skyrelay" / "uav2" / "pred.txt").is_file()
+    assert "skyrelay" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--duration", "0"], "duration must be > 0"),
+    (["--misalign", "80"], "misalign must be in"),
+    (["--trajectories", "/nonexistent.csv"], "cannot read trajectory file"),
+])
+def test_eval_cli_rejects_bad_arguments_with_one_line(argv, message, capsys):
+    assert cli(["eval", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[-1]
+
+
+def test_eval_cli_rejects_a_malformed_trajectory_csv(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,vehicle_id,x\n0.0,1,2.0\n")
+    assert cli(["eval", "--trajectories", str(bad)]) == 2
+    assert "bad.csv" in capsys.readouterr().err
