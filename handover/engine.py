@@ -239,9 +239,12 @@ class HandoverEngine:
             on_side = [z for z in zones.ids if zones.side_of(z) == side]
             by_side[side] = on_side[0] if len(on_side) == 1 else None
         return [
-            zone if obs.heading_known else by_side[1 if di > 0 else -1]
+            zone if self._heading_trusted(obs) else by_side[1 if di > 0 else -1]
             for zone, obs, di in zip(by_motion, observations, d)
         ]
+
+    def _heading_trusted(self, obs: Observation) -> bool:
+        return obs.heading_known and obs.speed >= self.params.heading_min_speed_mps
 
     def _start_track(
         self, track: _Track, obs: Observation, s: float, d: float, zone: str | None, now: float
@@ -309,8 +312,8 @@ class HandoverEngine:
             return
         entry.zone = zone or entry.zone
         if obs.heading_known:
-            entry.heading = obs.heading
             entry.speed = obs.speed
+            entry.heading = obs.heading if self._heading_trusted(obs) else None
 
     def _sample_outgoing(
         self, track: _Track, zone: str | None, sample: OfferSample, inside: list[bool]

@@ -68,7 +68,8 @@ def pair_cost(entry: Entry, candidate: Candidate, params: HandoverParams, horizo
 
 def _lateral_cost(entry: Entry, sample: OfferSample, params: HandoverParams) -> float:
     heading = entry.heading
-    if heading is not None and math.cos(sample.heading - heading) <= params.cos_direction_min:
+    trusted = heading is not None and sample.speed >= params.heading_min_speed_mps
+    if trusted and math.cos(sample.heading - heading) <= params.cos_direction_min:
         return math.inf
     lateral = abs(sample.y_rel - entry.y_rel)
     return lateral if lateral < params.lateral_gate else math.inf

@@ -1,8 +1,9 @@
 """Handover metrics from ground truth: HOSR, false and missed handovers, latency, global MOT.
 
 A transit is a vehicle that drove from drone A into drone B across edge A -> B (seen by A's
-ground truth first) and that both drones tracked with a confirmed local track. It succeeds
-when B's first track of the vehicle carries the global ID of A's last track of it.
+ground truth first, and inside both footprints in one of the edge's zones) and that both
+drones tracked with a confirmed local track. It succeeds when B's first track of the vehicle
+carries the global ID of the A track that had the vehicle when B's track began.
 """
 
 from __future__ import annotations
@@ -94,7 +95,11 @@ def score_handovers(
             if vehicle not in crossing[edge.source, edge.target]:
                 continue  # it never drove through this edge's overlap in the edge's direction
             counts.transits += 1
-            gid_up = gids[edge.source].get(up_tracks[-1])
+            # The upstream track to compare with: the one that had the vehicle when the
+            # downstream track began (a later upstream break is an ID switch, not a handover).
+            t_entry = down.span[down_tracks[0]][0]
+            began = [tid for tid in up_tracks if up.span[tid][0] <= t_entry]
+            gid_up = gids[edge.source].get(began[-1] if began else up_tracks[0])
             gid_down = gids[edge.target].get(down_tracks[0])
             assignment = by_track[edge.target].get(down_tracks[0])
             if gid_up is not None and gid_down == gid_up:

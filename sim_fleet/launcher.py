@@ -1,0 +1,374 @@
+"""The fleet launcher: the simulated world, one real agent process per drone, scored.
+
+    world -> per drone: det/det.txt, frame_times.csv, MAVLink (live UDP or .tlog)
+          -> swarm.toml (free loopback endpoints) -> `skyrelay agent` x N over Zenoh
+          -> gather tracks and assignments -> the eval harness's metrics + parity
+
+Every agent is started with the same ``--start-at`` (wall time of data time 0, ``startup_s``
+after the launch, so every process is up and has met its neighbours first) and ``--speed``.
+Live telemetry is sent by one thread per drone, ``telemetry_lead_s`` ahead of the frames, so
+the pose of a frame is there when the frame is. ``parity`` is the share of (drone, local
+track) global IDs equal to the in-process run on the same input.
+
+The default pace is 4x real time: neighbours then stay far within the watermark's 5 s of data
+time of each other (1.25 s of wall time), which keeps the decentralised run equal to the
+in-process one; at much higher speeds the wait bound may be passed on a loaded machine.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Self
+
+import numpy as np
+
+from handover.engine import Assignment
+from handover.params import HandoverParams
+from handover.topology import Swarm, parse_swarm
+from sim_fleet.local_tracking import DroneTracks
+from sim_fleet.noise import write_drone_output
+from sim_fleet.swarm_layout import (
+    DEFAULT_FOOTPRINT_TOLERANCE_M,
+    build_swarm_mapping,
+    layout_corridor,
+)
+from sim_fleet.telemetry import MavlinkEmitter
+from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, World
+
+TELEMETRY_MODES = ("udp", "tlog")
+EPOCH_TRACK_STRIDE = 1_000_000  # a restarted agent's local track k is scored as epoch * this + k
+EPOCH_UNIX_S = 1_767_225_600.0  # GPS time of data time 0 in the simulated telemetry (2026-01-01)
+STOP_GRACE_S = 5.0  # after SIGTERM, how long an agent may take to flush and leave
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """speed: data s per wall s. startup_s: wall s from launch to data time 0.
+    telemetry: "udp" (live, paced) or "tlog". telemetry_lead_s: wall s the live telemetry runs
+    ahead of the frames. margin_s: wall s allowed past the expected end before agents are
+    stopped. python: the interpreter of the agent processes."""
+
+    work_dir: Path
+    speed: float = 4.0
+    startup_s: float = 6.0
+    telemetry: str = "udp"
+    telemetry_lead_s: float = 0.5
+    margin_s: float = 30.0
+    python: str = sys.executable
+    env: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.speed) and 0 < self.speed <= 50):
+            raise ValueError(f"fleet speed must be in (0, 50], got {self.speed!r}")
+        if self.telemetry not in TELEMETRY_MODES:
+            raise ValueError(f"fleet telemetry must be one of {TELEMETRY_MODES}, "
+                             f"got {self.telemetry!r}")
+        for name in ("startup_s", "telemetry_lead_s", "margin_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"fleet {name} must be >= 0 s, got {getattr(self, name)!r}")
+
+
+def free_ports(n: int, kind: int = socket.SOCK_STREAM) -> list[int]:
+    """``n`` distinct loopback ports free right now (TCP or UDP)."""
+    sockets = [socket.socket(socket.AF_INET, kind) for _ in range(n)]
+    try:
+        for s in sockets:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in sockets]
+    finally:
+        for s in sockets:
+            s.close()
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        if not math.isfinite(value):
+            raise ValueError(f"TOML has no {value!r} here")
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+
+
+def toml_text(mapping: Mapping[str, Any]) -> str:
+    """TOML of a swarm-file-shaped mapping: top-level tables and arrays of tables."""
+    lines: list[str] = []
+    for key, value in mapping.items():
+        if isinstance(value, Mapping):
+            lines += ["", f"[{key}]", *(f"{k} = {_toml_value(v)}" for k, v in value.items())]
+        elif isinstance(value, list) and value and all(isinstance(v, Mapping) for v in value):
+            for item in value:
+                lines += ["", f"[[{key}]]", *(f"{k} = {_toml_value(v)}" for k, v in item.items())]
+        else:
+            lines.insert(0, f"{key} = {_toml_value(value)}")
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def fleet_swarm_mapping(world: World, endpoints: list[str]) -> dict[str, Any]:
+    """The world's swarm as a file mapping, agent ``i`` listening on ``endpoints[i]``."""
+    config = world.config
+    if config.trajectories is not None:
+        from sim_fleet.real_roads import fit_road
+
+        road, zones = fit_road(world.truth)
+    else:
+        road, zones = CORRIDOR_ROAD, CORRIDOR_ZONES
+    layout = layout_corridor(road, config.drones, config.overlap_m)
+    rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(3)[0])
+    mapping = build_swarm_mapping(zones, layout, config.misalign_m, rng, name=world.swarm.name,
+                                  base_port=None, handover=world.swarm.handover_params or None,
+                                  network=world.swarm.network or None)
+    for agent, endpoint in zip(mapping["agents"], endpoints):
+        agent["endpoint"] = endpoint
+    return mapping
+
+
+def footprint_tolerance_m(world: World) -> float:
+    return max(DEFAULT_FOOTPRINT_TOLERANCE_M, world.config.misalign_m + 1.0)
+
+
+def _same_edges(a: Swarm, b: Swarm) -> bool:
+    return [(e.source, e.target, e.zones, e.polygon.wkt) for e in a.edges] == [
+        (e.source, e.target, e.zones, e.polygon.wkt) for e in b.edges]
+
+
+@dataclass
+class AgentRun:
+    """One agent's process and files."""
+
+    agent: str
+    out_dir: Path
+    det_path: Path
+    mavlink_in: str
+    mavlink_out: str | None
+    process: subprocess.Popen | None = None
+    starts: int = 0
+
+
+class Fleet:
+    """The files and processes of one fleet run; ``close()`` stops everything it started."""
+
+    def __init__(self, world: World, config: FleetConfig) -> None:
+        self.world = world
+        self.config = config
+        self.agents = sorted(world.swarm.agents)
+        root = Path(config.work_dir)
+        root.mkdir(parents=True, exist_ok=True)
+        self.root = root
+        endpoints = [f"tcp/127.0.0.1:{p}" for p in free_ports(len(self.agents))]
+        mapping = fleet_swarm_mapping(world, endpoints)
+        swarm = parse_swarm(mapping, footprint_tolerance_m=footprint_tolerance_m(world))
+        if not _same_edges(swarm, world.swarm):
+            raise RuntimeError("the regenerated swarm file differs from the world's swarm")
+        self.swarm = swarm
+        self.swarm_path = root / "swarm.toml"
+        self.swarm_path.write_text(toml_text(mapping), encoding="utf-8")
+        self.endpoints = dict(zip(self.agents, endpoints))
+        udp_ports = free_ports(len(self.agents), socket.SOCK_DGRAM)
+        self.runs: dict[str, AgentRun] = {}
+        for i, agent in enumerate(self.agents):
+            drone_dir = write_drone_output(world.outputs[agent], root / "drones")
+            if config.telemetry == "tlog":
+                tlog = drone_dir / "telemetry.tlog"
+                self._emitter(i).write_tlog(tlog, world.poses[agent].t, world.poses[agent].poses())
+                mav_in, mav_out = str(tlog), None
+            else:
+                port = udp_ports[i]
+                mav_in, mav_out = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
+            self.runs[agent] = AgentRun(agent, root / "agents" / agent,
+                                        drone_dir / "det" / "det.txt", mav_in, mav_out)
+        self.start_at: float | None = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    def _emitter(self, i: int) -> MavlinkEmitter:
+        return MavlinkEmitter(i + 1, self.world.swarm.origin, epoch_unix_s=EPOCH_UNIX_S,
+                              rng=np.random.default_rng([self.world.config.seed, i]))
+
+    @property
+    def last_data_t(self) -> float:
+        return float(self.world.frame_times[-1])
+
+    @property
+    def expected_end(self) -> float:
+        """Wall time by which every agent should have drained, flushed and left."""
+        p = HandoverParams.from_mapping(self.swarm.handover_params)
+        drain_s = p.time_gate_s + p.max_wait_s + 1.0
+        return self.start_at + (self.last_data_t + drain_s) / self.config.speed + 1.0
+
+    # -- processes ------------------------------------------------------------------------
+
+    def start(self) -> float:
+        """Launch every agent and the telemetry; returns the start time (unix s)."""
+        self.start_at = time.time() + self.config.startup_s
+        for agent in self.agents:
+            self.start_agent(agent)
+        for i, agent in enumerate(self.agents):
+            if self.runs[agent].mavlink_out is not None:
+                thread = threading.Thread(target=self._send_telemetry, args=(i, agent),
+                                          name=f"mavlink-{agent}", daemon=True)
+                thread.start()
+                self._threads.append(thread)
+        return self.start_at
+
+    def start_agent(self, agent: str, extra_args: tuple[str, ...] = ()) -> subprocess.Popen:
+        run = self.runs[agent]
+        run.out_dir.mkdir(parents=True, exist_ok=True)
+        command = [
+            self.config.python, "-m", "agent.cli", "agent", "--swarm", str(self.swarm_path),
+            "--id", agent, "--detections", str(run.det_path), "--mavlink", run.mavlink_in,
+            "--telemetry-epoch", repr(EPOCH_UNIX_S), "--speed", repr(self.config.speed),
+            "--start-at", repr(self.start_at), "--out", str(run.out_dir),
+            "--peer-wait", repr(max(1.0, self.config.startup_s - 1.0)),
+            "--footprint-tolerance", repr(footprint_tolerance_m(self.world)), *extra_args,
+        ]
+        log = open(run.out_dir / f"agent.{run.starts}.log", "w", encoding="utf-8")  # noqa: SIM115
+        env = {**os.environ, **self.config.env}
+        run.process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
+        log.close()  # the child has its own descriptor
+        run.starts += 1
+        return run.process
+
+    def _send_telemetry(self, i: int, agent: str) -> None:
+        lead = self.config.telemetry_lead_s
+        if self._stop.wait(max(0.0, self.start_at - lead - time.time())):
+            return
+        poses = self.world.poses[agent]
+        self._emitter(i).send_udp(self.runs[agent].mavlink_out, poses.t, poses.poses(),
+                                  speed=self.config.speed, stop=self._stop)
+
+    def kill(self, agent: str, sig: int = signal.SIGKILL) -> None:
+        process = self.runs[agent].process
+        if process is not None and process.poll() is None:
+            process.send_signal(sig)
+            process.wait(timeout=STOP_GRACE_S)
+
+    def wait(self, timeout_s: float | None = None) -> dict[str, int | None]:
+        """Wait for every agent to exit (by ``expected_end + margin_s`` at the latest, then
+        they are stopped); returns their exit codes."""
+        deadline = (self.expected_end + self.config.margin_s) if timeout_s is None else (
+            time.time() + timeout_s)
+        for run in self.runs.values():
+            if run.process is None:
+                continue
+            try:
+                run.process.wait(timeout=max(0.1, deadline - time.time()))
+            except subprocess.TimeoutExpired:
+                self._terminate(run.process)
+        return {a: r.process.returncode if r.process else None for a, r in self.runs.items()}
+
+    def _terminate(self, process: subprocess.Popen) -> None:
+        if process.poll() is None:
+            process.terminate()
+            try:
+                process.wait(timeout=STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+
+    def close(self) -> None:
+        self._stop.set()
+        for run in self.runs.values():
+            if run.process is not None:
+                self._terminate(run.process)
+        for thread in self._threads:
+            thread.join(timeout=STOP_GRACE_S)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# -- results ------------------------------------------------------------------------------
+
+@dataclass
+class FleetOutput:
+    """What the agents wrote: assignments per agent and epoch, and their summaries."""
+
+    assignments: dict[str, dict[int, list[Assignment]]]
+    summaries: dict[str, list[dict]]
+
+    def gids(self, epoch: int = 0) -> dict[str, dict[int, str]]:
+        """``gids[agent][local_id]`` of one epoch (the last assignment of each track)."""
+        out: dict[str, dict[int, str]] = {}
+        for agent, epochs in self.assignments.items():
+            out[agent] = {a.local_id: a.gid for a in epochs.get(epoch, [])}
+        return out
+
+    def epoch_assignments(self, epoch: int = 0) -> dict[str, list[Assignment]]:
+        return {agent: list(epochs.get(epoch, [])) for agent, epochs in self.assignments.items()}
+
+    def all_assignments(self) -> dict[str, list[Assignment]]:
+        """Every epoch's assignments, local ids shifted by ``epoch * EPOCH_TRACK_STRIDE``."""
+        return {agent: [replace(a, local_id=e * EPOCH_TRACK_STRIDE + a.local_id)
+                        for e, items in sorted(epochs.items()) for a in items]
+                for agent, epochs in self.assignments.items()}
+
+    def all_gids(self) -> dict[str, dict[int, str]]:
+        return {agent: {a.local_id: a.gid for a in items}
+                for agent, items in self.all_assignments().items()}
+
+
+def gather(fleet: Fleet) -> FleetOutput:
+    assignments: dict[str, dict[int, list[Assignment]]] = {}
+    summaries: dict[str, list[dict]] = {}
+    for agent, run in fleet.runs.items():
+        by_epoch: dict[int, list[Assignment]] = {}
+        path = run.out_dir / "assignments.jsonl"
+        if path.exists():
+            for line in path.read_text(encoding="utf-8").splitlines():
+                record = json.loads(line)
+                epoch = record.pop("epoch")
+                by_epoch.setdefault(epoch, []).append(Assignment(**record))
+        assignments[agent] = by_epoch
+        found = [json.loads(p.read_text(encoding="utf-8"))
+                 for p in run.out_dir.glob("summary*.json")]
+        summaries[agent] = sorted(found, key=lambda s: s["epoch"])
+    return FleetOutput(assignments, summaries)
+
+
+def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
+    """The local tracks the agents wrote (every epoch, ids shifted as in ``all_gids``)."""
+    out = {}
+    for agent, run in fleet.runs.items():
+        with open(run.out_dir / "tracks.csv", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+        col = {name: np.array([float(r[name]) for r in rows]) for name in (
+            "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
+            "heading_rad", "moving")}
+        ids = (col["epoch"] * EPOCH_TRACK_STRIDE + col["local_id"]).astype(np.int64)
+        out[agent] = DroneTracks(
+            agent, col["frame"].astype(np.int64), col["t"], ids,
+            np.column_stack([col["x1"], col["y1"], col["x2"], col["y2"]]).reshape(-1, 4),
+            col["x"], col["y"], col["speed_mps"], col["heading_rad"], col["moving"] > 0,
+            np.ones(len(ids), dtype=bool))
+    return out
+
+
+def parity(reference: Mapping[str, Mapping[int, str]], fleet: Mapping[str, Mapping[int, str]]
+           ) -> float:
+    """Share of (agent, local track) keys of either run whose global IDs are equal."""
+    keys = {(a, i) for a, ids in reference.items() for i in ids} | {
+        (a, i) for a, ids in fleet.items() for i in ids}
+    if not keys:
+        return 1.0
+    same = sum(reference.get(a, {}).get(i) == fleet.get(a, {}).get(i) for a, i in keys)
+    return same / len(keys)
