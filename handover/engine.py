@@ -36,6 +36,7 @@ from handover.messages import (
     WireMessage,
 )
 from handover.offers import OfferSample, OutgoingOffer, UpstreamView
+from handover.outgoing import OutgoingBuffers
 from handover.params import HandoverParams
 from handover.topology import Swarm
 
@@ -113,10 +114,6 @@ class HandoverEngine:
         self._entry_areas = [edge.polygon.buffer(params.entry_margin_m) for edge in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
-        # Calibrated overlaps are approximate: offer a little early, accept entries a little wide.
-        self._offer_areas = [e.polygon.buffer(params.offer_margin_m) for e in self._downstream_edges]
-        for area in self._offer_areas:
-            shapely.prepare(area)
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {
@@ -130,9 +127,7 @@ class HandoverEngine:
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
         self._followers: dict[int, list[int]] = {}  # pending leader -> tracks continuing it
-        self._outgoing: dict[tuple[int, str], OutgoingOffer] = {}  # (local_id, target)
-        self._outgoing_by_gid: dict[tuple[str, str], tuple[int, str]] = {}  # (target, gid)
-        self._next_seq = {edge.target: 0 for edge in self._downstream_edges}
+        self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params)
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self.claims_unknown = 0  # claims for gids this agent never offered
@@ -147,14 +142,14 @@ class HandoverEngine:
             self._receive(item)
         self._observe(observations, now)
         outbox: list[WireMessage] = self._decide_ready(now, force=False)
-        outbox += self._publish_offers(now)
+        outbox += self._publish(now)
         self._prune(now)
         return outbox
 
     def flush(self, now: float) -> list[WireMessage]:
         """Decide every pending entry now (end of a run), and publish what is left."""
         outbox: list[WireMessage] = self._decide_ready(now, force=True)
-        return outbox + self._publish_offers(now)
+        return outbox + self._publish(now)
 
     def take_assignments(self) -> list[Assignment]:
         """The assignments made since the last call (oldest first)."""
@@ -168,7 +163,7 @@ class HandoverEngine:
 
     def outgoing_buffer(self, target: str) -> list[OutgoingOffer]:
         """The live (unclaimed) offers to ``target``, for resync queries."""
-        return [o for (_, t), o in self._outgoing.items() if t == target and not o.claimed]
+        return self._outgoing.live(target)
 
     @property
     def pending_entries(self) -> int:
@@ -186,11 +181,8 @@ class HandoverEngine:
             if view is not None:
                 view.ingest_watermark(item)
         elif isinstance(item, Claim):
-            key = self._outgoing_by_gid.get((item.sender, item.gid))
-            if key is None or item.receiver != self.agent_id:
+            if item.receiver != self.agent_id or not self._outgoing.claim(item.sender, item.gid):
                 self.claims_unknown += 1
-            else:
-                self._outgoing[key].claimed = True  # idempotent
         elif isinstance(item, PeerState):
             view = self.upstreams.get(item.agent)
             if view is not None:
@@ -206,7 +198,7 @@ class HandoverEngine:
         road = self._swarm.road
         s_all, d_all = road.to_road(xy)
         zones = self._zones_of(s_all, d_all, heading, observations)
-        inside = [shapely.contains_xy(area, xy[:, 0], xy[:, 1]) for area in self._offer_areas]
+        inside = self._outgoing.inside(xy)
         for i, obs in enumerate(observations):
             s, d, zone = float(s_all[i]), float(d_all[i]), zones[i]
             track = self._tracks.get(obs.local_id)
@@ -226,7 +218,8 @@ class HandoverEngine:
             self._settle_entry(obs, zone, now)
             if obs.heading_known:  # an offer needs the vehicle's motion
                 sample = OfferSample(now, s, float(road.y_rel(d)), obs.speed, obs.heading)
-                self._sample_outgoing(track, zone, sample, [bool(m[i]) for m in inside])
+                self._outgoing.sample(track.local_id, track.gid, zone, sample,
+                                      [bool(m[i]) for m in inside])
 
     def _zones_of(
         self, s: np.ndarray, d: np.ndarray, heading: np.ndarray, observations: list[Observation]
@@ -315,26 +308,6 @@ class HandoverEngine:
             entry.speed = obs.speed
             entry.heading = obs.heading if self._heading_trusted(obs) else None
 
-    def _sample_outgoing(
-        self, track: _Track, zone: str | None, sample: OfferSample, inside: list[bool]
-    ) -> None:
-        """Sample the track for each downstream overlap it is in (``inside``, per edge)."""
-        for edge, in_overlap in zip(self._downstream_edges, inside):
-            key = (track.local_id, edge.target)
-            offer = self._outgoing.get(key)
-            if offer is None:
-                if zone in edge.zones and in_overlap:
-                    samples = deque([sample], maxlen=self.params.max_samples_per_offer)
-                    offer = self._outgoing[key] = OutgoingOffer(
-                        edge.target, zone, sample.t, samples, gid=track.gid
-                    )
-                    if track.gid is not None:
-                        self._outgoing_by_gid[(edge.target, track.gid)] = key
-                continue
-            due = sample.t - offer.last_t >= self.params.refresh_interval_s
-            if self.params.refreshes and due and not offer.claimed and in_overlap:
-                offer.samples.append(sample)
-
     # -- decisions --------------------------------------------------------------------------
 
     def _decide_ready(self, now: float, force: bool) -> list[WireMessage]:
@@ -402,35 +375,13 @@ class HandoverEngine:
             track.gid = gid
         for follower in self._followers.pop(local_id, []):
             self._set_gid(follower, gid, t_entry, now, None, 0.0)
-        for edge in self._downstream_edges:
-            key = (local_id, edge.target)
-            if key in self._outgoing:
-                self._outgoing[key].gid = gid
-                self._outgoing_by_gid[(edge.target, gid)] = key
+        self._outgoing.set_gid(local_id, gid)
         self._assignments.append(Assignment(local_id, gid, t_entry, now, upstream, cost))
 
     # -- publication ------------------------------------------------------------------------
 
-    def _publish_offers(self, now: float) -> list[WireMessage]:
-        outbox: list[WireMessage] = []
-        held_back = math.inf  # first sighting of an offer whose ID is not known yet
-        for offer in self._outgoing.values():
-            if offer.gid is None:
-                held_back = min(held_back, offer.t_first)
-                continue
-            for sample in offer.unsent():
-                self._next_seq[offer.target] += 1
-                outbox.append(Offer(
-                    self.agent_id, offer.target, self._next_seq[offer.target], offer.gid,
-                    offer.zone, offer.t_first, sample.t, sample.s, sample.y_rel, sample.speed,
-                    sample.heading,
-                ))
-            offer.sent = len(offer.samples)
-        if self._downstream_edges:
-            watermark_t = now if math.isinf(held_back) else math.nextafter(held_back, -math.inf)
-            outbox.append(Watermark(self.agent_id, min(now, watermark_t), dict(self._next_seq)))
-        outbox += self._track_update(now)
-        return outbox
+    def _publish(self, now: float) -> list[WireMessage]:
+        return self._outgoing.publish(now) + self._track_update(now)
 
     def _track_update(self, now: float) -> list[WireMessage]:
         interval = self.params.track_update_interval_s
@@ -451,11 +402,7 @@ class HandoverEngine:
         for local_id in [i for i, t in self._tracks.items() if now - t.last_t > forget]:
             del self._tracks[local_id]
             self._settling.pop(local_id, None)
-        for key, offer in list(self._outgoing.items()):
-            expired = now - offer.last_t > self.params.ttl_s(offer.samples[-1].speed) + forget
-            if offer.gid is not None and (expired or offer.claimed and key[0] not in self._tracks):
-                del self._outgoing[key]
-                self._outgoing_by_gid.pop((offer.target, offer.gid), None)
+        self._outgoing.prune(now, self._tracks)
         keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.max_wait_s
         for view in self.upstreams.values():
             view.prune(now, keep_s)

@@ -1,69 +1,16 @@
 """The swarm topology: road, zones, agents and directed handover edges.
 
-``parse_swarm(mapping)`` builds a validated ``Swarm`` from the plain mapping that
-``tomllib`` returns (this module does no file I/O; ``agent.config.load_swarm_file`` reads
-the file). Every problem raises ``TopologyError`` naming the bad thing by its path
-(``edges[1].polygon``). Layout of the swarm file::
-
-    [swarm]
-    name = "corridor"                  # used in key expressions: letters, digits, _ . -
-    origin = { lat = 35.1856, lon = 33.3823, alt = 160.0 }  # optional ENU origin (alt: 0)
-
-    [defaults.camera]                  # optional defaults for every agent's camera
-    width_px = 3840
-    height_px = 2160
-    hfov_deg = 84.0
-
-    [road]                             # centreline in ground metres (local ENU)
-    centreline = [[0.0, 0.0], [500.0, 0.0]]
-    width_m = 14.0
-
-    [zoning]                           # optional, classification parameters
-    lateral_deadband_m = 1.0           # near the centreline, side is decided by heading
-    cos_min = 0.0                      # cos(heading - road tangent) * direction > cos_min
-
-    [[zones]]
-    id = "eastbound"
-    side = -1                          # right of the centreline (d < 0)
-    direction = 1                      # towards increasing s
-
-    [[zones]]
-    id = "westbound"
-    side = 1
-    direction = -1
-
-    [[agents]]
-    id = "uav1"
-    pose = { x = 100.0, y = 0.0, altitude_m = 110.0, yaw_deg = 0.0 }  # nominal; yaw: MAVLink
-    endpoint = "tcp/127.0.0.1:7447"    # optional zenoh listen endpoint
-    # camera = { hfov_deg = 80.0 }     # optional, overrides defaults.camera key by key
-
-    [[edges]]                          # optional: the directed edge from -> to
-    from = "uav1"
-    to = "uav2"
-    zones = ["eastbound"]              # zones whose traffic flows from -> to
-    polygon = [[150.0, -7.0], [200.0, -7.0], [200.0, 0.0], [150.0, 0.0]]  # ground overlap
-
-    [handover]                         # optional, passed through as Swarm.handover_params
-    [network]                          # optional, passed through as Swarm.network
-
-Polygons may be non-convex; they must be simple (not self-intersecting), have a non-zero
-area and lie inside the nominal footprints of both drones of their edge, give or take
-``footprint_tolerance_m``. Unknown keys are rejected everywhere except inside the two
-pass-through tables.
+``Swarm`` is the validated whole; ``handover.swarm_file.parse_swarm`` builds one from the
+tomllib mapping of a swarm file (its docstring gives the file's layout) and is re-exported
+here. Every problem raises ``TopologyError`` naming the bad thing.
 """
 
 from __future__ import annotations
 
-import copy
-import difflib
 import math
-from collections.abc import Mapping
-from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 from shapely.geometry import Point, Polygon
 from shapely.validation import explain_validity
 
@@ -180,7 +127,7 @@ class Swarm:
     def __post_init__(self) -> None:
         _check_id(self.name, "swarm name")
         if self.origin is not None:
-            object.__setattr__(self, "origin", _check_origin(self.origin))
+            object.__setattr__(self, "origin", check_origin(self.origin))
         if not isinstance(self.road, RoadFrame):
             raise TopologyError("swarm road must be a RoadFrame")
         if not isinstance(self.zones, ZoneSet):
@@ -267,8 +214,8 @@ class Swarm:
             raise KeyError(f"unknown agent {agent_id!r} (agents: {', '.join(self.agents)})")
 
 
-def _check_origin(origin: object) -> tuple[float, float, float]:
-    """The origin as ``(lat_deg, lon_deg, alt_m)`` floats, checked."""
+def check_origin(origin: object) -> tuple[float, float, float]:
+    """The origin as ``(lat_deg, lon_deg, alt_m)`` floats; ``TopologyError`` if it is not."""
     if not (isinstance(origin, (tuple, list)) and len(origin) == 3) or not all(
         isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in origin
     ):
@@ -283,194 +230,11 @@ def _check_origin(origin: object) -> tuple[float, float, float]:
     return (lat, lon, alt)
 
 
-# --- parsing the mapping -------------------------------------------------------------------
+def __getattr__(name: str) -> Any:
+    # A lazy re-export: handover.swarm_file imports this module, so an eager import here
+    # would fail whenever swarm_file is imported first.
+    if name == "parse_swarm":
+        from handover.swarm_file import parse_swarm
 
-
-def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.0) -> Swarm:
-    """Build a ``Swarm`` from a tomllib-shaped mapping (see the module docstring)."""
-    top = _table(
-        mapping,
-        "the swarm file",
-        required={"swarm", "road", "zones", "agents"},
-        optional={"defaults", "zoning", "edges", "handover", "network"},
-    )
-    head = _table(top["swarm"], "swarm", required={"name"}, optional={"origin"})
-    name = _string(head, "name", "swarm")
-    origin = _origin(head["origin"]) if "origin" in head else None
-
-    road_t = _table(top["road"], "road", required={"centreline", "width_m"})
-    centreline = _points(road_t["centreline"], "road.centreline", 2)
-    road = _build("road", RoadFrame, centreline, _number(road_t, "width_m", "road"))
-
-    zoning = _table(top.get("zoning", {}), "zoning", optional={"lateral_deadband_m", "cos_min"})
-    zone_list = [_zone(t, f"zones[{i}]") for i, t in enumerate(_array(top["zones"], "zones"))]
-    zones = _build("zones", ZoneSet, zone_list, **{k: _number(zoning, k, "zoning") for k in zoning})
-
-    defaults = _table(top.get("defaults", {}), "defaults", optional={"camera"})
-    default_camera = _table(defaults.get("camera", {}), "defaults.camera", optional=_CAMERA_KEYS)
-    agents: dict[str, AgentSpec] = {}
-    for i, t in enumerate(_array(top["agents"], "agents")):
-        spec = _agent(t, f"agents[{i}]", default_camera)
-        if spec.id in agents:
-            first = list(agents).index(spec.id)
-            raise TopologyError(f"agents[{i}].id {spec.id!r} duplicates agents[{first}].id")
-        agents[spec.id] = spec
-
-    edges = tuple(
-        _edge(t, f"edges[{i}]")
-        for i, t in enumerate(_array(top.get("edges", []), "edges", allow_empty=True))
-    )
-    handover = copy.deepcopy(dict(_table(top.get("handover", {}), "handover", passthrough=True)))
-    network = copy.deepcopy(dict(_table(top.get("network", {}), "network", passthrough=True)))
-    args = (name, origin, road, zones, agents, edges, handover, network, footprint_tolerance_m)
-    return Swarm(*args)
-
-
-_CAMERA_KEYS = {"width_px", "height_px", "hfov_deg"}
-
-
-def _build(path: str, cls: type, *args: Any, **kwargs: Any) -> Any:
-    """Construct ``cls``, prefixing its validation error with ``path``."""
-    try:
-        return cls(*args, **kwargs)
-    except ValueError as e:
-        raise TopologyError(f"{path}: {e}") from e
-
-
-def _type_name(value: object) -> str:
-    return {dict: "a table", list: "an array", str: "a string", bool: "a boolean"}.get(
-        type(value), type(value).__name__
-    )
-
-
-def _table(
-    value: object,
-    path: str,
-    required: AbstractSet[str] = frozenset(),
-    optional: AbstractSet[str] = frozenset(),
-    passthrough: bool = False,
-) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise TopologyError(f"{path} must be a table, got {_type_name(value)}")
-    if passthrough:
-        return value
-    known = required | optional
-    for key in value:
-        if key not in known:
-            hint = difflib.get_close_matches(str(key), sorted(known), n=1)
-            did_you_mean = f"; did you mean {hint[0]!r}?" if hint else ""
-            raise TopologyError(
-                f"unknown key {key!r} in {path} (expected: {', '.join(sorted(known))})"
-                f"{did_you_mean}"
-            )
-    for key in sorted(required):
-        if key not in value:
-            raise TopologyError(f"missing field {_join(path, key)}")
-    return value
-
-
-def _join(path: str, key: str) -> str:
-    return key if path == "the swarm file" else f"{path}.{key}"
-
-
-def _array(value: object, path: str, allow_empty: bool = False) -> list[Any]:
-    if not isinstance(value, list):
-        raise TopologyError(f"{path} must be an array of tables, got {_type_name(value)}")
-    if not value and not allow_empty:
-        raise TopologyError(f"{path} is empty: at least one is needed")
-    return value
-
-
-def _number(table: Mapping[str, Any], key: str, path: str) -> float:
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TopologyError(f"{_join(path, key)} must be a number, got {_type_name(value)}")
-    if not math.isfinite(value):
-        raise TopologyError(f"{_join(path, key)} must be finite, got {value!r}")
-    return float(value)
-
-
-def _integer(table: Mapping[str, Any], key: str, path: str) -> int:
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise TopologyError(f"{_join(path, key)} must be an integer, got {_type_name(value)}")
-    return value
-
-
-def _string(table: Mapping[str, Any], key: str, path: str) -> str:
-    value = table[key]
-    if not isinstance(value, str):
-        raise TopologyError(f"{_join(path, key)} must be a string, got {_type_name(value)}")
-    return value
-
-
-def _points(value: object, path: str, min_points: int) -> np.ndarray:
-    """An array of ``[x, y]`` number pairs, as ``(N, 2)`` floats."""
-    if not isinstance(value, list):
-        raise TopologyError(
-            f"{path} must be an array of [x, y] number pairs, got {_type_name(value)}"
-        )
-    for i, pt in enumerate(value):
-        if not (isinstance(pt, list) and len(pt) == 2):
-            raise TopologyError(f"{path}[{i}] must be an [x, y] pair, got {pt!r}")
-        if any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in pt):
-            raise TopologyError(f"{path}[{i}] must hold two numbers, got {pt!r}")
-        if not all(math.isfinite(c) for c in pt):
-            raise TopologyError(f"{path}[{i}] must be finite, got {pt!r}")
-    pts = np.array(value, dtype=float).reshape(-1, 2)
-    if len(pts) < min_points:
-        raise TopologyError(f"{path} has {len(pts)} points, at least {min_points} are needed")
-    return pts
-
-
-def _origin(value: object) -> tuple[float, float, float]:
-    t = _table(value, "swarm.origin", required={"lat", "lon"}, optional={"alt"})
-    alt = _number(t, "alt", "swarm.origin") if "alt" in t else 0.0
-    return _check_origin(
-        (_number(t, "lat", "swarm.origin"), _number(t, "lon", "swarm.origin"), alt)
-    )
-
-
-def _zone(value: object, path: str) -> Zone:
-    t = _table(value, path, required={"id", "side", "direction"})
-    fields = (_string(t, "id", path), _integer(t, "side", path), _integer(t, "direction", path))
-    return _build(path, Zone, *fields)
-
-
-def _agent(value: object, path: str, default_camera: Mapping[str, Any]) -> AgentSpec:
-    t = _table(value, path, required={"id", "pose"}, optional={"camera", "endpoint"})
-    agent_id = _string(t, "id", path)
-
-    cam_path = f"{path}.camera"
-    cam = {**default_camera, **_table(t.get("camera", {}), cam_path, optional=_CAMERA_KEYS)}
-    missing = sorted(_CAMERA_KEYS - cam.keys())
-    if missing:
-        raise TopologyError(
-            f"missing field {cam_path}.{missing[0]} (and no defaults.camera.{missing[0]})"
-        )
-    size = (_integer(cam, "width_px", cam_path), _integer(cam, "height_px", cam_path))
-    camera = _build(cam_path, CameraSpec, *size, _number(cam, "hfov_deg", cam_path))
-
-    pose_path = f"{path}.pose"
-    p = _table(t["pose"], pose_path, required={"x", "y", "altitude_m"}, optional={"yaw_deg"})
-    yaw_deg = _number(p, "yaw_deg", pose_path) if "yaw_deg" in p else 0.0
-    xyz = (_number(p, key, pose_path) for key in ("x", "y", "altitude_m"))
-    pose = _build(pose_path, Pose, *xyz, math.radians(yaw_deg))
-
-    endpoint = _string(t, "endpoint", path) if "endpoint" in t else None
-    return _build(path, AgentSpec, agent_id, camera, pose, endpoint)
-
-
-def _edge(value: object, path: str) -> Edge:
-    t = _table(value, path, required={"from", "to", "zones", "polygon"})
-    source = _string(t, "from", path)
-    target = _string(t, "to", path)
-    zones = t["zones"]
-    if not isinstance(zones, list) or not all(isinstance(z, str) for z in zones):
-        raise TopologyError(f"{path}.zones must be an array of zone id strings, got {zones!r}")
-    pts = _points(t["polygon"], f"{path}.polygon", 3)
-    if len(pts) > 3 and np.array_equal(pts[0], pts[-1]):
-        pts = pts[:-1]  # an explicitly closed ring
-    if len(pts) < 3:
-        raise TopologyError(f"{path}.polygon has {len(pts)} distinct points, at least 3 needed")
-    return _build(path, Edge, source, target, Polygon(pts), tuple(zones))
+        return parse_swarm
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

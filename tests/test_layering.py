@@ -15,6 +15,8 @@ ALLOWED = {
     "protocol": {"numpy", "msgpack", "handover", "protocol"},
 }
 ZENOH_ONLY_IN = {"protocol/zenoh_bus.py"}
+# Training is dev-time only (the `train` extra): torch and onnx stay inside perception/train/.
+TRAINING_ONLY_UNDER = "perception/train/"
 # Pure layers must not touch files, clocks, sockets or the environment.
 FORBIDDEN_IN_PURE = {"socket", "time", "datetime", "random", "pathlib", "subprocess", "threading"}
 
@@ -36,9 +38,22 @@ def test_packages_import_only_their_allowed_dependencies():
         for path in sorted((ROOT / package).rglob("*.py")):
             rel = path.relative_to(ROOT).as_posix()
             extra = {"zenoh"} if rel in ZENOH_ONLY_IN else set()
+            if rel.startswith(TRAINING_ONLY_UNDER):
+                extra |= {"torch", "onnx"}
             for root in imported_roots(path) - STDLIB - allowed - extra - {"__future__"}:
                 problems.append(f"{rel} imports {root}")
     assert not problems, "\n".join(problems)
+
+
+def test_torch_is_never_imported_at_run_time():
+    problems = [
+        path.relative_to(ROOT).as_posix()
+        for package in ("handover", "perception", "protocol", "agent", "sim_fleet")
+        for path in sorted((ROOT / package).rglob("*.py"))
+        if "torch" in imported_roots(path)
+        and not path.relative_to(ROOT).as_posix().startswith(TRAINING_ONLY_UNDER)
+    ]
+    assert not problems, "torch imported outside perception/train/: " + ", ".join(problems)
 
 
 def test_handover_has_no_io():

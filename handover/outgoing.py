@@ -1,0 +1,105 @@
+"""This agent's side of its downstream edges: the vehicles it offers, numbered, and its watermark."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Container
+
+import numpy as np
+import shapely
+
+from handover.messages import Offer, Watermark, WireMessage
+from handover.offers import OfferSample, OutgoingOffer
+from handover.params import HandoverParams
+from handover.topology import Edge
+
+
+class OutgoingBuffers:
+    """One buffer per downstream edge, keyed by local track; A owns them (DESIGN.md)."""
+
+    def __init__(self, agent_id: str, edges: tuple[Edge, ...], params: HandoverParams) -> None:
+        self._agent = agent_id
+        self._edges = edges
+        self._params = params
+        # Calibrated overlaps are approximate: offer a little before the polygon.
+        self._areas = [e.polygon.buffer(params.offer_margin_m) for e in edges]
+        for area in self._areas:
+            shapely.prepare(area)
+        self._offers: dict[tuple[int, str], OutgoingOffer] = {}  # (local_id, target)
+        self._by_gid: dict[tuple[str, str], tuple[int, str]] = {}  # (target, gid)
+        self._next_seq = {edge.target: 0 for edge in edges}
+
+    def inside(self, xy: np.ndarray) -> list[np.ndarray]:
+        """Per edge, which ground points ``(N, 2)`` lie in its offer area."""
+        return [shapely.contains_xy(area, xy[:, 0], xy[:, 1]) for area in self._areas]
+
+    def sample(self, local_id: int, gid: str | None, zone: str | None, sample: OfferSample,
+               inside: list[bool]) -> None:
+        """Record the track's state for each downstream overlap it is in (``inside``, per edge):
+        the first sighting, then one sample per ``refresh_interval_s`` (``skyrelay`` mode)."""
+        p = self._params
+        for edge, in_area in zip(self._edges, inside):
+            key = (local_id, edge.target)
+            offer = self._offers.get(key)
+            if offer is None:
+                if zone in edge.zones and in_area:
+                    samples = deque([sample], maxlen=p.max_samples_per_offer)
+                    self._offers[key] = OutgoingOffer(edge.target, zone, sample.t, samples, gid)
+                    if gid is not None:
+                        self._by_gid[edge.target, gid] = key
+                continue
+            due = sample.t - offer.last_t >= p.refresh_interval_s
+            if p.refreshes and due and in_area and not offer.claimed:
+                offer.samples.append(sample)
+
+    def set_gid(self, local_id: int, gid: str) -> None:
+        for edge in self._edges:
+            key = (local_id, edge.target)
+            if key in self._offers:
+                self._offers[key].gid = gid
+                self._by_gid[edge.target, gid] = key
+
+    def claim(self, claimant: str, gid: str) -> bool:
+        """``claimant`` took ``gid``: stop refreshing it (idempotent). False if never offered."""
+        key = self._by_gid.get((claimant, gid))
+        if key is None:
+            return False
+        self._offers[key].claimed = True
+        return True
+
+    def publish(self, now: float) -> list[WireMessage]:
+        """Every unsent sample of a vehicle whose ID is known, then the watermark.
+
+        The watermark stays just below the first sighting of any vehicle still waiting for
+        its ID, so a downstream agent never decides without that vehicle's offer.
+        """
+        outbox: list[WireMessage] = []
+        held_back = math.inf
+        for offer in self._offers.values():
+            if offer.gid is None:
+                held_back = min(held_back, offer.t_first)
+                continue
+            for s in offer.unsent():
+                self._next_seq[offer.target] += 1
+                outbox.append(Offer(self._agent, offer.target, self._next_seq[offer.target],
+                                    offer.gid, offer.zone, offer.t_first, s.t, s.s, s.y_rel,
+                                    s.speed, s.heading))
+            offer.sent = len(offer.samples)
+        if self._edges:
+            watermark_t = now if math.isinf(held_back) else math.nextafter(held_back, -math.inf)
+            outbox.append(Watermark(self._agent, min(now, watermark_t), dict(self._next_seq)))
+        return outbox
+
+    def live(self, target: str) -> list[OutgoingOffer]:
+        """The unclaimed offers to ``target`` (what a resync query answers)."""
+        return [o for (_, t), o in self._offers.items() if t == target and not o.claimed]
+
+    def prune(self, now: float, live_tracks: Container[int]) -> None:
+        """Drop expired offers, and claimed ones whose track is gone (bounded state)."""
+        forget = self._params.track_forget_s
+        for key, offer in list(self._offers.items()):
+            expired = now - offer.last_t > self._params.ttl_s(offer.samples[-1].speed) + forget
+            if offer.gid is not None and (expired or offer.claimed and key[0] not in live_tracks):
+                del self._offers[key]
+                self._by_gid.pop((offer.target, offer.gid), None)
