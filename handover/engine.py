@@ -111,7 +111,7 @@ class HandoverEngine:
         self._id_prefix = agent_id if epoch == 0 else f"{agent_id}.{epoch}"
         self._upstream_edges = swarm.upstream_edges(agent_id)
         self._downstream_edges = swarm.downstream_edges(agent_id)
-        self._entry_areas = [edge.polygon.buffer(params.entry_margin_m) for edge in self._upstream_edges]
+        self._entry_areas = [e.polygon.buffer(params.entry_margin_m) for e in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
         self._view = swarm.footprint(agent_id)
@@ -341,7 +341,7 @@ class HandoverEngine:
         entries = [
             p.freeze(self._swarm.zones.direction_of(p.zone) if p.zone else 0) for p in pending
         ]
-        candidates = [Candidate(view.name, offer) for view in views for offer in view.offers.values()]
+        candidates = [Candidate(v.name, offer) for v in views for offer in v.offers.values()]
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
         by_id = {p.local_id: p for p in pending}

@@ -100,7 +100,7 @@ def assign(
     params: HandoverParams,
     horizon: float,
 ) -> list[Match]:
-    """Decide a batch of entries: jointly in ``skyrelay`` mode, one by one in time order otherwise."""
+    """Decide a batch of entries: jointly in ``skyrelay`` mode, else one by one in time order."""
     entries = sorted(entries, key=lambda e: (e.t, e.local_id))
     costs = np.array(
         [[_allowed_cost(e, c, params, horizon) for c in candidates] for e in entries], dtype=float
@@ -110,7 +110,9 @@ def assign(
     return _sequential(entries, candidates, costs)
 
 
-def _allowed_cost(entry: Entry, candidate: Candidate, params: HandoverParams, horizon: float) -> float:
+def _allowed_cost(
+    entry: Entry, candidate: Candidate, params: HandoverParams, horizon: float
+) -> float:
     if candidate.upstream not in entry.upstreams:
         return math.inf
     return pair_cost(entry, candidate, params, horizon)
@@ -139,7 +141,9 @@ def _joint(
     ]
 
 
-def _sequential(entries: list[Entry], candidates: list[Candidate], costs: np.ndarray) -> list[Match]:
+def _sequential(
+    entries: list[Entry], candidates: list[Candidate], costs: np.ndarray
+) -> list[Match]:
     taken: set[int] = set()
     matches = []
     for i, entry in enumerate(entries):

@@ -1,4 +1,4 @@
-"""Both ends of an edge's buffer: what an agent offers downstream and its copy of what upstream offered.
+"""Both ends of an edge buffer: what an agent offers downstream, its copy of what upstream offered.
 
 An offer is a vehicle's global ID plus samples of its state while it was in the overlap. The
 upstream agent samples in data time (the first sighting, then every ``refresh_interval_s``),
@@ -119,7 +119,8 @@ class UpstreamView:
         """Stop waiting for numbered offers that never came (lost on the network)."""
         if self._contiguous_seq < self._watermark_seq:
             missing = self._watermark_seq - self._contiguous_seq
-            self.offers_lost += missing - len([s for s in self._seen_above if s <= self._watermark_seq])
+            arrived = sum(1 for s in self._seen_above if s <= self._watermark_seq)
+            self.offers_lost += missing - arrived
             self._seen_above = {s for s in self._seen_above if s > self._watermark_seq}
             self._contiguous_seq = self._watermark_seq
 

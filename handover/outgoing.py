@@ -1,4 +1,4 @@
-"""This agent's side of its downstream edges: the vehicles it offers, numbered, and its watermark."""
+"""This agent's side of its downstream edges: the vehicles it offers, and its watermark."""
 
 from __future__ import annotations
 

@@ -80,7 +80,9 @@ class HandoverParams:
             if getattr(self, name) <= 0:
                 raise ValueError(f"handover {name} must be > 0, got {getattr(self, name)!r}")
         if self.max_samples_per_offer < 1 or self.max_offers_per_upstream < 1:
-            raise ValueError("handover max_samples_per_offer and max_offers_per_upstream must be >= 1")
+            raise ValueError(
+                "handover max_samples_per_offer and max_offers_per_upstream must be >= 1"
+            )
 
     @classmethod
     def from_mapping(cls, mapping: dict[str, Any]) -> HandoverParams:

@@ -16,7 +16,7 @@ from shapely.validation import explain_validity
 
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.road import RoadFrame
-from handover.zones import ID_PATTERN, Zone, ZoneSet
+from handover.zones import ID_PATTERN, ZoneSet
 
 
 class TopologyError(ValueError):

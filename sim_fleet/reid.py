@@ -60,7 +60,8 @@ def run_reid(
     world: World, tracks: dict[str, DroneTracks]
 ) -> tuple[dict[str, dict[int, str]], dict[str, list[Assignment]]]:
     swarm, cropper = world.swarm, _Cropper(world)
-    gids = {a: {int(t): f"{a}-{int(t)}" for t in np.unique(tr.track_id)} for a, tr in tracks.items()}
+    gids = {a: {int(t): f"{a}-{int(t)}" for t in np.unique(tr.track_id)}
+            for a, tr in tracks.items()}
     assignments: dict[str, list[Assignment]] = {a: [] for a in tracks}
     entries = []  # (t, agent, track, upstream, row of first sighting)
     for agent, tr in tracks.items():

@@ -51,7 +51,8 @@ def _queue_stopped_in_overlap(stop_s: float) -> list[ScriptedVehicle]:
         t_go = 12.0 + stop_s + 0.8 * i  # the queue starts from its head
         cars.append(ScriptedVehicle(
             i, ((0.0, 60.0, EAST_LANES[0]), (t_arrive, x_stop, EAST_LANES[0]),
-                (t_go, x_stop, EAST_LANES[0]), (t_go + (520.0 - x_stop) / 10.0, 520.0, EAST_LANES[0])),
+                (t_go, x_stop, EAST_LANES[0]),
+                (t_go + (520.0 - x_stop) / 10.0, 520.0, EAST_LANES[0])),
             hidden=(("uav2", 0.0, t_go),),
         ))
     return cars
