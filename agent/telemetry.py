@@ -6,14 +6,15 @@
 - a serial device, ``/dev/ttyUSB0`` (baud from ``ReaderParams.baud``) or ``/dev/ttyUSB0,57600``
   (needs pyserial);
 - ``*.tlog``: records of an 8-byte big-endian unix-microsecond timestamp and one packet; after
-  garbage the reader resumes at the next record with a plausible timestamp and a good CRC.
+  garbage the reader resumes at the next record with a plausible timestamp and a good CRC
+  (``agent.tlog``, given pymavlink's decoder from here).
 
 ``poll()`` reads what is there and never blocks longer than its timeout. Poses come from
 LOCAL_POSITION_NED (NED: ENU x = NED y, ENU y = NED x, altitude = -z) with the yaw of the latest
-ATTITUDE carried along its yaw rate to the position's time, or from GLOBAL_POSITION_INT through the swarm's geodetic origin (``handover.geodesy``;
-altitude = ``relative_alt``) when no local position is streamed (``position_source``). A real
-autopilot's local frame has the EKF origin, not the swarm's: use ``position_source="global"``
-on real flights.
+ATTITUDE carried along its yaw rate to the position's time, or from GLOBAL_POSITION_INT through
+the swarm's geodetic origin (``handover.geodesy``; altitude = ``relative_alt``) when no local
+position is streamed (``position_source``). A real autopilot's local frame has the EKF origin,
+not the swarm's: use ``position_source="global"`` on real flights.
 
 Sample times (``PoseSample.t``, s) come from the autopilot's ``time_boot_ms``: once a
 SYSTEM_TIME with a GPS time has been seen, mapped to GPS/unix time (earlier samples are re-mapped
@@ -37,8 +38,10 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Self
 
+from agent.tlog import TlogSource
 from handover.camera import Pose
 from handover.geodesy import geodetic_to_enu
 
@@ -49,7 +52,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 POSITION_SOURCES = ("auto", "local", "global")
 _HDG_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg when the autopilot has no heading
 _SERIAL_READ_BYTES = 4096
-_TLOG_CHUNK_BYTES = 1 << 16
 _Message = mavlink2.MAVLink_message
 
 
@@ -145,97 +147,16 @@ class _StreamSource:
         self.conn.close()
 
 
-class _TlogSource:
-    """A .tlog read record by record; after garbage, resynchronised on the next record whose
-    timestamp is plausible and whose packet passes its CRC."""
-
-    _IN_SYNC, _SKIP_COUNTED, _SKIP_UNCOUNTED = range(3)
-
-    def __init__(self, path: str, max_jump_s: float) -> None:
-        self._f = open(path, "rb")  # noqa: SIM115 (open across polls, closed by close())
-        self._buf = bytearray()
-        self._pos = 0
-        self._eof = False
-        self._max_jump_s = max_jump_s
-        self._last_s: float | None = None
-        self._state = self._IN_SYNC
-        self._decoder = mavlink2.MAVLink(None)
-
-    def _fill(self, n: int) -> bool:
-        """Whether ``n`` bytes are buffered from the current position (reading if needed)."""
-        while len(self._buf) - self._pos < n and not self._eof:
-            chunk = self._f.read(_TLOG_CHUNK_BYTES)
-            if not chunk:
-                self._eof = True
-                break
-            del self._buf[:self._pos]
-            self._pos = 0
-            self._buf += chunk
-        return len(self._buf) - self._pos >= n
-
-    def _record(self) -> tuple[str, int, float, _Message | None]:
-        """("good"|"bad"|"none"|"eof", record length, timestamp s, message) at the position."""
-        if not self._fill(1):
-            return "eof", 0, 0.0, None
-        if not self._fill(8 + 3):
-            return "none", 0, 0.0, None
-        p, buf = self._pos, self._buf
-        usec = int.from_bytes(buf[p:p + 8], "big")
-        t = usec * 1e-6
-        magic = buf[p + 8]
-        if (magic not in (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2) or usec == 0
-                or (self._last_s is not None and abs(t - self._last_s) > self._max_jump_s)):
-            return "none", 0, 0.0, None
-        if magic == mavlink2.PROTOCOL_MARKER_V2:
-            flags = buf[p + 10]
-            if flags & ~mavlink2.MAVLINK_IFLAG_SIGNED:
-                return "none", 0, 0.0, None
-            signed = flags & mavlink2.MAVLINK_IFLAG_SIGNED
-            size = mavlink2.HEADER_LEN_V2 + buf[p + 9] + 2
-            size += mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0
-        else:
-            size = mavlink2.HEADER_LEN_V1 + buf[p + 9] + 2
-        if not self._fill(8 + size):
-            return "bad", 0, 0.0, None  # truncated at the end of the file
-        p = self._pos  # filling may have moved the buffer
-        try:
-            msg = self._decoder.decode(bytearray(self._buf[p + 8:p + 8 + size]))
-        except mavlink2.MAVError:
-            return "bad", 0, 0.0, None
-        return ("good" if _good(msg) else "bad"), 8 + size, t, msg
-
-    def read(self, limit: int) -> tuple[list[tuple[float | None, _Message]], int]:
-        out: list[tuple[float | None, _Message]] = []
-        bad = 0
-        while len(out) < limit:
-            status, size, t, msg = self._record()
-            if status != "none" and self._state == self._SKIP_UNCOUNTED:
-                bad += 1  # the garbage run that ends here
-            if status == "eof":
-                self._state = self._IN_SYNC
-                break
-            if status == "good":
-                self._state = self._IN_SYNC
-                self._last_s = t
-                self._pos += size
-                out.append((t, msg))
-                continue
-            if status == "bad":
-                bad += 1
-                self._state = self._SKIP_COUNTED  # the bytes skipped next are this record's
-            elif self._state == self._IN_SYNC:
-                self._state = self._SKIP_UNCOUNTED
-            self._pos += 1
-        return out, bad
-
-    def wait(self, timeout_s: float) -> None:
-        """A file has all its data already: nothing to wait for."""
-
-    def close(self) -> None:
-        self._f.close()
+def _decode_packet(decoder: mavlink2.MAVLink, packet: bytearray) -> _Message | None:
+    """The message of one whole packet, or None when it fails its CRC or its id is unknown."""
+    try:
+        msg = decoder.decode(packet)
+    except mavlink2.MAVError:
+        return None
+    return msg if _good(msg) else None
 
 
-def _open(url: str, params: ReaderParams) -> _StreamSource | _TlogSource:
+def _open(url: str, params: ReaderParams) -> _StreamSource | TlogSource[_Message]:
     """The source for ``url``."""
     if url.startswith("udpin:"):
         try:
@@ -244,7 +165,8 @@ def _open(url: str, params: ReaderParams) -> _StreamSource | _TlogSource:
             raise TelemetryError(f"{url}: cannot listen: {e}") from e
     if url.lower().endswith(".tlog"):
         try:
-            return _TlogSource(url, params.tlog_max_jump_s)
+            decode = partial(_decode_packet, mavlink2.MAVLink(None))
+            return TlogSource(url, params.tlog_max_jump_s, decode)
         except OSError as e:
             raise TelemetryError(f"{url}: cannot read tlog: {e.strerror or e}") from e
     if ":" in url.split(",")[0] and not url.startswith("/"):

@@ -18,7 +18,8 @@ from scipy.optimize import linear_sum_assignment
 from handover.engine import Assignment
 from handover.topology import Swarm
 from sim_fleet.local_tracking import DroneTracks
-from sim_fleet.mot_metrics import MotAccumulator, iou_distance, summarize
+from sim_fleet.mot_distances import iou_distance
+from sim_fleet.mot_metrics import MotAccumulator, summarize
 from sim_fleet.motformat import MotTable
 from sim_fleet.trajectories import TrajectoryTable
 from sim_fleet.truth_matching import TrackTruth
@@ -111,7 +112,9 @@ def score_handovers(
             else:
                 counts.wrong += 1
     owners = {
-        agent: {gids[agent][tid]: v for tid, v in truth[agent].vehicle_of.items() if tid in gids[agent]}
+        agent: {
+            gids[agent][tid]: v for tid, v in truth[agent].vehicle_of.items() if tid in gids[agent]
+        }
         for agent in truth
     }
     for agent, items in assignments.items():

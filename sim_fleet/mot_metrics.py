@@ -3,7 +3,8 @@
 The core knows nothing of boxes: each frame is ``(gt_ids, pred_ids, dist)`` where ``dist[i, j]``
 is the distance between ground-truth object ``gt_ids[i]`` and prediction ``pred_ids[j]``, NaN or
 inf where the pair may not match. IDs are any hashables (ints, strings), unique within a frame.
-``iou_distance`` gives MOTChallenge image-box distances, ``euclidean_distance`` ground-plane ones.
+``iou_distance`` gives MOTChallenge image-box distances, ``euclidean_distance`` ground-plane ones
+(both in ``sim_fleet.mot_distances``, with ``accumulate_boxes``; re-exported here).
 
 Per frame (Bernardin & Stiefelhagen 2008, as ``motmetrics.MOTAccumulator.update``):
 1. an object keeps the prediction it was last matched to, if that one is present and allowed
@@ -19,67 +20,18 @@ from __future__ import annotations
 
 from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 from scipy import sparse
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csgraph
 
-from sim_fleet.motformat import MotTable
-
 MOSTLY_TRACKED_RATIO = 0.8  # tracked share of an object's frames for "mostly tracked" (>=)
 MOSTLY_LOST_RATIO = 0.2  # tracked share below which an object is "mostly lost"
 _NEVER, _TRACKED, _LOST = 0, 1, 2  # per-object state for fragmentation counting
 _COUNTED = ("num_frames", "num_matches", "num_switches", "num_transfer", "num_ascend")
 _COUNTED += ("num_migrate", "num_false_positives", "num_misses", "num_fragmentations")
-
-
-def iou_distance(gt_xywh: np.ndarray, pred_xywh: np.ndarray, max_iou: float = 0.5) -> np.ndarray:
-    """Distances ``1 - IoU`` between (n, 4) and (m, 4) ``x, y, w, h`` boxes, as an (n, m) array.
-
-    ``max_iou`` is, as in py-motmetrics, the largest accepted distance ``1 - IoU`` (0.5: a pair
-    needs IoU >= 0.5); pairs beyond it are NaN.
-    """
-    if not 0.0 <= max_iou <= 1.0:
-        raise ValueError(f"max_iou={max_iou}, expected a distance 1 - IoU in [0, 1]")
-    a = _points(gt_xywh, "gt_xywh", 4)[:, None]
-    b = _points(pred_xywh, "pred_xywh", 4)[None, :]
-    # Same operations as motmetrics.distances.boxiou, so the figures agree to the last bit.
-    a_min, b_min = a[..., :2], b[..., :2]
-    a_max, b_max = a_min + a[..., 2:], b_min + b[..., 2:]
-    i_vol = np.prod(np.maximum(np.minimum(a_max, b_max) - np.maximum(a_min, b_min), 0), axis=-1)
-    a_vol = np.prod(np.maximum(a_max - a_min, 0), axis=-1)
-    b_vol = np.prod(np.maximum(b_max - b_min, 0), axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        iou = np.where(i_vol == 0, 0.0, i_vol / (a_vol + b_vol - i_vol))
-    dist = 1.0 - iou
-    return np.where(dist > max_iou, np.nan, dist)
-
-
-def euclidean_distance(gt_xy: np.ndarray, pred_xy: np.ndarray, max_d: float) -> np.ndarray:
-    """Euclidean distances between (n, k) and (m, k) points, NaN beyond ``max_d``.
-
-    ``max_d`` is in the points' unit (metres for ground-frame positions).
-    """
-    if not (np.isfinite(max_d) and max_d > 0):
-        raise ValueError(f"max_d={max_d}, expected a positive finite distance")
-    a = _points(gt_xy, "gt_xy", None)
-    b = _points(pred_xy, "pred_xy", None)
-    if not (len(a) and len(b)):
-        return np.empty((len(a), len(b)))
-    if a.shape[1] != b.shape[1]:
-        raise ValueError(f"gt_xy has {a.shape[1]} coordinates, pred_xy {b.shape[1]}")
-    d2 = np.sum((a[:, None] - b[None, :]) ** 2, axis=-1)
-    return np.sqrt(np.where(d2 > max_d**2, np.nan, d2))
-
-
-def _points(values: np.ndarray, name: str, width: int | None) -> np.ndarray:
-    arr = np.asarray(values, dtype=float)
-    if arr.size == 0:
-        return arr.reshape(0, width or 0)
-    if arr.ndim != 2 or (width is not None and arr.shape[1] != width):
-        raise ValueError(f"{name} has shape {arr.shape}, expected (n, {width or 'k'})")
-    return arr
 
 
 @dataclass(frozen=True)
@@ -448,22 +400,14 @@ def accumulate(frames: Iterable[FrameInput]) -> MotAccumulator:
     return acc
 
 
-def accumulate_boxes(gt: MotTable, pred: MotTable, max_iou: float = 0.5) -> MotAccumulator:
-    """Match MOTChallenge tables by IoU frame by frame, as motmetrics' ``compare_to_groundtruth``
-    with ``'iou', distth=max_iou``: every frame of either table in ascending order, rows in
-    table order within a frame, no row filtered. Filter beforehand with ``MotTable.select``
-    where a benchmark asks for it (e.g. MOT16+ gt ``conf == 0`` rows, classes, visibility).
-    """
-    frames = np.union1d(gt.frame, pred.frame)
-    g_order = np.argsort(gt.frame, kind="stable")
-    p_order = np.argsort(pred.frame, kind="stable")
-    g_frame, p_frame = gt.frame[g_order], pred.frame[p_order]
-    g_box, p_box = gt.xywh()[g_order], pred.xywh()[p_order]
-    g_id, p_id = gt.id[g_order], pred.id[p_order]
-    g_lo, g_hi = np.searchsorted(g_frame, frames), np.searchsorted(g_frame, frames, "right")
-    p_lo, p_hi = np.searchsorted(p_frame, frames), np.searchsorted(p_frame, frames, "right")
-    acc = MotAccumulator()
-    for k, f in enumerate(frames.tolist()):
-        gs, ps = slice(g_lo[k], g_hi[k]), slice(p_lo[k], p_hi[k])
-        acc.update(g_id[gs], p_id[ps], iou_distance(g_box[gs], p_box[ps], max_iou), frame=f)
-    return acc
+_MOVED_TO_DISTANCES = frozenset({"iou_distance", "euclidean_distance", "accumulate_boxes"})
+
+
+def __getattr__(name: str) -> Any:
+    # A lazy re-export: sim_fleet.mot_distances imports this module, so an eager import here
+    # would fail whenever mot_distances is imported first.
+    if name in _MOVED_TO_DISTANCES:
+        from sim_fleet import mot_distances
+
+        return getattr(mot_distances, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from sim_fleet.local_tracking import DroneTracks
-from sim_fleet.mot_metrics import iou_distance
+from sim_fleet.mot_distances import iou_distance
 from sim_fleet.motformat import MotTable
 
 MATCH_MAX_DISTANCE = 0.5  # 1 - IoU: a track row follows a gt box it overlaps with IoU >= 0.5
