@@ -9,7 +9,8 @@ from __future__ import annotations
 import os
 import tomllib
 
-from handover.topology import Swarm, TopologyError, parse_swarm
+from handover.swarm_file import parse_swarm
+from handover.topology import Swarm, TopologyError
 
 
 class ConfigError(Exception):

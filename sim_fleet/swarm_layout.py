@@ -4,7 +4,7 @@
 the image's long side (its ``u`` axis) runs along the road, at the one altitude at which the
 along-road footprint lengths cover ``[start_s, end_s]`` with ``overlap_m`` between neighbours:
 ``N * F - (N - 1) * overlap_m = end_s - start_s``. ``build_swarm_mapping`` turns a layout into
-the mapping ``handover.topology.parse_swarm`` reads: per neighbour pair and direction of travel,
+the mapping ``handover.swarm_file.parse_swarm`` reads: per neighbour pair and direction of travel,
 one directed edge (upstream to downstream) whose polygon is the two nominal footprints
 intersected with the half of the road that direction's zones drive on. ``misalign_m`` shifts
 each polygon along the road by that distance, with a random sign, to emulate a bad calibration.
@@ -23,7 +23,8 @@ from shapely.geometry.base import BaseGeometry
 
 from handover.camera import CameraSpec, Pose
 from handover.road import RoadFrame
-from handover.topology import AgentSpec, Swarm, parse_swarm
+from handover.swarm_file import parse_swarm
+from handover.topology import AgentSpec, Swarm
 from handover.zones import ZoneSet
 
 DEFAULT_CAMERA = CameraSpec(3840, 2160, 84.0)
