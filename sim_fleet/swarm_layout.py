@@ -201,8 +201,13 @@ def build_swarm(
     ``max(5, misalign_m + 1)`` so that shifted polygons still pass the topology check."""
     mapping = build_swarm_mapping(zones, layout, misalign_m, rng, **mapping_kwargs)
     if footprint_tolerance_m is None:
-        footprint_tolerance_m = max(DEFAULT_FOOTPRINT_TOLERANCE_M, misalign_m + 1.0)
+        footprint_tolerance_m = footprint_tolerance(misalign_m)
     return parse_swarm(mapping, footprint_tolerance_m=footprint_tolerance_m)
+
+
+def footprint_tolerance(misalign_m: float) -> float:
+    """Footprint tolerance (m) that lets polygons shifted by ``misalign_m`` pass the check."""
+    return max(DEFAULT_FOOTPRINT_TOLERANCE_M, misalign_m + 1.0)
 
 
 def _agent_table(agent: AgentSpec, port: int | None) -> dict[str, Any]:

@@ -19,7 +19,8 @@ from sim_fleet.drones import DroneMotion, PoseTrack, fleet_tracks
 from sim_fleet.noise import DetectionNoise, DroneOutput, simulate_drone
 from sim_fleet.real_roads import fit_road
 from sim_fleet.scene import Scene, generate_scene
-from sim_fleet.swarm_layout import build_swarm, layout_corridor
+from handover.swarm_file import parse_swarm
+from sim_fleet.swarm_layout import build_swarm_mapping, footprint_tolerance, layout_corridor
 from sim_fleet.trajectories import TrajectoryTable, read_trajectory_csv
 
 CORRIDOR_ROAD = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)
@@ -54,6 +55,7 @@ class World:
     config: WorldConfig
     truth: TrajectoryTable
     swarm: Swarm  # what the agents are given: calibrated (maybe misaligned) overlaps
+    swarm_mapping: dict  # the same as a swarm-file mapping (no endpoints)
     scene: Scene
     frame_times: np.ndarray
     poses: dict[str, PoseTrack]
@@ -83,8 +85,9 @@ def build_world(config: WorldConfig, work_dir: Path | None = None) -> World:
         frame_times = frame_times[frame_times < frame_times[0] + config.duration_s]
     seeds = np.random.SeedSequence(config.seed).spawn(3)
     layout = layout_corridor(road, config.drones, config.overlap_m)
-    swarm = build_swarm(zones, layout, config.misalign_m, np.random.default_rng(seeds[0]),
-                        name="sim")
+    swarm_mapping = build_swarm_mapping(zones, layout, config.misalign_m,
+                                        np.random.default_rng(seeds[0]), name="sim", base_port=None)
+    swarm = parse_swarm(swarm_mapping, footprint_tolerance_m=footprint_tolerance(config.misalign_m))
     scene = generate_scene(road, np.random.default_rng(seeds[1]))
     motions = [DroneMotion(agent.pose) for agent in layout.agents]
     tracks = fleet_tracks(motions, frame_times, config.seed)
@@ -97,4 +100,4 @@ def build_world(config: WorldConfig, work_dir: Path | None = None) -> World:
         )
         for agent, rng in zip(layout.agents, noise_rngs)
     }
-    return World(config, truth, swarm, scene, frame_times, poses, outputs)
+    return World(config, truth, swarm, swarm_mapping, scene, frame_times, poses, outputs)
