@@ -277,7 +277,7 @@ class HandoverEngine:
         p = self.params
         if not p.continues_tracks or zone is None:
             return None
-        best, best_m = None, p.continuation_along_m
+        best, best_m = None, math.inf
         for track in self._tracks.values():
             last = track.observation
             age = now - track.last_t
@@ -291,7 +291,8 @@ class HandoverEngine:
                 continue
             (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
             along, across = abs(s - s_pred), abs(d - d_pred)
-            if across < p.continuation_lateral_m and along < best_m:
+            along_limit = p.continuation_along_m + p.continuation_along_s * last.speed
+            if across < p.continuation_lateral_m and along < min(along_limit, best_m):
                 best, best_m = track, along
         return best
 
