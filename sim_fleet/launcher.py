@@ -4,8 +4,9 @@
           -> swarm.toml (free loopback endpoints) -> `skyrelay agent` x N over Zenoh
           -> gather tracks and assignments -> the eval harness's metrics + parity
 
-Every agent is started with the same ``--start-at`` (wall time of data time 0, ``startup_s``
-after the launch, so every process is up and has met its neighbours first) and ``--speed``.
+Every agent is started with the same ``--start-file`` and ``--speed``: once all of them are
+up and have met their neighbours, the launcher writes the start time (data time 0,
+``start_lead_s`` later) there, so a slow start on a loaded machine costs no frame.
 Live telemetry is sent by one thread per drone, ``telemetry_lead_s`` ahead of the frames, so
 the pose of a frame is there when the frame is. ``parity`` is the share of (drone, local
 track) global IDs equal to the in-process run on the same input.
@@ -37,6 +38,7 @@ import numpy as np
 from handover.engine import Assignment
 from handover.params import HandoverParams
 from handover.topology import Swarm, parse_swarm
+from sim_fleet.harness import LocalStage
 from sim_fleet.local_tracking import DroneTracks
 from sim_fleet.noise import write_drone_output
 from sim_fleet.swarm_layout import (
@@ -45,24 +47,28 @@ from sim_fleet.swarm_layout import (
     layout_corridor,
 )
 from sim_fleet.telemetry import MavlinkEmitter
+from sim_fleet.truth_matching import match_tracks_to_truth
 from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, World
 
 TELEMETRY_MODES = ("udp", "tlog")
 EPOCH_TRACK_STRIDE = 1_000_000  # a restarted agent's local track k is scored as epoch * this + k
 EPOCH_UNIX_S = 1_767_225_600.0  # GPS time of data time 0 in the simulated telemetry (2026-01-01)
 STOP_GRACE_S = 5.0  # after SIGTERM, how long an agent may take to flush and leave
+READY_POLL_S = 0.05  # how often the launcher looks for the agents' ready files
 
 
 @dataclass(frozen=True)
 class FleetConfig:
-    """speed: data s per wall s. startup_s: wall s from launch to data time 0.
-    telemetry: "udp" (live, paced) or "tlog". telemetry_lead_s: wall s the live telemetry runs
-    ahead of the frames. margin_s: wall s allowed past the expected end before agents are
-    stopped. python: the interpreter of the agent processes."""
+    """speed: data s per wall s. start_lead_s: wall s from the moment every agent is ready
+    (up, neighbours met) to data time 0. startup_timeout_s: how long the agents may take to
+    get ready. telemetry: "udp" (live, paced) or "tlog". telemetry_lead_s: wall s the live
+    telemetry runs ahead of the frames. margin_s: wall s allowed past the expected end before
+    agents are stopped. python: the interpreter of the agent processes."""
 
     work_dir: Path
     speed: float = 4.0
-    startup_s: float = 6.0
+    start_lead_s: float = 1.0
+    startup_timeout_s: float = 60.0
     telemetry: str = "udp"
     telemetry_lead_s: float = 0.5
     margin_s: float = 30.0
@@ -75,9 +81,12 @@ class FleetConfig:
         if self.telemetry not in TELEMETRY_MODES:
             raise ValueError(f"fleet telemetry must be one of {TELEMETRY_MODES}, "
                              f"got {self.telemetry!r}")
-        for name in ("startup_s", "telemetry_lead_s", "margin_s"):
+        for name in ("start_lead_s", "startup_timeout_s", "telemetry_lead_s", "margin_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"fleet {name} must be >= 0 s, got {getattr(self, name)!r}")
+        if self.telemetry_lead_s > self.start_lead_s:
+            raise ValueError(f"fleet telemetry_lead_s ({self.telemetry_lead_s!r}) must not "
+                             f"exceed start_lead_s ({self.start_lead_s!r})")
 
 
 def free_ports(n: int, kind: int = socket.SOCK_STREAM) -> list[int]:
@@ -193,6 +202,7 @@ class Fleet:
                 mav_in, mav_out = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
             self.runs[agent] = AgentRun(agent, root / "agents" / agent,
                                         drone_dir / "det" / "det.txt", mav_in, mav_out)
+        self.start_file = root / "start"
         self.start_at: float | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -215,10 +225,30 @@ class Fleet:
     # -- processes ------------------------------------------------------------------------
 
     def start(self) -> float:
-        """Launch every agent and the telemetry; returns the start time (unix s)."""
-        self.start_at = time.time() + self.config.startup_s
+        """Launch every agent, wait until all are ready, then set data time 0
+        ``start_lead_s`` ahead and start the telemetry; returns the start time (unix s)."""
+        self.start_file.unlink(missing_ok=True)
         for agent in self.agents:
+            (self.runs[agent].out_dir / "ready").unlink(missing_ok=True)
             self.start_agent(agent)
+        deadline = time.time() + self.config.startup_timeout_s
+        waiting = set(self.agents)
+        while waiting:
+            for agent in list(waiting):
+                run = self.runs[agent]
+                if (run.out_dir / "ready").exists():
+                    waiting.discard(agent)
+                elif run.process.poll() is not None:
+                    raise RuntimeError(f"agent {agent} exited with {run.process.returncode} "
+                                       f"before it was ready; see {run.out_dir}")
+            if waiting and time.time() > deadline:
+                raise RuntimeError(f"agents {sorted(waiting)} not ready after "
+                                   f"{self.config.startup_timeout_s:g} s")
+            time.sleep(READY_POLL_S)
+        self.start_at = time.time() + self.config.start_lead_s
+        tmp = self.start_file.with_suffix(".tmp")
+        tmp.write_text(repr(self.start_at), encoding="utf-8")
+        tmp.replace(self.start_file)  # whole, or not at all, for the agents polling it
         for i, agent in enumerate(self.agents):
             if self.runs[agent].mavlink_out is not None:
                 thread = threading.Thread(target=self._send_telemetry, args=(i, agent),
@@ -228,14 +258,15 @@ class Fleet:
         return self.start_at
 
     def start_agent(self, agent: str, extra_args: tuple[str, ...] = ()) -> subprocess.Popen:
+        """Start (or restart) one agent; it waits for the start file, or reads it at once."""
         run = self.runs[agent]
         run.out_dir.mkdir(parents=True, exist_ok=True)
         command = [
             self.config.python, "-m", "agent.cli", "agent", "--swarm", str(self.swarm_path),
             "--id", agent, "--detections", str(run.det_path), "--mavlink", run.mavlink_in,
             "--telemetry-epoch", repr(EPOCH_UNIX_S), "--speed", repr(self.config.speed),
-            "--start-at", repr(self.start_at), "--out", str(run.out_dir),
-            "--peer-wait", repr(max(1.0, self.config.startup_s - 1.0)),
+            "--start-file", str(self.start_file), "--out", str(run.out_dir),
+            "--peer-wait", repr(self.config.startup_timeout_s),
             "--footprint-tolerance", repr(footprint_tolerance_m(self.world)), *extra_args,
         ]
         log = open(run.out_dir / f"agent.{run.starts}.log", "w", encoding="utf-8")  # noqa: SIM115
@@ -335,7 +366,10 @@ def gather(fleet: Fleet) -> FleetOutput:
         path = run.out_dir / "assignments.jsonl"
         if path.exists():
             for line in path.read_text(encoding="utf-8").splitlines():
-                record = json.loads(line)
+                try:
+                    record = json.loads(line)
+                except ValueError:
+                    continue  # the last line of an agent killed mid-write
                 epoch = record.pop("epoch")
                 by_epoch.setdefault(epoch, []).append(Assignment(**record))
         assignments[agent] = by_epoch
@@ -350,7 +384,7 @@ def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
     out = {}
     for agent, run in fleet.runs.items():
         with open(run.out_dir / "tracks.csv", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
+            rows = [r for r in csv.DictReader(f) if r.get("moving") in ("0", "1")]  # whole rows
         col = {name: np.array([float(r[name]) for r in rows]) for name in (
             "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
             "heading_rad", "moving")}
@@ -361,6 +395,18 @@ def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
             col["x"], col["y"], col["speed_mps"], col["heading_rad"], col["moving"] > 0,
             np.ones(len(ids), dtype=bool))
     return out
+
+
+def fleet_stage(fleet: Fleet) -> LocalStage:
+    """The agents' local tracks with the ground truth they followed, for ``harness.score``
+    (with ``FleetOutput.all_gids``): honest however the agents' tracks differ from the
+    in-process ones (restarts, skipped frames)."""
+    tracks = fleet_tracks(fleet)
+    world = fleet.world
+    truth = {a: match_tracks_to_truth(tracks[a], world.outputs[a].gt,
+                                      world.outputs[a].gt_to_vehicle, world.frame_times)
+             for a in tracks}
+    return LocalStage(tracks, truth)
 
 
 def parity(reference: Mapping[str, Mapping[int, str]], fleet: Mapping[str, Mapping[int, str]]

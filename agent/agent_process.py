@@ -1,0 +1,385 @@
+"""One drone's agent: frame source -> local stage -> handover engine -> bus, posed by telemetry.
+
+    frame(t) -> detections -> ByteTrack -> ground via pose(telemetry_epoch + t) -> kinematics
+             -> engine.step(observations, bus.receive(t), t) -> journal (offers) -> bus.publish
+
+The loop owns all state; the bus's callbacks only enqueue, the journal answers resync queries
+under its own lock. A replay is paced: data time ``t`` is processed at wall time
+``start + t / speed``. Every agent of a swarm steps the same data times with the same
+observations, and the engine's watermark then makes the result equal to the in-process run as
+long as neighbours stay within ``max_wait_s`` of data time of each other: keep ``speed`` modest
+(at 4x, 5 s of data is 1.25 s of wall time). After the last frame the agent keeps stepping with
+no observations every ``DRAIN_STEP_S`` until ``time_gate_s + max_wait_s + 1`` s have passed,
+exactly as ``sim_fleet.inprocess.run_in_process`` does, then flushes.
+
+At start the agent opens the journal (a restart gets the next engine epoch and keeps the
+pending offers and sequence numbers of the previous run), waits for its neighbours'
+liveliness, asks each live upstream for its buffer (resync) and republishes its own restored
+offers. A launcher can then hold every agent at a barrier (``start_file``): each says it is
+ready, and all start at the time the launcher writes. A frame due more than ``max_late_s`` ago
+is skipped: a restarted or stalled agent resumes at the present (at 4x, 1 s of wall time is
+4 s of data, inside the watermark's bound), and frames before its first pose sample on GPS
+time are skipped too. A stop request (SIGINT/SIGTERM in ``run_agent``) ends the loop early;
+the agent still flushes, publishes, writes its summary and leaves the network cleanly.
+
+Outputs under ``out_dir``: ``tracks.csv`` (per frame and track: local id, global ID, box,
+ground position, speed, heading, moving), ``assignments.jsonl`` (every ID decision) and
+``summary.json`` (counters), all tagged with the epoch so restarts append.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import TextIO
+
+from agent.frames import Frame, FrameSource
+from agent.journal import OutgoingJournal
+from agent.local_stage import LocalStage, LocalTracks
+from agent.telemetry import TelemetryReader
+from handover.camera import Pose
+from handover.engine import HandoverEngine
+from handover.messages import Claim, InboxItem, Offer, Watermark, WireMessage
+from handover.params import HandoverParams
+from handover.topology import Swarm
+from protocol.codec import encode
+from protocol.errors import EncodeError
+from protocol.zenoh_bus import ZenohBus
+
+DRAIN_STEP_S = 0.1  # must equal sim_fleet.inprocess.DRAIN_STEP_S: the drain steps the same times
+DRAIN_EXTRA_S = 1.0  # as the in-process run: drain time_gate_s + max_wait_s + this
+PEER_POLL_S = 0.1  # how often a stop request is checked while waiting for the neighbours
+START_POLL_S = 0.02  # how often the start file is looked for
+LOGGED_ERRORS = 20  # bad messages logged one by one; the rest are only counted
+TRACK_COLUMNS = ("epoch", "frame", "t", "local_id", "gid", "x1", "y1", "x2", "y2", "x", "y",
+                 "speed_mps", "heading_rad", "moving")
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    """speed: replay pace, data s per wall s (None: unpaced, for live sources).
+    start_at_unix_s: wall time of data time 0 (None: the first frame starts at once).
+    start_file: a launcher's barrier: once ready the agent writes ``<out_dir>/ready`` and waits
+    (up to ``start_wait_s``) for this file to hold the start time (unix s) instead.
+    telemetry_epoch_s: telemetry time (GPS/unix s) of data time 0.
+    peer_wait_s: wall s to wait at start for the neighbours' liveliness.
+    pose_wait_s: wall s to wait for telemetry covering a frame before using the last pose.
+    max_late_s: a frame due this long ago (wall s) is skipped: an agent that fell behind
+    (a restart, a stall) rejoins the present instead of replaying the past in a burst.
+    linger_s: wall s the agent stays on the network after its final flush.
+    drain: keep stepping after the last frame until pending entries resolve."""
+
+    speed: float | None = 1.0
+    start_at_unix_s: float | None = None
+    start_file: Path | None = None
+    start_wait_s: float = 120.0
+    telemetry_epoch_s: float = 0.0
+    peer_wait_s: float = 10.0
+    pose_wait_s: float = 0.25
+    max_late_s: float = 1.0
+    linger_s: float = 0.5
+    drain: bool = True
+
+    def __post_init__(self) -> None:
+        if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
+            raise ValueError(f"agent speed must be a positive factor, got {self.speed!r}")
+        for name in ("peer_wait_s", "pose_wait_s", "max_late_s", "linger_s", "start_wait_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"agent {name} must be finite and >= 0 s, got {value!r}")
+
+
+class _Outputs:
+    """The files the launcher gathers: tracks, assignments, summary."""
+
+    def __init__(self, out_dir: Path, epoch: int) -> None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.dir = out_dir
+        self.epoch = epoch
+        tracks_path = out_dir / "tracks.csv"
+        new = not tracks_path.exists()
+        self._tracks: TextIO = open(tracks_path, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        self._rows = csv.writer(self._tracks)
+        if new:
+            self._rows.writerow(TRACK_COLUMNS)
+        self._assignments: TextIO = open(out_dir / "assignments.jsonl", "a", encoding="utf-8")  # noqa: SIM115
+
+    def tracks(self, frame: int, t: float, tracks: LocalTracks,
+               gid_of: Callable[[int], str | None]) -> None:
+        for o, box in zip(tracks.observations, tracks.xyxy.tolist()):
+            self._rows.writerow((self.epoch, frame, repr(t), o.local_id, gid_of(o.local_id) or "",
+                                 *(f"{v:.2f}" for v in box), f"{o.x:.3f}", f"{o.y:.3f}",
+                                 f"{o.speed:.3f}", f"{o.heading:.4f}", int(o.moving)))
+        self._tracks.flush()  # a killed agent keeps what it wrote
+
+
+    def assignment(self, a) -> None:
+        self._assignments.write(json.dumps({"epoch": self.epoch, **asdict(a)}) + "\n")
+        self._assignments.flush()
+
+    def summary(self, summary: dict) -> None:
+        self._tracks.flush()
+        self._assignments.flush()
+        path = self.dir / ("summary.json" if self.epoch == 0 else f"summary.{self.epoch}.json")
+        path.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+
+    def close(self) -> None:
+        self._tracks.close()
+        self._assignments.close()
+
+
+class AgentProcess:
+    def __init__(self, swarm: Swarm, agent_id: str, frames: FrameSource,
+                 bus_factory: Callable[[], ZenohBus], *, out_dir: Path, state_dir: Path,
+                 telemetry: TelemetryReader | None = None,
+                 detect: Callable | None = None, options: AgentOptions | None = None,
+                 frame_rate_hz: float | None = None, clock: Callable[[], float] = time.time,
+                 log: Callable[[str], None] | None = None) -> None:
+        """``detect(image) -> Detections`` for image sources; ``clock``: wall time (unix s)."""
+        self.swarm = swarm
+        self.agent = agent_id
+        self.frames = frames
+        self.options = options or AgentOptions()
+        self.params = HandoverParams.from_mapping(swarm.handover_params)
+        self._bus_factory = bus_factory
+        self._telemetry = telemetry
+        self._detect = detect
+        self._clock = clock
+        self._created = clock()
+        self._log = log or (lambda line: print(f"{agent_id}: {line}", file=sys.stderr, flush=True))
+        self._nominal = swarm.agents[agent_id].pose
+        self._stage = LocalStage(swarm.agents[agent_id].camera,
+                                 frame_rate_hz or frames.frame_rate_hz)
+        self.journal = OutgoingJournal(state_dir, agent_id, self.params)
+        self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch)
+        self._out = _Outputs(out_dir, self.journal.epoch)
+        self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_before_telemetry": 0,
+                       "frames_without_pose": 0,
+                       "encode_errors": 0, "decode_errors_logged": 0, "assignments": 0,
+                       "handovers": 0, "resynced_offers": 0, "republished_offers": 0}
+        self.max_lag_s = 0.0
+        self._start_at = self.options.start_at_unix_s
+        self.bus: ZenohBus | None = None
+
+    # -- the run ----------------------------------------------------------------------
+
+    def run(self, stop: threading.Event) -> dict:
+        wall0 = self._clock()
+        self.bus = self._bus_factory()
+        self.bus.set_buffer_provider(self.journal.pending)
+        try:
+            now = self._start(stop)
+            now = self._replay(stop, now)
+            if self.options.drain and not stop.is_set():
+                now = self._drain(stop, now)
+            if math.isfinite(now):
+                self._publish(self.engine.flush(now))
+                self._collect()
+            if not stop.is_set():
+                stop.wait(self.options.linger_s)
+            summary = self._summary(now, self._clock() - wall0)
+            self._out.summary(summary)
+            self._log(f"done: {summary['frames']} frames, {summary['handovers']} handovers, "
+                      f"{summary['bus']['sent']} sent, {summary['bus']['delivered']} received, "
+                      f"{summary['bus']['decode_errors']} bad messages, "
+                      f"{summary['pending_offers']} offers pending")
+            return summary
+        finally:
+            self.bus.close()
+            self.journal.close()
+            self._out.close()
+            self.frames.close()
+
+    def _start(self, stop: threading.Event) -> float:
+        bus = self.bus
+        neighbours = bus.config.neighbours
+        deadline = self._clock() + self.options.peer_wait_s
+        while not stop.is_set() and self._clock() < deadline:
+            if bus.wait_for_peers(neighbours, PEER_POLL_S):
+                break
+        if not neighbours <= bus.alive_peers:
+            self._log(f"neighbours not up after {self.options.peer_wait_s:g} s: "
+                      f"{sorted(neighbours - bus.alive_peers)}; going on")
+        for upstream in sorted(bus.config.upstreams & bus.alive_peers):
+            self.counts["resynced_offers"] += bus.resync(upstream)
+        if self.journal.epoch > 0:
+            for peer in sorted(bus.config.downstreams):
+                for offer in self.journal.pending(peer):
+                    bus.publish(offer)
+                    self.counts["republished_offers"] += 1
+            self._log(f"restart {self.journal.epoch}: {self.journal.restored} pending offers "
+                      f"restored, {self.counts['resynced_offers']} resynced from upstream")
+        if self._telemetry is not None and self._telemetry.url.lower().endswith(".tlog"):
+            while self._telemetry.poll():  # a recording is there at once: read it through
+                pass
+        now = self._clock()
+        self._log(f"ready at {now:.3f} ({now - self._created:.2f} s): neighbours up "
+                  f"{sorted(bus.alive_peers)}, {self.counts['resynced_offers']} offers resynced")
+        if self.options.start_file is not None:
+            self._start_at = self._await_start(self.options.start_file, stop)
+        return -math.inf
+
+    def _await_start(self, path: Path, stop: threading.Event) -> float | None:
+        """Say ready, then wait for the launcher's start time in ``path``."""
+        (self._out.dir / "ready").write_text(f"{self._clock()!r}\n", encoding="utf-8")
+        deadline = self._clock() + self.options.start_wait_s
+        while not stop.is_set() and self._clock() < deadline:
+            try:
+                return float(path.read_text(encoding="utf-8"))
+            except (OSError, ValueError):  # not there yet (the launcher renames it in whole)
+                stop.wait(START_POLL_S)
+        self._log(f"no start time in {path} after {self.options.start_wait_s:g} s; starting now")
+        return self._start_at
+
+    def _due(self, t: float) -> float | None:
+        """Wall time at which data time ``t`` is processed (None: unpaced)."""
+        speed = self.options.speed
+        if speed is None:
+            return None
+        if self._start_at is None:  # no start time given: the first frame is due now
+            self._start_at = self._clock() - t / speed
+        return self._start_at + t / speed
+
+    def _wait_until(self, due: float | None, stop: threading.Event) -> bool:
+        """Sleep until ``due``; False when asked to stop."""
+        if due is None:
+            return not stop.is_set()
+        delay = due - self._clock()
+        if delay > 0:
+            return not stop.wait(delay)
+        self.max_lag_s = max(self.max_lag_s, -delay)
+        return not stop.is_set()
+
+    def _replay(self, stop: threading.Event, now: float) -> float:
+        for frame in self.frames:
+            due = self._due(frame.t)
+            if due is not None and due < self._clock() - self.options.max_late_s:
+                self.counts["frames_skipped_late"] += 1  # catch up with the present
+                continue
+            if not self._wait_until(due, stop):
+                break
+            pose = self._pose(frame.t)
+            if pose is None:
+                self.counts["frames_before_telemetry"] += 1
+                continue
+            now = frame.t
+            tracks = self._stage.step(now, self._detections(frame), pose)
+            self._step(now, tracks.observations)
+            self._out.tracks(frame.index, now, tracks, self.engine.gid_of)
+            self.counts["frames"] += 1
+        return now
+
+    def _drain(self, stop: threading.Event, now: float) -> float:
+        if not math.isfinite(now):
+            return now
+        settle_until = now + self.params.time_gate_s + self.params.max_wait_s + DRAIN_EXTRA_S
+        while now < settle_until:
+            now += DRAIN_STEP_S
+            if not self._wait_until(self._due(now), stop):
+                break
+            self._step(now, [])
+        return now
+
+    # -- one step ----------------------------------------------------------------------
+
+    def _detections(self, frame: Frame):
+        if frame.detections is not None:
+            return frame.detections
+        import cv2  # images come from OpenCV sources only
+
+        return self._detect(cv2.cvtColor(frame.image, cv2.COLOR_BGR2RGB))
+
+    def _pose(self, t: float) -> Pose | None:
+        """The pose at data time ``t``; None while the telemetry has nothing that old yet
+        (a frame before the first sample on GPS time cannot be placed on the ground)."""
+        reader = self._telemetry
+        if reader is None:
+            return self._nominal
+        want = self.options.telemetry_epoch_s + t
+        reader.poll()
+        if not reader.url.lower().endswith(".tlog"):
+            # Wait for the sample at or after the frame, but only on GPS time: before the
+            # first SYSTEM_TIME the samples cannot be placed against the frames at all.
+            deadline = self._clock() + self.options.pose_wait_s
+            while (reader.time_base == "system_time" and self._clock() < deadline
+                   and (reader.latest is None or reader.latest.t < want)):
+                reader.poll(timeout_s=0.005)
+        if reader.time_base != "system_time" or not reader.samples or reader.samples[0].t > want:
+            return None if self.counts["frames"] == 0 else self._fallback_pose()
+        pose = reader.pose_at(want)
+        return self._fallback_pose() if pose is None else pose
+
+    def _fallback_pose(self) -> Pose:
+        """A telemetry gap: the newest pose, else the nominal one (counted)."""
+        self.counts["frames_without_pose"] += 1
+        latest = self._telemetry.latest
+        return latest.pose if latest is not None else self._nominal
+
+    def _step(self, now: float, observations: list) -> None:
+        inbox: list[InboxItem] = self.bus.receive(now)
+        self._log_errors()
+        for item in inbox:
+            if isinstance(item, Claim) and item.receiver == self.agent:
+                self.journal.claimed(item.sender, item.gid)
+        self._publish(self.engine.step(observations, inbox, now))
+        self._collect()
+        self.journal.expire(now)
+
+    def _publish(self, outbox: list[WireMessage]) -> None:
+        base = self.journal.seq_base
+        for msg in outbox:
+            # Sequence numbers go on from the previous run's (the engine restarts at 0).
+            if isinstance(msg, Offer):
+                msg = replace(msg, seq=msg.seq + base.get(msg.receiver, 0))
+            elif isinstance(msg, Watermark):
+                msg = replace(msg, last_seq={k: v + base.get(k, 0)
+                                             for k, v in msg.last_seq.items()})
+            try:
+                encode(msg)  # never journal what peers would refuse
+            except EncodeError as exc:
+                self.counts["encode_errors"] += 1
+                self._log(f"not sent: {exc}")
+                continue
+            if isinstance(msg, Offer):
+                self.journal.record(msg)
+            self.bus.publish(msg)
+
+    def _collect(self) -> None:
+        for a in self.engine.take_assignments():
+            self._out.assignment(a)
+            self.counts["assignments"] += 1
+            self.counts["handovers"] += a.upstream is not None
+
+    def _log_errors(self) -> None:
+        for exc in self.bus.take_errors():
+            if self.counts["decode_errors_logged"] < LOGGED_ERRORS:
+                self._log(f"dropped a bad message: {exc}")
+                self.counts["decode_errors_logged"] += 1
+
+    def _summary(self, now: float, wall_s: float) -> dict:
+        bus = self.bus
+        return {
+            "agent": self.agent, "epoch": self.journal.epoch, **self.counts,
+            "bad_frames": getattr(self.frames, "bad_frames", 0),
+            "bad_det_lines": getattr(self.frames, "bad_lines", 0),
+            "last_data_t": now if math.isfinite(now) else None,
+            "wall_s": round(wall_s, 3), "max_lag_s": round(self.max_lag_s, 4),
+            "bus": asdict(bus.stats),
+            "claims_unknown": self.engine.claims_unknown,
+            "offers_lost": sum(v.offers_lost for v in self.engine.upstreams.values()),
+            "pending_offers": self.journal.pending_count,
+            "restored_offers": self.journal.restored,
+            "journal_bad_lines": self.journal.bad_lines,
+            "telemetry": None if self._telemetry is None else {
+                "bad_packets": self._telemetry.bad_packets,
+                "rejected_samples": self._telemetry.rejected_samples,
+                "time_base": self._telemetry.time_base,
+                "messages": dict(self._telemetry.message_counts)},
+        }

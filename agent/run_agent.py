@@ -1,0 +1,151 @@
+"""``skyrelay agent``: one drone's agent process (one per onboard computer).
+
+    skyrelay agent --swarm SWARM.toml --id uav1 --detections runs/uav1/det/det.txt \\
+        --mavlink udpin:127.0.0.1:14551 --speed 4 --start-at 1767225600
+
+Frames come from ``--video`` (a file, an rtsp:// URL or a camera index, through the detector
+of ``--detector``) or from ``--detections`` (a MOT det file replayed against its
+``frame_times.csv``). Poses come from ``--mavlink`` (``udpin:HOST:PORT``, a serial device or a
+.tlog); without it the swarm file's nominal pose is used. A replay is paced at ``--speed``
+times real time from ``--start-at`` (unix s); live sources are not paced. SIGINT and SIGTERM
+stop the agent cleanly: it flushes, publishes, writes its summary and leaves the network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from pathlib import Path
+
+from agent.cli import CliError
+from agent.config import ConfigError, load_swarm_file
+
+NAME = "agent"
+HELP = "run one drone's agent: detect, track and hand IDs over to its neighbours over Zenoh"
+TLOG_HISTORY = 1_000_000  # a .tlog is read at once: keep every pose sample of the flight
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--swarm", required=True, help="the swarm file (TOML)")
+    parser.add_argument("--id", required=True, help="this agent's id in the swarm file")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--video", help="video file, rtsp:// URL or camera index")
+    source.add_argument("--detections", help="MOT det file to replay (det/det.txt)")
+    parser.add_argument("--frame-times", help="frame,t CSV of the det file "
+                        "(default: frame_times.csv next to its det/ folder)")
+    parser.add_argument("--mavlink", help="telemetry: udpin:HOST:PORT, a serial device or a .tlog")
+    parser.add_argument("--position-source", choices=("auto", "local", "global"), default="auto",
+                        help="pose from LOCAL_POSITION_NED or GLOBAL_POSITION_INT (real flights: "
+                        "global, the EKF origin is not the swarm's)")
+    parser.add_argument("--telemetry-epoch", type=float, default=0.0, metavar="UNIX_S",
+                        help="telemetry (GPS) time of data time 0 (default 0: data time is "
+                        "GPS time)")
+    parser.add_argument("--detector", default="bundled",
+                        help="detector for --video: bundled, motion or yolo:PATH")
+    parser.add_argument("--out", help="output folder (default runs/<id>)")
+    parser.add_argument("--state", help="state folder of the journal (default <out>/state)")
+    parser.add_argument("--start-at", type=float, metavar="UNIX_S",
+                        help="wall time of data time 0 for a paced replay (default: now)")
+    parser.add_argument("--start-file", type=Path, metavar="PATH",
+                        help="once ready, write <out>/ready and wait for PATH to hold the start "
+                        "time (unix s): a launcher's barrier")
+    parser.add_argument("--speed", type=float, default=1.0,
+                        help="replay pace in data seconds per wall second (default 1)")
+    parser.add_argument("--zenoh-config", help="Zenoh config profile (JSON5), e.g. deploy/ TLS")
+    parser.add_argument("--peer-wait", type=float, default=10.0, metavar="S",
+                        help="seconds to wait at start for the neighbours (default 10)")
+    parser.add_argument("--footprint-tolerance", type=float, default=5.0, metavar="M",
+                        help="how far (m) an overlap may reach outside a footprint (default 5)")
+    parser.add_argument("--no-drain", action="store_true",
+                        help="stop at the last frame instead of letting pending entries resolve")
+
+
+def _bus_factory(swarm, args):
+    from protocol.zenoh_bus import NetworkParams, ZenohBus, ZenohBusConfig, ZenohOpenError
+
+    base = None
+    if args.zenoh_config:
+        try:
+            base = Path(args.zenoh_config).read_text(encoding="utf-8")
+        except OSError as e:
+            raise CliError(f"{args.zenoh_config}: cannot read zenoh config: "
+                           f"{e.strerror or e}") from e
+    try:
+        config = ZenohBusConfig.from_swarm(swarm, args.id, base_json5=base,
+                                           params=NetworkParams.from_mapping(swarm.network))
+    except ValueError as e:
+        raise CliError(f"{args.swarm}: {e}") from e
+    def open_bus() -> ZenohBus:
+        try:
+            return ZenohBus(config)
+        except ZenohOpenError as e:
+            raise CliError(str(e)) from e
+
+    return open_bus
+
+
+def _frames(args):
+    from agent.frames import DetectionReplay, FrameSourceError, VideoSource
+
+    try:
+        if args.detections:
+            return DetectionReplay(args.detections, args.frame_times), None
+        from perception.factory import make_detector  # only the video path needs a detector
+
+        source = VideoSource(args.video)
+        return source, make_detector(args.detector).detect
+    except FrameSourceError as e:
+        raise CliError(str(e)) from e
+    except (ValueError, OSError) as e:
+        raise CliError(f"--detector {args.detector}: {e}") from e
+
+
+def _telemetry(swarm, args):
+    if not args.mavlink:
+        return None
+    from agent.telemetry import ReaderParams, TelemetryError, TelemetryReader
+
+    try:
+        tlog = args.mavlink.lower().endswith(".tlog")
+        history = TLOG_HISTORY if tlog else ReaderParams().history_len
+        params = ReaderParams(history_len=history, position_source=args.position_source)
+        return TelemetryReader(args.mavlink, swarm.origin, params=params)
+    except (TelemetryError, ValueError) as e:
+        raise CliError(str(e)) from e
+
+
+def run(args: argparse.Namespace) -> int:
+    from agent.agent_process import AgentOptions, AgentProcess
+    from agent.frames import VideoSource
+
+    try:
+        swarm = load_swarm_file(args.swarm, footprint_tolerance_m=args.footprint_tolerance)
+    except ConfigError as e:
+        raise CliError(str(e)) from e
+    if args.id not in swarm.agents:
+        raise CliError(f"{args.swarm}: no agent {args.id!r} (agents: {sorted(swarm.agents)})")
+    try:
+        options = AgentOptions(
+            speed=None if args.video and VideoSource.is_live(args.video) else args.speed,
+            start_at_unix_s=args.start_at, start_file=args.start_file,
+            telemetry_epoch_s=args.telemetry_epoch,
+            peer_wait_s=args.peer_wait, drain=not args.no_drain)
+    except ValueError as e:
+        raise CliError(str(e)) from e
+    bus_factory = _bus_factory(swarm, args)
+    frames, detect = _frames(args)
+    telemetry = _telemetry(swarm, args)
+    out = Path(args.out or Path("runs") / args.id)
+    agent = AgentProcess(swarm, args.id, frames, bus_factory, out_dir=out,
+                         state_dir=Path(args.state) if args.state else out / "state",
+                         telemetry=telemetry, detect=detect, options=options)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        agent.run(stop)
+    finally:
+        if telemetry is not None:
+            telemetry.close()
+    return 0

@@ -1,0 +1,107 @@
+"""Where an agent sits on the swarm's network: its endpoints, its neighbours, the transport's
+settings. Plain validated configuration; ``protocol.zenoh_bus`` turns it into a Zenoh session.
+
+    config = ZenohBusConfig.from_swarm(swarm, "uav2")   # listen on uav2's endpoint, connect
+                                                         # to uav1's and uav3's
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from handover.topology import Swarm
+from protocol import keys
+
+
+def check_endpoint(endpoint: object) -> str:
+    if not isinstance(endpoint, str) or "/" not in endpoint:
+        raise ValueError(f"zenoh endpoint must look like tcp/HOST:PORT, got {endpoint!r}")
+    return endpoint
+
+
+@dataclass(frozen=True)
+class NetworkParams:
+    """Transport settings, from the swarm file's ``[network]`` table.
+
+    lease_ms: a peer silent this long (ms) is gone; its liveliness token drops with it.
+    inbox_capacity: payloads queued between two ``receive`` calls before new ones are dropped.
+    resync_timeout_s: how long ``resync`` waits for the upstream's buffer (s).
+    reconnect_ms / reconnect_max_ms: first and longest retry period (ms) of a connect endpoint
+    whose peer is down, so a restarted neighbour is reached again within about the latter.
+    """
+
+    lease_ms: int = 10_000
+    inbox_capacity: int = 10_000
+    resync_timeout_s: float = 2.0
+    reconnect_ms: int = 100
+    reconnect_max_ms: int = 1_000
+
+    def __post_init__(self) -> None:
+        for name in ("lease_ms", "inbox_capacity", "reconnect_ms", "reconnect_max_ms"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"network {name} must be a positive integer, got {value!r}")
+        value = self.resync_timeout_s
+        if isinstance(value, bool) or not isinstance(value, int | float) or not (
+                math.isfinite(value) and value > 0):
+            raise ValueError(f"network resync_timeout_s must be > 0 s, got {value!r}")
+        if self.reconnect_max_ms < self.reconnect_ms:
+            raise ValueError(f"network reconnect_max_ms ({self.reconnect_max_ms!r}) must be >= "
+                             f"reconnect_ms ({self.reconnect_ms!r})")
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Any]) -> NetworkParams:
+        """Build from the ``[network]`` table, rejecting unknown keys by name."""
+        unknown = sorted(set(mapping) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown network parameter(s): {', '.join(unknown)}")
+        return cls(**mapping)
+
+
+@dataclass(frozen=True)
+class ZenohBusConfig:
+    """One agent's place on the network. ``base_json5``: a Zenoh config document (e.g. the
+    TLS + access-control profile of deploy/) that mode, endpoints, scouting and lease go over."""
+
+    swarm: str
+    agent: str
+    upstreams: frozenset[str] = frozenset()
+    downstreams: frozenset[str] = frozenset()
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    params: NetworkParams = field(default_factory=NetworkParams)
+    base_json5: str | None = None
+
+    def __post_init__(self) -> None:
+        keys.check_swarm(self.swarm)
+        keys.check_agent(self.agent)
+        for peer in self.neighbours:
+            keys.check_agent(peer)
+        if self.agent in self.neighbours:
+            raise ValueError(f"agent {self.agent!r} cannot be its own neighbour")
+        for endpoint in (*self.listen, *self.connect):
+            check_endpoint(endpoint)
+
+    @property
+    def neighbours(self) -> frozenset[str]:
+        return self.upstreams | self.downstreams
+
+    @classmethod
+    def from_swarm(cls, swarm: Swarm, agent: str, *, base_json5: str | None = None,
+                   params: NetworkParams | None = None) -> ZenohBusConfig:
+        """Listen on the agent's endpoint, connect to each neighbour's; ``[network]`` params."""
+        if agent not in swarm.agents:
+            raise ValueError(f"agent {agent!r} is not in swarm {swarm.name!r}")
+        upstreams = frozenset(e.source for e in swarm.upstream_edges(agent))
+        downstreams = frozenset(e.target for e in swarm.downstream_edges(agent))
+        own = swarm.agents[agent].endpoint
+        connect = tuple(
+            endpoint for peer in sorted(upstreams | downstreams)
+            if (endpoint := swarm.agents[peer].endpoint) is not None
+        )
+        params = params or NetworkParams.from_mapping(swarm.network)
+        return cls(swarm.name, agent, upstreams, downstreams, (own,) if own else (), connect,
+                   params, base_json5)

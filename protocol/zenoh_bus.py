@@ -1,0 +1,386 @@
+"""The Bus over Zenoh, peer to peer: one session per agent, no router.
+
+    bus = ZenohBus(ZenohBusConfig.from_swarm(swarm, "uav2"))
+    bus.set_buffer_provider(lambda peer: journal.pending(peer))   # answers resync queries
+    bus.wait_for_peers(bus.config.neighbours, timeout_s=10.0)
+    for upstream in bus.config.upstreams:
+        bus.resync(upstream)                                       # replies land in the inbox
+    inbox = bus.receive(now)
+
+Each agent listens on its own endpoint and connects to each neighbour's (peers do not relay for
+other peers), with multicast scouting off. It subscribes to the offers and claims addressed to it
+and to the watermarks and tracks of its neighbours, declares the queryable ``<me>/buffer/*``
+and, last, its liveliness token ``alive/<me>``: a neighbour that sees the token also has every
+subscriber declared before it, so what it publishes from then on is delivered (a put made
+before the remote subscriber is known is lost).
+
+Zenoh callbacks run on Zenoh's threads and only enqueue: raw payloads with their key, and
+``PeerState`` items from the liveliness subscriber, in one bounded, locked queue. ``receive``
+decodes in the caller's thread; a payload that does not decode, or whose key names another
+sender, topic or receiver than the message, is counted in ``stats.decode_errors``, kept for
+``take_errors`` and dropped. A full queue drops the newest payload (``stats.dropped``).
+
+Offers and claims must arrive: their publishers block for room under congestion. Watermarks
+and tracks are superseded by the next ones: they are dropped rather than stall the loop.
+Messages on different keys may arrive out of order (a watermark before the offer sent just
+ahead of it); the engine's sequence numbers make that harmless.
+
+The buffer queryable answers in Zenoh's thread through the provider the agent installs, which
+must therefore be thread-safe: it returns the pending offers to one peer, each sent as one
+reply. ``SwarmListener`` is the passive side for monitors: it subscribes to every agent's
+tracks and claims and to all liveliness tokens. A session that cannot be opened or configured
+raises ``ZenohOpenError``. This is the only module that imports zenoh; its configuration lives
+in ``protocol.network``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import fields
+
+import zenoh
+
+from handover.messages import (
+    Claim,
+    InboxItem,
+    Offer,
+    PeerState,
+    TrackUpdate,
+    Watermark,
+    WireMessage,
+)
+from protocol import keys
+from protocol.bus import BusStats
+from protocol.codec import MAX_PAYLOAD_BYTES, decode, encode
+from protocol.errors import BusClosedError, DecodeError, EncodeError
+from protocol.keys import Topic
+from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
+
+KEPT_ERRORS = 64  # decode errors kept for take_errors(); stats count all of them
+_TOPIC_OF = {Offer: Topic.OFFERS, Claim: Topic.CLAIMS, Watermark: Topic.WATERMARK,
+             TrackUpdate: Topic.TRACKS}
+BufferProvider = Callable[[str], list[Offer]]
+
+
+class ZenohOpenError(RuntimeError):
+    """The Zenoh session cannot be opened or configured (an endpoint in use, a bad TLS file or
+    profile); the message says which and why."""
+
+
+def zenoh_config(listen: Iterable[str], connect: Iterable[str], params: NetworkParams,
+                 base_json5: str | None = None) -> zenoh.Config:
+    """A peer-mode Zenoh config with explicit endpoints and multicast scouting off."""
+    listen, connect = [check_endpoint(e) for e in listen], [check_endpoint(e) for e in connect]
+    try:
+        config = zenoh.Config.from_json5(base_json5) if base_json5 else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise ZenohOpenError(f"zenoh config profile: {exc}") from None
+    retry = {"period_init_ms": params.reconnect_ms, "period_max_ms": params.reconnect_max_ms,
+             "period_increase_factor": 2}
+    for path, value in (
+        ("mode", "peer"), ("listen/endpoints", list(listen)),
+        ("connect/endpoints", list(connect)), ("connect/retry", retry),
+        ("scouting/multicast/enabled", False), ("transport/link/tx/lease", params.lease_ms),
+        # No time spent discovering peers at open: the endpoints are explicit, and the agent
+        # waits for its neighbours' liveliness tokens before relying on them.
+        ("scouting/delay", 0),
+    ):
+        try:
+            config.insert_json5(path, json.dumps(value))
+        except zenoh.ZError as exc:
+            raise ZenohOpenError(f"zenoh config {path} = {value!r}: {exc}") from None
+    return config
+
+
+class _Inbox:
+    """What Zenoh's threads hand to the loop: ``(key, payload)`` pairs and local events."""
+
+    def __init__(self, capacity: int) -> None:
+        self._capacity = capacity
+        self._lock = threading.Lock()
+        self._items: deque[tuple[str, bytes] | PeerState] = deque()
+        self._payloads = 0
+        self.counters = dict.fromkeys((f.name for f in fields(BusStats)), 0)
+        self.errors: deque[DecodeError] = deque(maxlen=KEPT_ERRORS)
+
+    def push(self, key: str, payload: bytes) -> None:
+        with self._lock:
+            if self._payloads >= self._capacity:
+                self.counters["dropped"] += 1
+                return
+            self._items.append((key, payload))
+            self._payloads += 1
+
+    def push_event(self, event: PeerState) -> None:
+        with self._lock:
+            self._items.append(event)  # liveliness changes are rare and never dropped
+
+    def error(self, exc: DecodeError) -> None:
+        with self._lock:
+            self.counters["decode_errors"] += 1
+            self.errors.append(exc)
+
+    def count(self, name: str) -> None:
+        with self._lock:
+            self.counters[name] += 1
+
+    def drain(self) -> list[tuple[str, bytes] | PeerState]:
+        with self._lock:
+            items = list(self._items)
+            self._items.clear()
+            self._payloads = 0
+        return items
+
+    def take_errors(self) -> list[DecodeError]:
+        with self._lock:
+            taken = list(self.errors)
+            self.errors.clear()
+        return taken
+
+    def stats(self) -> BusStats:
+        with self._lock:
+            return BusStats(**self.counters)
+
+
+def checked_message(swarm: str, key: str, payload: bytes, receiver: str | None) -> WireMessage:
+    """The message in ``payload`` if its key agrees with it: same swarm, the sender's own key,
+    the topic of its type and, for offers and claims, ``receiver`` (when given) as the peer."""
+    msg = decode(payload)
+    try:
+        parts = keys.parse_key(key)
+    except ValueError as exc:
+        raise DecodeError(str(exc)) from None
+    topic = _TOPIC_OF[type(msg)]
+    if parts.swarm != swarm or parts.agent != msg.sender or parts.topic != topic:
+        raise DecodeError(f"{type(msg).__name__} from {msg.sender!r} on key {key!r}: the key "
+                          f"must be {swarm}/{msg.sender}/{topic}")
+    if isinstance(msg, Offer | Claim) and (
+            parts.peer != msg.receiver or receiver is not None and msg.receiver != receiver):
+        raise DecodeError(f"{type(msg).__name__} to {msg.receiver!r} on key {key!r}")
+    return msg
+
+
+class _Session:
+    """A Zenoh session whose callbacks feed an ``_Inbox``; shared by the bus and the listener."""
+
+    def __init__(self, swarm: str, config: zenoh.Config, capacity: int) -> None:
+        self.swarm = swarm
+        self.inbox = _Inbox(capacity)
+        try:
+            self.session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            raise ZenohOpenError(f"cannot open the zenoh session: {exc}") from None
+        self._closed = False
+        self._lock = threading.Lock()
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.accept(str(sample.key_expr), sample.payload.to_bytes())
+        except Exception as exc:  # noqa: BLE001 (a Zenoh callback must never raise)
+            self.inbox.error(DecodeError(f"unreadable sample: {exc}"))
+
+    def accept(self, key: str, payload: bytes) -> None:
+        if len(payload) > MAX_PAYLOAD_BYTES:  # do not queue what decode would refuse
+            self.inbox.error(DecodeError(f"payload on {key} is {len(payload)} bytes, over "
+                                         f"MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}"))
+            return
+        self.inbox.push(key, payload)
+
+    def liveliness_handler(self, peers: frozenset[str] | None,
+                           alive: set[str]) -> Callable[[zenoh.Sample], None]:
+        def on_token(sample: zenoh.Sample) -> None:
+            try:
+                parts = keys.parse_key(str(sample.key_expr))
+            except ValueError:
+                return
+            if parts.topic != Topic.ALIVE or (peers is not None and parts.agent not in peers):
+                return
+            up = sample.kind == zenoh.SampleKind.PUT
+            with self._lock:
+                (alive.add if up else alive.discard)(parts.agent)
+            self.inbox.push_event(PeerState(parts.agent, up))
+        return on_token
+
+    def decoded(self, receiver: str | None) -> list[InboxItem]:
+        items: list[InboxItem] = []
+        for item in self.inbox.drain():
+            if isinstance(item, PeerState):
+                items.append(item)
+                continue
+            key, payload = item
+            try:
+                items.append(checked_message(self.swarm, key, payload, receiver))
+            except DecodeError as exc:
+                self.inbox.error(exc)
+                continue
+            self.inbox.count("delivered")
+        return items
+
+    def check_open(self, who: str) -> None:
+        if self._closed:
+            raise BusClosedError(f"zenoh endpoint of {who!r} is closed")
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.session.close()
+
+
+class ZenohBus:
+    """One agent's ``protocol.bus.Bus`` endpoint over Zenoh (see the module docstring)."""
+
+    def __init__(self, config: ZenohBusConfig, buffer_provider: BufferProvider | None = None):
+        self.config = config
+        self._provider = buffer_provider
+        self._alive: set[str] = set()
+        self._core = _Session(config.swarm, zenoh_config(config.listen, config.connect,
+                                                         config.params, config.base_json5),
+                              config.params.inbox_capacity)
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        s, me, session = config.swarm, config.agent, self._core.session
+        on_sample = self._core.on_sample
+        session.declare_subscriber(keys.offers_to_key(s, me), on_sample)
+        session.declare_subscriber(keys.claims_to_key(s, me), on_sample)
+        for peer in sorted(config.neighbours):
+            session.declare_subscriber(keys.watermark_key(s, peer), on_sample)
+            session.declare_subscriber(keys.tracks_key(s, peer), on_sample)
+        session.declare_queryable(f"{keys.ROOT}/{s}/{me}/{Topic.BUFFER}/*", self._on_query)
+        session.liveliness().declare_subscriber(
+            keys.all_alive_key(s), self._core.liveliness_handler(config.neighbours, self._alive),
+            history=True)
+        self._token = session.liveliness().declare_token(keys.alive_key(s, me))
+
+    # -- the Bus protocol -------------------------------------------------------------------
+
+    @property
+    def agent(self) -> str:
+        return self.config.agent
+
+    @property
+    def stats(self) -> BusStats:
+        return self._core.inbox.stats()
+
+    def publish(self, msg: WireMessage) -> None:
+        self._core.check_open(self.agent)
+        if not isinstance(msg, Offer | Claim | Watermark | TrackUpdate):
+            raise EncodeError(f"not a wire message: {msg!r}")
+        if msg.sender != self.agent:
+            raise ValueError(f"endpoint of {self.agent!r} cannot publish a message from "
+                             f"{msg.sender!r}")
+        payload = encode(msg)  # EncodeError before anything is sent
+        key = keys.key_for(self.config.swarm, msg)
+        publisher = self._publishers.get(key) or self._declare_publisher(key, msg)
+        self._core.inbox.count("sent")
+        if not publisher.matching_status.matching:
+            self._core.inbox.count("undeliverable")
+        publisher.put(payload)
+
+    def receive(self, now: float) -> list[InboxItem]:
+        """Everything queued since the last call (``now`` is unused: this is a real network)."""
+        self._core.check_open(self.agent)
+        return self._core.decoded(self.agent)
+
+    def take_errors(self) -> list[DecodeError]:
+        return self._core.inbox.take_errors()
+
+    def close(self) -> None:
+        """Undeclare everything and leave; neighbours see the token go. Idempotent."""
+        self._core.close()
+
+    # -- liveliness and resync --------------------------------------------------------------
+
+    @property
+    def alive_peers(self) -> frozenset[str]:
+        """Neighbours whose liveliness token is up now."""
+        with self._core._lock:
+            return frozenset(self._alive)
+
+    def wait_for_peers(self, peers: Iterable[str], timeout_s: float,
+                       poll_s: float = 0.02) -> bool:
+        """Wait up to ``timeout_s`` (s) until every one of ``peers`` is alive."""
+        wanted = frozenset(peers)
+        waiter = threading.Event()
+        for _ in range(max(1, math.ceil(timeout_s / poll_s))):
+            if wanted <= self.alive_peers:
+                return True
+            waiter.wait(poll_s)
+        return wanted <= self.alive_peers
+
+    def set_buffer_provider(self, provider: BufferProvider) -> None:
+        """``provider(peer)``: the pending offers to ``peer``; called from Zenoh's threads."""
+        self._provider = provider
+
+    def resync(self, upstream: str, timeout_s: float | None = None) -> int:
+        """Ask ``upstream`` for its pending offers to this agent, waiting up to ``timeout_s``
+        (default ``params.resync_timeout_s``); they arrive through ``receive`` like any offer.
+        Returns how many came back."""
+        self._core.check_open(self.agent)
+        s, me = self.config.swarm, self.agent
+        replies = self._core.session.get(
+            keys.buffer_key(s, upstream, me), consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=timeout_s or self.config.params.resync_timeout_s)
+        count = 0
+        offers_key = keys.offers_key(s, upstream, me)  # checked like a published offer
+        for reply in replies:
+            if reply.ok is not None:
+                self._core.accept(offers_key, reply.ok.payload.to_bytes())
+                count += 1
+        return count
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        try:
+            parts = keys.parse_key(str(query.key_expr))
+            provider = self._provider
+            if provider is not None and parts.peer in self.config.downstreams:
+                for offer in provider(parts.peer):
+                    query.reply(query.key_expr, encode(offer))
+        except (ValueError, EncodeError) as exc:
+            self._core.inbox.error(DecodeError(f"buffer query {query.key_expr}: {exc}"))
+        finally:
+            query.drop()
+
+    def _declare_publisher(self, key: str, msg: WireMessage) -> zenoh.Publisher:
+        must_arrive = isinstance(msg, Offer | Claim)
+        congestion = zenoh.CongestionControl.BLOCK if must_arrive else zenoh.CongestionControl.DROP
+        publisher = self._core.session.declare_publisher(key, congestion_control=congestion,
+                                                         express=True)
+        self._publishers[key] = publisher
+        return publisher
+
+
+class SwarmListener:
+    """A passive peer for monitors: every agent's tracks and claims, and all liveliness."""
+
+    def __init__(self, swarm: str, connect: Iterable[str], *, listen: Iterable[str] = (),
+                 params: NetworkParams | None = None, base_json5: str | None = None) -> None:
+        keys.check_swarm(swarm)
+        params = params or NetworkParams()
+        self.alive: set[str] = set()
+        self._core = _Session(swarm, zenoh_config(listen, connect, params, base_json5),
+                              params.inbox_capacity)
+        session, on_sample = self._core.session, self._core.on_sample
+        session.declare_subscriber(keys.all_tracks_key(swarm), on_sample)
+        session.declare_subscriber(f"{keys.ROOT}/{swarm}/*/{Topic.CLAIMS}/*", on_sample)
+        session.liveliness().declare_subscriber(
+            keys.all_alive_key(swarm), self._core.liveliness_handler(None, self.alive),
+            history=True)
+
+    @property
+    def stats(self) -> BusStats:
+        return self._core.inbox.stats()
+
+    def poll(self) -> list[InboxItem]:
+        """Tracks, claims and liveliness changes received since the last call."""
+        self._core.check_open("monitor")
+        return self._core.decoded(None)
+
+    def take_errors(self) -> list[DecodeError]:
+        return self._core.inbox.take_errors()
+
+    def close(self) -> None:
+        self._core.close()

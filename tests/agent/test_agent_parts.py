@@ -1,0 +1,155 @@
+"""The agent's parts without a network: journal, det replay, local stage, launcher helpers,
+and a clean stop of a real agent process on SIGTERM."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent import agent_process
+from agent.frames import DetectionReplay, FrameSourceError, read_frame_times
+from agent.journal import JOURNAL_FILE, OutgoingJournal
+from agent.local_stage import LocalStage
+from handover.messages import Offer
+from handover.params import HandoverParams
+from sim_fleet import inprocess
+from sim_fleet.launcher import fleet_swarm_mapping, free_ports, parity, toml_text
+from sim_fleet.local_tracking import detections_of_frame, track_drone
+from sim_fleet.motformat import MotTable, write_mot
+from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def offer(seq: int, gid: str, t: float, receiver: str = "uav2") -> Offer:
+    return Offer("uav1", receiver, seq, gid, "eastbound", 1.0, t, 170.0, -0.3, 12.0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return build_world(WorldConfig(scenario="overtaking", duration_s=8.0))
+
+
+def test_a_restart_gets_its_pending_offers_sequence_numbers_and_a_new_epoch(tmp_path):
+    params = HandoverParams()
+    journal = OutgoingJournal(tmp_path, "uav1", params)
+    assert (journal.epoch, journal.seq_base, journal.restored) == (0, {}, 0)
+    journal.record(offer(1, "uav1-4", 1.0))
+    journal.record(offer(2, "uav1-5", 1.5))
+    journal.record(offer(3, "uav1-4", 2.0))
+    journal.record(offer(1, "uav1-4", 2.0, receiver="uav0"))
+    journal.claimed("uav2", "uav1-5")
+    journal.claimed("uav2", "uav1-99")  # unknown: nothing to drop
+    journal.close()
+    with open(tmp_path / JOURNAL_FILE, "a", encoding="utf-8") as f:
+        f.write('{"offer": {"v": 1, "k": "off')  # torn by a kill -9 mid-write
+    restarted = OutgoingJournal(tmp_path, "uav1", params)
+    assert restarted.epoch == 1 and restarted.bad_lines == 1
+    assert restarted.seq_base == {"uav2": 3, "uav0": 1}
+    assert restarted.pending("uav2") == [offer(1, "uav1-4", 1.0), offer(3, "uav1-4", 2.0)]
+    assert restarted.restored == 2 and restarted.pending_count == 2
+    ttl = params.ttl_s(12.0) + params.track_forget_s
+    assert restarted.expire(2.0 + ttl - 0.1) == 0
+    assert restarted.expire(2.0 + ttl + 0.1) == 2 and restarted.pending("uav2") == []
+    restarted.close()
+    third = OutgoingJournal(tmp_path, "uav1", params)
+    assert third.epoch == 2 and third.seq_base == {"uav2": 3, "uav0": 1}
+    third.close()
+    lines = (tmp_path / JOURNAL_FILE).read_text().splitlines()
+    assert len(lines) == 2 + 3  # compacted: start, seq and the three pending samples
+
+
+def write_det(tmp_path: Path, det: MotTable, times: np.ndarray) -> Path:
+    (tmp_path / "det").mkdir(parents=True, exist_ok=True)
+    write_mot(det, tmp_path / "det" / "det.txt")
+    with open(tmp_path / "frame_times.csv", "w", encoding="utf-8") as f:
+        f.write("frame,t\n")
+        f.writelines(f"{k + 1},{t!r}\n" for k, t in enumerate(times.tolist()))
+    return tmp_path / "det" / "det.txt"
+
+
+def test_det_replay_gives_the_in_process_detections_and_counts_bad_lines(world, tmp_path):
+    out = world.outputs["uav1"]
+    path = write_det(tmp_path, out.det, world.frame_times)
+    with open(path, "a", encoding="utf-8") as f:
+        f.write("x,-1,1,2,3,4,0.9,2,-1,-1\n")  # not a number
+        f.write("9999,-1,1,2,3,4,0.9,2,-1,-1\n")  # a frame past the end
+        f.write("3,-1,1,2,-3,4,0.9,2,-1,-1\n")  # a negative width
+    replay = DetectionReplay(path)
+    assert replay.bad_lines == 3 and replay.frame_rate_hz == FRAME_RATE_HZ
+    frames = list(replay)
+    assert [f.index for f in frames] == list(range(1, len(world.frame_times) + 1))
+    assert [f.t for f in frames] == world.frame_times.tolist()
+    for frame in frames:
+        want = detections_of_frame(out.det, np.flatnonzero(out.det.frame == frame.index))
+        assert np.array_equal(frame.detections.xyxy, want.xyxy)
+        assert np.array_equal(frame.detections.confidence, want.confidence)
+        assert np.array_equal(frame.detections.class_id, want.class_id)
+    (tmp_path / "frame_times.csv").write_text("frame,t\n1,0.0\n3,0.2\n")
+    with pytest.raises(FrameSourceError, match=r"frame_times\.csv:3: frames must count"):
+        read_frame_times(tmp_path / "frame_times.csv")
+
+
+def test_the_local_stage_gives_the_observations_of_track_drone(world):
+    for agent in world.outputs:
+        out, poses = world.outputs[agent], world.poses[agent]
+        want = track_drone(agent, out.camera, poses, out.det, FRAME_RATE_HZ).observations_by_time()
+        stage = LocalStage(out.camera, FRAME_RATE_HZ)
+        for k, t in enumerate(poses.t.tolist()):
+            dets = detections_of_frame(out.det, np.flatnonzero(out.det.frame == k + 1))
+            assert stage.step(t, dets, poses.pose(k)).observations == want.get(t, [])
+
+
+def test_the_agent_drains_like_the_in_process_run():
+    assert agent_process.DRAIN_STEP_S == inprocess.DRAIN_STEP_S
+
+
+def test_the_fleet_swarm_file_reads_back_as_the_worlds_swarm(world):
+    endpoints = [f"tcp/127.0.0.1:{p}" for p in free_ports(3)]
+    mapping = fleet_swarm_mapping(world, endpoints)
+    assert tomllib.loads(toml_text(mapping)) == mapping
+    assert [a["endpoint"] for a in mapping["agents"]] == endpoints
+
+
+def test_parity_is_the_share_of_equal_global_ids():
+    ref = {"uav1": {1: "a", 2: "b"}, "uav2": {1: "a"}}
+    assert parity(ref, ref) == 1.0
+    assert parity(ref, {"uav1": {1: "a", 2: "c"}, "uav2": {1: "a", 5: "x"}}) == 0.5
+
+
+def test_sigterm_stops_an_agent_with_a_flush_and_a_summary(world, tmp_path):
+    mapping = tomllib.loads((ROOT / "deploy" / "swarm-3.toml").read_text())
+    for agent, port in zip(mapping["agents"], free_ports(3)):
+        agent["endpoint"] = f"tcp/127.0.0.1:{port}"
+    (tmp_path / "swarm.toml").write_text(toml_text(mapping))
+    det = write_det(tmp_path / "uav1", world.outputs["uav1"].det, world.frame_times)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "agent.cli", "agent", "--swarm", str(tmp_path / "swarm.toml"),
+         "--id", "uav1", "--detections", str(det), "--speed", "0.5", "--peer-wait", "0.2",
+         "--out", str(tmp_path / "out")], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        line = ""
+        while "ready" not in line and time.monotonic() < deadline:
+            line = process.stderr.readline()
+        assert "ready" in line
+        time.sleep(0.5)
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=10.0) == 0
+        rest = process.stderr.read()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert "done:" in rest
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert 0 < summary["frames"] < len(world.frame_times)
+    assert (tmp_path / "out" / "state" / JOURNAL_FILE).exists()
