@@ -41,10 +41,17 @@ def decision_us(pending: int, params: HandoverParams, trials: int = 30) -> float
         engine.step([], [*offers, Watermark("uav1", horizon, {"uav2": pending})], t_entry - 1)
         entry = Observation(10_000 + trial, 160.0, -1.75, 10.0, 0.0)
         engine.step([entry], [], t_entry)
-        start = time.perf_counter()
-        engine.step([], [], horizon)  # the entry's window is past its horizon: decided here
-        timings.append(time.perf_counter() - start)
-        assert engine.take_assignments(), "the entry was not decided"
+        # Past the entry's horizon it is decided, at the first or (no candidate in the first
+        # horizon) at the second, speed-dependent stage: time the step that decides it.
+        for now in (horizon, horizon + 1.0):
+            start = time.perf_counter()
+            engine.step([], [], now)
+            elapsed = time.perf_counter() - start
+            if engine.take_assignments():
+                timings.append(elapsed)
+                break
+        else:
+            raise AssertionError("the entry was not decided")
     return float(np.median(timings)) * 1e6
 
 
