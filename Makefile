@@ -19,8 +19,13 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
+# Three agent processes over Zenoh on loopback, fed by the simulator (SUMO traffic, MAVLink
+# over UDP, detections), with the live monitor and the final scores.
 demo: $(STAMP)
-	$(VENV)/bin/skyrelay demo
+	$(VENV)/bin/skyrelay fleet --drones 3 --scenario overtaking --duration 60 --speed 4
+
+bench: $(STAMP)
+	$(PY) -m bench.handover
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
