@@ -15,6 +15,9 @@ from importlib.metadata import PackageNotFoundError, version
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("demo", "agent.demo", "scripted three-drone handover, printing each handover"),
     ("eval", "agent.eval_cmd", "evaluate the handover methods on a simulated or real corridor"),
+    ("agent", "agent.run_agent", "run one drone's agent: track and hand IDs over Zenoh"),
+    ("fleet", "agent.fleet", "run the simulated fleet: one agent process per drone, scored"),
+    ("monitor", "agent.monitor", "show the global IDs of a swarm live"),
 )
 
 
