@@ -58,7 +58,7 @@ def _bar_by_method(path: Path, scenario: str, results: dict[str, dict]) -> None:
     ax.set_ylim(0, 100)
     ax.set_ylabel("%")
     ax.set_title(f"{scenario}: HOSR, IDF1 and MOTA by method")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
