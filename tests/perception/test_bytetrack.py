@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,8 +9,9 @@ from bytetrack_reference import ReferenceByteTrack
 
 from perception.bytetrack import ByteTrack, ByteTrackParams, assign, iou_pairs
 from perception.detections import Detections
+from shared_data import shared_data
 
-MOT_TUD = Path("/work/shared/data/mot_tud")
+MOT_TUD = shared_data() / "mot_tud"
 
 
 def box(cx, cy, w=40.0, h=80.0):

@@ -7,15 +7,15 @@ traffic when the drones start); the README has the 10-minute figures.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
 from agent.cli import main as cli
 from sim_fleet.harness import evaluate
 from sim_fleet.world import WorldConfig, build_world
+from shared_data import shared_data
 
-NGSIM = Path(__file__).resolve().parents[3] / "shared" / "data" / "ngsim_i80" / "trajectories.csv"
+NGSIM = shared_data() / "ngsim_i80" / "trajectories.csv"
 
 # scenario -> (skyrelay HOSR at least, paper HOSR at most or None)
 BOUNDS = {

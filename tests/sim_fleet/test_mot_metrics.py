@@ -24,8 +24,9 @@ from sim_fleet.mot_metrics import (
     summarize,
 )
 from sim_fleet.motformat import read_mot
+from shared_data import shared_data
 
-MOT_TUD = Path("/work/shared/data/mot_tud")
+MOT_TUD = shared_data() / "mot_tud"
 SEQUENCES = ("TUD-Campus", "TUD-Stadtmitte")
 NAN = float("nan")
 

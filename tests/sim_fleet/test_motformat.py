@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from sim_fleet.motformat import MotFormatError, MotTable, read_mot, write_mot
+from shared_data import shared_data
 
-MOT_TUD = Path("/work/shared/data/mot_tud")
+MOT_TUD = shared_data() / "mot_tud"
 
 
 def write(tmp_path: Path, text: str) -> Path:

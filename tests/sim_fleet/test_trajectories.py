@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from shared_data import shared_data
 from sim_fleet.trajectories import (
     DEFAULT_COLOUR,
     DEFAULT_DIMENSIONS_M,
@@ -19,7 +20,7 @@ from sim_fleet.trajectories import (
     write_trajectory_csv,
 )
 
-NGSIM = Path("/work/shared/data/ngsim_i80/trajectories.csv")
+NGSIM = shared_data() / "ngsim_i80" / "trajectories.csv"
 
 
 def make_table(n_vehicles: int = 3, n_times: int = 4, dt: float = 0.1) -> TrajectoryTable:

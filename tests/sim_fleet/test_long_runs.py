@@ -1,0 +1,28 @@
+"""Ten-minute scenarios (the README's table), behind the ``slow`` marker: `.ci/run` runs them."""
+
+from __future__ import annotations
+
+import pytest
+
+from sim_fleet.harness import evaluate
+from sim_fleet.world import WorldConfig, build_world
+
+pytestmark = pytest.mark.slow
+
+# scenario -> skyrelay HOSR at least (measured 98.9 %, 97.5 %)
+FLOORS = {"free-flow": 0.98, "overtaking": 0.96}
+
+
+@pytest.mark.parametrize("scenario", sorted(FLOORS))
+def test_ten_minutes_skyrelay_beats_every_baseline(scenario):
+    world = build_world(WorldConfig(scenario=scenario, duration_s=600.0, seed=0))
+    results = {m: r.metrics for m, r in evaluate(world).items()}
+    sky = results.pop("skyrelay")
+    assert sky["hosr"] >= FLOORS[scenario], sky
+    assert all(sky["hosr"] > m["hosr"] and sky["idf1"] > m["idf1"] for m in results.values())
+
+
+def test_twenty_metres_of_misalignment_costs_little_in_free_flow():
+    world = build_world(WorldConfig(scenario="free-flow", duration_s=600.0, misalign_m=20.0))
+    sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
+    assert sky["hosr"] >= 0.98, sky
