@@ -46,13 +46,12 @@ from sim_fleet.swarm_layout import (
     build_swarm_mapping,
     layout_corridor,
 )
-from sim_fleet.telemetry import MavlinkEmitter
+from sim_fleet.recording import EPOCH_UNIX_S, telemetry_emitter
 from sim_fleet.truth_matching import match_tracks_to_truth
 from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, World
 
 TELEMETRY_MODES = ("udp", "tlog")
 EPOCH_TRACK_STRIDE = 1_000_000  # a restarted agent's local track k is scored as epoch * this + k
-EPOCH_UNIX_S = 1_767_225_600.0  # GPS time of data time 0 in the simulated telemetry (2026-01-01)
 STOP_GRACE_S = 5.0  # after SIGTERM, how long an agent may take to flush and leave
 READY_POLL_S = 0.05  # how often the launcher looks for the agents' ready files
 
@@ -195,7 +194,8 @@ class Fleet:
             drone_dir = write_drone_output(world.outputs[agent], root / "drones")
             if config.telemetry == "tlog":
                 tlog = drone_dir / "telemetry.tlog"
-                self._emitter(i).write_tlog(tlog, world.poses[agent].t, world.poses[agent].poses())
+                poses = world.poses[agent]
+                telemetry_emitter(world, i).write_tlog(tlog, poses.t, poses.poses())
                 mav_in, mav_out = str(tlog), None
             else:
                 port = udp_ports[i]
@@ -206,10 +206,6 @@ class Fleet:
         self.start_at: float | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
-
-    def _emitter(self, i: int) -> MavlinkEmitter:
-        return MavlinkEmitter(i + 1, self.world.swarm.origin, epoch_unix_s=EPOCH_UNIX_S,
-                              rng=np.random.default_rng([self.world.config.seed, i]))
 
     @property
     def last_data_t(self) -> float:
@@ -281,8 +277,9 @@ class Fleet:
         if self._stop.wait(max(0.0, self.start_at - lead - time.time())):
             return
         poses = self.world.poses[agent]
-        self._emitter(i).send_udp(self.runs[agent].mavlink_out, poses.t, poses.poses(),
-                                  speed=self.config.speed, stop=self._stop)
+        telemetry_emitter(self.world, i).send_udp(
+            self.runs[agent].mavlink_out, poses.t, poses.poses(), speed=self.config.speed,
+            stop=self._stop)
 
     def kill(self, agent: str, sig: int = signal.SIGKILL) -> None:
         process = self.runs[agent].process
