@@ -10,9 +10,12 @@ Determinism under network delay rests on three rules:
 - an entry is decided only once every upstream's watermark has passed its horizon (entry
   window end + ``time_gate_s``) and every numbered offer up to that watermark has arrived,
   or the upstream is gone, or ``max_wait_s`` has passed;
-- entries are decided window by window in time order, against samples up to the horizon.
+- entry groups (a joint window, first or second stage) are decided in order of their
+  horizon, against samples up to that horizon; an entry with no candidate at the first
+  stage waits for a second, speed-dependent horizon (a slow vehicle, a misaligned overlap).
 Minted IDs come from the local track ID (``uav2-17``), not from a counter, so they do not
-depend on the order in which decisions happen.
+depend on the order in which decisions happen. A local track that breaks and restarts where
+the old one should be (same zone, lane and predicted position) keeps the old ID.
 """
 
 from __future__ import annotations
