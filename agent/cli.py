@@ -15,6 +15,8 @@ from importlib.metadata import PackageNotFoundError, version
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("demo", "agent.demo", "scripted three-drone handover, printing each handover"),
     ("eval", "agent.eval_cmd", "evaluate the handover methods on a simulated or real corridor"),
+    ("train-detector", "agent.train_detector", "render frames, train and export the detector"),
+    ("detect", "agent.detect", "draw a detector's boxes on an image or video"),
     ("agent", "agent.run_agent", "run one drone's agent: track and hand IDs over Zenoh"),
     ("fleet", "agent.fleet", "run the simulated fleet: one agent process per drone, scored"),
     ("monitor", "agent.monitor", "show the global IDs of a swarm live"),

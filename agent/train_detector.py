@@ -5,6 +5,10 @@ Steps: write a YOLO training set of rendered frames under ``--data`` if that fol
 export to ``--out`` in the ultralytics ONNX layout; score it with ``OnnxDetector`` on the
 held-out (val) frames; write the facts next to the model as ``<out>.json``.
 
+Training saves ``<data>/checkpoint.pt`` every minute (weights, optimiser, where the schedule
+stands, totals so far). ``--resume`` goes on from it: an interrupted run finishes its own
+budget; a finished one gets ``--minutes`` more with a fresh warm-up and cosine decay.
+
 Needs the ``train`` extra (torch, CPU build): ``pip install -e '.[train]'``.
 """
 
@@ -24,6 +28,7 @@ IMAGE_SIZE = (1280, 720)  # a 4K camera rendered at the size the detector letter
 # Wider than the sim's ~111 m: 50 m gives the vehicle sizes of a 4K frame cut in 2x2 tiles.
 TRAIN_ALTITUDE_M = (50.0, 150.0)
 VAL_FRACTION = 0.1
+CHECKPOINT = "checkpoint.pt"
 
 
 def add_arguments(parser) -> None:
@@ -35,6 +40,8 @@ def add_arguments(parser) -> None:
                         help="frames to render when --data is empty")
     parser.add_argument("--seed", type=int, default=0, help="training set and training seed")
     parser.add_argument("--threads", type=int, default=2, help="torch and ONNX Runtime threads")
+    parser.add_argument("--resume", action="store_true",
+                        help=f"go on from <data>/{CHECKPOINT} of an earlier run")
 
 
 def run(args) -> int:
@@ -43,17 +50,17 @@ def run(args) -> int:
     except ImportError as e:
         raise CliError("torch is missing: install the train extra, "
                        "pip install -e '.[train]'") from e
-    from perception.train.loop import TrainParams
 
     if not args.minutes > 0:
         raise CliError(f"--minutes must be positive, got {args.minutes}")
     if args.frames < 10:
         raise CliError(f"--frames must be at least 10, got {args.frames}")
+    command = "skyrelay train-detector " + " ".join(sys.argv[2:])
     manifest = _training_set(args.data, args.frames, args.seed)
-    params = TrainParams(budget_s=args.minutes * 60.0, threads=args.threads)
-    facts = train_and_export(args.data, args.out, params, args.seed, args.threads)
-    facts["command"] = "skyrelay train-detector " + " ".join(sys.argv[2:])
-    facts["training_set"] = {k: manifest[k] for k in ("image_size", "seed", "counts")}
+    facts = train_and_export(args.data, args.out, args.minutes * 60.0, args.seed, args.threads,
+                             args.resume, command)
+    facts["training_set"] = {k: manifest[k] for k in ("image_size", "seed", "counts", "note")
+                             if k in manifest}
     facts["training_set"]["altitude_m"] = list(TRAIN_ALTITUDE_M)
     facts["torch"] = torch.__version__
     meta_path = args.out.with_suffix(".json")
@@ -81,10 +88,13 @@ def _training_set(data: Path, frames: int, seed: int) -> dict:
     return manifest
 
 
-def train_and_export(data: Path, out: Path, params, seed: int, threads: int) -> dict:
+def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads: int,
+                     resume: bool, command: str) -> dict:
+    import torch
+
     from perception.train.dataset import read_split
     from perception.train.export import OPSET, export_onnx
-    from perception.train.loop import train
+    from perception.train.loop import TrainParams, train
     from perception.train.network import CenterNet
     from sim_fleet.training_set import CLASS_NAMES
 
@@ -92,10 +102,34 @@ def train_and_export(data: Path, out: Path, params, seed: int, threads: int) -> 
     if not samples:
         raise CliError(f"{data}: no training images under images/train")
     net = CenterNet(len(CLASS_NAMES))
+    totals = {"seconds": 0.0, "steps": 0, "crops": 0, "runs": []}
+    params, optimizer_state = TrainParams(budget_s=budget_s, threads=threads), None
+    path = data / CHECKPOINT
+    if resume:
+        if not path.is_file():
+            raise CliError(f"--resume: no {path} from an earlier run")
+        saved = torch.load(path, weights_only=True)
+        net.load_state_dict(saved["state_dict"])
+        totals = saved["totals"]
+        if saved["schedule_s"] < saved["budget_s"]:  # interrupted: finish its schedule
+            params = TrainParams(budget_s=saved["budget_s"], start_s=saved["schedule_s"],
+                                 threads=threads)
+            optimizer_state = saved["optimizer"]
     n_params = sum(p.numel() for p in net.parameters())
-    print(f"training {n_params} parameters on {len(samples)} frames for "
-          f"{params.budget_s / 60:.1f} min", flush=True)
-    stats = train(net, samples, params, np.random.default_rng([seed, 1]), time.monotonic)
+    print(f"training {n_params} parameters on {len(samples)} frames, "
+          f"{(params.budget_s - params.start_s) / 60:.1f} min", flush=True)
+    before = dict(totals)
+
+    def checkpoint(stats, optimizer: dict) -> None:
+        totals.update(seconds=round(before["seconds"] + stats.seconds, 1),
+                      steps=before["steps"] + stats.steps, crops=before["crops"] + stats.crops,
+                      runs=[*before["runs"], {"command": command,
+                                              "seconds": round(stats.seconds, 1)}])
+        torch.save({"state_dict": net.state_dict(), "optimizer": optimizer, "totals": totals,
+                    "schedule_s": stats.schedule_s, "budget_s": params.budget_s}, path)
+
+    stats = train(net, samples, params, np.random.default_rng([seed, 1, len(totals["runs"])]),
+                  time.monotonic, checkpoint, optimizer_state)
     out.parent.mkdir(parents=True, exist_ok=True)
     export_onnx(net, out, CLASS_NAMES, {
         "description": "skyrelay vehicle detector (CenterNet, stride 8) trained on renders",
@@ -106,8 +140,7 @@ def train_and_export(data: Path, out: Path, params, seed: int, threads: int) -> 
         "sha256": hashlib.sha256(blob).hexdigest(), "opset": OPSET,
         "architecture": "CenterNet, stride 8, peak picking in the graph, ultralytics layout",
         "parameters": n_params, "class_names": list(CLASS_NAMES),
-        "training": {"seconds": round(stats.seconds, 1), "steps": stats.steps,
-                     "crops": stats.crops, "crop_px": params.augment.crop_px,
+        "training": {**totals, "crop_px": params.augment.crop_px,
                      "batch_size": params.batch_size, "final_loss": round(stats.final_loss, 4),
                      "threads": threads},
         "evaluation": evaluate_on_split(out, data, "val", threads),

@@ -163,9 +163,8 @@ class OnnxDetector:
             return ort.InferenceSession(self.path, options,
                                         providers=providers or select_providers())
         except Exception as e:  # ONNX Runtime raises its own unrelated types for bad files
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise ModelError(f"{self.path}: not a loadable ONNX model ({first}); expected "
-                             f"{EXPECTED_LAYOUT}") from e
+            raise ModelError(f"{self.path}: not a loadable ONNX model ({_first_line(e)}); "
+                             f"expected {EXPECTED_LAYOUT}") from e
 
     def _check_layout(self) -> tuple[tuple[int, int] | None, int, int | None]:
         """Input size (None: free), stride, and the output's ``4+nc`` when fixed."""
@@ -200,7 +199,8 @@ class OnnxDetector:
                              f"match COCO's 80 classes; pass class_names")
         if rows is not None and rows != 4 + len(names):
             raise ModelError(f"{self.path}: output has {rows} rows per box; expected "
-                             f"4 + {len(names)} classes = {4 + len(names)} ({EXPECTED_LAYOUT})")
+                             f"4 + {len(names)} classes = {4 + len(names)} ({EXPECTED_LAYOUT}; "
+                             f"an export with nms=True gives 1xKx6: export without it)")
         return tuple(names)
 
     def detect(self, frame: np.ndarray) -> Detections:
@@ -224,8 +224,12 @@ class OnnxDetector:
         hw = self.input_hw or dynamic_input_hw(image.shape[:2], self.params.input_size_px,
                                                self.stride_px)
         fitted, box = letterbox(image, hw)
-        output = self._session.run(None, {self._input.name: to_input_tensor(fitted,
-                                                                            self._dtype)})[0]
+        try:
+            output = self._session.run(None, {self._input.name: to_input_tensor(fitted,
+                                                                                self._dtype)})[0]
+        except Exception as e:  # ONNX Runtime's own types: a graph that cannot take the input
+            raise ModelError(f"{self.path}: inference on a {list(fitted.shape)} input failed "
+                             f"({_first_line(e)}); expected {EXPECTED_LAYOUT}") from e
         self._check_output(output)
         xyxy, scores, ids = decode(output[0], self._columns, self._class_ids,
                                    self.params.conf_threshold, self.params.max_candidates)
@@ -249,6 +253,11 @@ class OnnxDetector:
         if output.ndim != 3 or output.shape[0] != 1 or output.shape[1] != rows:
             raise ModelError(f"{self.path}: output shape {list(output.shape)}; expected "
                              f"[1, {rows}, N] ({EXPECTED_LAYOUT})")
+
+
+def _first_line(error: Exception) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
 
 
 def check_frame(frame: object) -> None:

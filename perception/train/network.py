@@ -1,9 +1,12 @@
 """skyrelay's detector network: a small CenterNet (Zhou et al., 2019) at stride 8, in torch.
 
 Backbone: plain 3x3 convolutions with batch norm and ReLU down to stride 8, two residual
-blocks there, and a stride-16 branch for context added back before the head. The head gives,
-per stride-8 cell, ``nc`` class heatmaps (logits), the box size as ``log(size / stride)`` and
-the sub-cell offset of the box centre. About 350 k parameters.
+blocks there, and wider branches at stride 16 and 32 for context, added back top-down before
+the head: a bus or truck spans up to ~20 cells, and its centre cell must see both ends. The
+head gives, per stride-8 cell, ``nc`` class heatmaps (logits), the box size as
+``log(size / stride)`` and the sub-cell offset of the box centre. About 430 k parameters;
+most sit at strides 16 and 32, where a parameter costs a quarter or less of the compute it
+costs at stride 8 (training runs on a CPU).
 
 ``ExportWrapper`` puts the decoding inside the graph, so the ONNX output is in the layout of
 an ultralytics YOLO export, ``1 x (4 + nc) x N`` with ``N = (H / 8) * (W / 8)``: columns
@@ -42,25 +45,31 @@ class CenterNet(nn.Module):
     """``forward(images (B, 3, H, W) in [0, 1])`` -> ``(B, nc + 4, H/8, W/8)``: heatmap
     logits, log size (w, h) in stride units, centre offset (x, y) in cells."""
 
-    def __init__(self, num_classes: int, width: int = 64, context_width: int = 96) -> None:
+    def __init__(self, num_classes: int, width: int = 48, context_width: int = 96) -> None:
         super().__init__()
         self.num_classes = num_classes
-        self.stem = nn.Sequential(_conv(3, 16, 2), _conv(16, 32, 2), _Residual(32),
+        self.stem = nn.Sequential(_conv(3, 16, 2), _conv(16, 32, 2),
                                   _conv(32, width, 2), _Residual(width), _Residual(width))
-        self.context = nn.Sequential(_conv(width, context_width, 2),
-                                     _conv(context_width, context_width))
-        self.lateral = nn.Conv2d(context_width, width, 1)
-        self.head = nn.Sequential(_conv(width, 48), nn.Conv2d(48, num_classes + 4, 1))
+        self.context16 = nn.Sequential(_conv(width, context_width, 2),
+                                       _conv(context_width, context_width))
+        self.context32 = nn.Sequential(_conv(context_width, context_width, 2),
+                                       _conv(context_width, context_width))
+        self.lateral16 = nn.Conv2d(context_width, width, 1)
+        self.head = nn.Sequential(_conv(width, width), nn.Conv2d(width, num_classes + 4, 1))
         with torch.no_grad():
             bias = self.head[-1].bias
             bias.zero_()
             bias[:num_classes] = -torch.log(torch.tensor((1 - HEATMAP_PRIOR) / HEATMAP_PRIOR))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        x = self.stem(images)
-        context = self.lateral(self.context(x))
-        x = x + nn.functional.interpolate(context, size=x.shape[-2:], mode="nearest")
-        return self.head(x)
+        x8 = self.stem(images)
+        x16 = self.context16(x8)
+        x16 = x16 + _up(self.context32(x16), x16)
+        return self.head(x8 + _up(self.lateral16(x16), x8))
+
+
+def _up(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    return nn.functional.interpolate(x, size=like.shape[-2:], mode="nearest")
 
 
 class ExportWrapper(nn.Module):
