@@ -4,7 +4,8 @@ detector's share of the agent's per-frame time (detector + ByteTrack + kinematic
 Frames are rendered by ``sim_fleet.training_set`` (a 4K camera at the sim's altitudes) at the
 size each case runs on; ByteTrack and kinematics get the bundled model's own detections of a
 4K frame, moved along a constant velocity per frame (tracking cost depends on the count of
-boxes, not on where they come from). Run from the repository root:
+boxes, not on where they come from; the busiest frame's are used). Run from the repository
+root:
 
     .venv/bin/python -m bench.detector [--threads 2] [--repeats 5]
 """
@@ -79,7 +80,8 @@ def main(threads: int, repeats: int, n_frames: int) -> None:
         figures[name] = ms
         print(f"  {name:40s} {ms:7.1f} ms/frame  ({count} vehicles on the last frame, "
               f"providers {','.join(detector.providers)})")
-    detections = OnnxDetector(BUNDLED_MODEL, threads=threads).detect(uhd[-1])
+    detector = OnnxDetector(BUNDLED_MODEL, threads=threads)
+    detections = max((detector.detect(frame) for frame in uhd), key=len)  # the busiest frame
     track_ms = time_tracking(detections, 300)
     print(f"  ByteTrack + kinematics, {len(detections)} vehicles: {track_ms:.2f} ms/frame")
     for name in ("3840x2160 frame at 1280 px", "3840x2160 frame, 2x2 tiles at 1280 px"):

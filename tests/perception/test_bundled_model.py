@@ -43,9 +43,9 @@ def test_finds_95_percent_of_the_vehicles_at_iou_half(scored):
     assert scored.precision >= 0.9, scored
 
 
-# Class-wise AP50 floors (COCO ids: 2 car and van, 5 bus, 7 truck). Measured on these renders:
-# 0.99, 0.78, 0.66: trucks and buses are rare in the training set, so they lag behind cars.
-CLASS_AP50_FLOORS = {2: 0.9, 5: 0.5, 7: 0.5}
+# Class-wise AP50 floors (COCO ids: 2 car and van, 5 bus, 7 truck), below what the bundled
+# model reaches on these renders.
+CLASS_AP50_FLOORS = {2: 0.9, 5: 0.8, 7: 0.8}
 
 
 def test_classes_come_out_right_often_enough(scored):
