@@ -28,11 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from handover.camera import CameraSpec, NadirCamera, Pose
+from perception.yolo_decode import VEHICLE_CLASS_IDS
 from sim_fleet.motformat import MotTable, write_mot
 from sim_fleet.scene import Scene
 from sim_fleet.trajectories import TrajectoryTable
 
-COCO_CLASS_IDS = {"car": 2, "van": 2, "motorcycle": 3, "bus": 5, "truck": 7}
+COCO_CLASS_IDS = VEHICLE_CLASS_IDS  # what a YOLO detector emits for each vehicle class
 FP_LENGTH_RANGE_M = (3.5, 6.0)  # false positives look like cars and vans
 FP_WIDTH_RANGE_M = (1.6, 2.2)
 FP_HEADING_STD_RAD = 0.1  # about the road tangent
