@@ -232,11 +232,11 @@ def composite_vehicles(frame: np.ndarray, canopy_alpha: np.ndarray, below: np.nd
                 cv2.fillPoly(patch, [poly], colour, cv2.LINE_AA, SHIFT_BITS, offset)
             cv2.fillPoly(mask, [pts[0]], 255, cv2.LINE_AA, SHIFT_BITS, offset)
         # Tree shadows darken the vehicles too: by (1 - light) where the mask covers.
-        drawn = _scale(patch, cv2.subtract(255, cv2.multiply(mask, cv2.subtract(255, light),
-                                                              scale=1.0 / 255.0)))
+        # 255 - x in numpy: OpenCV reads a 1x1 array next to a scalar as a scalar too.
+        drawn = _scale(patch, 255 - cv2.multiply(mask, 255 - light, scale=1.0 / 255.0))
         # view = a * canopy + (1 - a) * ground, so swapping the ground keeps the canopy:
         # view - (1 - a) * ground + (1 - a) * drawn.
-        clear = cv2.subtract(255, canopy_alpha[y0:y1, x0:x1])
+        clear = 255 - canopy_alpha[y0:y1, x0:x1]
         view = frame[y0:y1, x0:x1]
         view[:] = cv2.add(cv2.subtract(view, _scale(ground, clear)), _scale(drawn, clear))
 

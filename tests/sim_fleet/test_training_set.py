@@ -53,6 +53,13 @@ def test_frames_depend_only_on_seed_and_index():
     assert not np.array_equal(a_img, c_img)
 
 
+def test_a_vehicle_clipped_to_one_pixel_at_the_frame_edge_renders():
+    # This frame once crashed OpenCV: a 1x1 patch next to a scalar is read as a scalar.
+    image, _ = sample_frame(np.random.default_rng([0, 1186]),
+                            TrainingSetConfig(altitude_m=(50.0, 150.0)), (1280, 720))
+    assert image.shape == (720, 1280, 3) and image.dtype == np.uint8
+
+
 def test_hidden_vehicles_are_not_labelled():
     # Dense trees over the lanes: a strict rule drops boxes that a lax one keeps.
     base = TrainingSetConfig(trees_per_km=(400.0, 400.0), mean_gap_m=(3.0, 3.0))
