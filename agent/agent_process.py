@@ -161,7 +161,7 @@ class AgentProcess:
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch)
         self._out = _Outputs(out_dir, self.journal.epoch)
         self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_before_telemetry": 0,
-                       "frames_without_pose": 0,
+                       "frames_without_pose": 0, "frames_bad": 0,
                        "encode_errors": 0, "decode_errors_logged": 0, "assignments": 0,
                        "handovers": 0, "resynced_offers": 0, "republished_offers": 0}
         self.max_lag_s = 0.0
@@ -269,8 +269,15 @@ class AgentProcess:
             if pose is None:
                 self.counts["frames_before_telemetry"] += 1
                 continue
+            try:
+                detections = self._detections(frame)
+            except ValueError as e:  # a frame the camera model cannot take: skipped, counted
+                if self.counts["frames_bad"] < LOGGED_ERRORS:
+                    self._log(f"frame {frame.index} skipped: {e}")
+                self.counts["frames_bad"] += 1
+                continue
             now = frame.t
-            tracks = self._stage.step(now, self._detections(frame), pose)
+            tracks = self._stage.step(now, detections, pose)
             self._step(now, tracks.observations)
             self._out.tracks(frame.index, now, tracks, self.engine.gid_of)
             self.counts["frames"] += 1
@@ -294,7 +301,10 @@ class AgentProcess:
             return frame.detections
         import cv2  # images come from OpenCV sources only
 
-        return self._detect(cv2.cvtColor(frame.image, cv2.COLOR_BGR2RGB))
+        image = frame.image
+        # A stream smaller than the calibrated camera (1080p of a 4K camera): boxes to camera px.
+        scale = self._stage.camera.scale_from(image.shape[1], image.shape[0])
+        return self._detect(cv2.cvtColor(image, cv2.COLOR_BGR2RGB)).scaled(scale)
 
     def _pose(self, t: float) -> Pose | None:
         """The pose at data time ``t``; None while the telemetry has nothing that old yet

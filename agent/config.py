@@ -37,3 +37,16 @@ def load_swarm_file(path: str | os.PathLike[str], *, footprint_tolerance_m: floa
         return parse_swarm(mapping, footprint_tolerance_m=footprint_tolerance_m)
     except TopologyError as e:
         raise ConfigError(f"{name}: invalid swarm: {e}") from e
+
+
+def detector_spec(swarm: Swarm, agent_id: str, swarm_path: str | os.PathLike[str]) -> str | None:
+    """The detector the swarm file names for ``agent_id`` (None: none named), with a relative
+    ``yolo:PATH`` made relative to the swarm file's folder, where a user keeps it."""
+    spec = swarm.agents[agent_id].detector
+    if spec is None:
+        return None
+    kind, sep, model = spec.strip().partition(":")
+    if kind != "yolo" or not sep or os.path.isabs(os.path.expanduser(model.strip())):
+        return spec
+    folder = os.path.dirname(os.path.abspath(os.fspath(swarm_path)))
+    return f"yolo:{os.path.join(folder, model.strip())}"

@@ -12,6 +12,15 @@ from agent.cli import CliError
 
 SCENARIOS = ("free-flow", "congestion", "overtaking", "merge")
 METHOD_CHOICES = ("none", "fifo", "paper", "reid", "skyrelay", "all")
+MODES = ("detections", "frames")
+
+
+def _size(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    if not (sep and width.isdigit() and height.isdigit() and int(width) >= 32
+            and int(height) >= 32):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels (>= 32), got {text!r}")
+    return int(width), int(height)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,6 +34,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--misalign", type=float, default=0.0,
                         help="shift the calibrated overlap polygons by this many metres")
     parser.add_argument("--method", choices=METHOD_CHOICES, default="all")
+    parser.add_argument("--mode", choices=MODES, default="detections",
+                        help="detections: the noise model's boxes; frames: rendered frames "
+                        "through --detector (slow: one detector run per frame and drone)")
+    parser.add_argument("--detector", default="bundled",
+                        help="frames mode: bundled, motion or yolo:PATH.onnx (default bundled)")
+    parser.add_argument("--render-size", type=_size, default=(1280, 720), metavar="WxH",
+                        help="frames mode: rendered frame size, the camera's aspect ratio "
+                        "(default 1280x720, the paper's detector input; boxes are scaled to "
+                        "the camera's 4K pixels)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="write the results as JSON")
     parser.add_argument("--report", type=Path, metavar="DIR", help="markdown summary and plots")
     parser.add_argument("--out", type=Path, metavar="DIR",
@@ -48,24 +66,34 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(error)) from None
     methods = METHODS if args.method == "all" else (args.method,)
     name = str(args.trajectories) if args.trajectories else args.scenario
-    progress = _Progress(len(methods) + 2)
+    detect = _frames_detector(args) if args.mode == "frames" else None
+    progress = _Progress(len(methods) + 2 + (config.drones if detect else 0))
     progress.step(f"building {name}: traffic, drones, detections")
     started = time.perf_counter()
     try:
         world = build_world(config)
     except TrajectoryFormatError as error:
         raise CliError(str(error)) from None
+    detections = None
+    if detect is not None:
+        detections = _detect_rendered(world, detect, args.render_size, progress)
     progress.step("local tracking on every drone")
-    stage = local_stage(world)
+    stage = local_stage(world, detections)
     results = evaluate(world, methods, progress=lambda m: progress.step(f"method {m}"),
                        stage=stage)
     progress.done(time.perf_counter() - started)
     metrics = {m: r.metrics for m, r in results.items()}
+    source = (f"frames {args.render_size[0]}x{args.render_size[1]} through {args.detector}"
+              if detect else "detections of the noise model")
     print(f"\n{name}: {config.duration_s:g} s, {config.drones} drones, overlap "
-          f"{config.overlap_m:g} m, misalign {config.misalign_m:g} m, seed {config.seed}")
+          f"{config.overlap_m:g} m, misalign {config.misalign_m:g} m, seed {config.seed}, "
+          f"{source}")
     print("\n".join(results_table(metrics)))
     settings = {"duration_s": config.duration_s, "seed": config.seed, "drones": config.drones,
-                "overlap_m": config.overlap_m, "misalign_m": config.misalign_m}
+                "overlap_m": config.overlap_m, "misalign_m": config.misalign_m,
+                "mode": args.mode}
+    if detect is not None:
+        settings |= {"detector": args.detector, "render_size": list(args.render_size)}
     if args.json:
         document = {**{m: nan_to_none(v) for m, v in metrics.items()}, "scenario": name,
                     "settings": settings}
@@ -77,6 +105,32 @@ def run(args: argparse.Namespace) -> int:
 
         export_mot(args.out, world, stage, results)
     return 0
+
+
+def _frames_detector(args: argparse.Namespace):
+    """The frames-mode detector, built before any work so that a bad spec stops at once."""
+    from perception.factory import make_detector
+    from sim_fleet.swarm_layout import DEFAULT_CAMERA
+
+    try:
+        DEFAULT_CAMERA.scale_from(*args.render_size)
+    except ValueError as error:
+        raise CliError(f"--render-size {args.render_size[0]}x{args.render_size[1]}: "
+                       f"{error}") from None
+    try:
+        return make_detector(args.detector, input_size_px=max(args.render_size)).detect
+    except (ValueError, OSError) as error:  # ModelError is a ValueError
+        raise CliError(f"--detector {args.detector}: {error}") from None
+
+
+def _detect_rendered(world, detect, size: tuple[int, int], progress: _Progress) -> dict:
+    from sim_fleet.frame_detections import rendered_detections
+
+    detections = {}
+    for agent in sorted(world.outputs):
+        progress.step(f"frames of {agent}: render, detect ({len(world.frame_times)} frames)")
+        detections[agent] = rendered_detections(world, agent, detect, size)
+    return detections
 
 
 class _Progress:

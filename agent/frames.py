@@ -6,9 +6,10 @@ Each source yields ``Frame(index, t, detections | image)`` in order; ``t`` is da
   (``frame,t``, as ``sim_fleet.noise.write_drone_output`` writes it), with the det rows of that
   frame in file order, so the local stage sees what the in-process run sees. A det line that
   does not parse, or names a frame outside the times, is skipped and counted in ``bad_lines``.
-- ``VideoSource(src)``: ``src`` is a file, an ``rtsp://`` (or other) URL, or a camera index
-  (``"0"``). A file's frame ``k`` is at ``(k - 1) / fps``; a live stream's frame at the unix
-  time it was read (``clock()``). A frame that cannot be read is skipped and counted in
+- ``VideoSource(src, frame_times=None)``: ``src`` is a file, an ``rtsp://`` (or other) URL, or
+  a camera index (``"0"``). A file's frame ``k`` is at ``(k - 1) / fps``, or at row ``k`` of a
+  ``frame_times`` CSV (a recording with its clock); a live stream's frame at the unix time it
+  was read (``clock()``). A frame that cannot be read is skipped and counted in
   ``bad_frames``; after ``max_consecutive_failures`` in a row the source ends.
 
 ``FrameSourceError`` says why a source cannot be opened, naming it.
@@ -136,12 +137,17 @@ class DetectionReplay:
 class VideoSource:
     """Frames of a video file, an RTSP stream or a camera, through OpenCV."""
 
-    def __init__(self, src: str, *, clock: Callable[[], float] = time.time,
+    def __init__(self, src: str, *, frame_times: str | Path | None = None,
+                 clock: Callable[[], float] = time.time,
                  max_consecutive_failures: int = 50) -> None:
         import cv2  # only the video path needs OpenCV
 
         self.src = src
         self.live = self.is_live(src)
+        if frame_times is not None and self.live:
+            raise FrameSourceError(f"{src}: a live source is stamped on arrival; frame times "
+                                   f"apply to video files only")
+        self._times = read_frame_times(frame_times) if frame_times is not None else None
         self.bad_frames = 0
         self._clock = clock
         self._max_failures = max_consecutive_failures
@@ -153,6 +159,8 @@ class VideoSource:
         self.frame_rate_hz = fps if math.isfinite(fps) and fps > 0 else 30.0
         count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self._frame_count = None if self.live or count <= 0 else count
+        if self._times is not None:
+            self._frame_count = min(self._frame_count or len(self._times), len(self._times))
 
     @staticmethod
     def is_live(src: str) -> bool:
@@ -173,7 +181,12 @@ class VideoSource:
                 failures += 1
                 continue
             failures = 0
-            t = self._clock() if self.live else (index - 1) / self.frame_rate_hz
+            if self.live:
+                t = self._clock()
+            elif self._times is not None:
+                t = float(self._times[index - 1])
+            else:
+                t = (index - 1) / self.frame_rate_hz
             yield Frame(index, t, image=image)
 
     def close(self) -> None:

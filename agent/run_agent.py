@@ -19,7 +19,7 @@ import threading
 from pathlib import Path
 
 from agent.cli import CliError
-from agent.config import ConfigError, load_swarm_file
+from agent.config import ConfigError, detector_spec, load_swarm_file
 
 NAME = "agent"
 HELP = "run one drone's agent: detect, track and hand IDs over to its neighbours over Zenoh"
@@ -32,8 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--video", help="video file, rtsp:// URL or camera index")
     source.add_argument("--detections", help="MOT det file to replay (det/det.txt)")
-    parser.add_argument("--frame-times", help="frame,t CSV of the det file "
-                        "(default: frame_times.csv next to its det/ folder)")
+    parser.add_argument("--frame-times", help="frame,t CSV of the data times of the frames "
+                        "(default for --detections: frame_times.csv next to its det/ folder; "
+                        "for a video file: frame index / fps)")
     parser.add_argument("--mavlink", help="telemetry: udpin:HOST:PORT, a serial device or a .tlog")
     parser.add_argument("--position-source", choices=("auto", "local", "global"), default="auto",
                         help="pose from LOCAL_POSITION_NED or GLOBAL_POSITION_INT (real flights: "
@@ -41,8 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--telemetry-epoch", type=float, default=0.0, metavar="UNIX_S",
                         help="telemetry (GPS) time of data time 0 (default 0: data time is "
                         "GPS time)")
-    parser.add_argument("--detector", default="bundled",
-                        help="detector for --video: bundled, motion or yolo:PATH")
+    parser.add_argument("--detector",
+                        help="detector for --video: bundled, motion or yolo:PATH (default: the "
+                        "agent's `detector` in the swarm file, else bundled)")
     parser.add_argument("--out", help="output folder (default runs/<id>)")
     parser.add_argument("--state", help="state folder of the journal (default <out>/state)")
     parser.add_argument("--start-at", type=float, metavar="UNIX_S",
@@ -85,20 +87,27 @@ def _bus_factory(swarm, args):
     return open_bus
 
 
-def _frames(args):
+def _frames(swarm, args):
     from agent.frames import DetectionReplay, FrameSourceError, VideoSource
 
-    try:
-        if args.detections:
+    if args.detections:
+        try:
             return DetectionReplay(args.detections, args.frame_times), None
-        from perception.factory import make_detector  # only the video path needs a detector
+        except FrameSourceError as e:
+            raise CliError(str(e)) from e
+    from perception.factory import make_detector  # only the video path needs a detector
 
-        source = VideoSource(args.video)
-        return source, make_detector(args.detector).detect
+    named = detector_spec(swarm, args.id, args.swarm)
+    spec = args.detector or named or "bundled"
+    where = "--detector" if args.detector else f"{args.swarm}: {args.id}'s detector"
+    try:
+        detect = make_detector(spec).detect
+    except (ValueError, OSError) as e:
+        raise CliError(f"{where} {spec}: {e}") from e
+    try:
+        return VideoSource(args.video, frame_times=args.frame_times), detect
     except FrameSourceError as e:
         raise CliError(str(e)) from e
-    except (ValueError, OSError) as e:
-        raise CliError(f"--detector {args.detector}: {e}") from e
 
 
 def _telemetry(swarm, args):
@@ -134,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise CliError(str(e)) from e
     bus_factory = _bus_factory(swarm, args)
-    frames, detect = _frames(args)
+    frames, detect = _frames(swarm, args)
     telemetry = _telemetry(swarm, args)
     out = Path(args.out or Path("runs") / args.id)
     agent = AgentProcess(swarm, args.id, frames, bus_factory, out_dir=out,

@@ -15,6 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 
+ASPECT_TOLERANCE = 0.01  # a stream's rounding of odd sizes, e.g. 1920x1088 for 1920x1080
+
+
 @dataclass(frozen=True)
 class CameraSpec:
     """Image size in pixels and horizontal field of view in degrees."""
@@ -30,6 +33,17 @@ class CameraSpec:
             raise ValueError(f"camera height_px must be a positive integer, got {self.height_px!r}")
         if not (0.0 < self.hfov_deg < 180.0):
             raise ValueError(f"camera hfov_deg must be in (0, 180), got {self.hfov_deg!r}")
+
+    def scale_from(self, image_width_px: int, image_height_px: int) -> float:
+        """Camera pixels per pixel of an image of the camera's view at another resolution
+        (a 1080p stream of a 4K camera: 2.0). A different aspect ratio is another crop, not
+        the calibrated view, so it is refused."""
+        sx, sy = self.width_px / image_width_px, self.height_px / image_height_px
+        if abs(sx - sy) > ASPECT_TOLERANCE * max(sx, sy):
+            raise ValueError(f"a {image_width_px}x{image_height_px} image is not the "
+                             f"{self.width_px}x{self.height_px} camera's view scaled: aspect "
+                             f"ratios differ")
+        return sx
 
 
 @dataclass(frozen=True)

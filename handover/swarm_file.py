@@ -9,6 +9,9 @@ the file). Every problem raises ``TopologyError`` naming the bad thing by its pa
     name = "corridor"                  # used in key expressions: letters, digits, _ . -
     origin = { lat = 35.1856, lon = 33.3823, alt = 160.0 }  # optional ENU origin (alt: 0)
 
+    [defaults]
+    detector = "bundled"               # optional default of every agent's detector
+
     [defaults.camera]                  # optional defaults for every agent's camera
     width_px = 3840
     height_px = 2160
@@ -37,6 +40,8 @@ the file). Every problem raises ``TopologyError`` naming the bad thing by its pa
     pose = { x = 100.0, y = 0.0, altitude_m = 110.0, yaw_deg = 0.0 }  # nominal; yaw: MAVLink
     endpoint = "tcp/127.0.0.1:7447"    # optional zenoh listen endpoint
     # camera = { hfov_deg = 80.0 }     # optional, overrides defaults.camera key by key
+    # detector = "yolo:visdrone.onnx"  # optional: "bundled", "motion" or "yolo:PATH.onnx"
+                                       # (a relative PATH is from the swarm file's folder)
 
     [[edges]]                          # optional: the directed edge from -> to
     from = "uav1"
@@ -91,11 +96,12 @@ def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.
     zone_list = [_zone(t, f"zones[{i}]") for i, t in enumerate(_array(top["zones"], "zones"))]
     zones = _build("zones", ZoneSet, zone_list, **{k: _number(zoning, k, "zoning") for k in zoning})
 
-    defaults = _table(top.get("defaults", {}), "defaults", optional={"camera"})
+    defaults = _table(top.get("defaults", {}), "defaults", optional={"camera", "detector"})
     default_camera = _table(defaults.get("camera", {}), "defaults.camera", optional=_CAMERA_KEYS)
+    default_detector = _string(defaults, "detector", "defaults") if "detector" in defaults else None
     agents: dict[str, AgentSpec] = {}
     for i, t in enumerate(_array(top["agents"], "agents")):
-        spec = _agent(t, f"agents[{i}]", default_camera)
+        spec = _agent(t, f"agents[{i}]", default_camera, default_detector)
         if spec.id in agents:
             first = list(agents).index(spec.id)
             raise TopologyError(f"agents[{i}].id {spec.id!r} duplicates agents[{first}].id")
@@ -222,8 +228,9 @@ def _zone(value: object, path: str) -> Zone:
     return _build(path, Zone, *fields)
 
 
-def _agent(value: object, path: str, default_camera: Mapping[str, Any]) -> AgentSpec:
-    t = _table(value, path, required={"id", "pose"}, optional={"camera", "endpoint"})
+def _agent(value: object, path: str, default_camera: Mapping[str, Any],
+           default_detector: str | None) -> AgentSpec:
+    t = _table(value, path, required={"id", "pose"}, optional={"camera", "endpoint", "detector"})
     agent_id = _string(t, "id", path)
 
     cam_path = f"{path}.camera"
@@ -243,7 +250,8 @@ def _agent(value: object, path: str, default_camera: Mapping[str, Any]) -> Agent
     pose = _build(pose_path, Pose, *xyz, math.radians(yaw_deg))
 
     endpoint = _string(t, "endpoint", path) if "endpoint" in t else None
-    return _build(path, AgentSpec, agent_id, camera, pose, endpoint)
+    detector = _string(t, "detector", path) if "detector" in t else default_detector
+    return _build(path, AgentSpec, agent_id, camera, pose, endpoint, detector)
 
 
 def _edge(value: object, path: str) -> Edge:

@@ -45,12 +45,15 @@ def check_polygon(polygon: object, what: str) -> None:
 
 @dataclass(frozen=True)
 class AgentSpec:
-    """One drone: its id, camera, nominal pose and optional Zenoh listen endpoint."""
+    """One drone: its id, camera, nominal pose, optional Zenoh listen endpoint, and the
+    detector its agent runs on frames (a spec the agent resolves: ``bundled``, ``motion`` or
+    ``yolo:PATH.onnx``; None: the agent's default)."""
 
     id: str
     camera: CameraSpec
     pose: Pose
     endpoint: str | None = None
+    detector: str | None = None
 
     def __post_init__(self) -> None:
         _check_id(self.id, "agent id")
@@ -61,6 +64,11 @@ class AgentSpec:
         if self.endpoint is not None and not (isinstance(self.endpoint, str) and self.endpoint):
             raise TopologyError(
                 f"agent {self.id!r} endpoint must be a non-empty string, got {self.endpoint!r}"
+            )
+        if self.detector is not None and not (isinstance(self.detector, str)
+                                              and self.detector.strip()):
+            raise TopologyError(
+                f"agent {self.id!r} detector must be a non-empty string, got {self.detector!r}"
             )
 
     def footprint(self) -> Polygon:

@@ -101,6 +101,10 @@ class Detections:
             raise IndexError(f"index must be a 1-D bool mask or int array, got {index.dtype}")
         return Detections(self.xyxy[index], self.confidence[index], self.class_id[index])
 
+    def scaled(self, factor: float) -> Detections:
+        """The same detections with boxes in pixels ``factor`` times finer."""
+        return Detections(self.xyxy * factor, self.confidence, self.class_id)
+
     @property
     def xywh(self) -> np.ndarray:
         """Top-left corner and size ``(x1, y1, w, h)``, shape ``(N, 4)``."""

@@ -25,17 +25,20 @@ class Detector(Protocol):
 
 
 def make_detector(spec: str, *, conf_threshold: float = 0.25, tiles: TileGrid | None = None,
-                  threads: int | None = None, providers: list[str] | None = None,
+                  input_size_px: int | None = None, threads: int | None = None,
+                  providers: list[str] | None = None,
                   motion: MotionParams | None = None) -> Detector:
     """Build the detector ``spec`` names; ``ValueError`` names a bad spec, ``ModelError`` a
-    bad model file. ``conf_threshold``, ``tiles``, ``threads`` and ``providers`` apply to the
-    ONNX detectors, ``motion`` to the motion detector."""
+    bad model file. ``conf_threshold``, ``tiles``, ``input_size_px`` (long side, for a model
+    whose input size is free; None: 1280), ``threads`` and ``providers`` apply to the ONNX
+    detectors, ``motion`` to the motion detector."""
     if not isinstance(spec, str):
         raise TypeError(f"detector spec must be a string, {SPEC_FORMS}; got {spec!r}")
     kind, _, path = spec.strip().partition(":")
     if kind == "motion" and not path:
         return MotionDetector(motion or MotionParams())
-    params = DetectorParams(conf_threshold=conf_threshold, tiles=tiles)
+    sized = {} if input_size_px is None else {"input_size_px": input_size_px}
+    params = DetectorParams(conf_threshold=conf_threshold, tiles=tiles, **sized)
     if kind == "bundled" and not path:
         return OnnxDetector(BUNDLED_MODEL, params, threads=threads, providers=providers)
     if kind == "yolo" and path.strip():

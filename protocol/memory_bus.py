@@ -243,7 +243,8 @@ class InMemoryNetwork:
             self._count(sender, "duplicated")
             arrivals.append(dup_jitter_u)
         for u in arrivals:
-            due = self._link_due(sender.agent, receiver.agent, self._now + c.delay_s + u * c.jitter_s)
+            due = self._link_due(sender.agent, receiver.agent,
+                                 self._now + c.delay_s + u * c.jitter_s)
             self._push(receiver, due, payload)
 
     def _announce(self, source: str, target: InMemoryBus, alive: bool) -> None:

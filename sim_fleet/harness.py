@@ -1,12 +1,15 @@
 """The evaluation harness: one world, the same local tracks, every handover method, scored.
 
     world -> per-drone ByteTrack + kinematics (shared) -> method -> global IDs -> metrics
+
+The per-drone detections are the noise model's (``--mode detections``) or a detector's on the
+rendered frames (``--mode frames``, ``sim_fleet.frame_detections``); the rest is the same.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from handover.engine import Assignment
@@ -14,6 +17,7 @@ from handover.params import HandoverParams
 from sim_fleet.handover_metrics import global_mot, latency_summary, score_handovers
 from sim_fleet.inprocess import run_in_process
 from sim_fleet.local_tracking import DroneTracks, track_drone
+from sim_fleet.motformat import MotTable
 from sim_fleet.truth_matching import TrackTruth, match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, World
 
@@ -35,10 +39,13 @@ class LocalStage:
     truth: dict[str, TrackTruth]
 
 
-def local_stage(world: World) -> LocalStage:
+def local_stage(world: World, detections: Mapping[str, MotTable] | None = None) -> LocalStage:
+    """ByteTrack and kinematics on every drone, over the noise model's detections or over
+    ``detections`` per drone (frames mode: a detector's output on rendered frames)."""
     tracks, truth = {}, {}
     for agent, output in world.outputs.items():
-        tracks[agent] = track_drone(agent, output.camera, world.poses[agent], output.det,
+        det = output.det if detections is None else detections[agent]
+        tracks[agent] = track_drone(agent, output.camera, world.poses[agent], det,
                                     FRAME_RATE_HZ)
         truth[agent] = match_tracks_to_truth(tracks[agent], output.gt, output.gt_to_vehicle,
                                              world.frame_times)

@@ -60,7 +60,8 @@ class RenderStyle:
 
     Clouds: ``cloud_count`` shadows of radius in ``cloud_radius_m``, each removing up to
     ``cloud_darkness`` of the light, drifting with ``wind_mps`` (ENU, m/s) over a pattern that
-    repeats every ``cloud_period_m`` (keep it over twice the footprint's diagonal). Global light: ``brightness`` times
+    repeats every ``cloud_period_m`` (keep it over twice the footprint's diagonal). Global
+    light: ``brightness`` times
     ``1 + light_amplitude * sin(2 pi t / light_period_s + phase)``. Sensor noise: gaussian,
     ``sensor_noise_dn`` digital numbers (0..255 scale) standard deviation.
     """

@@ -32,8 +32,8 @@ DETAIL_RGB = (168, 170, 172)  # roof units of buses
 GAP_RGB = (38, 38, 40)  # between a truck's cab and its box
 RIDER_RGB = (36, 36, 40)
 HELMET_RGB = (205, 205, 205)
-LIGHT_BODY_LUMA = 180.0
-STACK_BLUR_PER_SIGMA = 2.0  # half kernel of OpenCV's stack blur, in gaussian sigmas  # above it a roof is drawn darker than the body, below it lighter
+LIGHT_BODY_LUMA = 180.0  # above it a roof is drawn darker than the body, below it lighter
+STACK_BLUR_PER_SIGMA = 2.0  # half kernel of OpenCV's stack blur, in gaussian sigmas
 
 
 @dataclass(frozen=True)

@@ -98,7 +98,8 @@ class MavlinkEmitter:
         for name, value, lo, hi in (("system_id", system_id, 1, 255),
                                     ("component_id", component_id, 0, 255)):
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise ValueError(f"MAVLink {name} must be an integer in [{lo}, {hi}], got {value!r}")
+                raise ValueError(f"MAVLink {name} must be an integer in [{lo}, {hi}], "
+                                 f"got {value!r}")
         if origin is not None and not (len(origin) == 3 and all(
                 isinstance(v, (int, float)) and math.isfinite(v) for v in origin)):
             raise ValueError(f"origin must be (lat_deg, lon_deg, alt_m) or None, got {origin!r}")

@@ -117,7 +117,7 @@ def run_traffic(
             # Teleports would make vehicles jump: let queues wait instead.
             "--time-to-teleport",
             "-1",
-            # Collision checks cost a third of a congested step and, run with "warn", find none here.
+            # Collision checks cost a third of a congested step; run with "warn", they find none.
             "--collision.action",
             "none",
             "--lanechange.duration",

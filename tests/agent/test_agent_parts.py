@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 
 from agent import agent_process
-from agent.frames import DetectionReplay, FrameSourceError, read_frame_times
+from agent.cli import main as cli
+from agent.config import detector_spec, load_swarm_file
+from agent.frames import DetectionReplay, FrameSourceError, VideoSource, read_frame_times
 from agent.journal import JOURNAL_FILE, OutgoingJournal
 from agent.local_stage import LocalStage
 from handover.messages import Offer
@@ -24,6 +26,7 @@ from sim_fleet import inprocess
 from sim_fleet.launcher import fleet_swarm_mapping, free_ports, parity, toml_text
 from sim_fleet.local_tracking import detections_of_frame, track_drone
 from sim_fleet.motformat import MotTable, write_mot
+from sim_fleet.video import write_mp4
 from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -96,6 +99,51 @@ def test_det_replay_gives_the_in_process_detections_and_counts_bad_lines(world, 
     (tmp_path / "frame_times.csv").write_text("frame,t\n1,0.0\n3,0.2\n")
     with pytest.raises(FrameSourceError, match=r"frame_times\.csv:3: frames must count"):
         read_frame_times(tmp_path / "frame_times.csv")
+
+
+def test_a_video_file_takes_its_frame_times_from_a_csv(tmp_path):
+    video = tmp_path / "v.mp4"
+    write_mp4([np.full((64, 96, 3), k * 40, np.uint8) for k in range(4)], video, 10.0)
+    assert [f.t for f in VideoSource(str(video))] == [0.0, 0.1, 0.2, 0.3]
+    times = tmp_path / "frame_times.csv"
+    times.write_text("frame,t\n1,5.0\n2,5.25\n3,5.5\n")  # fewer times than frames: cut there
+    frames = list(VideoSource(str(video), frame_times=times))
+    assert [(f.index, f.t) for f in frames] == [(1, 5.0), (2, 5.25), (3, 5.5)]
+    assert frames[0].image.shape == (64, 96, 3)
+    with pytest.raises(FrameSourceError, match="frame times apply to video files only"):
+        VideoSource("rtsp://127.0.0.1:1/none", frame_times=times)
+
+
+def _swarm_with_detector(folder: Path, detector: str) -> Path:
+    text = (ROOT / "deploy" / "swarm-3.toml").read_text()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "swarm.toml"
+    path.write_text(text.replace("[defaults.camera]",
+                                 f'[defaults]\ndetector = "{detector}"\n\n[defaults.camera]'))
+    return path
+
+
+@pytest.mark.parametrize("named, resolved", [
+    ("yolo:models/visdrone.onnx", "yolo:{folder}/models/visdrone.onnx"),  # from the file's folder
+    ("yolo:/opt/m.onnx", "yolo:/opt/m.onnx"),
+    ("motion", "motion"),
+])
+def test_the_swarm_file_names_the_agents_detector(tmp_path, named, resolved):
+    path = _swarm_with_detector(tmp_path / "conf", named)
+    swarm = load_swarm_file(path)
+    assert detector_spec(swarm, "uav2", path) == resolved.format(folder=path.parent)
+
+
+def test_a_bad_detector_in_the_swarm_file_stops_the_agent_before_it_starts(tmp_path, capsys):
+    path = _swarm_with_detector(tmp_path / "conf", "yolo:missing.onnx")
+    video = tmp_path / "v.mp4"
+    write_mp4([np.zeros((64, 96, 3), np.uint8)] * 2, video, 10.0)
+    assert cli(["agent", "--swarm", str(path), "--id", "uav1", "--video", str(video),
+                "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"{path}: uav1's detector yolo:{path.parent / 'missing.onnx'}" in err
+    assert "no such model file" in err
+    assert not (tmp_path / "out").exists()
 
 
 def test_the_local_stage_gives_the_observations_of_track_drone(world):

@@ -208,6 +208,9 @@ INVALID = [
     (_set(["swarm", "name"], "a/b"), "swarm name must match"),
     (_set(["agents", 0, "id"], "uav 1"), "agents[0]: agent id must match"),
     (_set(["agents", 0, "endpoint"], 7447), "agents[0].endpoint must be a string"),
+    (_set(["agents", 0, "detector"], 3), "agents[0].detector must be a string"),
+    (_set(["agents", 0, "detector"], " "), "agent 'uav1' detector must be a non-empty string"),
+    (_set(["defaults", "detector"], True), "defaults.detector must be a string"),
     (_set(["agents", 0, "pose", "altitude_m"], 0.0), "agents[0].pose: pose altitude_m"),
     (_set(["defaults", "camera", "hfov_deg"], 190.0), "agents[0].camera: camera hfov_deg"),
     (_set(["zones", 0, "side"], 0), "zones[0]: zone 'eastbound' side must be +1 or -1"),
@@ -225,6 +228,24 @@ def test_invalid(mutate, message):
     with pytest.raises(TopologyError) as err:
         parse_swarm(m)
     assert message in str(err.value)
+
+
+def test_detector_defaults_and_overrides():
+    m = base()
+    assert {a.detector for a in parse_swarm(m).agents.values()} == {None}
+    m["defaults"]["detector"] = "motion"
+    m["agents"][1]["detector"] = "yolo:models/visdrone.onnx"
+    swarm = parse_swarm(m)
+    assert [swarm.agents[a].detector for a in ("uav1", "uav2", "uav3")] == [
+        "motion", "yolo:models/visdrone.onnx", "motion"]
+
+
+def test_camera_scale_from_a_smaller_stream():
+    camera = CameraSpec(3840, 2160, 84.0)
+    assert camera.scale_from(1920, 1080) == 2.0
+    assert camera.scale_from(1920, 1088) == 2.0  # codecs round heights to 16
+    with pytest.raises(ValueError, match="a 1280x1024 image is not the 3840x2160 camera"):
+        camera.scale_from(1280, 1024)
 
 
 def test_zoning_parameters():

@@ -50,6 +50,14 @@ def test_validation_names_the_bad_value(xyxy, conf, cls, message):
         Detections(np.array(xyxy, dtype=float), np.array(conf), np.array(cls))
 
 
+def test_scaled_multiplies_boxes_only():
+    d = make()
+    big = d.scaled(2.0)
+    assert np.array_equal(big.xyxy, 2.0 * d.xyxy)
+    assert np.array_equal(big.confidence, d.confidence)
+    assert np.array_equal(big.class_id, d.class_id)
+
+
 def test_zero_size_boxes_are_valid_detections():
     assert len(Detections([[3, 3, 3, 3]], [0.5], [0])) == 1
 

@@ -14,8 +14,9 @@ def test_specs_build_their_detectors(tmp_path):
     assert isinstance(bundled, OnnxDetector)
     assert bundled.params.conf_threshold == 0.4 and bundled.params.tiles == TileGrid(2, 2)
     assert isinstance(make_detector("motion"), MotionDetector)
-    yolo = make_detector(f"yolo:{bundled.path}")
+    yolo = make_detector(f"yolo:{bundled.path}", input_size_px=960)
     assert isinstance(yolo, OnnxDetector) and yolo.path == bundled.path
+    assert yolo.params.input_size_px == 960 and bundled.params.input_size_px == 1280
 
 
 @pytest.mark.parametrize("spec", ["yolo", "yolo:", "bundle", "motion:x", "onnx:m.onnx", ""])

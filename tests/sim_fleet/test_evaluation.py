@@ -67,7 +67,23 @@ def test_eval_cli_writes_json_report_and_mot_files(tmp_path, capsys):
     assert "skyrelay" in capsys.readouterr().out
 
 
+def test_eval_frames_mode_renders_detects_and_hands_over(tmp_path):
+    out = tmp_path / "frames.json"
+    code = cli(["eval", "--scenario", "overtaking", "--duration", "12", "--method", "skyrelay",
+                "--mode", "frames", "--render-size", "960x540", "--json", str(out)])
+    assert code == 0
+    document = json.loads(out.read_text())
+    assert document["settings"]["mode"] == "frames"
+    assert document["settings"]["render_size"] == [960, 540]
+    skyrelay = document["skyrelay"]
+    assert skyrelay["transits"] >= 10 and skyrelay["hosr"] >= 0.85
+    assert skyrelay["idf1"] >= 0.8
+
+
 @pytest.mark.parametrize("argv, message", [
+    (["--mode", "frames", "--detector", "yolo:/nonexistent.onnx"],
+     "/nonexistent.onnx: no such model file"),
+    (["--mode", "frames", "--render-size", "1000x1000"], "aspect ratios differ"),
     (["--duration", "0"], "duration must be > 0"),
     (["--misalign", "80"], "misalign must be in"),
     (["--trajectories", "/nonexistent.csv"], "cannot read trajectory file"),
@@ -76,6 +92,13 @@ def test_eval_cli_rejects_bad_arguments_with_one_line(argv, message, capsys):
     assert cli(["eval", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert message in err[-1]
+
+
+def test_eval_cli_rejects_a_bad_render_size_at_parsing(capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli(["eval", "--render-size", "wide"])
+    assert stop.value.code == 2
+    assert "expected WIDTHxHEIGHT in pixels (>= 32), got 'wide'" in capsys.readouterr().err
 
 
 def test_eval_cli_rejects_a_malformed_trajectory_csv(tmp_path, capsys):

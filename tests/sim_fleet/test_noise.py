@@ -76,7 +76,8 @@ def test_with_zero_noise_every_vehicle_in_view_is_detected_with_its_gt_box():
 
 def test_a_box_is_the_rectangle_projected_through_the_true_pose():
     table = parked([(250.0, -1.75, 0.0)], np.array([0.0, 0.1, 0.2]))
-    poses = [POSE, dataclasses.replace(POSE, x=253.0), dataclasses.replace(POSE, yaw_rad=math.pi / 2)]
+    poses = [POSE, dataclasses.replace(POSE, x=253.0),
+             dataclasses.replace(POSE, yaw_rad=math.pi / 2)]
     gt = run(table, DetectionNoise.perfect(), poses=poses).gt
     # Centred, 4.5 m x 1.8 m along the image; 3 m of drift east moves it 3 m left in the image.
     for k, (cu, cv, w, h) in enumerate([(1920.0, 1080 + 1.75 / GSD_M, 4.5 / GSD_M, 1.8 / GSD_M),
