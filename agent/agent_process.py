@@ -72,7 +72,8 @@ class AgentOptions:
     peer_wait_s: wall s to wait at start for the neighbours' liveliness.
     pose_wait_s: wall s to wait for telemetry covering a frame before using the last pose.
     max_late_s: a frame due this long ago (wall s) is skipped: an agent that fell behind
-    (a restart, a stall) rejoins the present instead of replaying the past in a burst.
+    (a restart, a stall) rejoins the present instead of replaying the past in a burst
+    (``inf``: every frame is processed, however late, as when a recording is worked off).
     linger_s: wall s the agent stays on the network after its final flush.
     drain: keep stepping after the last frame until pending entries resolve."""
 
@@ -90,10 +91,12 @@ class AgentOptions:
     def __post_init__(self) -> None:
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
             raise ValueError(f"agent speed must be a positive factor, got {self.speed!r}")
-        for name in ("peer_wait_s", "pose_wait_s", "max_late_s", "linger_s", "start_wait_s"):
+        for name in ("peer_wait_s", "pose_wait_s", "linger_s", "start_wait_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"agent {name} must be finite and >= 0 s, got {value!r}")
+        if not self.max_late_s >= 0:  # inf allowed, NaN not
+            raise ValueError(f"agent max_late_s must be >= 0 s, got {self.max_late_s!r}")
 
 
 class _Outputs:

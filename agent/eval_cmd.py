@@ -15,7 +15,7 @@ METHOD_CHOICES = ("none", "fifo", "paper", "reid", "skyrelay", "all")
 MODES = ("detections", "frames")
 
 
-def _size(text: str) -> tuple[int, int]:
+def frame_size(text: str) -> tuple[int, int]:
     width, sep, height = text.lower().partition("x")
     if not (sep and width.isdigit() and height.isdigit() and int(width) >= 32
             and int(height) >= 32):
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "through --detector (slow: one detector run per frame and drone)")
     parser.add_argument("--detector", default="bundled",
                         help="frames mode: bundled, motion or yolo:PATH.onnx (default bundled)")
-    parser.add_argument("--render-size", type=_size, default=(1280, 720), metavar="WxH",
+    parser.add_argument("--render-size", type=frame_size, default=(1280, 720), metavar="WxH",
                         help="frames mode: rendered frame size, the camera's aspect ratio "
                         "(default 1280x720, the paper's detector input; boxes are scaled to "
                         "the camera's 4K pixels)")

@@ -22,10 +22,11 @@ from pathlib import Path
 from typing import TextIO
 
 from agent.cli import CliError
+from agent.eval_cmd import frame_size
 
 NAME = "fleet"
 HELP = "run the simulated fleet: one agent process per drone over Zenoh, scored"
-MODES = ("detections",)
+MODES = ("detections", "frames")
 LOG_TAIL_CHARS = 2000
 
 
@@ -39,16 +40,21 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
     from agent.monitor import Monitor, watch
     from protocol.zenoh_bus import SwarmListener
     from sim_fleet.harness import MethodResult, local_stage, nan_to_none, run_method, score
-    from sim_fleet.launcher import Fleet, fleet_stage, gather, parity
+    from sim_fleet.launcher import Fleet, fleet_stage, frames_detections, gather, parity
     from sim_fleet.world import build_world
 
     say = progress or (lambda line: None)
     say("building the world")
     world = build_world(world_config)
-    stage = local_stage(world)
-    reference = run_method(world, stage, "skyrelay")
+    frames = fleet_config.mode == "frames"
     monitor, stop, thread = Monitor(), threading.Event(), None
+    if frames:
+        say(f"rendering {len(world.frame_times)} frames per drone")
     with Fleet(world, fleet_config) as fleet:
+        if frames:
+            say(f"the in-process reference: {fleet_config.detector} on every drone's video")
+        stage = local_stage(world, frames_detections(fleet))
+        reference = run_method(world, stage, "skyrelay")
         say(f"starting {len(fleet.agents)} agents in {fleet_config.work_dir}")
         wall0 = time.time()
         fleet.start()
@@ -79,7 +85,10 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
         "skyrelay": nan_to_none(metrics),
         "scenario": str(c.trajectories) if c.trajectories else c.scenario,
         "settings": {"duration_s": c.duration_s, "seed": c.seed, "drones": c.drones,
-                     "overlap_m": c.overlap_m, "misalign_m": c.misalign_m},
+                     "overlap_m": c.overlap_m, "misalign_m": c.misalign_m,
+                     "mode": fleet_config.mode,
+                     **({"detector": fleet_config.detector,
+                         "render_size": list(fleet_config.render_size)} if frames else {})},
         "parity": parity(reference.gids, output.gids()),
         "fleet": {
             "drones": len(fleet.agents), "speed": fleet_config.speed,
@@ -144,7 +153,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overlap", type=float, default=50.0, metavar="M")
     parser.add_argument("--misalign", type=float, default=0.0, metavar="M")
     parser.add_argument("--mode", choices=MODES, default="detections",
-                        help="what the agents get: detections (MOT det files)")
+                        help="what the agents get: detections (MOT det files of the noise "
+                        "model) or frames (a rendered MP4 per drone, through the detector)")
+    parser.add_argument("--detector", default="bundled",
+                        help="frames mode: the agents' detector (bundled, motion, yolo:PATH)")
+    parser.add_argument("--render-size", type=frame_size, default=(960, 540), metavar="WxH",
+                        help="frames mode: size of the rendered MP4s (default 960x540)")
     parser.add_argument("--speed", type=float, default=4.0,
                         help="replay pace, data s per wall s (default 4: well within the "
                         "watermark's wait bound)")
@@ -158,6 +172,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report", metavar="DIR", help="write a markdown summary")
 
 
+def _check_detector(args: argparse.Namespace) -> None:
+    """A detector the agents could not load stops the fleet before anything is built."""
+    from perception.factory import make_detector
+    from sim_fleet.swarm_layout import DEFAULT_CAMERA
+
+    try:
+        DEFAULT_CAMERA.scale_from(*args.render_size)
+        make_detector(args.detector, input_size_px=max(args.render_size), threads=1)
+    except (ValueError, OSError) as e:
+        raise CliError(f"--detector {args.detector} at {args.render_size[0]}x"
+                       f"{args.render_size[1]}: {e}") from e
+
+
 def run(args: argparse.Namespace) -> int:
     from sim_fleet.launcher import FleetConfig
     from sim_fleet.world import WorldConfig
@@ -168,12 +195,15 @@ def run(args: argparse.Namespace) -> int:
                                    misalign_m=args.misalign, trajectories=args.trajectories)
     except ValueError as e:
         raise CliError(str(e)) from e
+    if args.mode == "frames":
+        _check_detector(args)
     with tempfile.TemporaryDirectory(prefix="skyrelay-fleet-") as tmp:
         work = Path(args.work) if args.work else Path(tmp)
         try:
             fleet_config = FleetConfig(work, speed=args.speed,
                                        startup_timeout_s=args.startup_timeout,
-                                       telemetry=args.telemetry)
+                                       telemetry=args.telemetry, mode=args.mode,
+                                       render_size=args.render_size, detector=args.detector)
             report = run_fleet(
                 world_config, fleet_config,
                 monitor_out=None if args.no_monitor else sys.stdout,

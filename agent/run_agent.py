@@ -45,6 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--detector",
                         help="detector for --video: bundled, motion or yolo:PATH (default: the "
                         "agent's `detector` in the swarm file, else bundled)")
+    parser.add_argument("--detector-input", type=int, default=1280, metavar="PX",
+                        help="long side of the detector's input for a model whose input size "
+                        "is free (default 1280, the paper's)")
+    parser.add_argument("--detector-threads", type=int, metavar="N",
+                        help="ONNX Runtime threads of the detector (default: all cores)")
     parser.add_argument("--out", help="output folder (default runs/<id>)")
     parser.add_argument("--state", help="state folder of the journal (default <out>/state)")
     parser.add_argument("--start-at", type=float, metavar="UNIX_S",
@@ -54,6 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "time (unix s): a launcher's barrier")
     parser.add_argument("--speed", type=float, default=1.0,
                         help="replay pace in data seconds per wall second (default 1)")
+    parser.add_argument("--max-late", type=float, default=1.0, metavar="S",
+                        help="skip a paced frame due more than S wall seconds ago, to rejoin "
+                        "the present after a stall (default 1; inf: process every frame)")
     parser.add_argument("--zenoh-config", help="Zenoh config profile (JSON5), e.g. deploy/ TLS")
     parser.add_argument("--peer-wait", type=float, default=10.0, metavar="S",
                         help="seconds to wait at start for the neighbours (default 10)")
@@ -101,7 +109,8 @@ def _frames(swarm, args):
     spec = args.detector or named or "bundled"
     where = "--detector" if args.detector else f"{args.swarm}: {args.id}'s detector"
     try:
-        detect = make_detector(spec).detect
+        detect = make_detector(spec, input_size_px=args.detector_input,
+                               threads=args.detector_threads).detect
     except (ValueError, OSError) as e:
         raise CliError(f"{where} {spec}: {e}") from e
     try:
@@ -138,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
         options = AgentOptions(
             speed=None if args.video and VideoSource.is_live(args.video) else args.speed,
             start_at_unix_s=args.start_at, start_file=args.start_file,
-            telemetry_epoch_s=args.telemetry_epoch,
+            telemetry_epoch_s=args.telemetry_epoch, max_late_s=args.max_late,
             peer_wait_s=args.peer_wait, drain=not args.no_drain)
     except ValueError as e:
         raise CliError(str(e)) from e

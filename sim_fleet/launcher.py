@@ -29,28 +29,33 @@ import sys
 import threading
 import time
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Self
 
 import numpy as np
 
+from handover.camera import CameraSpec
 from handover.engine import Assignment
 from handover.params import HandoverParams
 from handover.topology import Swarm, parse_swarm
 from sim_fleet.harness import LocalStage
 from sim_fleet.local_tracking import DroneTracks
+from sim_fleet.motformat import MotTable
 from sim_fleet.noise import write_drone_output
 from sim_fleet.swarm_layout import (
     DEFAULT_FOOTPRINT_TOLERANCE_M,
     build_swarm_mapping,
     layout_corridor,
 )
-from sim_fleet.recording import EPOCH_UNIX_S, telemetry_emitter
+from sim_fleet.recording import EPOCH_UNIX_S, drone_frames, telemetry_emitter
 from sim_fleet.truth_matching import match_tracks_to_truth
-from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, World
+from sim_fleet.video import write_mp4
+from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, FRAME_RATE_HZ, World
 
 TELEMETRY_MODES = ("udp", "tlog")
+SOURCE_MODES = ("detections", "frames")
 EPOCH_TRACK_STRIDE = 1_000_000  # a restarted agent's local track k is scored as epoch * this + k
 STOP_GRACE_S = 5.0  # after SIGTERM, how long an agent may take to flush and leave
 READY_POLL_S = 0.05  # how often the launcher looks for the agents' ready files
@@ -62,7 +67,10 @@ class FleetConfig:
     (up, neighbours met) to data time 0. startup_timeout_s: how long the agents may take to
     get ready. telemetry: "udp" (live, paced) or "tlog". telemetry_lead_s: wall s the live
     telemetry runs ahead of the frames. margin_s: wall s allowed past the expected end before
-    agents are stopped. python: the interpreter of the agent processes."""
+    agents are stopped. python: the interpreter of the agent processes. mode: what the agents
+    get, "detections" (MOT det files of the noise model) or "frames" (an MP4 per drone,
+    rendered at render_size, through their detector; detector_threads: ONNX Runtime threads
+    per agent, so that N agents share the cores without oversubscribing them)."""
 
     work_dir: Path
     speed: float = 4.0
@@ -73,6 +81,10 @@ class FleetConfig:
     margin_s: float = 30.0
     python: str = sys.executable
     env: Mapping[str, str] = field(default_factory=dict)
+    mode: str = "detections"
+    render_size: tuple[int, int] = (960, 540)
+    detector: str = "bundled"
+    detector_threads: int = 1
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and 0 < self.speed <= 50):
@@ -83,6 +95,16 @@ class FleetConfig:
         for name in ("start_lead_s", "startup_timeout_s", "telemetry_lead_s", "margin_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"fleet {name} must be >= 0 s, got {getattr(self, name)!r}")
+        if self.mode not in SOURCE_MODES:
+            raise ValueError(f"fleet mode must be one of {SOURCE_MODES}, got {self.mode!r}")
+        if not (len(self.render_size) == 2 and all(
+                isinstance(v, int) and v >= 32 and v % 2 == 0 for v in self.render_size)):
+            raise ValueError(f"fleet render_size must be two even ints >= 32 (MP4), got "
+                             f"{self.render_size!r}")
+        if isinstance(self.detector_threads, bool) or not (
+                isinstance(self.detector_threads, int) and self.detector_threads >= 1):
+            raise ValueError(f"fleet detector_threads must be an int >= 1, got "
+                             f"{self.detector_threads!r}")
         if self.telemetry_lead_s > self.start_lead_s:
             raise ValueError(f"fleet telemetry_lead_s ({self.telemetry_lead_s!r}) must not "
                              f"exceed start_lead_s ({self.start_lead_s!r})")
@@ -162,7 +184,7 @@ class AgentRun:
 
     agent: str
     out_dir: Path
-    det_path: Path
+    source_args: tuple[str, ...]  # --detections FILE, or --video FILE --frame-times CSV ...
     mavlink_in: str
     mavlink_out: str | None
     process: subprocess.Popen | None = None
@@ -201,11 +223,29 @@ class Fleet:
                 port = udp_ports[i]
                 mav_in, mav_out = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
             self.runs[agent] = AgentRun(agent, root / "agents" / agent,
-                                        drone_dir / "det" / "det.txt", mav_in, mav_out)
+                                        self._source(agent, drone_dir), mav_in, mav_out)
         self.start_file = root / "start"
         self.start_at: float | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+
+    def _source(self, agent: str, drone_dir: Path) -> tuple[str, ...]:
+        """The agent's frame source arguments; in frames mode its MP4 is rendered here."""
+        if self.config.mode == "detections":
+            return ("--detections", str(drone_dir / "det" / "det.txt"))
+        video = drone_dir / "video.mp4"
+        write_mp4(drone_frames(self.world, agent, self.config.render_size), video,
+                  FRAME_RATE_HZ)
+        c = self.config
+        # Every frame, however late: a detector that falls behind for a moment (a loaded
+        # machine) then costs lag, which the watermarks absorb, not frames, which they cannot.
+        return ("--video", str(video), "--frame-times", str(drone_dir / "frame_times.csv"),
+                "--detector", c.detector, "--detector-input", str(max(c.render_size)),
+                "--detector-threads", str(c.detector_threads), "--max-late", "inf")
+
+    def video(self, agent: str) -> Path:
+        """Frames mode: the MP4 the agent reads."""
+        return Path(self.runs[agent].source_args[1])
 
     @property
     def last_data_t(self) -> float:
@@ -259,7 +299,7 @@ class Fleet:
         run.out_dir.mkdir(parents=True, exist_ok=True)
         command = [
             self.config.python, "-m", "agent.cli", "agent", "--swarm", str(self.swarm_path),
-            "--id", agent, "--detections", str(run.det_path), "--mavlink", run.mavlink_in,
+            "--id", agent, *run.source_args, "--mavlink", run.mavlink_in,
             "--telemetry-epoch", repr(EPOCH_UNIX_S), "--speed", repr(self.config.speed),
             "--start-file", str(self.start_file), "--out", str(run.out_dir),
             "--peer-wait", repr(self.config.startup_timeout_s),
@@ -353,6 +393,31 @@ class FleetOutput:
     def all_gids(self) -> dict[str, dict[int, str]]:
         return {agent: {a.local_id: a.gid for a in items}
                 for agent, items in self.all_assignments().items()}
+
+
+def frames_detections(fleet: Fleet) -> dict[str, MotTable] | None:
+    """Frames mode: what the agents' detector finds in their MP4s, found here in process
+    with the same settings (the reference run's input); None in detections mode."""
+    c = fleet.config
+    if c.mode != "frames":
+        return None
+
+    jobs = [(fleet.video(a), fleet.world.outputs[a].camera, c.detector, max(c.render_size),
+             c.detector_threads) for a in fleet.agents]
+    # A thread per core: each drone's video is independent, ONNX Runtime and OpenCV release
+    # the GIL, and each session has the agents' thread count, so the numbers are theirs.
+    workers = max(1, min(len(jobs), (os.cpu_count() or 1) // c.detector_threads))
+    with ThreadPoolExecutor(workers) as pool:
+        return dict(zip(fleet.agents, pool.map(_video_detections, *zip(*jobs))))
+
+
+def _video_detections(video: Path, camera: CameraSpec, spec: str, input_px: int,
+                      threads: int) -> MotTable:
+    from perception.factory import make_detector
+    from sim_fleet.frame_detections import video_detections
+
+    detector = make_detector(spec, input_size_px=input_px, threads=threads)
+    return video_detections(video, detector.detect, camera)
 
 
 def gather(fleet: Fleet) -> FleetOutput:

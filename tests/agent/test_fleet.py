@@ -18,6 +18,7 @@ import msgpack
 import pytest
 import zenoh
 
+from agent.fleet import run_fleet
 from agent.monitor import Monitor, watch
 from handover.messages import Offer
 from protocol.codec import encode
@@ -32,7 +33,7 @@ from sim_fleet.launcher import (
     parity,
 )
 from sim_fleet.truth_matching import match_tracks_to_truth
-from sim_fleet.world import World, WorldConfig, build_world
+from sim_fleet.world import FRAME_RATE_HZ, World, WorldConfig, build_world
 
 SPEED = 5.0  # 30 s of traffic in 6 s of wall time, far inside the watermark's wait bound
 KILL_SPEED = 3.0  # slower: a restarted process takes 1-3 s of wall time to be back
@@ -138,6 +139,21 @@ def offered_before(journal: Path, receiver: str, t: float) -> set[str]:
         if offer and offer["to"] == receiver and offer["t0"] < t:
             gids.add(offer["gid"])
     return gids
+
+
+def test_in_frames_mode_the_agents_detect_their_videos_as_the_in_process_run(tmp_path):
+    # Rendered MP4 per drone -> each agent's own ONNX detector -> ByteTrack -> handover over
+    # Zenoh, against the same videos detected in process. Half real time leaves the agents'
+    # detectors (one thread each) room on two cores.
+    world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3)
+    report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5, mode="frames"))
+    assert report["settings"]["mode"] == "frames" and report["settings"]["detector"] == "bundled"
+    frames = round(world_config.duration_s * FRAME_RATE_HZ)
+    for agent, summary in report["fleet"]["agents"].items():
+        assert summary["frames"] == frames, agent
+        assert (tmp_path / "drones" / agent / "video.mp4").stat().st_size > 10_000
+    assert report["skyrelay"]["handovers"] >= 5
+    assert report["parity"] == 1.0
 
 
 def test_kill_9_of_the_middle_agent_loses_no_pending_offer(reference, tmp_path):
