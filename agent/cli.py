@@ -20,6 +20,9 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("agent", "agent.run_agent", "run one drone's agent: track and hand IDs over Zenoh"),
     ("fleet", "agent.fleet", "run the simulated fleet: one agent process per drone, scored"),
     ("monitor", "agent.monitor", "show the global IDs of a swarm live"),
+    ("export", "agent.export_cmd", "write global trajectories as CSV, Parquet and GeoJSON"),
+    ("od", "agent.od_cmd", "origin-destination matrix and travel times, against ground truth"),
+    ("render-run", "agent.render_run", "the dashboard video and snapshot of a fleet run"),
 )
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import threading
 import time
@@ -25,6 +24,7 @@ from pathlib import Path
 from typing import TextIO
 
 from agent.cli import CliError
+from handover.geodesy import bearing_deg
 from handover.messages import Claim, InboxItem, PeerState, TrackState, TrackUpdate
 
 NAME = "monitor"
@@ -36,11 +36,6 @@ CLEAR_SCREEN = "\x1b[H\x1b[2J"
 STALE_S = 3.0  # data s: a drone's tracks older than this behind its newest are not shown
 MPS_TO_KMH = 3.6
 COMPASS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
-
-
-def bearing_deg(heading_rad: float) -> float:
-    """Compass bearing (0 = north, clockwise) of an ENU heading (atan2(dy, dx))."""
-    return (90.0 - math.degrees(heading_rad)) % 360.0
 
 
 @dataclass

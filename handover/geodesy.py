@@ -63,3 +63,8 @@ def enu_to_geodetic(x_m, y_m, up_m, origin: tuple[float, float, float]):
     mean_lat = np.radians((lat + lat0) / 2.0)
     lon = _wrap_deg(lon0 + np.degrees(np.asarray(x_m, dtype=float) / (n_radius * np.cos(mean_lat))))
     return lat, lon, alt0 + np.asarray(up_m, dtype=float)
+
+
+def bearing_deg(heading_rad):
+    """Compass bearing (deg, 0 = north, clockwise) of an ENU heading (rad, ``atan2(dy, dx)``)."""
+    return (90.0 - np.degrees(heading_rad)) % 360.0

@@ -29,7 +29,7 @@ import sys
 import threading
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Self
 
@@ -48,10 +48,11 @@ from sim_fleet.swarm_layout import (
 )
 from sim_fleet.recording import EPOCH_UNIX_S, telemetry_emitter
 from sim_fleet.truth_matching import match_tracks_to_truth
-from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, World
+from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, FRAME_RATE_HZ, World
 
 TELEMETRY_MODES = ("udp", "tlog")
 EPOCH_TRACK_STRIDE = 1_000_000  # a restarted agent's local track k is scored as epoch * this + k
+MANIFEST_NAME = "run.json"  # in the work folder: the world's settings (see run_manifest)
 STOP_GRACE_S = 5.0  # after SIGTERM, how long an agent may take to flush and leave
 READY_POLL_S = 0.05  # how often the launcher looks for the agents' ready files
 
@@ -147,6 +148,18 @@ def fleet_swarm_mapping(world: World, endpoints: list[str]) -> dict[str, Any]:
     return mapping
 
 
+def run_manifest(world: World, config: FleetConfig) -> dict[str, Any]:
+    """What re-opens a run folder later (``skyrelay od``, ``render-run``): the world's
+    settings, from which ``build_world`` makes the same world again, and the run's pace."""
+    c = world.config
+    return {"scenario": c.scenario, "duration_s": c.duration_s, "seed": c.seed,
+            "drones": c.drones, "overlap_m": c.overlap_m, "misalign_m": c.misalign_m,
+            "trajectories": None if c.trajectories is None else str(Path(c.trajectories).resolve()),
+            "noise": asdict(c.noise), "frame_rate_hz": FRAME_RATE_HZ,
+            "agents": sorted(world.swarm.agents), "speed": config.speed,
+            "telemetry": config.telemetry}
+
+
 def footprint_tolerance_m(world: World) -> float:
     return max(DEFAULT_FOOTPRINT_TOLERANCE_M, world.config.misalign_m + 1.0)
 
@@ -187,6 +200,8 @@ class Fleet:
         self.swarm = swarm
         self.swarm_path = root / "swarm.toml"
         self.swarm_path.write_text(toml_text(mapping), encoding="utf-8")
+        (root / MANIFEST_NAME).write_text(json.dumps(run_manifest(world, config), indent=1) + "\n",
+                                          encoding="utf-8")
         self.endpoints = dict(zip(self.agents, endpoints))
         udp_ports = free_ports(len(self.agents), socket.SOCK_DGRAM)
         self.runs: dict[str, AgentRun] = {}
@@ -356,11 +371,16 @@ class FleetOutput:
 
 
 def gather(fleet: Fleet) -> FleetOutput:
+    return read_output({agent: run.out_dir for agent, run in fleet.runs.items()})
+
+
+def read_output(out_dirs: Mapping[str, Path]) -> FleetOutput:
+    """What agents wrote under their ``--out`` folders (a run's ``agents/<id>``)."""
     assignments: dict[str, dict[int, list[Assignment]]] = {}
     summaries: dict[str, list[dict]] = {}
-    for agent, run in fleet.runs.items():
+    for agent, out_dir in out_dirs.items():
         by_epoch: dict[int, list[Assignment]] = {}
-        path = run.out_dir / "assignments.jsonl"
+        path = out_dir / "assignments.jsonl"
         if path.exists():
             for line in path.read_text(encoding="utf-8").splitlines():
                 try:
@@ -371,35 +391,41 @@ def gather(fleet: Fleet) -> FleetOutput:
                 by_epoch.setdefault(epoch, []).append(Assignment(**record))
         assignments[agent] = by_epoch
         found = [json.loads(p.read_text(encoding="utf-8"))
-                 for p in run.out_dir.glob("summary*.json")]
+                 for p in out_dir.glob("summary*.json")]
         summaries[agent] = sorted(found, key=lambda s: s["epoch"])
     return FleetOutput(assignments, summaries)
 
 
 def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
     """The local tracks the agents wrote (every epoch, ids shifted as in ``all_gids``)."""
-    out = {}
-    for agent, run in fleet.runs.items():
-        with open(run.out_dir / "tracks.csv", encoding="utf-8") as f:
-            rows = [r for r in csv.DictReader(f) if r.get("moving") in ("0", "1")]  # whole rows
-        col = {name: np.array([float(r[name]) for r in rows]) for name in (
-            "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
-            "heading_rad", "moving")}
-        ids = (col["epoch"] * EPOCH_TRACK_STRIDE + col["local_id"]).astype(np.int64)
-        out[agent] = DroneTracks(
-            agent, col["frame"].astype(np.int64), col["t"], ids,
-            np.column_stack([col["x1"], col["y1"], col["x2"], col["y2"]]).reshape(-1, 4),
-            col["x"], col["y"], col["speed_mps"], col["heading_rad"], col["moving"] > 0,
-            np.ones(len(ids), dtype=bool))
-    return out
+    return {agent: read_tracks(run.out_dir / "tracks.csv", agent)
+            for agent, run in fleet.runs.items()}
+
+
+def read_tracks(path: Path, agent: str) -> DroneTracks:
+    """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``)."""
+    with open(path, encoding="utf-8") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("moving") in ("0", "1")]  # whole rows
+    col = {name: np.array([float(r[name]) for r in rows]) for name in (
+        "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
+        "heading_rad", "moving")}
+    ids = (col["epoch"] * EPOCH_TRACK_STRIDE + col["local_id"]).astype(np.int64)
+    return DroneTracks(
+        agent, col["frame"].astype(np.int64), col["t"], ids,
+        np.column_stack([col["x1"], col["y1"], col["x2"], col["y2"]]).reshape(-1, 4),
+        col["x"], col["y"], col["speed_mps"], col["heading_rad"], col["moving"] > 0,
+        np.ones(len(ids), dtype=bool))
 
 
 def fleet_stage(fleet: Fleet) -> LocalStage:
     """The agents' local tracks with the ground truth they followed, for ``harness.score``
     (with ``FleetOutput.all_gids``): honest however the agents' tracks differ from the
     in-process ones (restarts, skipped frames)."""
-    tracks = fleet_tracks(fleet)
-    world = fleet.world
+    return tracks_stage(fleet.world, fleet_tracks(fleet))
+
+
+def tracks_stage(world: World, tracks: dict[str, DroneTracks]) -> LocalStage:
+    """Agents' local tracks (``read_tracks``) with the ground truth of ``world`` they followed."""
     truth = {a: match_tracks_to_truth(tracks[a], world.outputs[a].gt,
                                       world.outputs[a].gt_to_vehicle, world.frame_times)
              for a in tracks}

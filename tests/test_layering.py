@@ -13,8 +13,11 @@ ALLOWED = {
     "handover": {"numpy", "scipy", "shapely", "handover"},
     "perception": {"numpy", "scipy", "shapely", "cv2", "onnxruntime", "handover", "perception"},
     "protocol": {"numpy", "msgpack", "handover", "protocol"},
+    "analysis": {"numpy", "shapely", "handover", "analysis"},
 }
 ZENOH_ONLY_IN = {"protocol/zenoh_bus.py"}
+# Analysis draws in two modules only: the plots (matplotlib) and the dashboard (OpenCV).
+ANALYSIS_DRAWING = {"analysis/plots.py": {"matplotlib"}, "analysis/dashboard.py": {"cv2"}}
 # Training is dev-time only (the `train` extra): torch and onnx stay inside perception/train/.
 TRAINING_ONLY_UNDER = "perception/train/"
 # Pure layers must not touch files, clocks, sockets or the environment.
@@ -38,6 +41,7 @@ def test_packages_import_only_their_allowed_dependencies():
         for path in sorted((ROOT / package).rglob("*.py")):
             rel = path.relative_to(ROOT).as_posix()
             extra = {"zenoh"} if rel in ZENOH_ONLY_IN else set()
+            extra |= ANALYSIS_DRAWING.get(rel, set())
             if rel.startswith(TRAINING_ONLY_UNDER):
                 extra |= {"torch", "onnx"}
             for root in imported_roots(path) - STDLIB - allowed - extra - {"__future__"}:
@@ -61,7 +65,7 @@ def test_torch_is_never_imported_at_run_time():
     """Only training code imports torch, and the CLI only inside the training command."""
     problems = [
         path.relative_to(ROOT).as_posix()
-        for package in ("handover", "perception", "protocol", "agent", "sim_fleet")
+        for package in ("handover", "perception", "protocol", "analysis", "agent", "sim_fleet")
         for path in sorted((ROOT / package).rglob("*.py"))
         if "torch" in module_level_roots(path)
         and not path.relative_to(ROOT).as_posix().startswith(TRAINING_ONLY_UNDER)
@@ -69,10 +73,11 @@ def test_torch_is_never_imported_at_run_time():
     assert not problems, "torch imported at module level: " + ", ".join(problems)
 
 
-def test_handover_has_no_io():
+def test_handover_and_analysis_have_no_io():
     problems = [
         f"{path.relative_to(ROOT)} imports {root}"
-        for path in sorted((ROOT / "handover").rglob("*.py"))
+        for package in ("handover", "analysis")
+        for path in sorted((ROOT / package).rglob("*.py"))
         for root in imported_roots(path) & FORBIDDEN_IN_PURE
     ]
     assert not problems, "\n".join(problems)

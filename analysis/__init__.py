@@ -1,0 +1,1 @@
+"""Network-level traffic analysis from the swarm's output: global trajectories, OD, plots."""
