@@ -156,6 +156,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-monitor", action="store_true", help="do not show the monitor")
     parser.add_argument("--json", metavar="OUT", help="write the report as JSON")
     parser.add_argument("--report", metavar="DIR", help="write a markdown summary")
+    parser.add_argument("--video", type=Path, metavar="OUT.mp4",
+                        help="write the dashboard video (and OUT.png, a snapshot) of the run")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -184,6 +186,10 @@ def run(args: argparse.Namespace) -> int:
         except (FleetError, RuntimeError) as e:  # an agent failed to start or to finish
             print(f"skyrelay fleet: {e}", file=sys.stderr)
             return 1
+        if args.video:  # before a temporary work folder goes
+            from agent.render_run import render_run_dir
+
+            render_run_dir(work, args.video, args.video.with_suffix(".png"))
     print(table(report))
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")

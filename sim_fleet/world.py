@@ -24,6 +24,8 @@ from sim_fleet.swarm_layout import build_swarm_mapping, footprint_tolerance, lay
 from sim_fleet.trajectories import TrajectoryTable, read_trajectory_csv
 
 CORRIDOR_ROAD = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)
+# The side road of sim_fleet/network (junction x=370 to the north node), two 3.5 m lanes.
+CORRIDOR_SIDE_ROAD = RoadFrame(np.array([[370.0, 0.0], [370.0, 200.0]]), 7.0)
 CORRIDOR_ZONES = ZoneSet((Zone("eastbound", -1, 1), Zone("westbound", 1, -1)))
 FRAME_RATE_HZ = 10.0
 
