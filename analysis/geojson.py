@@ -3,7 +3,8 @@
 Features carry ``properties.kind``: ``footprint`` (a drone's nominal ground footprint),
 ``overlap`` (an edge's calibrated polygon, where its handovers happen), ``zone`` (the road
 half a zone's traffic drives on, over the covered span) and ``trajectory`` (a global ID's
-LineString, with its first and last time and the drones that saw it).
+LineString, with its first and last time and the drones that saw it; an ID seen at one
+position only has none).
 
 With a swarm origin the coordinates are WGS84 longitude, latitude (RFC 7946). Without one
 they are the swarm's local ENU metres, and the collection says so in its foreign member
@@ -76,9 +77,9 @@ def swarm_geojson(swarm: Swarm, trajectories: GlobalTrajectories | None = None) 
     if trajectories is not None:
         tr = trajectories
         for gid, a, b in tr.spans():
-            if b - a < 2:
-                continue  # a LineString needs two positions
             line = _coords(np.column_stack([tr.x[a:b], tr.y[a:b]]), swarm)
+            if len({tuple(p) for p in line}) < 2:
+                continue  # a LineString needs two distinct positions
             features.append(_feature(
                 {"type": "LineString", "coordinates": line}, kind="trajectory", gid=gid,
                 t_start=float(tr.t[a]), t_end=float(tr.t[b - 1]),
