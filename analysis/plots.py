@@ -21,7 +21,8 @@ from analysis.colours import gid_colour  # noqa: E402
 from analysis.global_tracks import OFF_ROAD_LANE, GlobalTrajectories  # noqa: E402
 
 FOOTPRINT_ALPHA = 0.10
-MAX_GAP_S = 1.0  # a longer gap in one ID's sightings is not drawn as a line
+MAX_GAP_S = 1.0
+LATENCY_BIN_S = 0.1  # a longer gap in one ID's sightings is not drawn as a line
 
 
 def time_space(trajectories: GlobalTrajectories, footprints: dict[str, tuple[float, float]],
@@ -75,11 +76,15 @@ def latency_histogram(latencies_s: dict[str, list[float]], title: str) -> Figure
     """``latencies_s[method]``: one latency (s) per handover."""
     fig, ax = plt.subplots(figsize=(6, 3.4), dpi=110)
     values = [v for vs in latencies_s.values() for v in vs]
-    bins = np.linspace(0.0, max(values, default=1.0) + 1e-9, 31)
+    # Bins of LATENCY_BIN_S up to the 99th percentile: a rare long wait would squash the rest.
+    top = float(np.percentile(values, 99)) + 2 * LATENCY_BIN_S if values else 1.0
+    bins = np.arange(0.0, top + LATENCY_BIN_S, LATENCY_BIN_S)
     for method, vs in latencies_s.items():
         if vs:
-            ax.hist(vs, bins=bins, alpha=0.6, label=f"{method} (median "
-                    f"{np.median(vs):.2f} s, n={len(vs)})")
+            beyond = sum(v > bins[-1] for v in vs)
+            ax.hist(np.minimum(vs, bins[-1]), bins=bins, alpha=0.6, label=(
+                f"{method} (median {np.median(vs):.2f} s, n={len(vs)}"
+                + (f", {beyond} beyond {bins[-1]:.1f} s in the last bin)" if beyond else ")")))
     ax.set_xlabel("handover latency: decision time - entry time (s, data time)")
     ax.set_ylabel("handovers")
     ax.set_title(title, fontsize=10)
