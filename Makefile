@@ -20,9 +20,10 @@ test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
 # Three agent processes over Zenoh on loopback, fed by the simulator (SUMO traffic, MAVLink
-# over UDP, detections), with the live monitor and the final scores.
+# over UDP, a rendered video per drone through each agent's ONNX detector), with the live
+# monitor and the final scores. Half real time: three detectors share two cores.
 demo: $(STAMP)
-	$(VENV)/bin/skyrelay fleet --drones 3 --scenario overtaking --duration 60 --speed 4
+	$(VENV)/bin/skyrelay fleet --drones 3 --scenario overtaking --duration 40 --mode frames --speed 0.5
 
 bench: $(STAMP)
 	$(PY) -m bench.handover

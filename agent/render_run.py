@@ -110,7 +110,7 @@ def render_dashboard(run, world, video: Path | None, snapshot: Path | None, *,
                      for a in agents)
         snap_k = int(picked[int(np.argmax(counts))])
     renderer = NadirRenderer(world.scene, RenderStyle(sensor_noise_dn=0.0),
-                             rng_seed=world.config.seed, extra_roads=_side_roads(world))
+                             rng_seed=world.config.seed, extra_roads=world.extra_roads)
     polygons = [np.asarray(e.polygon.exterior.coords) for e in run.swarm.edges]
     road = run.swarm.road
     centres = {a: road.to_ground(road.to_road(np.array([p.pose.x, p.pose.y]))[0], 0.0)
@@ -173,13 +173,6 @@ def write_png(image: np.ndarray, path: Path) -> None:
         palette.save(path, optimize=True)
     except OSError as e:
         raise CliError(f"cannot write {path}: {e.strerror or e}") from e
-
-
-def _side_roads(world) -> tuple:
-    """The simulated corridor's side road, for the renderer (real trajectories have none)."""
-    from sim_fleet.world import CORRIDOR_SIDE_ROAD
-
-    return () if world.config.trajectories is not None else (CORRIDOR_SIDE_ROAD,)
 
 
 def _tile(text: str) -> tuple[int, int]:

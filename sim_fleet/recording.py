@@ -32,7 +32,8 @@ def telemetry_emitter(world: World, index: int) -> MavlinkEmitter:
 
 def drone_frames(world: World, agent: str, out_size: tuple[int, int]):
     """The drone's rendered frames, one per frame time, at ``out_size`` (width, height)."""
-    renderer = NadirRenderer(world.scene, RenderStyle(), rng_seed=world.config.seed)
+    renderer = NadirRenderer(world.scene, RenderStyle(), rng_seed=world.config.seed,
+                             extra_roads=world.extra_roads)
     spec = world.outputs[agent].camera
     for k, t in enumerate(world.frame_times):
         rows = world.truth[np.abs(world.truth.t - t) < 1e-6]

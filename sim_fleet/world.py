@@ -63,6 +63,12 @@ class World:
     poses: dict[str, PoseTrack]
     outputs: dict[str, DroneOutput]
 
+    @property
+    def extra_roads(self) -> tuple[RoadFrame, ...]:
+        """Roads the renderer draws beside the main one: the SUMO corridor's side road
+        (real trajectories come without a map of side roads)."""
+        return () if self.config.trajectories is not None else (CORRIDOR_SIDE_ROAD,)
+
 
 def load_traffic(config: WorldConfig, work_dir: Path) -> tuple[TrajectoryTable, RoadFrame, ZoneSet]:
     if config.trajectories is not None:
