@@ -11,6 +11,9 @@ $(PY):
 $(STAMP): $(PY) pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev,sim]'
+	# MAVProxy for the router test, without its GUI dependencies (opencv-python, wx, vtk):
+	# its router needs only pymavlink, pyserial and numpy, and the dev extra's two below.
+	$(PY) -m pip install --quiet --no-deps 'MAVProxy==1.8.75'
 	touch $(STAMP)
 
 test: $(STAMP)

@@ -7,9 +7,12 @@ import math
 import os
 import socket
 import struct
+import subprocess
+import sys
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -330,3 +333,70 @@ def test_enu_geodetic_round_trip_within_a_millimetre_over_a_kilometre():
         1000.0 / (111_320.0 * math.cos(math.radians(ORIGIN[0]))), rel=2e-3)
     with pytest.raises(ValueError, match="latitude.*89.5"):
         enu_to_geodetic(0.0, 0.0, 0.0, (89.5, 0.0, 0.0))
+
+
+MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
+
+
+@pytest.mark.skipif(not MAVPROXY.is_file(),
+                    reason="MAVProxy is not installed: `make test` installs it (--no-deps)")
+def test_poses_read_through_mavproxy_as_a_router(tmp_path):
+    # simulator --udp--> MAVProxy (--master udpin, --out udpout) --udp--> agent's reader:
+    # the way a ground or companion computer shares one flight controller link.
+    reader = TelemetryReader("udpin:127.0.0.1:0", ORIGIN)
+    master_port = free_udp_port()
+    router = subprocess.Popen(
+        [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{master_port}",
+         f"--out=udpout:127.0.0.1:{reader.local_port}", "--daemon", "--non-interactive",
+         f"--state-basedir={tmp_path}", "--streamrate=-1"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
+    got: list[PoseSample] = []
+    try:
+        wait_for_udp_listener(master_port, router, timeout_s=30.0)
+        times, poses = series(0.0, 4.0)
+        sender = threading.Thread(target=emitter().send_udp,
+                                  args=(f"udpout:127.0.0.1:{master_port}", times, poses),
+                                  kwargs={"realtime": True, "speed": 2.0})
+        sender.start()
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            done = not sender.is_alive()
+            new = reader.poll(timeout_s=0.05)
+            got += new
+            if done and not new:
+                break
+        sender.join(timeout=1.0)
+    finally:
+        router.terminate()
+        try:
+            router.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            router.kill()
+            router.wait()
+        reader.close()
+    assert reader.time_base == "system_time"
+    positions_sent = 1 + round((times[-1] - times[0]) * TelemetryRates().local_position_hz)
+    assert len(got) >= 0.9 * positions_sent  # loopback, through one more process
+    for s in got:
+        assert_close(s.pose, truth(s.t - EPOCH_UNIX_S))
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_udp_listener(port: int, process: subprocess.Popen, timeout_s: float) -> None:
+    """Until some process has bound ``127.0.0.1:port`` (MAVProxy takes seconds to start)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise AssertionError(f"MAVProxy exited with {process.returncode}")
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError:
+                return  # taken: the router is listening
+        time.sleep(0.1)
+    raise AssertionError(f"MAVProxy did not listen on {port} within {timeout_s:g} s")
