@@ -22,6 +22,13 @@ is skipped: a restarted or stalled agent resumes at the present (at 4x, 1 s of w
 time are skipped too. A stop request (SIGINT/SIGTERM in ``run_agent``) ends the loop early;
 the agent still flushes, publishes, writes its summary and leaves the network cleanly.
 
+A neighbour whose liveliness comes back (a healed link, a neighbour that hung past its
+lease) is asked for its buffer again, like at start: the offers it published while the link
+was down are not lost. Without GPS time each agent's data clock may be off (``clock_offset_s``
+simulates that error); with ``clock_sync`` the agent probes each neighbour's clock every
+``clock_probe_s`` (``protocol.clock_offset``) and moves the neighbour's messages onto its own
+clock before the engine sees them.
+
 Outputs under ``out_dir``: ``tracks.csv`` (per frame and track: local id, global ID, box,
 ground position, speed, heading, moving), ``assignments.jsonl`` (every ID decision) and
 ``summary.json`` (counters), all tagged with the epoch so restarts append.
@@ -46,11 +53,13 @@ from agent.local_stage import LocalStage, LocalTracks
 from agent.telemetry import TelemetryReader
 from handover.camera import Pose
 from handover.engine import HandoverEngine
-from handover.messages import Claim, InboxItem, Offer, Watermark, WireMessage
+from handover.messages import Claim, InboxItem, Offer, PeerState, Watermark, WireMessage
 from handover.params import HandoverParams
 from handover.topology import Swarm
+from protocol.clock_offset import OffsetEstimator, to_local_time
 from protocol.codec import encode
 from protocol.errors import EncodeError
+from protocol.impaired_bus import ImpairedBus
 from protocol.zenoh_bus import ZenohBus
 
 DRAIN_STEP_S = 0.1  # must equal sim_fleet.inprocess.DRAIN_STEP_S: the drain steps the same times
@@ -74,7 +83,11 @@ class AgentOptions:
     max_late_s: a frame due this long ago (wall s) is skipped: an agent that fell behind
     (a restart, a stall) rejoins the present instead of replaying the past in a burst.
     linger_s: wall s the agent stays on the network after its final flush.
-    drain: keep stepping after the last frame until pending entries resolve."""
+    drain: keep stepping after the last frame until pending entries resolve.
+    clock_offset_s: error of this agent's data clock (s): a replay stamps frame ``t`` as
+    ``t + clock_offset_s`` (fault injection: a drone without GPS time).
+    clock_sync: probe the neighbours' clocks (every ``clock_probe_s`` wall s) and correct the
+    times of their messages by the estimated offset."""
 
     speed: float | None = 1.0
     start_at_unix_s: float | None = None
@@ -86,10 +99,17 @@ class AgentOptions:
     max_late_s: float = 1.0
     linger_s: float = 0.5
     drain: bool = True
+    clock_offset_s: float = 0.0
+    clock_sync: bool = False
+    clock_probe_s: float = 0.5
 
     def __post_init__(self) -> None:
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
             raise ValueError(f"agent speed must be a positive factor, got {self.speed!r}")
+        if not math.isfinite(self.clock_offset_s):
+            raise ValueError(f"agent clock_offset_s must be finite, got {self.clock_offset_s!r}")
+        if not (math.isfinite(self.clock_probe_s) and self.clock_probe_s > 0):
+            raise ValueError(f"agent clock_probe_s must be > 0 s, got {self.clock_probe_s!r}")
         for name in ("peer_wait_s", "pose_wait_s", "max_late_s", "linger_s", "start_wait_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -163,10 +183,18 @@ class AgentProcess:
         self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_before_telemetry": 0,
                        "frames_without_pose": 0,
                        "encode_errors": 0, "decode_errors_logged": 0, "assignments": 0,
-                       "handovers": 0, "resynced_offers": 0, "republished_offers": 0}
+                       "handovers": 0, "resynced_offers": 0, "republished_offers": 0,
+                       "reconnects": 0, "reconnect_resynced_offers": 0, "clock_probes": 0}
+        self._seen_down: set[str] = set()  # neighbours whose liveliness went away
+        self._offsets = {peer: OffsetEstimator() for peer in self._neighbours()}
+        self._next_probe = -math.inf
         self.max_lag_s = 0.0
         self._start_at = self.options.start_at_unix_s
         self.bus: ZenohBus | None = None
+
+    def _neighbours(self) -> list[str]:
+        return sorted({e.source for e in self.swarm.upstream_edges(self.agent)}
+                      | {e.target for e in self.swarm.downstream_edges(self.agent)})
 
     # -- the run ----------------------------------------------------------------------
 
@@ -224,7 +252,16 @@ class AgentProcess:
                   f"{sorted(bus.alive_peers)}, {self.counts['resynced_offers']} offers resynced")
         if self.options.start_file is not None:
             self._start_at = self._await_start(self.options.start_file, stop)
+        if self.options.clock_sync and self.options.speed is not None:
+            bus.serve_clock(self._data_clock)
         return -math.inf
+
+    def _data_clock(self) -> float:
+        """This agent's data time now, with its clock error: what its stamps are made of."""
+        if self._start_at is None:
+            return math.nan  # not started: a probe of it is dropped
+        return ((self._clock() - self._start_at) * self.options.speed
+                + self.options.clock_offset_s)
 
     def _await_start(self, path: Path, stop: threading.Event) -> float | None:
         """Say ready, then wait for the launcher's start time in ``path``."""
@@ -269,7 +306,7 @@ class AgentProcess:
             if pose is None:
                 self.counts["frames_before_telemetry"] += 1
                 continue
-            now = frame.t
+            now = frame.t + self.options.clock_offset_s  # this drone's stamp of the frame
             tracks = self._stage.step(now, self._detections(frame), pose)
             self._step(now, tracks.observations)
             self._out.tracks(frame.index, now, tracks, self.engine.gid_of)
@@ -282,7 +319,7 @@ class AgentProcess:
         settle_until = now + self.params.time_gate_s + self.params.max_wait_s + DRAIN_EXTRA_S
         while now < settle_until:
             now += DRAIN_STEP_S
-            if not self._wait_until(self._due(now), stop):
+            if not self._wait_until(self._due(now - self.options.clock_offset_s), stop):
                 break
             self._step(now, [])
         return now
@@ -325,12 +362,41 @@ class AgentProcess:
     def _step(self, now: float, observations: list) -> None:
         inbox: list[InboxItem] = self.bus.receive(now)
         self._log_errors()
+        if self.options.clock_sync:
+            inbox = self._on_own_clock(inbox)
         for item in inbox:
             if isinstance(item, Claim) and item.receiver == self.agent:
                 self.journal.claimed(item.sender, item.gid)
+            elif isinstance(item, PeerState):
+                self._peer_changed(item)
         self._publish(self.engine.step(observations, inbox, now))
         self._collect()
         self.journal.expire(now)
+
+    def _peer_changed(self, state: PeerState) -> None:
+        """An upstream back after it went away: ask for what it published meanwhile."""
+        if not state.alive:
+            self._seen_down.add(state.agent)
+        elif state.agent in self._seen_down:
+            self._seen_down.discard(state.agent)
+            self.counts["reconnects"] += 1
+            if state.agent in self.bus.config.upstreams:
+                got = self.bus.resync(state.agent)
+                self.counts["reconnect_resynced_offers"] += got
+                self._log(f"{state.agent} is back: {got} offers resynced")
+
+    def _on_own_clock(self, inbox: list[InboxItem]) -> list[InboxItem]:
+        """Probe the neighbours' clocks now and then; their messages on this agent's clock."""
+        bus, wall = self.bus, self._clock()
+        for peer, t_sent, t_peer, t_back in bus.take_clock_probes():
+            self._offsets[peer].add(t_sent, t_peer, t_back)
+        if wall >= self._next_probe:
+            self._next_probe = wall + self.options.clock_probe_s
+            for peer in sorted(self._offsets.keys() & bus.alive_peers):
+                bus.probe_clock(peer, self._data_clock)
+                self.counts["clock_probes"] += 1
+        return [item if isinstance(item, PeerState) or item.sender not in self._offsets
+                else to_local_time(item, self._offsets[item.sender].offset_s) for item in inbox]
 
     def _publish(self, outbox: list[WireMessage]) -> None:
         base = self.journal.seq_base
@@ -372,6 +438,12 @@ class AgentProcess:
             "last_data_t": now if math.isfinite(now) else None,
             "wall_s": round(wall_s, 3), "max_lag_s": round(self.max_lag_s, 4),
             "bus": asdict(bus.stats),
+            "one_hop_ms": _quantiles_ms(bus.one_hop_latencies_s()),
+            "impaired": {"duplicated": bus.duplicated, "reordered": bus.reordered}
+            if isinstance(bus, ImpairedBus) else None,
+            "clock_offsets_s": {p: {"offset": round(e.offset_s, 6), "samples": e.samples,
+                                    "error_bound": round(e.error_bound_s, 6)}
+                                for p, e in self._offsets.items() if e.samples},
             "claims_unknown": self.engine.claims_unknown,
             "offers_lost": sum(v.offers_lost for v in self.engine.upstreams.values()),
             "pending_offers": self.journal.pending_count,
@@ -383,3 +455,15 @@ class AgentProcess:
                 "time_base": self._telemetry.time_base,
                 "messages": dict(self._telemetry.message_counts)},
         }
+
+
+def _quantiles_ms(seconds: list[float]) -> dict | None:
+    """p50, p99 and max (ms) of latencies, with their count; None when there are none."""
+    if not seconds:
+        return None
+    ordered = sorted(seconds)
+
+    def at(q: float) -> float:
+        return round(1e3 * ordered[min(len(ordered) - 1, int(q * len(ordered)))], 4)
+
+    return {"n": len(ordered), "p50": at(0.5), "p99": at(0.99), "max": at(1.0)}

@@ -59,9 +59,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="how far (m) an overlap may reach outside a footprint (default 5)")
     parser.add_argument("--no-drain", action="store_true",
                         help="stop at the last frame instead of letting pending entries resolve")
+    parser.add_argument("--clock-sync", action="store_true",
+                        help="estimate each neighbour's clock offset (NTP-style probes) and "
+                        "correct the times of its messages (drones without GPS time)")
+    faults = parser.add_argument_group("fault injection (tests and benchmarks)")
+    faults.add_argument("--clock-offset", type=float, default=0.0, metavar="S",
+                        help="error of this agent's data clock in a replay (s, default 0)")
+    faults.add_argument("--impair", metavar="SPEC",
+                        help="duplicate and reorder what this agent publishes: "
+                        "dup=P,reorder=P[,seed=N]")
+
+
+def _impairment(text: str | None):
+    """``(Impairment, seed)`` of ``--impair``, or None."""
+    if not text:
+        return None
+    from protocol.impaired_bus import Impairment
+
+    parts = [p for p in text.split(",") if not p.strip().startswith("seed=")]
+    seeds = [p.strip()[len("seed="):] for p in text.split(",") if p.strip().startswith("seed=")]
+    try:
+        seed = int(seeds[-1]) if seeds else 0
+        return Impairment.parse(",".join(parts)), seed
+    except ValueError as e:
+        raise CliError(f"--impair {text}: {e}") from e
 
 
 def _bus_factory(swarm, args):
+    import time
+
+    import numpy as np
+
+    from protocol.impaired_bus import ImpairedBus
     from protocol.zenoh_bus import NetworkParams, ZenohBus, ZenohBusConfig, ZenohOpenError
 
     base = None
@@ -76,11 +105,16 @@ def _bus_factory(swarm, args):
                                            params=NetworkParams.from_mapping(swarm.network))
     except ValueError as e:
         raise CliError(f"{args.swarm}: {e}") from e
+    impairment = _impairment(args.impair)
+
     def open_bus() -> ZenohBus:
         try:
-            return ZenohBus(config)
+            bus = ZenohBus(config, clock=time.time)  # stamps: one-hop latency in the summary
         except ZenohOpenError as e:
             raise CliError(str(e)) from e
+        if impairment is None:
+            return bus
+        return ImpairedBus(bus, impairment[0], np.random.default_rng(impairment[1]))
 
     return open_bus
 
@@ -130,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
             speed=None if args.video and VideoSource.is_live(args.video) else args.speed,
             start_at_unix_s=args.start_at, start_file=args.start_file,
             telemetry_epoch_s=args.telemetry_epoch,
-            peer_wait_s=args.peer_wait, drain=not args.no_drain)
+            peer_wait_s=args.peer_wait, drain=not args.no_drain,
+            clock_offset_s=args.clock_offset, clock_sync=args.clock_sync)
     except ValueError as e:
         raise CliError(str(e)) from e
     bus_factory = _bus_factory(swarm, args)

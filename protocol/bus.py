@@ -35,6 +35,8 @@ class BusStats:
     duplicated:    extra copies made in transit (simulated duplication)
     decode_errors: received payloads that failed to decode, discarded
     undeliverable: messages or copies that found no live receiver, or left a down sender
+    bytes_sent:     payload bytes of the messages published (0 where a transport does not count)
+    bytes_received: payload bytes that arrived, good or bad (0 where a transport does not count)
     """
 
     sent: int = 0
@@ -43,6 +45,8 @@ class BusStats:
     duplicated: int = 0
     decode_errors: int = 0
     undeliverable: int = 0
+    bytes_sent: int = 0
+    bytes_received: int = 0
 
 
 @runtime_checkable

@@ -8,6 +8,7 @@ Every key lives under ``skyrelay/<swarm>/``:
     <A>/tracks          A's current tracks, for monitors               (publisher A)
     <A>/telemetry       A's pose and health, for monitors              (publisher A)
     <A>/buffer/<B>      queryable: A's pending offers to B (resync)    (A answers)
+    <A>/clock           queryable: A's data clock now (offset probes)  (A answers)
     alive/<A>           liveliness token of A
 
 So the agent in a key's third chunk is always the one that publishes (or answers) on it. Swarm
@@ -37,6 +38,7 @@ class Topic(StrEnum):
     TRACKS = "tracks"
     TELEMETRY = "telemetry"
     BUFFER = "buffer"
+    CLOCK = "clock"
     ALIVE = "alive"
 
 
@@ -103,6 +105,11 @@ def telemetry_key(swarm: str, sender: str) -> str:
 def buffer_key(swarm: str, owner: str, peer: str) -> str:
     """The queryable where ``owner`` answers with its pending offers to ``peer``."""
     return _pair_key(swarm, owner, Topic.BUFFER, peer)
+
+
+def clock_key(swarm: str, owner: str) -> str:
+    """The queryable where ``owner`` answers with its data clock (clock offset probes)."""
+    return _key(swarm, check_agent(owner), Topic.CLOCK)
 
 
 def alive_key(swarm: str, agent: str) -> str:

@@ -27,7 +27,17 @@ ahead of it); the engine's sequence numbers make that harmless.
 
 The buffer queryable answers in Zenoh's thread through the provider the agent installs, which
 must therefore be thread-safe: it returns the pending offers to one peer, each sent as one
-reply. ``SwarmListener`` is the passive side for monitors: it subscribes to every agent's
+reply.
+
+Given a ``clock`` (wall time, unix s; only the agent reads clocks), the bus stamps every put
+with its send time in an 8-byte attachment and keeps the put-to-receive time of every stamped
+sample that arrives (``one_hop_latencies_s``): on one machine, or with synchronised clocks,
+that is the one-hop latency. ``serve_clock`` answers the ``<me>/clock`` queryable with the
+agent's data clock; ``probe_clock`` asks a neighbour's without blocking, and the
+``(t_sent, t_peer, t_back)`` triples land in ``take_clock_probes`` for an NTP-style offset
+estimate (``protocol.clock_offset``).
+
+``SwarmListener`` is the passive side for monitors: it subscribes to every agent's
 tracks and claims and to all liveliness tokens. A session that cannot be opened or configured
 raises ``ZenohOpenError``. This is the only module that imports zenoh; its configuration lives
 in ``protocol.network``.
@@ -37,6 +47,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -61,6 +72,8 @@ from protocol.keys import Topic
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
 
 KEPT_ERRORS = 64  # decode errors kept for take_errors(); stats count all of them
+KEPT_LATENCIES = 100_000  # one-hop latencies kept (the newest); a run's worth at 10 Hz
+STAMP = struct.Struct("<d")  # the send-time attachment and the clock reply: one float64
 _TOPIC_OF = {Offer: Topic.OFFERS, Claim: Topic.CLAIMS, Watermark: Topic.WATERMARK,
              TrackUpdate: Topic.TRACKS}
 BufferProvider = Callable[[str], list[Offer]]
@@ -106,6 +119,7 @@ class _Inbox:
         self._payloads = 0
         self.counters = dict.fromkeys((f.name for f in fields(BusStats)), 0)
         self.errors: deque[DecodeError] = deque(maxlen=KEPT_ERRORS)
+        self.latencies: deque[float] = deque(maxlen=KEPT_LATENCIES)
 
     def push(self, key: str, payload: bytes) -> None:
         with self._lock:
@@ -124,9 +138,13 @@ class _Inbox:
             self.counters["decode_errors"] += 1
             self.errors.append(exc)
 
-    def count(self, name: str) -> None:
+    def count(self, name: str, n: int = 1) -> None:
         with self._lock:
-            self.counters[name] += 1
+            self.counters[name] += n
+
+    def latency(self, seconds: float) -> None:
+        with self._lock:
+            self.latencies.append(seconds)
 
     def drain(self) -> list[tuple[str, bytes] | PeerState]:
         with self._lock:
@@ -167,8 +185,10 @@ def checked_message(swarm: str, key: str, payload: bytes, receiver: str | None) 
 class _Session:
     """A Zenoh session whose callbacks feed an ``_Inbox``; shared by the bus and the listener."""
 
-    def __init__(self, swarm: str, config: zenoh.Config, capacity: int) -> None:
+    def __init__(self, swarm: str, config: zenoh.Config, capacity: int,
+                 clock: Callable[[], float] | None = None) -> None:
         self.swarm = swarm
+        self.clock = clock
         self.inbox = _Inbox(capacity)
         try:
             self.session = zenoh.open(config)
@@ -180,11 +200,20 @@ class _Session:
     def on_sample(self, sample: zenoh.Sample) -> None:
         try:
             if sample.kind == zenoh.SampleKind.PUT:
+                self._stamp(sample.attachment)
                 self.accept(str(sample.key_expr), sample.payload.to_bytes())
         except Exception as exc:  # noqa: BLE001 (a Zenoh callback must never raise)
             self.inbox.error(DecodeError(f"unreadable sample: {exc}"))
 
+    def _stamp(self, attachment: zenoh.ZBytes | None) -> None:
+        if self.clock is None or attachment is None:
+            return
+        raw = attachment.to_bytes()
+        if len(raw) == STAMP.size and math.isfinite(sent := STAMP.unpack(raw)[0]):
+            self.inbox.latency(self.clock() - sent)
+
     def accept(self, key: str, payload: bytes) -> None:
+        self.inbox.count("bytes_received", len(payload))
         if len(payload) > MAX_PAYLOAD_BYTES:  # do not queue what decode would refuse
             self.inbox.error(DecodeError(f"payload on {key} is {len(payload)} bytes, over "
                                          f"MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}"))
@@ -234,13 +263,17 @@ class _Session:
 class ZenohBus:
     """One agent's ``protocol.bus.Bus`` endpoint over Zenoh (see the module docstring)."""
 
-    def __init__(self, config: ZenohBusConfig, buffer_provider: BufferProvider | None = None):
+    def __init__(self, config: ZenohBusConfig, buffer_provider: BufferProvider | None = None,
+                 clock: Callable[[], float] | None = None):
+        """``clock``: wall time (unix s) for send stamps and one-hop latencies (None: off)."""
         self.config = config
         self._provider = buffer_provider
         self._alive: set[str] = set()
         self._core = _Session(config.swarm, zenoh_config(config.listen, config.connect,
                                                          config.params, config.base_json5),
-                              config.params.inbox_capacity)
+                              config.params.inbox_capacity, clock)
+        self._clock_probes: deque[tuple[str, float, float, float]] = deque(maxlen=KEPT_ERRORS)
+        self._probe_lock = threading.Lock()
         self._publishers: dict[str, zenoh.Publisher] = {}
         s, me, session = config.swarm, config.agent, self._core.session
         on_sample = self._core.on_sample
@@ -276,9 +309,20 @@ class ZenohBus:
         key = keys.key_for(self.config.swarm, msg)
         publisher = self._publishers.get(key) or self._declare_publisher(key, msg)
         self._core.inbox.count("sent")
+        self._core.inbox.count("bytes_sent", len(payload))
         if not publisher.matching_status.matching:
             self._core.inbox.count("undeliverable")
-        publisher.put(payload)
+        clock = self._core.clock
+        if clock is None:
+            publisher.put(payload)
+        else:
+            publisher.put(payload, attachment=STAMP.pack(clock()))
+
+    def one_hop_latencies_s(self) -> list[float]:
+        """Put-to-receive times (s) of the stamped samples received (the newest
+        ``KEPT_LATENCIES``); empty without a clock."""
+        with self._core.inbox._lock:
+            return list(self._core.inbox.latencies)
 
     def receive(self, now: float) -> list[InboxItem]:
         """Everything queued since the last call (``now`` is unused: this is a real network)."""
@@ -331,6 +375,47 @@ class ZenohBus:
                 self._core.accept(offers_key, reply.ok.payload.to_bytes())
                 count += 1
         return count
+
+    # -- clock offset probes ----------------------------------------------------------------
+
+    def serve_clock(self, read: Callable[[], float]) -> None:
+        """Answer ``<me>/clock`` with ``read()``, this agent's data clock (s); called from
+        Zenoh's threads."""
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                query.reply(query.key_expr, STAMP.pack(read()))
+            finally:
+                query.drop()
+
+        self._core.session.declare_queryable(keys.clock_key(self.config.swarm, self.agent),
+                                             on_query)
+
+    def probe_clock(self, peer: str, read: Callable[[], float], timeout_s: float = 1.0) -> None:
+        """Ask ``peer``'s clock without waiting: ``(peer, t_sent, t_peer, t_back)``, with
+        ``t_sent``/``t_back`` from ``read`` (this agent's data clock), lands in
+        ``take_clock_probes`` when the reply comes."""
+        self._core.check_open(self.agent)
+        t_sent = read()
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            t_back = read()
+            if reply.ok is None:
+                return
+            raw = reply.ok.payload.to_bytes()
+            if len(raw) != STAMP.size or not math.isfinite(t_peer := STAMP.unpack(raw)[0]):
+                self._core.inbox.error(DecodeError(f"clock reply of {peer!r}: {raw[:16]!r}"))
+                return
+            with self._probe_lock:
+                self._clock_probes.append((peer, t_sent, t_peer, t_back))
+
+        self._core.session.get(keys.clock_key(self.config.swarm, peer), on_reply,
+                               timeout=timeout_s)
+
+    def take_clock_probes(self) -> list[tuple[str, float, float, float]]:
+        with self._probe_lock:
+            taken = list(self._clock_probes)
+            self._clock_probes.clear()
+        return taken
 
     def _on_query(self, query: zenoh.Query) -> None:
         try:

@@ -11,6 +11,12 @@ Live telemetry is sent by one thread per drone, ``telemetry_lead_s`` ahead of th
 the pose of a frame is there when the frame is. ``parity`` is the share of (drone, local
 track) global IDs equal to the in-process run on the same input.
 
+Hooks for fault benchmarks: ``FleetConfig.common_args`` / ``agent_args`` add agent command-line
+options (all agents / one agent, restarts included); ``connect_via(agent, peer, endpoint)``
+makes ``agent`` reach ``peer`` at another endpoint (a proxy in front of the peer's), through a
+swarm file of its own that differs only in that endpoint; ``send_signal`` sends a signal without
+waiting (SIGSTOP, SIGCONT).
+
 The default pace is 4x real time: neighbours then stay far within the watermark's 5 s of data
 time of each other (1.25 s of wall time), which keeps the decentralised run equal to the
 in-process one; at much higher speeds the wait bound may be passed on a loaded machine.
@@ -62,7 +68,8 @@ class FleetConfig:
     (up, neighbours met) to data time 0. startup_timeout_s: how long the agents may take to
     get ready. telemetry: "udp" (live, paced) or "tlog". telemetry_lead_s: wall s the live
     telemetry runs ahead of the frames. margin_s: wall s allowed past the expected end before
-    agents are stopped. python: the interpreter of the agent processes."""
+    agents are stopped. python: the interpreter of the agent processes. common_args /
+    agent_args: extra ``skyrelay agent`` options for every agent / per agent id."""
 
     work_dir: Path
     speed: float = 4.0
@@ -73,6 +80,8 @@ class FleetConfig:
     margin_s: float = 30.0
     python: str = sys.executable
     env: Mapping[str, str] = field(default_factory=dict)
+    common_args: tuple[str, ...] = ()
+    agent_args: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and 0 < self.speed <= 50):
@@ -185,8 +194,11 @@ class Fleet:
         if not _same_edges(swarm, world.swarm):
             raise RuntimeError("the regenerated swarm file differs from the world's swarm")
         self.swarm = swarm
+        self.mapping = mapping
         self.swarm_path = root / "swarm.toml"
         self.swarm_path.write_text(toml_text(mapping), encoding="utf-8")
+        self._connect: dict[str, dict[str, str]] = {}  # agent -> peer -> endpoint (connect_via)
+        self._swarm_paths: dict[str, Path] = {}  # the swarm files of those agents
         self.endpoints = dict(zip(self.agents, endpoints))
         udp_ports = free_ports(len(self.agents), socket.SOCK_DGRAM)
         self.runs: dict[str, AgentRun] = {}
@@ -253,17 +265,32 @@ class Fleet:
                 self._threads.append(thread)
         return self.start_at
 
+    def connect_via(self, agent: str, peer: str, endpoint: str) -> None:
+        """From the next (re)start on, ``agent`` reaches ``peer`` at ``endpoint``."""
+        if agent not in self.endpoints or peer not in self.endpoints or agent == peer:
+            raise ValueError(f"connect_via: need two agents of {self.agents}, got "
+                             f"{agent!r} and {peer!r}")
+        self._connect.setdefault(agent, {})[peer] = endpoint
+        mapping = {**self.mapping, "agents": [
+            {**table, "endpoint": self._connect[agent].get(table["id"], table["endpoint"])}
+            for table in self.mapping["agents"]]}
+        path = self.root / f"swarm.{agent}.toml"
+        path.write_text(toml_text(mapping), encoding="utf-8")
+        self._swarm_paths[agent] = path
+
     def start_agent(self, agent: str, extra_args: tuple[str, ...] = ()) -> subprocess.Popen:
         """Start (or restart) one agent; it waits for the start file, or reads it at once."""
         run = self.runs[agent]
         run.out_dir.mkdir(parents=True, exist_ok=True)
+        swarm_path = self._swarm_paths.get(agent, self.swarm_path)
         command = [
-            self.config.python, "-m", "agent.cli", "agent", "--swarm", str(self.swarm_path),
+            self.config.python, "-m", "agent.cli", "agent", "--swarm", str(swarm_path),
             "--id", agent, "--detections", str(run.det_path), "--mavlink", run.mavlink_in,
             "--telemetry-epoch", repr(EPOCH_UNIX_S), "--speed", repr(self.config.speed),
             "--start-file", str(self.start_file), "--out", str(run.out_dir),
             "--peer-wait", repr(self.config.startup_timeout_s),
-            "--footprint-tolerance", repr(footprint_tolerance_m(self.world)), *extra_args,
+            "--footprint-tolerance", repr(footprint_tolerance_m(self.world)),
+            *self.config.common_args, *self.config.agent_args.get(agent, ()), *extra_args,
         ]
         log = open(run.out_dir / f"agent.{run.starts}.log", "w", encoding="utf-8")  # noqa: SIM115
         env = {**os.environ, **self.config.env}
@@ -280,6 +307,12 @@ class Fleet:
         telemetry_emitter(self.world, i).send_udp(
             self.runs[agent].mavlink_out, poses.t, poses.poses(), speed=self.config.speed,
             stop=self._stop)
+
+    def send_signal(self, agent: str, sig: int) -> None:
+        """Send ``sig`` to a running agent and return at once (SIGSTOP, SIGCONT)."""
+        process = self.runs[agent].process
+        if process is not None and process.poll() is None:
+            process.send_signal(sig)
 
     def kill(self, agent: str, sig: int = signal.SIGKILL) -> None:
         process = self.runs[agent].process
