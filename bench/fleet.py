@@ -3,7 +3,7 @@
     nice -n 10 .venv/bin/python -m bench.fleet --drones 3,10,30,50 --duration 20 --speed 1
 
 Per drone count, a chain of drones over free-flow lane traffic (``sim_fleet.lane_traffic``):
-the road grows with the swarm so that every drone has the same 60 m footprint, 20 m of overlap
+the road grows with the swarm so that every drone has the same 120 m footprint, 40 m of overlap
 with each neighbour and the same traffic, whatever the number of drones. Each drone runs
 ``skyrelay agent`` in detections mode over Zenoh on loopback (``sim_fleet.launcher``), all on
 this machine. The claim checked: each agent talks to its neighbours only, so per-agent figures
@@ -44,8 +44,8 @@ from sim_fleet.launcher import Fleet, FleetConfig, fleet_stage, gather, parity
 from sim_fleet.trajectories import write_trajectory_csv
 from sim_fleet.world import WorldConfig, build_world
 
-FOOTPRINT_M = 60.0  # along the road, each drone (33 m altitude with the default camera)
-OVERLAP_M = 20.0
+FOOTPRINT_M = 120.0  # along the road, each drone (67 m altitude with the default camera)
+OVERLAP_M = 40.0
 SAMPLE_S = 1.0  # RSS sampling period
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 

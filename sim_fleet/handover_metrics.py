@@ -74,6 +74,54 @@ def _vehicles_crossing(swarm: Swarm, table: TrajectoryTable) -> dict[tuple[str, 
     return crossing
 
 
+@dataclass(frozen=True)
+class Transit:
+    """One vehicle across one edge: B's first track of it began at ``t_entry`` (data s)."""
+
+    edge: str
+    vehicle: int
+    t_entry: float
+    gid_up: str | None
+    gid_down: str | None
+    assignment: Assignment | None
+
+    @property
+    def success(self) -> bool:
+        return self.gid_up is not None and self.gid_down == self.gid_up
+
+
+def transits(
+    swarm: Swarm,
+    truth: dict[str, TrackTruth],
+    gids: dict[str, dict[int, str]],
+    assignments: dict[str, list[Assignment]],
+    truth_table: TrajectoryTable,
+) -> list[Transit]:
+    """Every transit, counted only for vehicles that drove through the edge's overlap in its
+    zones."""
+    out = []
+    crossing = _vehicles_crossing(swarm, truth_table)
+    by_track = {a: {x.local_id: x for x in items} for a, items in assignments.items()}
+    for edge in swarm.edges:
+        up, down = truth[edge.source], truth[edge.target]
+        for vehicle, t_up in up.vehicle_first_seen.items():
+            t_down = down.vehicle_first_seen.get(vehicle)
+            up_tracks, down_tracks = up.tracks_of(vehicle), down.tracks_of(vehicle)
+            if t_down is None or t_down <= t_up or not up_tracks or not down_tracks:
+                continue
+            if vehicle not in crossing[edge.source, edge.target]:
+                continue  # it never drove through this edge's overlap in the edge's direction
+            # The upstream track to compare with: the one that had the vehicle when the
+            # downstream track began (a later upstream break is an ID switch, not a handover).
+            t_entry = down.span[down_tracks[0]][0]
+            began = [tid for tid in up_tracks if up.span[tid][0] <= t_entry]
+            out.append(Transit(
+                f"{edge.source}->{edge.target}", vehicle, t_entry,
+                gids[edge.source].get(began[-1] if began else up_tracks[0]),
+                gids[edge.target].get(down_tracks[0]), by_track[edge.target].get(down_tracks[0])))
+    return out
+
+
 def score_handovers(
     swarm: Swarm,
     truth: dict[str, TrackTruth],
@@ -83,34 +131,20 @@ def score_handovers(
 ) -> HandoverReport:
     """Transits count only vehicles that drove through the edge's overlap in its zones."""
     report = HandoverReport()
-    crossing = _vehicles_crossing(swarm, truth_table)
-    by_track = {a: {x.local_id: x for x in items} for a, items in assignments.items()}
     for edge in swarm.edges:
-        counts = report.per_edge.setdefault(f"{edge.source}->{edge.target}", EdgeCounts())
-        up, down = truth[edge.source], truth[edge.target]
-        for vehicle, t_up in up.vehicle_first_seen.items():
-            t_down = down.vehicle_first_seen.get(vehicle)
-            up_tracks, down_tracks = up.tracks_of(vehicle), down.tracks_of(vehicle)
-            if t_down is None or t_down <= t_up or not up_tracks or not down_tracks:
-                continue
-            if vehicle not in crossing[edge.source, edge.target]:
-                continue  # it never drove through this edge's overlap in the edge's direction
-            counts.transits += 1
-            # The upstream track to compare with: the one that had the vehicle when the
-            # downstream track began (a later upstream break is an ID switch, not a handover).
-            t_entry = down.span[down_tracks[0]][0]
-            began = [tid for tid in up_tracks if up.span[tid][0] <= t_entry]
-            gid_up = gids[edge.source].get(began[-1] if began else up_tracks[0])
-            gid_down = gids[edge.target].get(down_tracks[0])
-            assignment = by_track[edge.target].get(down_tracks[0])
-            if gid_up is not None and gid_down == gid_up:
-                counts.successes += 1
-                if assignment is not None:
-                    report.latencies_s.append(assignment.t_decided - assignment.t_entry)
-            elif assignment is None or assignment.upstream is None:
-                counts.missed += 1
-            else:
-                counts.wrong += 1
+        report.per_edge.setdefault(f"{edge.source}->{edge.target}", EdgeCounts())
+    for transit in transits(swarm, truth, gids, assignments, truth_table):
+        counts = report.per_edge[transit.edge]
+        counts.transits += 1
+        assignment = transit.assignment
+        if transit.success:
+            counts.successes += 1
+            if assignment is not None:
+                report.latencies_s.append(assignment.t_decided - assignment.t_entry)
+        elif assignment is None or assignment.upstream is None:
+            counts.missed += 1
+        else:
+            counts.wrong += 1
     owners = {
         agent: {
             gids[agent][tid]: v for tid, v in truth[agent].vehicle_of.items() if tid in gids[agent]
