@@ -65,4 +65,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m agent.cli`` runs this file as __main__: go through the package module, so
+    # that the commands' CliError is the class caught in main().
+    from agent.cli import main as package_main
+
+    sys.exit(package_main())

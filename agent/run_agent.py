@@ -78,9 +78,10 @@ def _impairment(text: str | None):
 
     parts = [p for p in text.split(",") if not p.strip().startswith("seed=")]
     seeds = [p.strip()[len("seed="):] for p in text.split(",") if p.strip().startswith("seed=")]
+    if seeds and not seeds[-1].isdigit():
+        raise CliError(f"--impair {text}: seed {seeds[-1]!r} is not a non-negative integer")
     try:
-        seed = int(seeds[-1]) if seeds else 0
-        return Impairment.parse(",".join(parts)), seed
+        return Impairment.parse(",".join(parts)), int(seeds[-1]) if seeds else 0
     except ValueError as e:
         raise CliError(f"--impair {text}: {e}") from e
 

@@ -60,7 +60,7 @@ class LinkProxy:
             listener, self._listener = self._listener, None
             connections, self._connections = self._connections, []
         if listener is not None:
-            listener.close()
+            _close(listener)  # shutdown first: a listening socket stops taking connections
         for conn in connections:
             _close(conn)
 

@@ -1,0 +1,107 @@
+"""Faults on three real agent processes over real Zenoh (``sim_fleet.faults``).
+
+Each run is bounded by the launcher (agents still running past the expected end plus a margin
+are stopped, and ``Fleet.close`` stops every process whatever happens); proxies are closed in
+``run_fault``. The in-process run on the same input is the baseline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from sim_fleet.faults import Fault, bound_s, run_fault
+from sim_fleet.harness import LocalStage, MethodResult, local_stage, run_method
+from sim_fleet.lane_traffic import free_flow, road_length_for
+from sim_fleet.trajectories import write_trajectory_csv
+from sim_fleet.world import World, WorldConfig, build_world
+
+SPEED = 5.0  # 30 s of traffic in 6 s of wall time; the watermark's bound is then 1 s of wall time
+OFFSETS = {"uav1": 0.2, "uav2": -0.2, "uav3": 0.1}
+
+
+@dataclass
+class Reference:
+    world: World
+    stage: LocalStage
+    result: MethodResult
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Reference:
+    path = tmp_path_factory.mktemp("traffic") / "traffic.csv"
+    write_trajectory_csv(free_flow(road_length_for(3, 120.0, 40.0), 30.0,
+                                   np.random.default_rng(0)), path)
+    world = build_world(WorldConfig(duration_s=30.0, drones=3, overlap_m=40.0,
+                                    trajectories=path))
+    stage = local_stage(world)
+    return Reference(world, stage, run_method(world, stage, "skyrelay"))
+
+
+def run(reference: Reference, fault: Fault, tmp_path, speed: float = SPEED):
+    return run_fault(reference.world, fault, tmp_path, speed=speed,
+                     baseline=reference.result.gids, baseline_stage=reference.stage)
+
+
+@pytest.mark.parametrize("fault", [
+    Fault("dup + reorder", impair="dup=0.3,reorder=0.3,seed=2"),
+    Fault("delay inside the bound", delay_s=0.3, jitter_s=0.3),
+], ids=["dup-reorder", "delay"])
+def test_faults_inside_the_bounds_keep_every_id_of_the_in_process_run(reference, tmp_path, fault):
+    assert fault.delay_s + fault.jitter_s < bound_s(reference.world, SPEED)
+    result = run(reference, fault, tmp_path)
+    assert all(code == 0 for code in result.codes.values())
+    assert result.parity == 1.0
+    assert result.offers_lost == 0 and result.rejected == 0
+    assert result.metrics["handovers"] >= 20
+    if fault.impair:
+        impaired = [s[-1]["impaired"] for s in result.summaries.values()]
+        assert all(i["duplicated"] > 0 and i["reordered"] > 0 for i in impaired)
+
+
+def test_a_cut_link_heals_and_only_vehicles_in_transit_lose_their_ids(reference, tmp_path):
+    fault = Fault("cut", at_s=8.0, down_s=2.0, cut=("uav1", "uav2"))
+    result = run(reference, fault, tmp_path)
+    assert all(code == 0 for code in result.codes.values())
+    last = {a: s[-1] for a, s in result.summaries.items()}
+    # Both ends saw the other go and come back by themselves, and asked again for its buffer.
+    assert last["uav1"]["reconnects"] >= 1 and last["uav2"]["reconnects"] >= 1
+    assert last["uav3"]["reconnects"] == 0  # its link was never cut
+    assert result.lost_in_window > 0  # the cut did cost handovers ...
+    assert result.lost_outside == 0  # ... but only of vehicles in transit meanwhile
+    assert result.metrics["hosr"] < 1.0
+
+
+def test_a_hung_agent_resumes_and_only_vehicles_in_transit_lose_their_ids(reference, tmp_path):
+    fault = Fault("hang", at_s=8.0, down_s=2.0, hang="uav2")
+    result = run(reference, fault, tmp_path)
+    assert all(code == 0 for code in result.codes.values())
+    summary = result.summaries["uav2"][-1]
+    assert summary["frames_skipped_late"] > 0  # it rejoined the present
+    assert result.lost_outside == 0
+
+
+def test_clock_offsets_are_estimated_by_probes_and_corrected(reference, tmp_path):
+    result = run(reference, Fault("clocks", clock_offsets_s=OFFSETS, clock_sync=True), tmp_path)
+    assert all(code == 0 for code in result.codes.values())
+    for agent, summaries in result.summaries.items():
+        estimates = summaries[-1]["clock_offsets_s"]
+        for peer, estimate in estimates.items():
+            truth = OFFSETS[peer] - OFFSETS[agent]  # their clock minus ours
+            # Data time runs at SPEED x: a 1 ms round trip is 5 ms of data time.
+            assert estimate["offset"] == pytest.approx(truth, abs=0.02)
+            assert estimate["samples"] >= 5
+        assert len(estimates) == (1 if agent in ("uav1", "uav3") else 2)
+    assert result.metrics["hosr"] >= 0.95 and result.offers_lost == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["uav1", "uav2", "uav3"])
+def test_kill_9_of_any_agent_costs_only_the_vehicles_in_transit(reference, tmp_path, agent):
+    result = run(reference, Fault("kill", at_s=8.0, down_s=2.0, kill=agent), tmp_path,
+                 speed=3.0)
+    assert all(code == 0 for code in result.codes.values())
+    assert result.restarts == 1 and result.summaries[agent][-1]["epoch"] == 1
+    assert result.lost_outside == 0
