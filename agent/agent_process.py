@@ -309,7 +309,8 @@ class AgentProcess:
             now = frame.t + self.options.clock_offset_s  # this drone's stamp of the frame
             tracks = self._stage.step(now, self._detections(frame), pose)
             self._step(now, tracks.observations)
-            self._out.tracks(frame.index, now, tracks, self.engine.gid_of)
+            # The frame's own time, not this drone's stamp: tracks.csv is scored on it.
+            self._out.tracks(frame.index, frame.t, tracks, self.engine.gid_of)
             self.counts["frames"] += 1
         return now
 

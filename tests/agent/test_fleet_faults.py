@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sim_fleet.faults import Fault, bound_s, run_fault
-from sim_fleet.harness import LocalStage, MethodResult, local_stage, run_method
+from sim_fleet.harness import LocalStage, MethodResult, local_stage, run_method, score
 from sim_fleet.lane_traffic import free_flow, road_length_for
 from sim_fleet.trajectories import write_trajectory_csv
 from sim_fleet.world import World, WorldConfig, build_world
@@ -94,7 +94,11 @@ def test_clock_offsets_are_estimated_by_probes_and_corrected(reference, tmp_path
             assert estimate["offset"] == pytest.approx(truth, abs=0.02)
             assert estimate["samples"] >= 5
         assert len(estimates) == (1 if agent in ("uav1", "uav3") else 2)
-    assert result.metrics["hosr"] >= 0.95 and result.offers_lost == 0
+    # 400 ms between neighbours is far inside the 3 s time gate: the IDs stay those of the
+    # in-process run (up to a joint window that the shifted clocks group differently).
+    assert result.parity >= 0.95 and result.offers_lost == 0
+    in_process = score(reference.world, reference.stage, reference.result)
+    assert result.metrics["hosr"] >= in_process["hosr"] - 0.05
 
 
 @pytest.mark.slow
