@@ -35,6 +35,7 @@ class BusStats:
     duplicated:    extra copies made in transit (simulated duplication)
     decode_errors: received payloads that failed to decode, discarded
     undeliverable: messages or copies that found no live receiver, or left a down sender
+    rate_limited:  received payloads over their sender's rate budget, discarded undecoded
     """
 
     sent: int = 0
@@ -43,6 +44,7 @@ class BusStats:
     duplicated: int = 0
     decode_errors: int = 0
     undeliverable: int = 0
+    rate_limited: int = 0
 
 
 @runtime_checkable

@@ -14,6 +14,7 @@ from typing import Any
 
 from handover.topology import Swarm
 from protocol import keys
+from protocol.codec import MAX_PAYLOAD_BYTES
 
 
 def check_endpoint(endpoint: object) -> str:
@@ -31,6 +32,15 @@ class NetworkParams:
     resync_timeout_s: how long ``resync`` waits for the upstream's buffer (s).
     reconnect_ms / reconnect_max_ms: first and longest retry period (ms) of a connect endpoint
     whose peer is down, so a restarted neighbour is reached again within about the latter.
+    max_payload_bytes: a received payload larger than this (bytes) is counted and dropped
+    before it is copied or decoded; at most the codec's MAX_PAYLOAD_BYTES. Zenoh itself drops
+    reassembled messages over this plus ``ZENOH_HEADROOM_BYTES`` (those are not counted).
+    sender_rate_msgs_per_s / sender_burst_msgs: each neighbour's payloads are admitted by a
+    token bucket of this rate (messages/s) and depth (messages); the excess is counted in
+    ``stats.rate_limited`` and dropped. Senders that are not neighbours share one bucket.
+    block_timeout_ms: how long (ms) publishing an offer or a claim may wait for room in a
+    neighbour's send queue; past it Zenoh closes that link (the neighbour's liveliness goes,
+    as if it had left) instead of stalling this agent's loop until the lease.
     """
 
     lease_ms: int = 10_000
@@ -38,16 +48,30 @@ class NetworkParams:
     resync_timeout_s: float = 2.0
     reconnect_ms: int = 100
     reconnect_max_ms: int = 1_000
+    max_payload_bytes: int = MAX_PAYLOAD_BYTES
+    sender_rate_msgs_per_s: float = 1_000.0
+    sender_burst_msgs: int = 2_000
+    block_timeout_ms: int = 250
 
     def __post_init__(self) -> None:
-        for name in ("lease_ms", "inbox_capacity", "reconnect_ms", "reconnect_max_ms"):
+        for name in ("lease_ms", "inbox_capacity", "reconnect_ms", "reconnect_max_ms",
+                     "max_payload_bytes", "sender_burst_msgs", "block_timeout_ms"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"network {name} must be a positive integer, got {value!r}")
-        value = self.resync_timeout_s
-        if isinstance(value, bool) or not isinstance(value, int | float) or not (
-                math.isfinite(value) and value > 0):
-            raise ValueError(f"network resync_timeout_s must be > 0 s, got {value!r}")
+        for name, unit in (("resync_timeout_s", "s"), ("sender_rate_msgs_per_s", "messages/s")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not (
+                    math.isfinite(value) and value > 0):
+                raise ValueError(f"network {name} must be > 0 {unit}, got {value!r}")
+        if self.max_payload_bytes > MAX_PAYLOAD_BYTES:
+            raise ValueError(f"network max_payload_bytes must be <= the codec's "
+                             f"MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}, got "
+                             f"{self.max_payload_bytes!r}")
+        if self.block_timeout_ms >= self.lease_ms:
+            raise ValueError(f"network block_timeout_ms ({self.block_timeout_ms!r}) must be < "
+                             f"lease_ms ({self.lease_ms!r}): past the lease the link is gone "
+                             f"anyway")
         if self.reconnect_max_ms < self.reconnect_ms:
             raise ValueError(f"network reconnect_max_ms ({self.reconnect_max_ms!r}) must be >= "
                              f"reconnect_ms ({self.reconnect_ms!r})")
@@ -55,7 +79,9 @@ class NetworkParams:
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any]) -> NetworkParams:
         """Build from the ``[network]`` table, rejecting unknown keys by name."""
-        unknown = sorted(set(mapping) - {f.name for f in fields(cls)})
+        if not isinstance(mapping, Mapping):
+            raise ValueError(f"network must be a table, got {mapping!r}")
+        unknown = sorted(set(map(str, mapping)) - {f.name for f in fields(cls)})
         if unknown:
             raise ValueError(f"unknown network parameter(s): {', '.join(unknown)}")
         return cls(**mapping)

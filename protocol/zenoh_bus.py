@@ -20,10 +20,20 @@ decodes in the caller's thread; a payload that does not decode, or whose key nam
 sender, topic or receiver than the message, is counted in ``stats.decode_errors``, kept for
 ``take_errors`` and dropped. A full queue drops the newest payload (``stats.dropped``).
 
-Offers and claims must arrive: their publishers block for room under congestion. Watermarks
-and tracks are superseded by the next ones: they are dropped rather than stall the loop.
-Messages on different keys may arrive out of order (a watermark before the offer sent just
-ahead of it); the engine's sequence numbers make that harmless.
+What a neighbour can make us queue is bounded before anything is copied or decoded (the
+``[network]`` limits of ``protocol.network.NetworkParams``): a payload over
+``max_payload_bytes`` is a decode error, and each sender's payloads pass a token bucket
+(``protocol.rate_limit``) whose excess is counted in ``stats.rate_limited`` and dropped, so a
+flooding neighbour spends its own budget, not the others' or the loop's.
+
+Offers and claims must arrive: their publishers block for room under congestion, but only for
+``block_timeout_ms``; past it Zenoh closes the link to that neighbour (its liveliness goes)
+rather than hold our loop until the lease. Nothing is lost for good by that: the offers stay
+in the sender's journal, its buffer queryable answers the receiver's resync, the receiver
+decides entries without a neighbour whose liveliness is gone (as after a crash), and claims
+are idempotent. Watermarks and tracks are superseded by the next ones: they are dropped rather
+than wait. Messages on different keys may arrive out of order (a watermark before the offer
+sent just ahead of it); the engine's sequence numbers make that harmless.
 
 The buffer queryable answers in Zenoh's thread through the provider the agent installs, which
 must therefore be thread-safe: it returns the pending offers to one peer, each sent as one
@@ -38,6 +48,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import fields
@@ -55,12 +66,14 @@ from handover.messages import (
 )
 from protocol import keys
 from protocol.bus import BusStats
-from protocol.codec import MAX_PAYLOAD_BYTES, decode, encode
+from protocol.codec import decode, encode
 from protocol.errors import BusClosedError, DecodeError, EncodeError
 from protocol.keys import Topic
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
+from protocol.rate_limit import SenderLimits
 
 KEPT_ERRORS = 64  # decode errors kept for take_errors(); stats count all of them
+ZENOH_HEADROOM_BYTES = 4096  # key expression and headers around a payload in a Zenoh message
 _TOPIC_OF = {Offer: Topic.OFFERS, Claim: Topic.CLAIMS, Watermark: Topic.WATERMARK,
              TrackUpdate: Topic.TRACKS}
 BufferProvider = Callable[[str], list[Offer]]
@@ -85,6 +98,10 @@ def zenoh_config(listen: Iterable[str], connect: Iterable[str], params: NetworkP
         ("mode", "peer"), ("listen/endpoints", list(listen)),
         ("connect/endpoints", list(connect)), ("connect/retry", retry),
         ("scouting/multicast/enabled", False), ("transport/link/tx/lease", params.lease_ms),
+        ("transport/link/tx/queue/congestion_control/block/wait_before_close",
+         params.block_timeout_ms * 1000),  # in microseconds
+        # Zenoh reassembles fragmented messages up to this size; ours are never larger.
+        ("transport/link/rx/max_message_size", params.max_payload_bytes + ZENOH_HEADROOM_BYTES),
         # No time spent discovering peers at open: the endpoints are explicit, and the agent
         # waits for its neighbours' liveliness tokens before relying on them.
         ("scouting/delay", 0),
@@ -167,9 +184,15 @@ def checked_message(swarm: str, key: str, payload: bytes, receiver: str | None) 
 class _Session:
     """A Zenoh session whose callbacks feed an ``_Inbox``; shared by the bus and the listener."""
 
-    def __init__(self, swarm: str, config: zenoh.Config, capacity: int) -> None:
+    def __init__(self, swarm: str, config: zenoh.Config, params: NetworkParams,
+                 senders: frozenset[str] | None, clock: Callable[[], float]) -> None:
         self.swarm = swarm
-        self.inbox = _Inbox(capacity)
+        self.inbox = _Inbox(params.inbox_capacity)
+        self._max_payload = params.max_payload_bytes
+        self._limits = SenderLimits(params.sender_rate_msgs_per_s, params.sender_burst_msgs,
+                                    senders)
+        self._clock = clock
+        self._limits_lock = threading.Lock()
         try:
             self.session = zenoh.open(config)
         except zenoh.ZError as exc:
@@ -180,16 +203,24 @@ class _Session:
     def on_sample(self, sample: zenoh.Sample) -> None:
         try:
             if sample.kind == zenoh.SampleKind.PUT:
-                self.accept(str(sample.key_expr), sample.payload.to_bytes())
+                self.accept(str(sample.key_expr), sample.payload)
         except Exception as exc:  # noqa: BLE001 (a Zenoh callback must never raise)
             self.inbox.error(DecodeError(f"unreadable sample: {exc}"))
 
-    def accept(self, key: str, payload: bytes) -> None:
-        if len(payload) > MAX_PAYLOAD_BYTES:  # do not queue what decode would refuse
-            self.inbox.error(DecodeError(f"payload on {key} is {len(payload)} bytes, over "
-                                         f"MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}"))
+    def accept(self, key: str, payload: zenoh.ZBytes | bytes) -> None:
+        """Queue one received payload, if its sender's budget and its size allow."""
+        sender = key.split("/", 3)[2] if key.count("/") >= 3 else ""
+        with self._limits_lock:  # Zenoh calls back from several threads
+            admitted = self._limits.admit(sender, self._clock())
+        if not admitted:
+            self.inbox.count("rate_limited")
             return
-        self.inbox.push(key, payload)
+        size = len(payload)  # before any copy: do not copy what decode would refuse
+        if size > self._max_payload:
+            self.inbox.error(DecodeError(f"payload on {key} is {size} bytes, over "
+                                         f"max_payload_bytes={self._max_payload}"))
+            return
+        self.inbox.push(key, payload if isinstance(payload, bytes) else payload.to_bytes())
 
     def liveliness_handler(self, peers: frozenset[str] | None,
                            alive: set[str]) -> Callable[[zenoh.Sample], None]:
@@ -234,13 +265,15 @@ class _Session:
 class ZenohBus:
     """One agent's ``protocol.bus.Bus`` endpoint over Zenoh (see the module docstring)."""
 
-    def __init__(self, config: ZenohBusConfig, buffer_provider: BufferProvider | None = None):
+    def __init__(self, config: ZenohBusConfig, buffer_provider: BufferProvider | None = None,
+                 *, clock: Callable[[], float] = time.monotonic) -> None:
+        """``clock``: monotonic time (s) for the per-sender rate limits."""
         self.config = config
         self._provider = buffer_provider
         self._alive: set[str] = set()
         self._core = _Session(config.swarm, zenoh_config(config.listen, config.connect,
                                                          config.params, config.base_json5),
-                              config.params.inbox_capacity)
+                              config.params, config.neighbours, clock)
         self._publishers: dict[str, zenoh.Publisher] = {}
         s, me, session = config.swarm, config.agent, self._core.session
         on_sample = self._core.on_sample
@@ -328,7 +361,7 @@ class ZenohBus:
         offers_key = keys.offers_key(s, upstream, me)  # checked like a published offer
         for reply in replies:
             if reply.ok is not None:
-                self._core.accept(offers_key, reply.ok.payload.to_bytes())
+                self._core.accept(offers_key, reply.ok.payload)
                 count += 1
         return count
 
@@ -357,12 +390,13 @@ class SwarmListener:
     """A passive peer for monitors: every agent's tracks and claims, and all liveliness."""
 
     def __init__(self, swarm: str, connect: Iterable[str], *, listen: Iterable[str] = (),
-                 params: NetworkParams | None = None, base_json5: str | None = None) -> None:
+                 params: NetworkParams | None = None, base_json5: str | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         keys.check_swarm(swarm)
         params = params or NetworkParams()
         self.alive: set[str] = set()
-        self._core = _Session(swarm, zenoh_config(listen, connect, params, base_json5),
-                              params.inbox_capacity)
+        self._core = _Session(swarm, zenoh_config(listen, connect, params, base_json5), params,
+                              None, clock)
         session, on_sample = self._core.session, self._core.on_sample
         session.declare_subscriber(keys.all_tracks_key(swarm), on_sample)
         session.declare_subscriber(f"{keys.ROOT}/{swarm}/*/{Topic.CLAIMS}/*", on_sample)

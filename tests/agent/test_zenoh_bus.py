@@ -141,7 +141,7 @@ def test_malformed_and_misaddressed_payloads_are_counted_and_dropped(buses):
     assert len(errors) == 5 and uav2.take_errors() == []
     assert any("malformed msgpack" in str(e) for e in errors)
     assert any("uav3" in str(e) and "key" in str(e) for e in errors)
-    assert any("MAX_PAYLOAD_BYTES" in str(e) for e in errors)
+    assert any("over max_payload_bytes=65536" in str(e) for e in errors)
 
 
 def test_resync_returns_the_upstream_buffer_through_the_inbox(buses):
