@@ -1,16 +1,21 @@
 """Loading configuration files at the edge: TOML in, validated frozen objects out.
 
-Every problem with a file (unreadable, not TOML, invalid content) raises ``ConfigError``
-whose message starts with the file name and says why.
+Every problem with a file (unreadable, not TOML, invalid content, a bad ``[handover]`` or
+``[network]`` value) raises ``ConfigError`` whose message starts with the file name and says
+why, so a bad file stops an agent before anything starts.
 """
 
 from __future__ import annotations
 
 import os
 import tomllib
+from collections.abc import Mapping
+from typing import Any
 
+from handover.params import HandoverParams
 from handover.swarm_file import parse_swarm
 from handover.topology import Swarm, TopologyError
+from protocol.network import NetworkParams
 
 
 class ConfigError(Exception):
@@ -33,7 +38,20 @@ def load_swarm_file(path: str | os.PathLike[str], *, footprint_tolerance_m: floa
         raise ConfigError(f"{name}: TOML syntax error: {e}") from e
     except UnicodeDecodeError as e:
         raise ConfigError(f"{name}: not UTF-8 text: {e}") from e
+    return swarm_from_mapping(mapping, name, footprint_tolerance_m=footprint_tolerance_m)
+
+
+def swarm_from_mapping(mapping: Mapping[str, Any], name: str, *,
+                       footprint_tolerance_m: float = 5.0) -> Swarm:
+    """The swarm of a parsed swarm file named ``name``, its pass-through tables checked too."""
     try:
-        return parse_swarm(mapping, footprint_tolerance_m=footprint_tolerance_m)
+        swarm = parse_swarm(mapping, footprint_tolerance_m=footprint_tolerance_m)
     except TopologyError as e:
         raise ConfigError(f"{name}: invalid swarm: {e}") from e
+    for table, values, parse in (("handover", swarm.handover_params, HandoverParams.from_mapping),
+                                 ("network", swarm.network, NetworkParams.from_mapping)):
+        try:
+            parse(values)
+        except (ValueError, TypeError) as e:
+            raise ConfigError(f"{name}: [{table}] {e}") from e
+    return swarm

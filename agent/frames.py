@@ -26,8 +26,9 @@ import numpy as np
 
 from perception.detections import Detections
 
-_MIN_COLUMNS, _MAX_COLUMNS = 6, 10
+_MIN_COLUMNS, _MAX_COLUMNS = 7, 10  # a detection needs its confidence, column 7
 _UNUSED_CLASS = -1  # a det file with fewer than 8 columns has no class
+_CLASS_LIMIT = 2**31  # class ids are small integers; anything else is not a class
 
 
 class FrameSourceError(Exception):
@@ -51,6 +52,9 @@ def read_frame_times(path: str | Path) -> np.ndarray:
         lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as e:
         raise FrameSourceError(f"{path}: cannot read frame times: {e.strerror or e}") from e
+    except UnicodeDecodeError as e:
+        raise FrameSourceError(f"{path}: frame times are not UTF-8 text: {e.reason} at byte "
+                               f"{e.start}") from None
     times: list[float] = []
     for lineno, line in enumerate(lines[1:], start=2):
         if not line.strip():
@@ -80,9 +84,12 @@ def _det_row(line: str) -> tuple[int, list[float]] | None:
         return None
     if not all(math.isfinite(v) for v in values) or values[0] != int(values[0]):
         return None
-    if values[4] < 0 or values[5] < 0:
+    x, y, w, h = values[2:6]
+    if w < 0 or h < 0 or not (math.isfinite(x + w) and math.isfinite(y + h)):
         return None
     cls = values[7] if len(values) > 7 else _UNUSED_CLASS
+    if cls != int(cls) or not -_CLASS_LIMIT <= cls < _CLASS_LIMIT:
+        return None
     return int(values[0]), [*values[2:7], cls]
 
 

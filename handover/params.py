@@ -80,10 +80,10 @@ class HandoverParams:
         for name in ("time_gate_s", "joint_window_s", "slow_reference_mps"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"handover {name} must be > 0, got {getattr(self, name)!r}")
-        if self.max_samples_per_offer < 1 or self.max_offers_per_upstream < 1:
-            raise ValueError(
-                "handover max_samples_per_offer and max_offers_per_upstream must be >= 1"
-            )
+        for name in ("max_samples_per_offer", "max_offers_per_upstream"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:  # they bound list lengths
+                raise ValueError(f"handover {name} must be an integer >= 1, got {value!r}")
 
     @classmethod
     def from_mapping(cls, mapping: dict[str, Any]) -> HandoverParams:

@@ -16,18 +16,23 @@ from shapely.validation import explain_validity
 
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.road import RoadFrame
-from handover.zones import ID_PATTERN, ZoneSet
+from handover.zones import ID_PATTERN, ZoneSet, shown
 
 
 class TopologyError(ValueError):
     """The swarm topology is invalid; the message names the bad field or element."""
 
 
+def _amount(value: float) -> str:
+    """One decimal, or 4 significant digits for a huge value (a polygon at 1e300 m)."""
+    return f"{value:.1f}" if abs(value) < 1e9 else f"{value:.4g}"
+
+
 def _check_id(value: object, what: str) -> None:
     if not isinstance(value, str) or not ID_PATTERN.fullmatch(value):
         raise TopologyError(
             f"{what} must match {ID_PATTERN.pattern} (letters, digits, '_', '.', '-'), "
-            f"got {value!r}"
+            f"got {shown(value)}"
         )
 
 
@@ -183,8 +188,9 @@ class Swarm:
                 outside_m2 = edge.polygon.difference(footprint).area
                 raise TopologyError(
                     f"{where}: overlap polygon is not inside the nominal footprint of "
-                    f"{agent!r}: it reaches {reach_m:.1f} m outside ({outside_m2:.1f} m^2 "
-                    f"outside; footprint_tolerance_m = {self.footprint_tolerance_m})"
+                    f"{agent!r}: it reaches {_amount(reach_m)} m outside "
+                    f"({_amount(outside_m2)} m^2 outside; "
+                    f"footprint_tolerance_m = {self.footprint_tolerance_m})"
                 )
 
     def footprint(self, agent_id: str) -> Polygon:

@@ -24,7 +24,14 @@ import numpy as np
 
 from handover.road import RoadFrame
 
-ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+def shown(value: object, limit: int = 80) -> str:
+    """``repr(value)``, cut: a bad value may be kilobytes long, a message needs its start."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+# At most 64 characters: ids go on the wire, whose codec allows no more (MAX_ID_CHARS).
+ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
 # Rounding slack on the cosine gate: cos(+-90 deg) evaluates to ~6e-17, not 0, so without it
 # a heading exactly across the road and its reverse would both pass cos_min = 0.
@@ -49,7 +56,7 @@ class Zone:
         if not isinstance(self.id, str) or not ID_PATTERN.fullmatch(self.id):
             raise ValueError(
                 f"zone id must match {ID_PATTERN.pattern} (letters, digits, '_', '.', '-'), "
-                f"got {self.id!r}"
+                f"got {shown(self.id)}"
             )
         _check_unit_sign("side", self.side, f"{self.id!r} side")
         _check_unit_sign("direction", self.direction, f"{self.id!r} direction")

@@ -49,9 +49,7 @@ import json
 import math
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import fields
 
 import zenoh
 
@@ -66,16 +64,13 @@ from handover.messages import (
 )
 from protocol import keys
 from protocol.bus import BusStats
-from protocol.codec import decode, encode
+from protocol.codec import encode
 from protocol.errors import BusClosedError, DecodeError, EncodeError
 from protocol.keys import Topic
+from protocol.inbox import ReceiveInbox
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
-from protocol.rate_limit import SenderLimits
 
-KEPT_ERRORS = 64  # decode errors kept for take_errors(); stats count all of them
 ZENOH_HEADROOM_BYTES = 4096  # key expression and headers around a payload in a Zenoh message
-_TOPIC_OF = {Offer: Topic.OFFERS, Claim: Topic.CLAIMS, Watermark: Topic.WATERMARK,
-             TrackUpdate: Topic.TRACKS}
 BufferProvider = Callable[[str], list[Offer]]
 
 
@@ -113,86 +108,14 @@ def zenoh_config(listen: Iterable[str], connect: Iterable[str], params: NetworkP
     return config
 
 
-class _Inbox:
-    """What Zenoh's threads hand to the loop: ``(key, payload)`` pairs and local events."""
-
-    def __init__(self, capacity: int) -> None:
-        self._capacity = capacity
-        self._lock = threading.Lock()
-        self._items: deque[tuple[str, bytes] | PeerState] = deque()
-        self._payloads = 0
-        self.counters = dict.fromkeys((f.name for f in fields(BusStats)), 0)
-        self.errors: deque[DecodeError] = deque(maxlen=KEPT_ERRORS)
-
-    def push(self, key: str, payload: bytes) -> None:
-        with self._lock:
-            if self._payloads >= self._capacity:
-                self.counters["dropped"] += 1
-                return
-            self._items.append((key, payload))
-            self._payloads += 1
-
-    def push_event(self, event: PeerState) -> None:
-        with self._lock:
-            self._items.append(event)  # liveliness changes are rare and never dropped
-
-    def error(self, exc: DecodeError) -> None:
-        with self._lock:
-            self.counters["decode_errors"] += 1
-            self.errors.append(exc)
-
-    def count(self, name: str) -> None:
-        with self._lock:
-            self.counters[name] += 1
-
-    def drain(self) -> list[tuple[str, bytes] | PeerState]:
-        with self._lock:
-            items = list(self._items)
-            self._items.clear()
-            self._payloads = 0
-        return items
-
-    def take_errors(self) -> list[DecodeError]:
-        with self._lock:
-            taken = list(self.errors)
-            self.errors.clear()
-        return taken
-
-    def stats(self) -> BusStats:
-        with self._lock:
-            return BusStats(**self.counters)
-
-
-def checked_message(swarm: str, key: str, payload: bytes, receiver: str | None) -> WireMessage:
-    """The message in ``payload`` if its key agrees with it: same swarm, the sender's own key,
-    the topic of its type and, for offers and claims, ``receiver`` (when given) as the peer."""
-    msg = decode(payload)
-    try:
-        parts = keys.parse_key(key)
-    except ValueError as exc:
-        raise DecodeError(str(exc)) from None
-    topic = _TOPIC_OF[type(msg)]
-    if parts.swarm != swarm or parts.agent != msg.sender or parts.topic != topic:
-        raise DecodeError(f"{type(msg).__name__} from {msg.sender!r} on key {key!r}: the key "
-                          f"must be {swarm}/{msg.sender}/{topic}")
-    if isinstance(msg, Offer | Claim) and (
-            parts.peer != msg.receiver or receiver is not None and msg.receiver != receiver):
-        raise DecodeError(f"{type(msg).__name__} to {msg.receiver!r} on key {key!r}")
-    return msg
-
-
 class _Session:
-    """A Zenoh session whose callbacks feed an ``_Inbox``; shared by the bus and the listener."""
+    """A Zenoh session whose callbacks feed a ``ReceiveInbox``; shared by the bus and the
+    listener."""
 
     def __init__(self, swarm: str, config: zenoh.Config, params: NetworkParams,
                  senders: frozenset[str] | None, clock: Callable[[], float]) -> None:
         self.swarm = swarm
-        self.inbox = _Inbox(params.inbox_capacity)
-        self._max_payload = params.max_payload_bytes
-        self._limits = SenderLimits(params.sender_rate_msgs_per_s, params.sender_burst_msgs,
-                                    senders)
-        self._clock = clock
-        self._limits_lock = threading.Lock()
+        self.inbox = ReceiveInbox(swarm, params, senders, clock)
         try:
             self.session = zenoh.open(config)
         except zenoh.ZError as exc:
@@ -203,24 +126,9 @@ class _Session:
     def on_sample(self, sample: zenoh.Sample) -> None:
         try:
             if sample.kind == zenoh.SampleKind.PUT:
-                self.accept(str(sample.key_expr), sample.payload)
+                self.inbox.accept(str(sample.key_expr), sample.payload)
         except Exception as exc:  # noqa: BLE001 (a Zenoh callback must never raise)
             self.inbox.error(DecodeError(f"unreadable sample: {exc}"))
-
-    def accept(self, key: str, payload: zenoh.ZBytes | bytes) -> None:
-        """Queue one received payload, if its sender's budget and its size allow."""
-        sender = key.split("/", 3)[2] if key.count("/") >= 3 else ""
-        with self._limits_lock:  # Zenoh calls back from several threads
-            admitted = self._limits.admit(sender, self._clock())
-        if not admitted:
-            self.inbox.count("rate_limited")
-            return
-        size = len(payload)  # before any copy: do not copy what decode would refuse
-        if size > self._max_payload:
-            self.inbox.error(DecodeError(f"payload on {key} is {size} bytes, over "
-                                         f"max_payload_bytes={self._max_payload}"))
-            return
-        self.inbox.push(key, payload if isinstance(payload, bytes) else payload.to_bytes())
 
     def liveliness_handler(self, peers: frozenset[str] | None,
                            alive: set[str]) -> Callable[[zenoh.Sample], None]:
@@ -236,21 +144,6 @@ class _Session:
                 (alive.add if up else alive.discard)(parts.agent)
             self.inbox.push_event(PeerState(parts.agent, up))
         return on_token
-
-    def decoded(self, receiver: str | None) -> list[InboxItem]:
-        items: list[InboxItem] = []
-        for item in self.inbox.drain():
-            if isinstance(item, PeerState):
-                items.append(item)
-                continue
-            key, payload = item
-            try:
-                items.append(checked_message(self.swarm, key, payload, receiver))
-            except DecodeError as exc:
-                self.inbox.error(exc)
-                continue
-            self.inbox.count("delivered")
-        return items
 
     def check_open(self, who: str) -> None:
         if self._closed:
@@ -316,7 +209,7 @@ class ZenohBus:
     def receive(self, now: float) -> list[InboxItem]:
         """Everything queued since the last call (``now`` is unused: this is a real network)."""
         self._core.check_open(self.agent)
-        return self._core.decoded(self.agent)
+        return self._core.inbox.decoded(self.agent)
 
     def take_errors(self) -> list[DecodeError]:
         return self._core.inbox.take_errors()
@@ -361,7 +254,7 @@ class ZenohBus:
         offers_key = keys.offers_key(s, upstream, me)  # checked like a published offer
         for reply in replies:
             if reply.ok is not None:
-                self._core.accept(offers_key, reply.ok.payload)
+                self._core.inbox.accept(offers_key, reply.ok.payload)
                 count += 1
         return count
 
@@ -411,7 +304,7 @@ class SwarmListener:
     def poll(self) -> list[InboxItem]:
         """Tracks, claims and liveliness changes received since the last call."""
         self._core.check_open("monitor")
-        return self._core.decoded(None)
+        return self._core.inbox.decoded(None)
 
     def take_errors(self) -> list[DecodeError]:
         return self._core.inbox.take_errors()

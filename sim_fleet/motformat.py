@@ -88,6 +88,12 @@ class MotTable:
         return np.stack([self.x, self.y, self.w, self.h], axis=1)
 
 
+def _shown(text: str, limit: int = 80) -> str:
+    """``repr(text)``, cut: a line of garbage may be long, the message needs its start."""
+    shown = repr(text)
+    return shown if len(shown) <= limit else shown[:limit] + "..."
+
+
 def _split(line: str) -> list[str]:
     if "," in line:
         return [p.strip() for p in line.split(",")]
@@ -101,13 +107,15 @@ def _parse_line(parts: list[str], where: str) -> list[float]:
             v = float(part)
         except ValueError:
             raise MotFormatError(
-                f"{where}: column {k + 1} ({_NAMES[k]}) is not a number: {part!r}"
+                f"{where}: column {k + 1} ({_NAMES[k]}) is not a number: {_shown(part)}"
             ) from None
         if not np.isfinite(v):
-            raise MotFormatError(f"{where}: column {k + 1} ({_NAMES[k]}) is not finite: {part!r}")
+            raise MotFormatError(
+                f"{where}: column {k + 1} ({_NAMES[k]}) is not finite: {_shown(part)}"
+            )
         if k < 2 and v != int(v):
             raise MotFormatError(
-                f"{where}: column {k + 1} ({_NAMES[k]}) is not an integer: {part!r}"
+                f"{where}: column {k + 1} ({_NAMES[k]}) is not an integer: {_shown(part)}"
             )
         values.append(v)
     if values[4] < 0 or values[5] < 0:
@@ -124,7 +132,7 @@ def read_mot(path: str | Path) -> MotTable:
     """
     rows: list[list[float]] = []
     n_cols = 0
-    with open(path, encoding="utf-8") as f:
+    with open(path, encoding="utf-8", errors="surrogateescape") as f:
         for lineno, line in enumerate(f, start=1):
             if not line.strip():
                 continue

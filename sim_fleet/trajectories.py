@@ -183,6 +183,12 @@ class TrajectoryTable:
         return self[self.vehicle_id == vehicle_id]
 
 
+def _shown(text: str, limit: int = 80) -> str:
+    """``repr(text)``, cut: an unclosed quote can make one field of the rest of the file."""
+    shown = repr(text)
+    return shown if len(shown) <= limit else shown[:limit] + "..."
+
+
 def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
@@ -202,7 +208,8 @@ def write_trajectory_csv(table: TrajectoryTable, path: Path) -> None:
 def read_trajectory_csv(path: Path) -> TrajectoryTable:
     """Read a trajectory CSV (see the module docstring); raise ``TrajectoryFormatError``."""
     path = Path(path)
-    with open(path, newline="") as f:
+    # A byte that is not UTF-8 stays in its field and is rejected there, with its line.
+    with open(path, newline="", encoding="utf-8", errors="surrogateescape") as f:
         reader = csv.reader(f)
         header = next(reader, None)
         if header is None:
@@ -350,14 +357,14 @@ def _numbers(where: _Where, first: int, column: str, texts: list[str]) -> np.nda
                 float(text)
             except ValueError:
                 raise TrajectoryFormatError(
-                    f"{where(first + i)}: column {column}: not a number: {text!r}"
+                    f"{where(first + i)}: column {column}: not a number: {_shown(text)}"
                 ) from None
         raise
     bad = ~np.isfinite(values)
     if bad.any():
         i = _first(bad)
         raise TrajectoryFormatError(
-            f"{where(first + i)}: column {column}: not finite: {texts[i]!r}"
+            f"{where(first + i)}: column {column}: not finite: {_shown(texts[i])}"
         )
     return values
 
@@ -365,11 +372,11 @@ def _numbers(where: _Where, first: int, column: str, texts: list[str]) -> np.nda
 def _as_integers(
     where: _Where, first: int, column: str, values: np.ndarray, texts: list[str]
 ) -> np.ndarray:
-    bad = values != np.round(values)
+    bad = (values != np.round(values)) | (np.abs(values) >= 2.0**63)  # int64 holds it
     if bad.any():
         i = _first(bad)
         raise TrajectoryFormatError(
-            f"{where(first + i)}: column {column}: not an integer: {texts[i]!r}"
+            f"{where(first + i)}: column {column}: not an integer: {_shown(texts[i])}"
         )
     return values.astype(np.int64)
 
@@ -393,7 +400,7 @@ def _class_name(text: str) -> str:
     name = NGSIM_CLASS_CODES.get(text.removesuffix(".0"), text.lower())
     if name not in VEHICLE_CLASSES:
         raise ValueError(
-            f"unknown class {text!r}, expected one of {VEHICLE_CLASSES} or NGSIM code 1-3"
+            f"unknown class {_shown(text)}, expected one of {VEHICLE_CLASSES} or NGSIM code 1-3"
         )
     return name
 
@@ -404,4 +411,4 @@ def _colour(text: str) -> tuple[int, int, int]:
             return int(text[1:3], 16), int(text[3:5], 16), int(text[5:7], 16)
         except ValueError:
             pass
-    raise ValueError(f"expected #rrggbb, got {text!r}")
+    raise ValueError(f"expected #rrggbb, got {_shown(text)}")

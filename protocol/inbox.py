@@ -1,0 +1,152 @@
+"""The receiving side of a real transport: what its threads hand to the agent loop.
+
+    inbox = ReceiveInbox("corridor", params, senders={"uav1", "uav3"}, clock=time.monotonic)
+    inbox.accept(key, payload)           # transport thread: admit, size-check, queue
+    inbox.push_event(PeerState("uav1", True))
+    items = inbox.decoded("uav2")        # loop thread: decode and check each payload
+
+``accept`` runs the cheap checks before anything is copied or decoded: the sender's token
+bucket (``protocol.rate_limit``; excess counted in ``rate_limited``), then
+``max_payload_bytes`` (a decode error), then the queue's capacity (``dropped``). ``decoded``
+decodes in the caller's thread and checks each message against its key
+(``checked_message``); a failure is counted in ``decode_errors``, kept for ``take_errors``
+and dropped. So every payload offered to ``accept`` ends in exactly one of ``delivered``,
+``decode_errors``, ``rate_limited`` and ``dropped``. Thread-safe; no I/O of its own.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from collections.abc import Callable, Sized
+from dataclasses import fields
+
+from handover.messages import Claim, InboxItem, Offer, PeerState, TrackUpdate, Watermark
+from handover.messages import WireMessage
+from protocol import keys
+from protocol.bus import BusStats
+from protocol.codec import decode
+from protocol.errors import DecodeError
+from protocol.keys import Topic
+from protocol.network import NetworkParams
+from protocol.rate_limit import SenderLimits
+
+KEPT_ERRORS = 64  # decode errors kept for take_errors(); stats count all of them
+_TOPIC_OF = {Offer: Topic.OFFERS, Claim: Topic.CLAIMS, Watermark: Topic.WATERMARK,
+             TrackUpdate: Topic.TRACKS}
+
+
+def checked_message(swarm: str, key: str, payload: bytes, receiver: str | None) -> WireMessage:
+    """The message in ``payload`` if its key agrees with it: same swarm, the sender's own key,
+    the topic of its type and, for offers and claims, ``receiver`` (when given) as the peer."""
+    msg = decode(payload)
+    try:
+        parts = keys.parse_key(key)
+    except ValueError as exc:
+        raise DecodeError(str(exc)) from None
+    topic = _TOPIC_OF[type(msg)]
+    if parts.swarm != swarm or parts.agent != msg.sender or parts.topic != topic:
+        raise DecodeError(f"{type(msg).__name__} from {msg.sender!r} on key {key!r}: the key "
+                          f"must be {swarm}/{msg.sender}/{topic}")
+    if isinstance(msg, Offer | Claim) and (
+            parts.peer != msg.receiver or receiver is not None and msg.receiver != receiver):
+        raise DecodeError(f"{type(msg).__name__} to {msg.receiver!r} on key {key!r}")
+    return msg
+
+
+def sender_of(key: str) -> str:
+    """The agent segment of ``skyrelay/<swarm>/<agent>/...`` ("" when there is none)."""
+    parts = key.split("/", 3)
+    return parts[2] if len(parts) == 4 else ""
+
+
+class ReceiveInbox:
+    """``(key, payload)`` pairs and local events, bounded, between a transport and the loop.
+
+    ``senders``: the neighbours, each with its own token bucket (None: learn names, for a
+    monitor). ``clock``: monotonic time (s) for the buckets. ``payload`` may be any sized
+    object with ``to_bytes()`` (a Zenoh ZBytes) or bytes: it is copied only once admitted.
+    """
+
+    def __init__(self, swarm: str, params: NetworkParams, senders: frozenset[str] | None,
+                 clock: Callable[[], float]) -> None:
+        self.swarm = swarm
+        self._capacity = params.inbox_capacity
+        self._max_payload = params.max_payload_bytes
+        self._limits = SenderLimits(params.sender_rate_msgs_per_s, params.sender_burst_msgs,
+                                    senders)
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._items: deque[tuple[str, bytes] | PeerState] = deque()
+        self._payloads = 0
+        self.counters = dict.fromkeys((f.name for f in fields(BusStats)), 0)
+        self.errors: deque[DecodeError] = deque(maxlen=KEPT_ERRORS)
+
+    def accept(self, key: str, payload: Sized) -> None:
+        """Queue one received payload, if its sender's budget, its size and the room allow."""
+        size = len(payload)
+        with self._lock:
+            if not self._limits.admit(sender_of(key), self._clock()):
+                self.counters["rate_limited"] += 1
+                return
+            if size > self._max_payload:  # refused before any copy
+                self._error(DecodeError(f"payload on {key} is {size} bytes, over "
+                                        f"max_payload_bytes={self._max_payload}"))
+                return
+            if self._payloads >= self._capacity:
+                self.counters["dropped"] += 1
+                return
+            self._payloads += 1
+        data = payload if isinstance(payload, bytes) else payload.to_bytes()  # type: ignore
+        with self._lock:
+            self._items.append((key, data))
+
+    def push_event(self, event: PeerState) -> None:
+        with self._lock:
+            self._items.append(event)  # liveliness changes are rare and never dropped
+
+    def error(self, exc: DecodeError) -> None:
+        with self._lock:
+            self._error(exc)
+
+    def _error(self, exc: DecodeError) -> None:
+        self.counters["decode_errors"] += 1
+        self.errors.append(exc)
+
+    def count(self, name: str) -> None:
+        with self._lock:
+            self.counters[name] += 1
+
+    def decoded(self, receiver: str | None) -> list[InboxItem]:
+        """Everything queued, oldest first: events as they are, payloads decoded and checked
+        against their key and ``receiver`` (None: any receiver)."""
+        with self._lock:
+            queued = list(self._items)
+            self._items.clear()
+            self._payloads = 0
+        items: list[InboxItem] = []
+        delivered = 0
+        for item in queued:
+            if isinstance(item, PeerState):
+                items.append(item)
+                continue
+            key, payload = item
+            try:
+                items.append(checked_message(self.swarm, key, payload, receiver))
+            except DecodeError as exc:
+                self.error(exc)
+                continue
+            delivered += 1
+        with self._lock:
+            self.counters["delivered"] += delivered
+        return items
+
+    def take_errors(self) -> list[DecodeError]:
+        with self._lock:
+            taken = list(self.errors)
+            self.errors.clear()
+        return taken
+
+    def stats(self) -> BusStats:
+        with self._lock:
+            return BusStats(**self.counters)
