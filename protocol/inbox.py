@@ -6,7 +6,7 @@
     items = inbox.decoded("uav2")        # loop thread: decode and check each payload
 
 ``accept`` runs the cheap checks before anything is copied or decoded: the sender's token
-bucket (``protocol.rate_limit``; excess counted in ``rate_limited``), then
+buckets of messages and bytes (``protocol.rate_limit``; excess counted in ``rate_limited``), then
 ``max_payload_bytes`` (a decode error), then the queue's capacity (``dropped``). ``decoded``
 decodes in the caller's thread and checks each message against its key
 (``checked_message``); a failure is counted in ``decode_errors``, kept for ``take_errors``
@@ -74,7 +74,8 @@ class ReceiveInbox:
         self._capacity = params.inbox_capacity
         self._max_payload = params.max_payload_bytes
         self._limits = SenderLimits(params.sender_rate_msgs_per_s, params.sender_burst_msgs,
-                                    senders)
+                                    senders, bytes_per_s=params.sender_rate_bytes_per_s,
+                                    burst_bytes=params.sender_burst_bytes)
         self._clock = clock
         self._lock = threading.Lock()
         self._items: deque[tuple[str, bytes] | PeerState] = deque()
@@ -86,7 +87,7 @@ class ReceiveInbox:
         """Queue one received payload, if its sender's budget, its size and the room allow."""
         size = len(payload)
         with self._lock:
-            if not self._limits.admit(sender_of(key), self._clock()):
+            if not self._limits.admit(sender_of(key), self._clock(), size):
                 self.counters["rate_limited"] += 1
                 return
             if size > self._max_payload:  # refused before any copy

@@ -35,9 +35,11 @@ class NetworkParams:
     max_payload_bytes: a received payload larger than this (bytes) is counted and dropped
     before it is copied or decoded; at most the codec's MAX_PAYLOAD_BYTES. Zenoh itself drops
     reassembled messages over this plus ``ZENOH_HEADROOM_BYTES`` (those are not counted).
-    sender_rate_msgs_per_s / sender_burst_msgs: each neighbour's payloads are admitted by a
-    token bucket of this rate (messages/s) and depth (messages); the excess is counted in
-    ``stats.rate_limited`` and dropped. Senders that are not neighbours share one bucket.
+    sender_rate_msgs_per_s / sender_burst_msgs, sender_rate_bytes_per_s / sender_burst_bytes:
+    each neighbour's payloads are admitted by two token buckets, of this rate (messages/s,
+    bytes/s) and depth (messages, bytes; the bytes' at least ``max_payload_bytes``); the excess
+    is counted in ``stats.rate_limited`` and dropped. Senders that are not neighbours share
+    one pair. Decoding costs about a payload's size, so the bytes bound the loop's work.
     block_timeout_ms: how long (ms) publishing an offer or a claim may wait for room in a
     neighbour's send queue; past it Zenoh closes that link (the neighbour's liveliness goes,
     as if it had left) instead of stalling this agent's loop until the lease.
@@ -51,15 +53,19 @@ class NetworkParams:
     max_payload_bytes: int = MAX_PAYLOAD_BYTES
     sender_rate_msgs_per_s: float = 1_000.0
     sender_burst_msgs: int = 2_000
+    sender_rate_bytes_per_s: float = 262_144.0
+    sender_burst_bytes: int = 131_072
     block_timeout_ms: int = 250
 
     def __post_init__(self) -> None:
         for name in ("lease_ms", "inbox_capacity", "reconnect_ms", "reconnect_max_ms",
-                     "max_payload_bytes", "sender_burst_msgs", "block_timeout_ms"):
+                     "max_payload_bytes", "sender_burst_msgs", "sender_burst_bytes",
+                     "block_timeout_ms"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"network {name} must be a positive integer, got {value!r}")
-        for name, unit in (("resync_timeout_s", "s"), ("sender_rate_msgs_per_s", "messages/s")):
+        for name, unit in (("resync_timeout_s", "s"), ("sender_rate_msgs_per_s", "messages/s"),
+                           ("sender_rate_bytes_per_s", "bytes/s")):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not (
                     math.isfinite(value) and value > 0):
@@ -68,6 +74,10 @@ class NetworkParams:
             raise ValueError(f"network max_payload_bytes must be <= the codec's "
                              f"MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}, got "
                              f"{self.max_payload_bytes!r}")
+        if self.sender_burst_bytes < self.max_payload_bytes:
+            raise ValueError(f"network sender_burst_bytes ({self.sender_burst_bytes!r}) must be "
+                             f">= max_payload_bytes ({self.max_payload_bytes!r}), or a payload "
+                             f"of the largest size would never pass")
         if self.block_timeout_ms >= self.lease_ms:
             raise ValueError(f"network block_timeout_ms ({self.block_timeout_ms!r}) must be < "
                              f"lease_ms ({self.lease_ms!r}): past the lease the link is gone "

@@ -1,12 +1,16 @@
 """Per-sender admission of received payloads: a token bucket for each neighbour.
 
-    limits = SenderLimits(rate_per_s=1000.0, burst=2000, known={"uav1", "uav3"})
-    if limits.admit("uav1", now):      # now: a monotonic clock (s), passed in
+    limits = SenderLimits(rate_per_s=1000.0, burst=2000, known={"uav1", "uav3"},
+                          bytes_per_s=262_144.0, burst_bytes=131_072)
+    if limits.admit("uav1", now, len(payload)):   # now: a monotonic clock (s), passed in
         queue(payload)
     else:
         count_it_and_drop()
 
-A bucket holds up to ``burst`` tokens and refills at ``rate_per_s``; each payload takes one.
+A bucket holds up to ``burst`` tokens and refills at ``rate_per_s``. Each sender has two: one
+token per payload, and one per byte, because decoding costs about its size (a 60 KB update
+of 900 tracks takes milliseconds), so a count alone would let a few large payloads a step
+hold the loop. A payload is admitted when both buckets have room, and then takes from both.
 Known senders (the neighbours) get a bucket each, so a flooding neighbour spends only its own;
 every other sender name shares one bucket, so names made up by a peer cannot grow the table.
 With ``known=None`` (a monitor, which listens to any agent) the first ``max_senders`` names seen
@@ -30,16 +34,20 @@ class TokenBucket:
         self._tokens = float(burst)
         self._last: float | None = None
 
-    def take(self, now: float) -> bool:
-        """Take one token at ``now``; False (and nothing taken) when the bucket is empty."""
+    def take(self, now: float, amount: float = 1.0) -> bool:
+        """Take ``amount`` tokens at ``now``; False (and nothing taken) if there are fewer."""
+        if not self.has(now, amount):
+            return False
+        self._tokens -= amount
+        return True
+
+    def has(self, now: float, amount: float) -> bool:
+        """Refill up to ``now``; whether ``amount`` tokens are there."""
         if self._last is not None and now > self._last:
             self._tokens = min(self.burst, self._tokens + (now - self._last) * self.rate_per_s)
         if self._last is None or now > self._last:
             self._last = now  # a clock step back refills nothing
-        if self._tokens < 1.0:
-            return False
-        self._tokens -= 1.0
-        return True
+        return self._tokens >= amount
 
 
 class SenderLimits:
@@ -47,19 +55,28 @@ class SenderLimits:
 
     OTHERS = ""  # the shared bucket's name: no valid agent id is empty
 
-    def __init__(self, rate_per_s: float, burst: int, known: Iterable[str] | None = (),
+    def __init__(self, rate_per_s: float, burst: int, known: Iterable[str] | None = (), *,
+                 bytes_per_s: float = float("inf"), burst_bytes: int = 2**62,
                  max_senders: int = 256) -> None:
-        self._rate_per_s, self._burst = rate_per_s, burst
+        self._rates = (rate_per_s, burst, bytes_per_s, burst_bytes)
+        TokenBucket(rate_per_s, burst), TokenBucket(bytes_per_s, burst_bytes)  # checked here
         self._learn = known is None
         self._max_senders = max_senders
-        self._buckets = {name: TokenBucket(rate_per_s, burst)
-                         for name in (*(known or ()), self.OTHERS)}
+        self._buckets = {name: self._pair() for name in (*(known or ()), self.OTHERS)}
 
-    def admit(self, sender: str, now: float) -> bool:
-        bucket = self._buckets.get(sender)
-        if bucket is None:
+    def _pair(self) -> tuple[TokenBucket, TokenBucket]:
+        rate, burst, byte_rate, byte_burst = self._rates
+        return TokenBucket(rate, burst), TokenBucket(byte_rate, byte_burst)
+
+    def admit(self, sender: str, now: float, size: int = 0) -> bool:
+        """Whether a payload of ``size`` bytes from ``sender`` fits its budgets (and take it)."""
+        pair = self._buckets.get(sender)
+        if pair is None:
             if self._learn and len(self._buckets) <= self._max_senders:
-                bucket = self._buckets[sender] = TokenBucket(self._rate_per_s, self._burst)
+                pair = self._buckets[sender] = self._pair()
             else:
-                bucket = self._buckets[self.OTHERS]
-        return bucket.take(now)
+                pair = self._buckets[self.OTHERS]
+        count, volume = pair
+        if not (count.has(now, 1.0) and volume.has(now, size)):
+            return False
+        return count.take(now) and volume.take(now, size)

@@ -303,3 +303,74 @@ def test_the_monitor_command_prints_handovers_and_vehicles_as_json(buses, capsys
     assert tracks["vehicles"] == [{"gid": "uav1-3", "local_id": 7, "x": 1.0, "y": 2.0,
                                    "speed_kmh": 36.0, "heading_deg": 90.0, "moving": True}]
     assert {e["agent"] for e in events if e["event"] == "peer"} == {"uav1", "uav2", "uav3"}
+
+
+FLOODER = textwrap.dedent("""
+    import sys, time, zenoh
+    from handover.messages import TrackState, TrackUpdate
+    from protocol.codec import encode
+    from protocol.zenoh_bus import NetworkParams, zenoh_config
+    connect, swarm, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    session = zenoh.open(zenoh_config([], [connect], NetworkParams()))
+    publisher = session.declare_publisher(f"skyrelay/{swarm}/uav3/tracks",
+                                          congestion_control=zenoh.CongestionControl.BLOCK)
+    deadline = time.monotonic() + 10.0
+    while not publisher.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.01)
+    tracks = tuple(TrackState(i, None, 1.0, 2.0, 3.0, 0.5, True) for i in range(900))
+    big = encode(TrackUpdate("uav3", 1.0, tracks))
+    print(len(big), flush=True)
+    sent, end = 0, time.monotonic() + seconds
+    while time.monotonic() < end:
+        publisher.put(big if sent % 2 else b"\\xc1 junk")
+        sent += 1
+    print(sent, flush=True)
+    session.close()
+""")
+
+
+def test_a_flooding_neighbour_is_rate_limited_and_does_not_stall_the_loop():
+    e1, e2 = ports(2)
+    params = NetworkParams(sender_rate_msgs_per_s=200.0, sender_burst_msgs=100)
+    victim = ZenohBus(ZenohBusConfig(SWARM, "uav2", frozenset({"uav1", "uav3"}), frozenset(),
+                                     (e2,), (e1,), params))
+    uav1 = ZenohBus(ZenohBusConfig(SWARM, "uav1", frozenset(), frozenset({"uav2"}), (e1,), (e2,)))
+    flooder = subprocess.Popen([sys.executable, "-c", FLOODER, e2, SWARM, "2.0"],
+                               stdout=subprocess.PIPE, text=True)
+    try:
+        assert victim.wait_for_peers({"uav1"}, WAIT_S)
+        size = int(flooder.stdout.readline())  # the flood starts now
+        steps, got, sent_offer = [], [], False
+        started = time.monotonic()
+        while time.monotonic() - started < 2.5:
+            if not sent_offer and time.monotonic() - started > 1.0:
+                uav1.publish(offer(seq=1))  # a well-behaved neighbour, in the middle of it
+                sent_offer = True
+            t0 = time.perf_counter()
+            got += wire(victim.receive(0.0))
+            victim.take_errors()
+            steps.append(time.perf_counter() - t0)
+            time.sleep(0.02)  # the rest of a 50 Hz loop's step
+        sent = int(flooder.stdout.readline())
+        assert flooder.wait(timeout=10) == 0
+        got += wire(drain(victim, 0, timeout_s=0.3))
+    finally:
+        if flooder.poll() is None:
+            flooder.kill()
+            flooder.wait()
+        uav1.close()
+        victim.close()
+    stats = victim.stats
+    print(f"\nflood of {sent} payloads ({size} bytes every other one) in 2 s: "
+          f"{stats.rate_limited} rate-limited, {stats.decode_errors} bad, "
+          f"{stats.delivered} delivered; slowest receive() {max(steps) * 1e3:.1f} ms "
+          f"over {len(steps)} steps")
+    assert size > 30_000 and sent > 2 * params.sender_burst_msgs
+    assert offer(seq=1) in got  # uav1's budget is its own
+    # What got through is bounded by the bucket: its burst plus its rate over the flood.
+    admitted = stats.delivered + stats.decode_errors + stats.dropped
+    assert stats.rate_limited > 0 and admitted <= params.sender_burst_msgs + 200.0 * 3.0 + 1
+    assert stats.rate_limited + admitted >= sent * 0.5  # Zenoh delivered most; all counted
+    # The loop is never held: each step decodes at most the buckets' worth (under a load
+    # average of 30, the slowest step measured 0.22 s, all of them together under 1 s).
+    assert max(steps) < 1.0 and sum(steps) < 1.25
