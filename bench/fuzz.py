@@ -375,8 +375,11 @@ def inbox_target() -> Callable[[random.Random, Tally], None]:
         if rng.random() < 0.01:
             inbox.push_event(PeerState(rng.choice(("uav1", "uav3")), rng.random() < 0.5))
         state["batch"] += 1
-        if state["batch"] < INBOX_BATCH:
-            return
+        if state["batch"] == INBOX_BATCH:
+            step(tally)
+
+    def step(tally: Tally) -> None:
+        """One loop step: decode what is queued, feed the engine, check the counters."""
         state["batch"] = 0
         items = inbox.decoded(me)
         errors = inbox.take_errors()  # at most one batch: all of them are kept
@@ -398,6 +401,7 @@ def inbox_target() -> Callable[[random.Random, Tally], None]:
             seen[reason] = total
         tally.accepted += stats.delivered - seen["delivered"]
         seen["delivered"] = stats.delivered
+    one.finish = step  # type: ignore[attr-defined]  # the last, partial batch
     return one
 
 
@@ -644,6 +648,12 @@ def run_target(name: str, inputs: int, seed: int, tmp: Path) -> Tally:
             one(rng, tally)
         except Exception as exc:  # noqa: BLE001 (that is what we are looking for)
             tally.crash(i, exc)
+    finish = getattr(one, "finish", None)
+    if finish is not None:
+        try:
+            finish(tally)
+        except Exception as exc:  # noqa: BLE001
+            tally.crash(inputs, exc)
     tally.seconds = time.perf_counter() - started
     return tally
 
