@@ -73,3 +73,21 @@ def test_the_limits_are_named_checked_parameters_of_the_network_table():
     ):
         with pytest.raises(ValueError, match=match):
             NetworkParams.from_mapping(bad)
+
+
+def test_a_bad_limit_in_the_swarm_file_stops_before_anything_starts():
+    import tomllib
+    from pathlib import Path
+
+    from agent.config import ConfigError, swarm_from_mapping
+
+    mapping = tomllib.loads((Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml")
+                            .read_text())
+    mapping["network"] = {"sender_burst_bytes": 1000}
+    with pytest.raises(ConfigError, match=r"swarm-3.toml: \[network\] network sender_burst_bytes "
+                                          r"\(1000\) must be >= max_payload_bytes"):
+        swarm_from_mapping(mapping, "swarm-3.toml")
+    mapping["network"] = {}
+    mapping["handover"] = {"max_samples_per_offer": 2.5}
+    with pytest.raises(ConfigError, match="max_samples_per_offer must be an integer >= 1"):
+        swarm_from_mapping(mapping, "swarm-3.toml")
