@@ -88,6 +88,12 @@ INTERESTING_TEXT = ("", "nan", "NaN", "inf", "-inf", "1e400", "-1e400", "-1", "0
                     " ", ",", "\"", "#", "[", "]", "=", "{", "}", "\n", "\\", "\ud800"[:0] + "é")
 
 
+def _interesting(rng: random.Random) -> object:
+    """One of INTERESTING_VALUES, copied: a mutation must not change the shared pool (the
+    inputs would then depend on the ones before them and --replay would not find them)."""
+    return copy.deepcopy(rng.choice(INTERESTING_VALUES))
+
+
 def mutate_bytes(rng: random.Random, data: bytes) -> bytes:
     """1-4 byte-level mutations of ``data``."""
     buf = bytearray(data)
@@ -142,7 +148,7 @@ def _swap_type(rng: random.Random, value: object) -> object:
         return rng.choice([{str(i): v for i, v in enumerate(value)}, tuple(value) and None, ""])
     if isinstance(value, dict):
         return rng.choice([list(value.values()), list(value), 0])
-    return rng.choice(INTERESTING_VALUES)
+    return _interesting(rng)
 
 
 def mutate_obj(rng: random.Random, obj: object) -> object:
@@ -159,7 +165,7 @@ def mutate_obj(rng: random.Random, obj: object) -> object:
         last = path[-1]
         op = rng.randrange(6)
         if op == 0:
-            parent[last] = rng.choice(INTERESTING_VALUES)
+            parent[last] = _interesting(rng)
         elif op == 1:
             parent[last] = _swap_type(rng, parent[last])
         elif op == 2 and isinstance(parent, dict):
@@ -177,7 +183,7 @@ def mutate_obj(rng: random.Random, obj: object) -> object:
             if isinstance(value, int | float) and not isinstance(value, bool):
                 parent[last] = rng.choice([-value, value * 1e6, value + 1e-9, math.nan])
             else:
-                parent[last] = rng.choice(INTERESTING_VALUES)
+                parent[last] = _interesting(rng)
     return obj
 
 
@@ -658,13 +664,16 @@ def run_target(name: str, inputs: int, seed: int, tmp: Path) -> Tally:
     return tally
 
 
-def run(inputs: int, seed: int, targets: list[str]) -> list[Tally]:
+def run(inputs: int, seed: int, targets: list[str],
+        report: Callable[[Tally], None] | None = None) -> list[Tally]:
     np.seterr(all="ignore")  # readers must check values, not rely on warnings
     tallies = []
     with tempfile.TemporaryDirectory(prefix="skyrelay-fuzz-") as tmp:
         for name in targets:
             count = max(1, round(inputs * WEIGHTS[name]))
             tallies.append(run_target(name, count, seed, Path(tmp)))
+            if report is not None:
+                report(tallies[-1])
     return tallies
 
 
@@ -695,9 +704,8 @@ def main() -> int:
         parser.error(f"unknown targets {sorted(unknown)}; known: {list(TARGETS)}")
     print(f"python -m bench.fuzz --inputs {args.inputs} --seed {args.seed} "
           f"(pid {os.getpid()}, python {sys.version.split()[0]})")
-    tallies = run(args.inputs, args.seed, targets)
-    for tally in tallies:
-        tally.print(args.examples)
+    tallies = run(args.inputs, args.seed, targets,
+                  lambda tally: (tally.print(args.examples), sys.stdout.flush()))
     crashes = sum(sum(t.crashes.values()) for t in tallies)
     print(f"\ntotal: {sum(t.inputs for t in tallies)} inputs, {crashes} crashes")
     return 1 if crashes else 0
