@@ -120,7 +120,7 @@ def _bus_factory(swarm, args):
 
     def open_bus() -> ZenohBus:
         try:
-            bus = ZenohBus(config, clock=time.time)  # stamps: one-hop latency in the summary
+            bus = ZenohBus(config, stamp_clock=time.time)  # one-hop latency in the summary
         except ZenohOpenError as e:
             raise CliError(str(e)) from e
         if impairment is None:

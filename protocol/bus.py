@@ -37,6 +37,7 @@ class BusStats:
     undeliverable: messages or copies that found no live receiver, or left a down sender
     bytes_sent:     payload bytes of the messages published (0 where a transport does not count)
     bytes_received: payload bytes that arrived, good or bad (0 where a transport does not count)
+    rate_limited:   received payloads over their sender's rate budget, discarded undecoded
     """
 
     sent: int = 0
@@ -47,6 +48,7 @@ class BusStats:
     undeliverable: int = 0
     bytes_sent: int = 0
     bytes_received: int = 0
+    rate_limited: int = 0
 
 
 @runtime_checkable

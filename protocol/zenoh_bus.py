@@ -20,20 +20,30 @@ decodes in the caller's thread; a payload that does not decode, or whose key nam
 sender, topic or receiver than the message, is counted in ``stats.decode_errors``, kept for
 ``take_errors`` and dropped. A full queue drops the newest payload (``stats.dropped``).
 
-Offers and claims must arrive: their publishers block for room under congestion. Watermarks
-and tracks are superseded by the next ones: they are dropped rather than stall the loop.
-Messages on different keys may arrive out of order (a watermark before the offer sent just
-ahead of it); the engine's sequence numbers make that harmless.
+What a neighbour can make us queue is bounded before anything is copied or decoded (the
+``[network]`` limits of ``protocol.network.NetworkParams``): a payload over
+``max_payload_bytes`` is a decode error, and each sender's payloads pass a token bucket
+(``protocol.rate_limit``) whose excess is counted in ``stats.rate_limited`` and dropped, so a
+flooding neighbour spends its own budget, not the others' or the loop's.
+
+Offers and claims must arrive: their publishers block for room under congestion, but only for
+``block_timeout_ms``; past it Zenoh closes the link to that neighbour (its liveliness goes)
+rather than hold our loop until the lease. Nothing is lost for good by that: the offers stay
+in the sender's journal, its buffer queryable answers the receiver's resync, the receiver
+decides entries without a neighbour whose liveliness is gone (as after a crash), and claims
+are idempotent. Watermarks and tracks are superseded by the next ones: they are dropped rather
+than wait. Messages on different keys may arrive out of order (a watermark before the offer
+sent just ahead of it); the engine's sequence numbers make that harmless.
 
 The buffer queryable answers in Zenoh's thread through the provider the agent installs, which
 must therefore be thread-safe: it returns the pending offers to one peer, each sent as one
 reply.
 
-Given a ``clock`` (wall time, unix s; only the agent reads clocks), the bus stamps every put
-with its send time in an 8-byte attachment and keeps the put-to-receive time of every stamped
-sample that arrives (``one_hop_latencies_s``): on one machine, or with synchronised clocks,
-that is the one-hop latency. ``serve_clock`` answers the ``<me>/clock`` queryable with the
-agent's data clock; ``probe_clock`` asks a neighbour's without blocking, and the
+Given a ``stamp_clock`` (wall time, unix s; only the agent reads clocks), the bus stamps every
+put with its send time in an 8-byte attachment and keeps the put-to-receive time of every
+stamped sample that arrives (``one_hop_latencies_s``): on one machine, or with synchronised
+clocks, that is the one-hop latency. ``serve_clock`` answers the ``<me>/clock`` queryable with
+the agent's data clock; ``probe_clock`` asks a neighbour's without blocking, and the
 ``(t_sent, t_peer, t_back)`` triples land in ``take_clock_probes`` for an NTP-style offset
 estimate (``protocol.clock_offset``).
 
@@ -49,9 +59,9 @@ import json
 import math
 import struct
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import fields
 
 import zenoh
 
@@ -66,17 +76,17 @@ from handover.messages import (
 )
 from protocol import keys
 from protocol.bus import BusStats
-from protocol.codec import MAX_PAYLOAD_BYTES, decode, encode
+from protocol.codec import encode
 from protocol.errors import BusClosedError, DecodeError, EncodeError
 from protocol.keys import Topic
+from protocol.inbox import KEPT_ERRORS, ReceiveInbox
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
 
-KEPT_ERRORS = 64  # decode errors kept for take_errors(); stats count all of them
-KEPT_LATENCIES = 100_000  # one-hop latencies kept (the newest); a run's worth at 10 Hz
-STAMP = struct.Struct("<d")  # the send-time attachment and the clock reply: one float64
-_TOPIC_OF = {Offer: Topic.OFFERS, Claim: Topic.CLAIMS, Watermark: Topic.WATERMARK,
-             TrackUpdate: Topic.TRACKS}
+ZENOH_HEADROOM_BYTES = 4096  # key expression and headers around a payload in a Zenoh message
 BufferProvider = Callable[[str], list[Offer]]
+
+
+STAMP = struct.Struct("<d")  # the send-time attachment and the clock reply: one float64
 
 
 class ZenohOpenError(RuntimeError):
@@ -98,6 +108,10 @@ def zenoh_config(listen: Iterable[str], connect: Iterable[str], params: NetworkP
         ("mode", "peer"), ("listen/endpoints", list(listen)),
         ("connect/endpoints", list(connect)), ("connect/retry", retry),
         ("scouting/multicast/enabled", False), ("transport/link/tx/lease", params.lease_ms),
+        ("transport/link/tx/queue/congestion_control/block/wait_before_close",
+         params.block_timeout_ms * 1000),  # in microseconds
+        # Zenoh reassembles fragmented messages up to this size; ours are never larger.
+        ("transport/link/rx/max_message_size", params.max_payload_bytes + ZENOH_HEADROOM_BYTES),
         # No time spent discovering peers at open: the endpoints are explicit, and the agent
         # waits for its neighbours' liveliness tokens before relying on them.
         ("scouting/delay", 0),
@@ -109,87 +123,16 @@ def zenoh_config(listen: Iterable[str], connect: Iterable[str], params: NetworkP
     return config
 
 
-class _Inbox:
-    """What Zenoh's threads hand to the loop: ``(key, payload)`` pairs and local events."""
-
-    def __init__(self, capacity: int) -> None:
-        self._capacity = capacity
-        self._lock = threading.Lock()
-        self._items: deque[tuple[str, bytes] | PeerState] = deque()
-        self._payloads = 0
-        self.counters = dict.fromkeys((f.name for f in fields(BusStats)), 0)
-        self.errors: deque[DecodeError] = deque(maxlen=KEPT_ERRORS)
-        self.latencies: deque[float] = deque(maxlen=KEPT_LATENCIES)
-
-    def push(self, key: str, payload: bytes) -> None:
-        with self._lock:
-            if self._payloads >= self._capacity:
-                self.counters["dropped"] += 1
-                return
-            self._items.append((key, payload))
-            self._payloads += 1
-
-    def push_event(self, event: PeerState) -> None:
-        with self._lock:
-            self._items.append(event)  # liveliness changes are rare and never dropped
-
-    def error(self, exc: DecodeError) -> None:
-        with self._lock:
-            self.counters["decode_errors"] += 1
-            self.errors.append(exc)
-
-    def count(self, name: str, n: int = 1) -> None:
-        with self._lock:
-            self.counters[name] += n
-
-    def latency(self, seconds: float) -> None:
-        with self._lock:
-            self.latencies.append(seconds)
-
-    def drain(self) -> list[tuple[str, bytes] | PeerState]:
-        with self._lock:
-            items = list(self._items)
-            self._items.clear()
-            self._payloads = 0
-        return items
-
-    def take_errors(self) -> list[DecodeError]:
-        with self._lock:
-            taken = list(self.errors)
-            self.errors.clear()
-        return taken
-
-    def stats(self) -> BusStats:
-        with self._lock:
-            return BusStats(**self.counters)
-
-
-def checked_message(swarm: str, key: str, payload: bytes, receiver: str | None) -> WireMessage:
-    """The message in ``payload`` if its key agrees with it: same swarm, the sender's own key,
-    the topic of its type and, for offers and claims, ``receiver`` (when given) as the peer."""
-    msg = decode(payload)
-    try:
-        parts = keys.parse_key(key)
-    except ValueError as exc:
-        raise DecodeError(str(exc)) from None
-    topic = _TOPIC_OF[type(msg)]
-    if parts.swarm != swarm or parts.agent != msg.sender or parts.topic != topic:
-        raise DecodeError(f"{type(msg).__name__} from {msg.sender!r} on key {key!r}: the key "
-                          f"must be {swarm}/{msg.sender}/{topic}")
-    if isinstance(msg, Offer | Claim) and (
-            parts.peer != msg.receiver or receiver is not None and msg.receiver != receiver):
-        raise DecodeError(f"{type(msg).__name__} to {msg.receiver!r} on key {key!r}")
-    return msg
-
-
 class _Session:
-    """A Zenoh session whose callbacks feed an ``_Inbox``; shared by the bus and the listener."""
+    """A Zenoh session whose callbacks feed a ``ReceiveInbox``; shared by the bus and the
+    listener."""
 
-    def __init__(self, swarm: str, config: zenoh.Config, capacity: int,
-                 clock: Callable[[], float] | None = None) -> None:
+    def __init__(self, swarm: str, config: zenoh.Config, params: NetworkParams,
+                 senders: frozenset[str] | None, clock: Callable[[], float],
+                 stamp_clock: Callable[[], float] | None = None) -> None:
         self.swarm = swarm
-        self.clock = clock
-        self.inbox = _Inbox(capacity)
+        self.stamp_clock = stamp_clock
+        self.inbox = ReceiveInbox(swarm, params, senders, clock)
         try:
             self.session = zenoh.open(config)
         except zenoh.ZError as exc:
@@ -201,24 +144,16 @@ class _Session:
         try:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._stamp(sample.attachment)
-                self.accept(str(sample.key_expr), sample.payload.to_bytes())
+                self.inbox.accept(str(sample.key_expr), sample.payload)
         except Exception as exc:  # noqa: BLE001 (a Zenoh callback must never raise)
             self.inbox.error(DecodeError(f"unreadable sample: {exc}"))
 
     def _stamp(self, attachment: zenoh.ZBytes | None) -> None:
-        if self.clock is None or attachment is None:
+        if self.stamp_clock is None or attachment is None:
             return
         raw = attachment.to_bytes()
         if len(raw) == STAMP.size and math.isfinite(sent := STAMP.unpack(raw)[0]):
-            self.inbox.latency(self.clock() - sent)
-
-    def accept(self, key: str, payload: bytes) -> None:
-        self.inbox.count("bytes_received", len(payload))
-        if len(payload) > MAX_PAYLOAD_BYTES:  # do not queue what decode would refuse
-            self.inbox.error(DecodeError(f"payload on {key} is {len(payload)} bytes, over "
-                                         f"MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}"))
-            return
-        self.inbox.push(key, payload)
+            self.inbox.latency(self.stamp_clock() - sent)
 
     def liveliness_handler(self, peers: frozenset[str] | None,
                            alive: set[str]) -> Callable[[zenoh.Sample], None]:
@@ -235,21 +170,6 @@ class _Session:
             self.inbox.push_event(PeerState(parts.agent, up))
         return on_token
 
-    def decoded(self, receiver: str | None) -> list[InboxItem]:
-        items: list[InboxItem] = []
-        for item in self.inbox.drain():
-            if isinstance(item, PeerState):
-                items.append(item)
-                continue
-            key, payload = item
-            try:
-                items.append(checked_message(self.swarm, key, payload, receiver))
-            except DecodeError as exc:
-                self.inbox.error(exc)
-                continue
-            self.inbox.count("delivered")
-        return items
-
     def check_open(self, who: str) -> None:
         if self._closed:
             raise BusClosedError(f"zenoh endpoint of {who!r} is closed")
@@ -264,14 +184,16 @@ class ZenohBus:
     """One agent's ``protocol.bus.Bus`` endpoint over Zenoh (see the module docstring)."""
 
     def __init__(self, config: ZenohBusConfig, buffer_provider: BufferProvider | None = None,
-                 clock: Callable[[], float] | None = None):
-        """``clock``: wall time (unix s) for send stamps and one-hop latencies (None: off)."""
+                 *, clock: Callable[[], float] = time.monotonic,
+                 stamp_clock: Callable[[], float] | None = None) -> None:
+        """``clock``: monotonic time (s) for the per-sender rate limits. ``stamp_clock``: wall
+        time (unix s) for send stamps and one-hop latencies (None: off)."""
         self.config = config
         self._provider = buffer_provider
         self._alive: set[str] = set()
         self._core = _Session(config.swarm, zenoh_config(config.listen, config.connect,
                                                          config.params, config.base_json5),
-                              config.params.inbox_capacity, clock)
+                              config.params, config.neighbours, clock, stamp_clock)
         self._clock_probes: deque[tuple[str, float, float, float]] = deque(maxlen=KEPT_ERRORS)
         self._probe_lock = threading.Lock()
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -312,22 +234,21 @@ class ZenohBus:
         self._core.inbox.count("bytes_sent", len(payload))
         if not publisher.matching_status.matching:
             self._core.inbox.count("undeliverable")
-        clock = self._core.clock
-        if clock is None:
+        stamp_clock = self._core.stamp_clock
+        if stamp_clock is None:
             publisher.put(payload)
         else:
-            publisher.put(payload, attachment=STAMP.pack(clock()))
+            publisher.put(payload, attachment=STAMP.pack(stamp_clock()))
 
     def one_hop_latencies_s(self) -> list[float]:
         """Put-to-receive times (s) of the stamped samples received (the newest
-        ``KEPT_LATENCIES``); empty without a clock."""
-        with self._core.inbox._lock:
-            return list(self._core.inbox.latencies)
+        ``KEPT_LATENCIES``); empty without a stamp clock."""
+        return self._core.inbox.latencies()
 
     def receive(self, now: float) -> list[InboxItem]:
         """Everything queued since the last call (``now`` is unused: this is a real network)."""
         self._core.check_open(self.agent)
-        return self._core.decoded(self.agent)
+        return self._core.inbox.decoded(self.agent)
 
     def take_errors(self) -> list[DecodeError]:
         return self._core.inbox.take_errors()
@@ -372,7 +293,7 @@ class ZenohBus:
         offers_key = keys.offers_key(s, upstream, me)  # checked like a published offer
         for reply in replies:
             if reply.ok is not None:
-                self._core.accept(offers_key, reply.ok.payload.to_bytes())
+                self._core.inbox.accept(offers_key, reply.ok.payload)
                 count += 1
         return count
 
@@ -442,12 +363,13 @@ class SwarmListener:
     """A passive peer for monitors: every agent's tracks and claims, and all liveliness."""
 
     def __init__(self, swarm: str, connect: Iterable[str], *, listen: Iterable[str] = (),
-                 params: NetworkParams | None = None, base_json5: str | None = None) -> None:
+                 params: NetworkParams | None = None, base_json5: str | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         keys.check_swarm(swarm)
         params = params or NetworkParams()
         self.alive: set[str] = set()
-        self._core = _Session(swarm, zenoh_config(listen, connect, params, base_json5),
-                              params.inbox_capacity)
+        self._core = _Session(swarm, zenoh_config(listen, connect, params, base_json5), params,
+                              None, clock)
         session, on_sample = self._core.session, self._core.on_sample
         session.declare_subscriber(keys.all_tracks_key(swarm), on_sample)
         session.declare_subscriber(f"{keys.ROOT}/{swarm}/*/{Topic.CLAIMS}/*", on_sample)
@@ -462,7 +384,7 @@ class SwarmListener:
     def poll(self) -> list[InboxItem]:
         """Tracks, claims and liveliness changes received since the last call."""
         self._core.check_open("monitor")
-        return self._core.decoded(None)
+        return self._core.inbox.decoded(None)
 
     def take_errors(self) -> list[DecodeError]:
         return self._core.inbox.take_errors()
