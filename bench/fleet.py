@@ -19,6 +19,9 @@ Figures, over the replay (data time 0 to the last frame), per agent (mean and ma
 - handover decision latency: entry to decision in data time (``t_decided - t_entry`` of the
   handed-over assignments), pooled: by design about the time gate plus the joint window, so a
   growth here would be waiting for watermarks;
+- the wire against the video: an agent's sent and received payload bytes per second of data
+  time, as a share of the bitrate of the drone's own video (``--video-mbps``, default 40: a
+  4K30 H.264 stream), which the handover never has to carry;
 - max lag: how late (wall s) the most-lagging agent processed a frame;
 - HOSR of the fleet, and parity with the in-process run on the same input.
 The machine's load (1-min average at the end of the replay) and whole-machine CPU busy %.
@@ -166,6 +169,10 @@ def run_size(n: int, args: argparse.Namespace, work: Path) -> dict:
         "recv_msg_s": statistics.fmean(per_agent("delivered")),
         "sent_kb_s": statistics.fmean(per_agent("bytes_sent")) / 1e3,
         "recv_kb_s": statistics.fmean(per_agent("bytes_received")) / 1e3,
+        # Per second of data time (wall s x speed), in bits, against the video's bitrate.
+        "video_share": statistics.fmean(
+            (s["bus"]["bytes_sent"] + s["bus"]["bytes_received"]) * 8.0
+            / (span_wall_s * args.speed) for s in summaries.values()) / (args.video_mbps * 1e6),
         "hop_p50_ms": statistics.median(h["p50"] for h in hops),
         "hop_p99_ms": statistics.median(h["p99"] for h in hops),
         "hop_p99_worst_ms": max(h["p99"] for h in hops),
@@ -184,7 +191,8 @@ COLUMNS = (
     ("cpu_pct_mean", "CPU %", "{:.1f}"), ("cpu_pct_max", "CPU max", "{:.1f}"),
     ("rss_mb_mean", "RSS MB", "{:.0f}"), ("sent_msg_s", "sent/s", "{:.1f}"),
     ("recv_msg_s", "recv/s", "{:.1f}"), ("sent_kb_s", "sent kB/s", "{:.2f}"),
-    ("recv_kb_s", "recv kB/s", "{:.2f}"), ("hop_p50_ms", "hop p50 ms", "{:.2f}"),
+    ("recv_kb_s", "recv kB/s", "{:.2f}"), ("video_share", "of video", "{:.3%}"),
+    ("hop_p50_ms", "hop p50 ms", "{:.2f}"),
     ("hop_p99_ms", "hop p99 ms", "{:.2f}"), ("hop_p99_worst_ms", "worst p99", "{:.1f}"),
     ("decision_p50_s", "decide p50 s", "{:.2f}"), ("decision_p99_s", "decide p99 s", "{:.2f}"),
     ("max_lag_s", "max lag s", "{:.2f}"), ("hosr", "HOSR %", "{:.1%}"),
@@ -212,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speed", type=float, default=1.0,
                         help="replay pace, data s per wall s (default 1: 50 agents fit 2 cores)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--video-mbps", type=float, default=40.0,
+                        help="bitrate of a drone's video to compare the wire with (default 40 "
+                        "Mbit/s, 4K30 H.264)")
     parser.add_argument("--startup-timeout", type=float, default=300.0, metavar="S")
     parser.add_argument("--json", metavar="OUT", help="write the rows as JSON")
     args = parser.parse_args(argv)
