@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.markdown import markdown_table
 from sim_fleet.faults import Fault, bound_s, run_fault
 from sim_fleet.harness import local_stage, run_method
 from sim_fleet.lane_traffic import free_flow, road_length_for
@@ -66,12 +67,7 @@ HEADER = ["fault", "HOSR %", "IDF1 %", "parity %", "offers lost", "rejected", "r
 
 
 def table(rows: list[dict]) -> str:
-    cells = [HEADER] + [fmt(r) for r in rows]
-    widths = [max(len(c[i]) for c in cells) for i in range(len(HEADER))]
-    lines = ["| " + " | ".join(c.ljust(w) if i == 0 else c.rjust(w)
-                               for i, (c, w) in enumerate(zip(r, widths))) + " |" for r in cells]
-    lines.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")
-    return "\n".join(lines)
+    return markdown_table([HEADER] + [fmt(r) for r in rows], label_column=True)
 
 
 def main(argv: list[str] | None = None) -> int:

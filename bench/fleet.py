@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.markdown import markdown_table
 from sim_fleet.harness import MethodResult, local_stage, run_method, score
 from sim_fleet.lane_traffic import free_flow, road_length_for
 from sim_fleet.launcher import Fleet, FleetConfig, fleet_stage, gather, parity
@@ -206,10 +207,7 @@ def table(rows: list[dict]) -> str:
     for row in rows:
         cells.append(["-" if row[k] is None else fmt.format(row[k]).replace("%", "")
                       for k, _, fmt in COLUMNS])
-    widths = [max(len(r[i]) for r in cells) for i in range(len(COLUMNS))]
-    lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(r, widths)) + " |" for r in cells]
-    lines.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")
-    return "\n".join(lines)
+    return markdown_table(cells)
 
 
 def main(argv: list[str] | None = None) -> int:
