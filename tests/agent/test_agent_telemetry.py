@@ -254,16 +254,7 @@ def test_live_udp_between_an_emitter_thread_and_a_reader():
                               kwargs={"realtime": True, "speed": 4.0})
     junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     junk.sendto(b"\xfd\x09garbage that is no packet", ("127.0.0.1", port))
-    sender.start()
-    deadline = time.monotonic() + 3.0
-    got: list[PoseSample] = []
-    while time.monotonic() < deadline:
-        done = not sender.is_alive()
-        new = reader.poll(timeout_s=0.05)
-        got += new
-        if done and not new:
-            break
-    sender.join(timeout=1.0)
+    got = receive_while_sending(reader, sender, timeout_s=3.0)
     junk.close()
     reader.close()
     assert reader.bad_packets >= 1
@@ -357,15 +348,7 @@ def test_poses_read_through_mavproxy_as_a_router(tmp_path):
         sender = threading.Thread(target=emitter().send_udp,
                                   args=(f"udpout:127.0.0.1:{master_port}", times, poses),
                                   kwargs={"realtime": True, "speed": 2.0})
-        sender.start()
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            done = not sender.is_alive()
-            new = reader.poll(timeout_s=0.05)
-            got += new
-            if done and not new:
-                break
-        sender.join(timeout=1.0)
+        got = receive_while_sending(reader, sender, timeout_s=10.0)
     finally:
         router.terminate()
         try:
@@ -379,6 +362,22 @@ def test_poses_read_through_mavproxy_as_a_router(tmp_path):
     assert len(got) >= 0.9 * positions_sent  # loopback, through one more process
     for s in got:
         assert_close(s.pose, truth(s.t - EPOCH_UNIX_S))
+
+
+def receive_while_sending(reader: TelemetryReader, sender: threading.Thread,
+                          timeout_s: float) -> list[PoseSample]:
+    """Start ``sender`` and poll ``reader`` until the sender is done and nothing more comes."""
+    sender.start()
+    deadline = time.monotonic() + timeout_s
+    got: list[PoseSample] = []
+    while time.monotonic() < deadline:
+        done = not sender.is_alive()
+        new = reader.poll(timeout_s=0.05)
+        got += new
+        if done and not new:
+            break
+    sender.join(timeout=1.0)
+    return got
 
 
 def free_udp_port() -> int:
