@@ -379,8 +379,12 @@ class Fleet:
 
     def wait(self, timeout_s: float | None = None) -> dict[str, int | None]:
         """Wait for every agent to exit (by ``expected_end + margin_s`` at the latest, then
-        they are stopped); returns their exit codes."""
-        deadline = (self.expected_end + self.config.margin_s) if timeout_s is None else (
+        they are stopped; in frames mode agents work off every frame however late, so they
+        get the replay's wall time again on top); returns their exit codes."""
+        margin = self.config.margin_s
+        if self.config.mode == "frames":
+            margin += self.last_data_t / self.config.speed
+        deadline = (self.expected_end + margin) if timeout_s is None else (
             time.time() + timeout_s)
         for run in self.runs.values():
             if run.process is None:
