@@ -14,8 +14,9 @@ exactly as ``sim_fleet.inprocess.run_in_process`` does, then flushes.
 
 At start the agent opens the journal (a restart gets the next engine epoch and keeps the
 pending offers and sequence numbers of the previous run), waits for its neighbours'
-liveliness, asks each live upstream for its buffer (resync) and republishes its own restored
-offers. A launcher can then hold every agent at a barrier (``start_file``): each says it is
+liveliness, asks each live upstream for its buffer (resync: its pending offers, then a floor
+telling the engine which older sequence numbers are not coming) and republishes its own
+restored offers. A launcher can then hold every agent at a barrier (``start_file``): each says it is
 ready, and all start at the time the launcher writes. A frame due more than ``max_late_s`` ago
 is skipped: a restarted or stalled agent resumes at the present (at 4x, 1 s of wall time is
 4 s of data, inside the watermark's bound), and frames before its first pose sample on GPS
@@ -204,7 +205,7 @@ class AgentProcess:
     def run(self, stop: threading.Event) -> dict:
         wall0 = self._clock()
         self.bus = self._bus_factory()
-        self.bus.set_buffer_provider(self.journal.pending)
+        self.bus.set_buffer_provider(self.journal.answer)
         try:
             now = self._start(stop)
             now = self._replay(stop, now)

@@ -14,7 +14,10 @@ On open the file is replayed and compacted to the pending offers. The journal th
   ones before it (``HandoverEngine(epoch=...)``);
 - gives ``seq_base``, the last sequence number used per neighbour, which the agent adds to the
   engine's (restarting at 0), so a downstream neighbour never takes a new offer for a duplicate;
-- answers resync queries with ``pending(peer)`` (thread-safe: Zenoh's threads call it).
+- answers resync queries with ``answer(peer)`` (thread-safe: Zenoh's threads call it): the
+  pending offers to ``peer``, then a ``ResyncFloor`` with the last sequence number used for it,
+  both read under one lock, so the floor never covers an offer that is pending and not in the
+  answer.
 
 A pending offer expires by the engine's rule (``ttl_s`` of its last speed plus
 ``track_forget_s`` after its last sample). A line that does not parse (a torn write) is
@@ -29,7 +32,7 @@ import threading
 from collections import OrderedDict
 from pathlib import Path
 
-from handover.messages import Offer
+from handover.messages import Offer, ResyncFloor
 from handover.params import HandoverParams
 from protocol.codec import DecodeError, from_wire, to_wire
 
@@ -49,6 +52,7 @@ class OutgoingJournal:
         self._lock = threading.Lock()
         self._pending: dict[str, OrderedDict[str, list[Offer]]] = {}
         self._last_seq: dict[str, int] = {}
+        self._now = 0.0  # the newest data time this journal was told (s), for floors
         self.bad_lines = 0
         self.epoch = self._replay()
         self.seq_base = dict(self._last_seq)
@@ -110,6 +114,7 @@ class OutgoingJournal:
 
     def _add(self, offer: Offer) -> None:
         self._note_seq(offer.receiver, offer.seq)
+        self._now = max(self._now, offer.t)
         offers = self._pending.setdefault(offer.receiver, OrderedDict())
         offers.setdefault(offer.gid, []).append(offer)
         del offers[offer.gid][: -self._params.max_samples_per_offer]
@@ -118,6 +123,9 @@ class OutgoingJournal:
 
     def _drop(self, peer: str, gid: str) -> None:
         self._pending.get(peer, {}).pop(gid, None)
+
+    def _pending_to(self, peer: str) -> list[Offer]:
+        return [o for samples in self._pending.get(peer, {}).values() for o in samples]
 
     def _append(self, record: dict) -> None:
         self._file.write(json.dumps(record) + "\n")
@@ -148,6 +156,7 @@ class OutgoingJournal:
         """Forget offers past their TTL at data time ``now`` (s); returns how many."""
         p = self._params
         with self._lock:
+            self._now = max(self._now, now)
             stale = [(peer, gid) for peer, offers in self._pending.items()
                      for gid, samples in offers.items()
                      if now - samples[-1].t > p.ttl_s(samples[-1].speed) + p.track_forget_s]
@@ -158,7 +167,13 @@ class OutgoingJournal:
     def pending(self, peer: str) -> list[Offer]:
         """Every sample of the offers to ``peer`` that were not claimed or expired."""
         with self._lock:
-            return [o for samples in self._pending.get(peer, {}).values() for o in samples]
+            return self._pending_to(peer)
+
+    def answer(self, peer: str) -> list[Offer | ResyncFloor]:
+        """A resync's answer to ``peer``: ``pending(peer)``, then the floor that closes it."""
+        with self._lock:
+            return [*self._pending_to(peer),
+                    ResyncFloor(self.agent, peer, self._now, self._last_seq.get(peer, 0))]
 
     @property
     def pending_count(self) -> int:

@@ -52,12 +52,20 @@ from agent.config import ConfigError, load_swarm_file, swarm_from_mapping
 from agent.frames import DetectionReplay, FrameSourceError
 from agent.telemetry import ReaderParams, TelemetryReader, mavlink2
 from handover.engine import HandoverEngine
-from handover.messages import Claim, Offer, PeerState, TrackState, TrackUpdate, Watermark
+from handover.messages import (
+    Claim,
+    Offer,
+    PeerState,
+    ResyncFloor,
+    TrackState,
+    TrackUpdate,
+    Watermark,
+)
 from handover.params import HandoverParams
 from protocol.codec import decode, encode
 from protocol.errors import DecodeError
 from protocol.inbox import ReceiveInbox
-from protocol.keys import claims_key, offers_key, tracks_key, watermark_key
+from protocol.keys import buffer_key, claims_key, offers_key, tracks_key, watermark_key
 from protocol.network import NetworkParams
 from sim_fleet.motformat import MotFormatError, MotTable, read_mot, write_mot
 from sim_fleet.trajectories import (
@@ -290,10 +298,10 @@ CODEC_REASONS = (
 )
 
 
-def valid_message(rng: random.Random) -> Offer | Claim | Watermark | TrackUpdate:
+def valid_message(rng: random.Random) -> Offer | Claim | Watermark | TrackUpdate | ResyncFloor:
     sender, receiver = rng.sample(AGENTS, 2)
     t = rng.uniform(0, 600)
-    kind = rng.randrange(4)
+    kind = rng.randrange(5)
     if kind == 0:
         return Offer(sender, receiver, rng.randint(1, 10_000), f"{sender}-{rng.randint(1, 999)}",
                      rng.choice(("eastbound", "westbound")), t - rng.uniform(0, 5), t,
@@ -305,6 +313,8 @@ def valid_message(rng: random.Random) -> Offer | Claim | Watermark | TrackUpdate
     if kind == 2:
         return Watermark(sender, t, {peer: rng.randint(0, 10_000) for peer in AGENTS
                                      if peer != sender and rng.random() < 0.7})
+    if kind == 3:
+        return ResyncFloor(sender, receiver, t, rng.randint(0, 10_000))
     tracks = tuple(TrackState(rng.randint(0, 999), rng.choice((None, f"{sender}-{i}")),
                               rng.uniform(0, 500), rng.uniform(-7, 7), rng.uniform(0, 40),
                               rng.uniform(-math.pi, math.pi), rng.random() < 0.8)
@@ -363,6 +373,8 @@ def inbox_target() -> Callable[[random.Random, Tally], None]:
         to = to if isinstance(to, str) and rng.random() < 0.9 else me
         name = swarm.name if rng.random() < 0.97 else "other"
         try:
+            if kind == "floor" or kind == "offer" and rng.random() < 0.1:  # a resync's answer
+                return buffer_key(name, sender, to)
             if kind == "offer":
                 return offers_key(name, sender, to)
             if kind == "claim":

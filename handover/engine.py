@@ -8,8 +8,9 @@ in-process simulator and in unit tests.
 Determinism under network delay rests on three rules:
 - offers carry samples taken in data time, published once the vehicle's ID is known;
 - an entry is decided only once every upstream's watermark has passed its horizon (entry
-  window end + ``time_gate_s``) and every numbered offer up to that watermark has arrived,
-  or the upstream is gone, or ``max_wait_s`` has passed;
+  window end + ``time_gate_s``) and every numbered offer up to that watermark has arrived
+  (or lies under a resync's ``ResyncFloor``), or the upstream is gone, or ``max_wait_s`` has
+  passed;
 - entry groups (a joint window, first or second stage) are decided in order of their
   horizon, against samples up to that horizon; an entry with no candidate at the first
   stage waits for a second, speed-dependent horizon (a slow vehicle, a misaligned overlap).
@@ -33,6 +34,7 @@ from handover.messages import (
     InboxItem,
     Offer,
     PeerState,
+    ResyncFloor,
     TrackState,
     TrackUpdate,
     Watermark,
@@ -183,6 +185,10 @@ class HandoverEngine:
             view = self.upstreams.get(item.sender)
             if view is not None:
                 view.ingest_watermark(item)
+        elif isinstance(item, ResyncFloor):
+            view = self.upstreams.get(item.sender)
+            if view is not None and item.receiver == self.agent_id:
+                view.ingest_floor(item.seq)
         elif isinstance(item, Claim):
             if item.receiver != self.agent_id or not self._outgoing.claim(item.sender, item.gid):
                 self.claims_unknown += 1

@@ -58,6 +58,21 @@ class Watermark:
 
 
 @dataclass(frozen=True)
+class ResyncFloor:
+    """The last item of ``sender``'s answer to a resync by ``receiver`` (never published).
+
+    Every offer ``sender`` had numbered for ``receiver`` up to ``seq`` and still held pending
+    was in the answer: the numbers up to ``seq`` that did not come were claimed or expired and
+    never will. ``t`` is ``sender``'s data time when it answered.
+    """
+
+    sender: str
+    receiver: str
+    t: float
+    seq: int
+
+
+@dataclass(frozen=True)
 class TrackState:
     """One local track of an agent, with its global ID when it is known."""
 
@@ -87,5 +102,5 @@ class PeerState:
     alive: bool
 
 
-WireMessage = Offer | Claim | Watermark | TrackUpdate
-InboxItem = Offer | Claim | Watermark | TrackUpdate | PeerState
+WireMessage = Offer | Claim | Watermark | TrackUpdate  # what agents publish
+InboxItem = Offer | Claim | Watermark | TrackUpdate | ResyncFloor | PeerState

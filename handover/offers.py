@@ -70,7 +70,10 @@ class UpstreamView:
     """What this agent knows of one upstream neighbour: its offers, watermark and liveliness.
 
     Sequence numbers make the watermark safe under reordering: the upstream is complete up to
-    its watermark once every offer it numbered up to then has arrived.
+    its watermark once every offer it numbered up to then has arrived, or is known never to
+    come (a resync's floor: claimed or expired before this view began, as after a restart).
+    The numbers only account for completeness; a repeated sample is dropped by its time
+    (``InboundOffer.add``), so an offer under a floor is still taken whenever it comes.
     """
 
     def __init__(self, name: str, me: str, max_offers: int, max_samples: int) -> None:
@@ -88,12 +91,11 @@ class UpstreamView:
         self.offers_lost = 0  # sequence numbers given up on
 
     def ingest_offer(self, offer: Offer) -> None:
-        if offer.seq <= self._contiguous_seq or offer.seq in self._seen_above:
-            return  # duplicate
-        self._seen_above.add(offer.seq)
-        while self._contiguous_seq + 1 in self._seen_above:
-            self._contiguous_seq += 1
-            self._seen_above.discard(self._contiguous_seq)
+        if offer.seq > self._contiguous_seq:
+            if offer.seq in self._seen_above:
+                return  # duplicate
+            self._seen_above.add(offer.seq)
+            self._advance()
         if offer.gid in self._claimed:
             return  # a late refresh of a vehicle already taken
         entry = self.offers.get(offer.gid)
@@ -108,6 +110,19 @@ class UpstreamView:
         if watermark.t >= self.watermark_t:
             self.watermark_t = watermark.t
             self._watermark_seq = max(self._watermark_seq, watermark.last_seq.get(self._me, 0))
+
+    def ingest_floor(self, seq: int) -> None:
+        """The upstream's resync answer held every offer it numbered up to ``seq`` that it
+        still had: stop waiting for the others (they are not lost, they were not coming)."""
+        if seq > self._contiguous_seq:
+            self._contiguous_seq = seq
+            self._seen_above = {s for s in self._seen_above if s > seq}
+            self._advance()
+
+    def _advance(self) -> None:
+        while self._contiguous_seq + 1 in self._seen_above:
+            self._contiguous_seq += 1
+            self._seen_above.discard(self._contiguous_seq)
 
     def complete_until(self, horizon: float) -> bool:
         """True once every offer with a first sighting up to ``horizon`` is known to be here."""

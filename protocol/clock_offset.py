@@ -18,7 +18,7 @@ import math
 from collections import deque
 from dataclasses import replace
 
-from handover.messages import Claim, Offer, TrackUpdate, Watermark, WireMessage
+from handover.messages import Claim, Offer, ResyncFloor, TrackUpdate, Watermark, WireMessage
 
 DEFAULT_WINDOW = 16  # probes kept: a minute of them at one probe every few seconds
 
@@ -58,12 +58,12 @@ class OffsetEstimator:
         return 0.5 * min(self._samples)[0] if self._samples else math.inf
 
 
-def to_local_time(msg: WireMessage, offset_s: float) -> WireMessage:
+def to_local_time(msg: WireMessage | ResyncFloor, offset_s: float) -> WireMessage | ResyncFloor:
     """``msg`` (stamped on a clock ``offset_s`` ahead of ours) with its times on our clock."""
     if offset_s == 0.0:
         return msg
     if isinstance(msg, Offer):
         return replace(msg, t_first=msg.t_first - offset_s, t=msg.t - offset_s)
-    if isinstance(msg, Watermark | Claim | TrackUpdate):
+    if isinstance(msg, Watermark | Claim | TrackUpdate | ResyncFloor):
         return replace(msg, t=msg.t - offset_s)
     raise ValueError(f"not a wire message: {msg!r}")

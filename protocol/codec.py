@@ -1,4 +1,4 @@
-"""Wire codec: the four wire messages as msgpack maps, validated in both directions.
+"""Wire codec: the wire messages as msgpack maps, validated in both directions.
 
 Nothing from the wire is trusted: ``decode`` raises ``DecodeError`` and nothing else for any
 input. ``encode`` applies the same rules and raises ``EncodeError``, so an agent never sends
@@ -6,7 +6,7 @@ what its peers would drop. Every message is one msgpack map:
 
     key     field       rule
     v       -           schema version, int, == SCHEMA_VERSION
-    k       -           kind: "offer" | "claim" | "watermark" | "tracks"
+    k       -           kind: "offer" | "claim" | "watermark" | "tracks" | "floor"
     from    sender      id
     t       t           time the data refers to, s, finite, |t| <= TIME_LIMIT_S
   offer:
@@ -29,6 +29,9 @@ what its peers would drop. Every message is one msgpack map:
     tracks  tracks      array of at most MAX_TRACKS maps, each with
                         lid (local_id), gid (id or nil), x and y (ground m, |.| < COORD_LIMIT_M),
                         spd (speed), hdg (heading), mv (moving, bool)
+  floor (the last reply to a resync, never published):
+    to      receiver    id, != sender
+    seq     seq         int in [0, 2**63)
 
 An id is a str of 1..MAX_ID_CHARS characters from [A-Za-z0-9_.-]. An int is accepted where a
 float is expected; a bool is never a number. Unknown keys are ignored, so a newer peer may add
@@ -50,6 +53,7 @@ from handover.messages import (
     InboxItem,
     Offer,
     PeerState,
+    ResyncFloor,
     TrackState,
     TrackUpdate,
     Watermark,
@@ -68,7 +72,7 @@ Y_REL_LIMIT = 2.0
 SPEED_MAX_MPS = 150.0
 HEADING_LIMIT_RAD = 2.0 * math.pi
 INT_LIMIT = 2**63  # seq and local_id fit a signed 64-bit integer
-KINDS = ("offer", "claim", "watermark", "tracks")
+KINDS = ("offer", "claim", "watermark", "tracks", "floor")
 
 _ID_RE = re.compile(rf"[A-Za-z0-9_.-]{{1,{MAX_ID_CHARS}}}")
 _SHOWN_CHARS = 60  # a hostile value may be 64 KiB long; the log line needs only its start
@@ -246,6 +250,18 @@ def watermark_from_wire(data: dict[str, Any]) -> Watermark:
     return Watermark(sender=sender, t=t, last_seq=last_seq)
 
 
+def floor_to_wire(msg: ResyncFloor) -> dict[str, Any]:
+    wire = _start("floor", msg.sender, msg.t)
+    wire.update(to=msg.receiver, seq=_plain(msg.seq))
+    return _checked(wire, floor_from_wire)
+
+
+def floor_from_wire(data: dict[str, Any]) -> ResyncFloor:
+    fields, sender, t = _header(data, "floor")
+    return ResyncFloor(sender=sender, receiver=_receiver(fields, sender), t=t,
+                       seq=fields.count("seq"))
+
+
 def _track_to_wire(track: object) -> dict[str, Any]:
     if not isinstance(track, TrackState):
         raise EncodeError(f"tracks.tracks items must be TrackState, got {_show(track)}")
@@ -276,11 +292,12 @@ def track_update_from_wire(data: dict[str, Any]) -> TrackUpdate:
     return TrackUpdate(sender=sender, t=t, tracks=tracks)
 
 
-_FROM_WIRE: dict[str, Callable[[dict[str, Any]], WireMessage]] = {
+_FROM_WIRE: dict[str, Callable[[dict[str, Any]], WireMessage | ResyncFloor]] = {
     "offer": offer_from_wire,
     "claim": claim_from_wire,
     "watermark": watermark_from_wire,
     "tracks": track_update_from_wire,
+    "floor": floor_from_wire,
 }
 
 
@@ -294,12 +311,14 @@ def to_wire(msg: InboxItem) -> dict[str, Any]:
         return watermark_to_wire(msg)
     if isinstance(msg, TrackUpdate):
         return track_update_to_wire(msg)
+    if isinstance(msg, ResyncFloor):
+        return floor_to_wire(msg)
     if isinstance(msg, PeerState):
         raise EncodeError(f"PeerState is a local event and never goes on the wire: {msg!r}")
     raise EncodeError(f"not a wire message: {_show(msg)}")
 
 
-def from_wire(data: object) -> WireMessage:
+def from_wire(data: object) -> WireMessage | ResyncFloor:
     """The message a received map stands for; ``DecodeError`` for anything invalid."""
     if not isinstance(data, dict):
         raise DecodeError(f"message must be a map, got {_show(data)}")
@@ -318,7 +337,7 @@ def encode(msg: InboxItem) -> bytes:
     return data
 
 
-def decode(data: bytes | bytearray | memoryview) -> WireMessage:
+def decode(data: bytes | bytearray | memoryview) -> WireMessage | ResyncFloor:
     """The wire message in ``data``; ``DecodeError`` (and never another exception) otherwise."""
     if not isinstance(data, bytes | bytearray | memoryview):
         raise DecodeError(f"payload must be bytes, got {type(data).__name__}")

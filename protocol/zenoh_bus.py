@@ -1,7 +1,7 @@
 """The Bus over Zenoh, peer to peer: one session per agent, no router.
 
     bus = ZenohBus(ZenohBusConfig.from_swarm(swarm, "uav2"))
-    bus.set_buffer_provider(lambda peer: journal.pending(peer))   # answers resync queries
+    bus.set_buffer_provider(journal.answer)                       # answers resync queries
     bus.wait_for_peers(bus.config.neighbours, timeout_s=10.0)
     for upstream in bus.config.upstreams:
         bus.resync(upstream)                                       # replies land in the inbox
@@ -36,8 +36,11 @@ than wait. Messages on different keys may arrive out of order (a watermark befor
 sent just ahead of it); the engine's sequence numbers make that harmless.
 
 The buffer queryable answers in Zenoh's thread through the provider the agent installs, which
-must therefore be thread-safe: it returns the pending offers to one peer, each sent as one
-reply.
+must therefore be thread-safe: it returns the pending offers to one peer and, last, a
+``ResyncFloor``, each sent as one reply. The asker checks every reply against the buffer key it
+asked; the floor tells its engine which sequence numbers it need not wait for (those used
+before it asked that were not in the answer: claimed or expired, as after its own restart).
+A reply its inbox refuses (rate limit, full queue) is counted there, not as an offer lost.
 
 Given a ``stamp_clock`` (wall time, unix s; only the agent reads clocks), the bus stamps every
 put with its send time in an 8-byte attachment and keeps the put-to-receive time of every
@@ -70,20 +73,21 @@ from handover.messages import (
     InboxItem,
     Offer,
     PeerState,
+    ResyncFloor,
     TrackUpdate,
     Watermark,
     WireMessage,
 )
 from protocol import keys
 from protocol.bus import BusStats
-from protocol.codec import encode
+from protocol.codec import decode, encode
 from protocol.errors import BusClosedError, DecodeError, EncodeError
 from protocol.keys import Topic
 from protocol.inbox import KEPT_ERRORS, ReceiveInbox
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
 
 ZENOH_HEADROOM_BYTES = 4096  # key expression and headers around a payload in a Zenoh message
-BufferProvider = Callable[[str], list[Offer]]
+BufferProvider = Callable[[str], list[Offer | ResyncFloor]]
 
 
 STAMP = struct.Struct("<d")  # the send-time attachment and the clock reply: one float64
@@ -277,25 +281,23 @@ class ZenohBus:
         return wanted <= self.alive_peers
 
     def set_buffer_provider(self, provider: BufferProvider) -> None:
-        """``provider(peer)``: the pending offers to ``peer``; called from Zenoh's threads."""
+        """``provider(peer)``: the pending offers to ``peer``, then their ``ResyncFloor``;
+        called from Zenoh's threads."""
         self._provider = provider
 
     def resync(self, upstream: str, timeout_s: float | None = None) -> int:
         """Ask ``upstream`` for its pending offers to this agent, waiting up to ``timeout_s``
-        (default ``params.resync_timeout_s``); they arrive through ``receive`` like any offer.
-        Returns how many came back."""
+        (default ``params.resync_timeout_s``); they arrive through ``receive`` like any offer,
+        then the answer's ``ResyncFloor``. Returns how many offers came back."""
         self._core.check_open(self.agent)
-        s, me = self.config.swarm, self.agent
+        key = keys.buffer_key(self.config.swarm, upstream, self.agent)
         replies = self._core.session.get(
-            keys.buffer_key(s, upstream, me), consolidation=zenoh.ConsolidationMode.NONE,
+            key, consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout_s or self.config.params.resync_timeout_s)
-        count = 0
-        offers_key = keys.offers_key(s, upstream, me)  # checked like a published offer
-        for reply in replies:
-            if reply.ok is not None:
-                self._core.inbox.accept(offers_key, reply.ok.payload)
-                count += 1
-        return count
+        payloads = [reply.ok.payload for reply in replies if reply.ok is not None]
+        for payload in payloads:
+            self._core.inbox.accept(key, payload)  # checked against the key asked
+        return len(payloads) - (1 if payloads and _is_floor(payloads[-1]) else 0)
 
     # -- clock offset probes ----------------------------------------------------------------
 
@@ -357,6 +359,14 @@ class ZenohBus:
                                                          express=True)
         self._publishers[key] = publisher
         return publisher
+
+
+def _is_floor(payload: zenoh.ZBytes) -> bool:
+    """Whether a resync's last reply is its floor (for the count only; the inbox checks it)."""
+    try:
+        return isinstance(decode(payload.to_bytes()), ResyncFloor)
+    except DecodeError:
+        return False
 
 
 class SwarmListener:

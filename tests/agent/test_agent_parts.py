@@ -7,6 +7,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -20,7 +21,7 @@ from agent.config import detector_spec, load_swarm_file
 from agent.frames import DetectionReplay, FrameSourceError, VideoSource, read_frame_times
 from agent.journal import JOURNAL_FILE, OutgoingJournal
 from agent.local_stage import LocalStage
-from handover.messages import Offer
+from handover.messages import Offer, ResyncFloor
 from handover.params import HandoverParams
 from sim_fleet import inprocess
 from sim_fleet.launcher import fleet_swarm_mapping, free_ports, parity, toml_text
@@ -68,6 +69,47 @@ def test_a_restart_gets_its_pending_offers_sequence_numbers_and_a_new_epoch(tmp_
     third.close()
     lines = (tmp_path / JOURNAL_FILE).read_text().splitlines()
     assert len(lines) == 2 + 3  # compacted: start, seq and the three pending samples
+
+
+def test_a_resync_answer_ends_with_the_floor_of_the_numbers_used(tmp_path):
+    journal = OutgoingJournal(tmp_path, "uav1", HandoverParams())
+    assert journal.answer("uav2") == [ResyncFloor("uav1", "uav2", 0.0, 0)]  # nothing numbered
+    journal.record(offer(1, "uav1-4", 1.0))
+    journal.record(offer(2, "uav1-5", 1.5))
+    journal.claimed("uav2", "uav1-5")
+    journal.expire(3.0)  # data time goes on; nothing is stale yet
+    assert journal.answer("uav2") == [offer(1, "uav1-4", 1.0),
+                                      ResyncFloor("uav1", "uav2", 3.0, 2)]
+    journal.close()
+    restarted = OutgoingJournal(tmp_path, "uav1", HandoverParams())
+    # Its numbers go on from the file; its data time is the newest the file had.
+    assert restarted.answer("uav2")[-1] == ResyncFloor("uav1", "uav2", 1.5, 2)
+    restarted.close()
+
+
+def test_a_floor_never_covers_a_pending_offer_missing_from_its_answer(tmp_path):
+    # The loop records while Zenoh's threads answer: the floor and the pending offers are read
+    # together, so every number up to the floor is in the answer (nothing is claimed here).
+    journal = OutgoingJournal(tmp_path, "uav1", HandoverParams(max_offers_per_upstream=10_000))
+    done = threading.Event()
+
+    def record() -> None:
+        for seq in range(1, 3001):
+            journal.record(offer(seq, f"uav1-{seq}", 1.0))
+        done.set()
+
+    writer = threading.Thread(target=record)
+    writer.start()
+    answers = 0
+    try:
+        while not done.is_set() or answers == 0:
+            *offers, floor = journal.answer("uav2")
+            assert {o.seq for o in offers} == set(range(1, floor.seq + 1))
+            answers += 1
+    finally:
+        writer.join(timeout=30.0)
+        journal.close()
+    assert answers > 1 and floor.seq == 3000
 
 
 def write_det(tmp_path: Path, det: MotTable, times: np.ndarray) -> Path:

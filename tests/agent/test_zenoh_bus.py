@@ -17,7 +17,15 @@ import numpy as np
 import pytest
 import zenoh
 
-from handover.messages import Claim, Offer, PeerState, TrackState, TrackUpdate, Watermark
+from handover.messages import (
+    Claim,
+    Offer,
+    PeerState,
+    ResyncFloor,
+    TrackState,
+    TrackUpdate,
+    Watermark,
+)
 from protocol.codec import MAX_PAYLOAD_BYTES, encode
 from protocol.errors import BusClosedError, EncodeError
 from protocol.zenoh_bus import (
@@ -148,13 +156,15 @@ def test_malformed_and_misaddressed_payloads_are_counted_and_dropped(buses):
     assert any("over max_payload_bytes=65536" in str(e) for e in errors)
 
 
-def test_resync_returns_the_upstream_buffer_through_the_inbox(buses):
+def test_resync_returns_the_upstream_buffer_and_its_floor_through_the_inbox(buses):
     uav1, uav2, _ = buses
     pending = [offer(seq=4, gid="uav1-8"), offer(seq=5, gid="uav1-8"), offer(seq=6, gid="uav1-9")]
-    uav1.set_buffer_provider(lambda peer: pending if peer == "uav2" else [])
-    assert uav2.resync("uav1") == 3
-    assert wire(drain(uav2, 3)) == pending
+    floor = ResyncFloor("uav1", "uav2", 1.5, 9)  # 7..9 were claimed: not in the answer
+    uav1.set_buffer_provider(lambda peer: [*pending, floor] if peer == "uav2" else [])
+    assert uav2.resync("uav1") == 3  # offers; the floor is no offer
+    assert wire(drain(uav2, 4)) == [*pending, floor]  # in the order of the answer
     assert uav1.resync("uav2") == 0  # uav1 is downstream of uav2 too: its buffer there is empty
+    assert uav2.stats.decode_errors == 0
 
 
 def test_publish_refuses_foreign_senders_bad_fields_and_a_closed_bus(buses):

@@ -57,3 +57,32 @@ def test_state_is_bounded():
     assert len(v.offers["uav1-9"].samples) == 3
     v.prune(now=100.0, keep_s=10.0)
     assert not v.offers
+
+
+def test_a_resync_floor_ends_the_wait_whatever_order_its_offers_come_in():
+    answer = [offer(497, "uav1-4", t=1.0), offer(499, "uav1-5", t=1.5)]
+    for floor_first in (False, True):
+        v = view()
+        v.ingest_watermark(Watermark("uav1", 5.0, {"uav2": 500}))
+        if floor_first:
+            v.ingest_floor(500)
+        for item in answer:
+            v.ingest_offer(item)
+        v.ingest_floor(500)
+        v.ingest_offer(answer[0])  # the same offer again, published before the answer
+        assert v.complete_until(5.0), floor_first
+        assert {g: len(o.samples) for g, o in v.offers.items()} == {"uav1-4": 1, "uav1-5": 1}
+        v.give_up_missing()
+        assert v.offers_lost == 0
+
+
+def test_numbers_above_the_floor_are_still_waited_for_and_counted():
+    v = view()
+    v.ingest_floor(500)
+    v.ingest_floor(400)  # an older answer lowers nothing
+    v.ingest_watermark(Watermark("uav1", 5.0, {"uav2": 503}))
+    v.ingest_offer(offer(501))
+    v.ingest_offer(offer(503, t=2.0))
+    assert not v.complete_until(5.0)  # 502 is missing
+    v.give_up_missing()
+    assert v.offers_lost == 1 and v.complete_until(5.0)

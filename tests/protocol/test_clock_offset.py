@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from handover.messages import Claim, Offer, PeerState, TrackUpdate, Watermark
+from handover.messages import Claim, Offer, PeerState, ResyncFloor, TrackUpdate, Watermark
 from protocol.clock_offset import OffsetEstimator, to_local_time
 
 
@@ -41,6 +41,8 @@ def test_every_time_of_a_neighbours_message_moves_onto_our_clock():
     assert to_local_time(Watermark("uav1", 5.0, {"uav2": 3}), -0.2).t == pytest.approx(5.2)
     assert to_local_time(Claim("uav2", "uav1", "g", 4.0, 1), 1.0).t == 3.0
     assert to_local_time(TrackUpdate("uav1", 2.0), 0.5).t == 1.5
+    assert to_local_time(ResyncFloor("uav1", "uav2", 2.0, 9), 0.5) == ResyncFloor(
+        "uav1", "uav2", 1.5, 9)
     assert to_local_time(offer, 0.0) is offer
     with pytest.raises(ValueError, match="not a wire message"):
         to_local_time(PeerState("uav1", True), 0.1)

@@ -10,7 +10,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from handover.messages import Claim, Offer, PeerState, TrackState, TrackUpdate, Watermark
+from handover.messages import (
+    Claim,
+    Offer,
+    PeerState,
+    ResyncFloor,
+    TrackState,
+    TrackUpdate,
+    Watermark,
+)
 from protocol import codec
 from protocol.codec import MAX_PAYLOAD_BYTES, decode, encode, to_wire
 from protocol.errors import DecodeError, EncodeError
@@ -46,14 +54,23 @@ track_states = st.builds(TrackState, local_id=seqs, gid=st.none() | ids, x=coord
                          speed=speeds, heading=headings, moving=st.booleans())
 track_updates = st.builds(TrackUpdate, sender=ids, t=times,
                           tracks=st.lists(track_states, max_size=20).map(tuple))
-messages = offers() | claims() | watermarks | track_updates
+
+
+@st.composite
+def floors(draw: st.DrawFn) -> ResyncFloor:
+    sender = draw(ids)
+    return ResyncFloor(sender, draw(ids.filter(lambda r: r != sender)), draw(times), draw(seqs))
+
+
+messages = offers() | claims() | watermarks | track_updates | floors()
 
 OFFER = Offer("uav1", "uav2", 7, "uav1-3", "north", 10.0, 10.5, 120.0, 0.25, 13.0, 1.5)
 CLAIM = Claim("uav2", "uav1", "uav1-3", 11.0, 42)
 WATERMARK = Watermark("uav1", 10.5, {"uav2": 7, "uav3": 0})
 TRACKS = TrackUpdate("uav1", 10.5, (TrackState(4, "uav1-3", 1.0, -2.0, 13.0, 1.5, True),
                                     TrackState(5, None, 3.0, 4.0, 0.0, 0.0, False)))
-EXAMPLES = [OFFER, CLAIM, WATERMARK, TRACKS]
+FLOOR = ResyncFloor("uav1", "uav2", 10.5, 7)
+EXAMPLES = [OFFER, CLAIM, WATERMARK, TRACKS, FLOOR]
 
 
 def packed(wire: object) -> bytes:
@@ -132,6 +149,8 @@ def test_every_missing_field_is_named(msg: object) -> None:
         (CLAIM, "lid", 1.0, "1.0"), (CLAIM, "gid", "x" * 65, "xxxxxxxx"),
         (WATERMARK, "seqs", {"uav2": True}, "True"), (WATERMARK, "seqs", {"bad id": 1}, "bad id"),
         (WATERMARK, "seqs", [["uav2", 1]], "[['uav2', 1]]"), (TRACKS, "tracks", {"0": {}}, "'0'"),
+        (FLOOR, "seq", -1, "-1"), (FLOOR, "seq", 2**63, str(2**63)), (FLOOR, "to", "uav1", "uav1"),
+        (FLOOR, "t", math.nan, "nan"),
     ],
 )
 def test_bad_field_is_rejected_with_its_name_and_value(msg, key, value, shown) -> None:
@@ -250,6 +269,8 @@ def test_decode_takes_bytearray_and_memoryview() -> None:
         (TrackUpdate("uav1", 1.0, (TrackState(1, None, math.inf, 0.0, 1.0, 0.0, True),)), "x"),
         (TrackUpdate("uav1", 1.0, ("not a track",)), "TrackState"),  # type: ignore[arg-type]
         (TrackUpdate("uav1", 1.0, None), "tracks"),  # type: ignore[arg-type]
+        (ResyncFloor("uav1", "uav2", 1.0, 1.5), "seq"),  # type: ignore[arg-type]
+        (ResyncFloor("uav1", "bad id", 1.0, 1), "to"),
     ],
 )
 def test_encode_refuses_what_peers_would_drop(msg: object, field: str) -> None:

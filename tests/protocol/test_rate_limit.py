@@ -1,10 +1,10 @@
-"""Per-sender admission and the receive inbox's accounting."""
+"""Per-sender admission and the receive inbox's accounting and key checks."""
 
 from __future__ import annotations
 
 import pytest
 
-from handover.messages import Offer, PeerState
+from handover.messages import Offer, PeerState, ResyncFloor
 from protocol.codec import encode
 from protocol.inbox import ReceiveInbox
 from protocol.network import NetworkParams
@@ -57,6 +57,22 @@ def test_every_payload_ends_in_exactly_one_counter():
     clock[0] = 1.0  # one token back
     inbox.accept(KEY, b"\xc1")
     assert inbox.decoded("uav2") == [] and inbox.stats().decode_errors == 2
+
+
+def test_a_resync_answer_is_checked_against_the_buffer_key_it_came_on():
+    inbox = ReceiveInbox("t", NetworkParams(), frozenset({"uav1"}), lambda: 0.0)
+    buffer = "skyrelay/t/uav1/buffer/uav2"
+    floor = ResyncFloor("uav1", "uav2", 2.0, 9)
+    inbox.accept(buffer, encode(offer(8)))  # an answer's offer
+    inbox.accept(buffer, encode(floor))  # and its floor
+    inbox.accept(KEY, encode(floor))  # a floor is never published
+    inbox.accept("skyrelay/t/uav1/buffer/uav3", encode(floor))  # an answer to another agent
+    inbox.accept(buffer, encode(ResyncFloor("uav1", "uav3", 2.0, 9)))  # ... or for one
+    assert inbox.decoded("uav2") == [offer(8), floor]
+    errors = [str(e) for e in inbox.take_errors()]
+    assert len(errors) == 3 and inbox.stats().decode_errors == 3
+    assert "the key must be t/uav1/buffer" in errors[0]
+    assert all("ResyncFloor" in e for e in errors)
 
 
 def test_the_limits_are_named_checked_parameters_of_the_network_table():

@@ -1,0 +1,75 @@
+"""A restarted downstream engine and its upstream's sequence numbers: the resync floor.
+
+uav1's engine hands one car to a fresh uav2 engine with no delay. ``seq_base`` plays uav1's
+journal: its numbers go on from a previous life of uav2 (1..seq_base went there and were
+claimed), as the agent adds ``OutgoingJournal.seq_base`` to them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from handover.engine import Assignment, HandoverEngine
+from handover.messages import Claim, Offer, PeerState, ResyncFloor, Watermark
+from handover.params import HandoverParams
+from sim_fleet.scripted import cruise, ideal_trackers
+
+from corridor import EAST_LANES, FRAME_S, swarm
+
+CAR = cruise(1, 0.0, -20.0, 520.0, EAST_LANES[0], 15.0)
+BASE = 500
+
+
+def run_pair(seq_base: int, floor: int | None, drop_seq: int | None = None
+             ) -> tuple[list[Assignment], int]:
+    """uav2's assignments and offers lost, given the floor of its resync answer (None: no
+    answer) and an offer of uav1 lost on the way (``drop_seq``)."""
+    topology, params = swarm(), HandoverParams()
+    trackers = ideal_trackers(topology)
+    up, down = HandoverEngine("uav1", topology, params), HandoverEngine("uav2", topology, params)
+    to_down: list = [PeerState("uav3", False)]  # only uav1 hands over here
+    if floor is not None:
+        to_down.append(ResyncFloor("uav1", "uav2", 0.0, floor))
+    to_up: list = []
+    for t in np.round(np.arange(0.0, 30.0, FRAME_S), 6):
+        claims = down.step(trackers["uav2"].observe([CAR], t), to_down, t)
+        sent = up.step(trackers["uav1"].observe([CAR], t), to_up, t)
+        to_up = [m for m in claims if isinstance(m, Claim)]
+        to_down = []
+        for msg in sent:
+            if isinstance(msg, Offer) and msg.seq + seq_base != drop_seq:
+                to_down.append(replace(msg, seq=msg.seq + seq_base))
+            elif isinstance(msg, Watermark):
+                to_down.append(replace(msg, last_seq={k: v + seq_base
+                                                      for k, v in msg.last_seq.items()}))
+    return down.take_assignments(), down.upstreams["uav1"].offers_lost
+
+
+def handover(assignments: list[Assignment]) -> Assignment:
+    (taken,) = [a for a in assignments if a.upstream is not None]
+    return taken
+
+
+def test_a_fresh_engine_with_the_floor_decides_at_once_and_counts_no_loss():
+    never_restarted, _ = run_pair(0, None)
+    floored, lost = run_pair(BASE, BASE)
+    assert lost == 0
+    # As if uav2 had never had a previous life: same ID, decided at the same moment.
+    assert handover(floored) == handover(never_restarted)
+    assert handover(floored).gid == "uav1-1"
+    # Without the floor it waits max_wait_s for the numbers of its previous life, then counts
+    # them lost: the artefact the floor removes.
+    unfloored, lost = run_pair(BASE, None)
+    assert lost == BASE
+    late = handover(unfloored)
+    assert late.gid == "uav1-1"
+    assert late.t_decided >= handover(floored).t_decided + HandoverParams().max_wait_s - 1.0
+
+
+def test_an_offer_numbered_after_the_floor_and_never_delivered_is_still_lost():
+    floored, _ = run_pair(BASE, BASE)
+    missing, lost = run_pair(BASE, BASE, drop_seq=BASE + 1)
+    assert lost == 1
+    assert handover(missing).t_decided > handover(floored).t_decided
