@@ -109,3 +109,5 @@ def test_kill_9_of_any_agent_costs_only_the_vehicles_in_transit(reference, tmp_p
     assert all(code == 0 for code in result.codes.values())
     assert result.restarts == 1 and result.summaries[agent][-1]["epoch"] == 1
     assert result.lost_outside == 0
+    # The resync floor: the restarted agent waits for no number its previous run took.
+    assert result.offers_lost == 0
