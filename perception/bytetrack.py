@@ -321,6 +321,8 @@ class ByteTrack:
 
 
 DRONE_VIDEO_LOST_S = 2.0  # how long a lost vehicle is kept, in seconds of video
+DRONE_ASPECT_STD = 0.1  # initial and per-frame noise of the box's aspect ratio (w / h)
+DRONE_HEIGHT_VELOCITY_WEIGHT = 1.0 / 160.0  # initial height velocity std, share of the height
 
 
 def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None) -> ByteTrack:
@@ -329,13 +331,20 @@ def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = N
     At 4K and a low detection rate a vehicle moves a third of its length between frames, so
     unconfirmed tracks are predicted and the first velocity is learnt from the second
     detection (wide initial velocity uncertainty); score fusion is off because it breaks
-    tracks on a single weak detection of a fast mover.
+    tracks on a single weak detection of a fast mover. A vehicle driving in at the frame edge
+    is first seen cut (a square box that widens over a few frames): the aspect ratio must
+    follow the detections (the reference's 1e-2 lets it move 1 % a frame, so the track keeps
+    the cut box, misses the next detection and breaks), while the height, which a vehicle
+    seen from above keeps, gets no wide velocity prior.
     """
     params = params or ByteTrackParams(
         frame_rate=frame_rate_hz, track_buffer=round(30 * DRONE_VIDEO_LOST_S),
         fuse_score=False, predict_unconfirmed=True,
     )
-    return ByteTrack(params, KalmanXYAH(initial_velocity_weight=1.0))
+    return ByteTrack(params, KalmanXYAH(
+        initial_velocity_weight=1.0, initial_height_velocity_weight=DRONE_HEIGHT_VELOCITY_WEIGHT,
+        std_aspect_position=DRONE_ASPECT_STD,
+    ))
 
 
 def iou_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -40,6 +40,9 @@ class KalmanXYAH:
     # Raise it where objects move far per frame relative to their size (4K drone video at a
     # low detection rate), so that the second detection sets the velocity.
     initial_velocity_weight: float = 10.0 / 160.0
+    # The same for the height's velocity; None: ``initial_velocity_weight``. Vehicles seen from
+    # above keep their size, so a wide prior there only turns box jitter into a growth rate.
+    initial_height_velocity_weight: float | None = None
     std_aspect_position: float = 1e-2  # initial and process noise on a
     std_aspect_velocity: float = 1e-5  # initial and process noise on va
     std_aspect_measurement: float = 1e-1  # measurement noise on a
@@ -56,6 +59,11 @@ class KalmanXYAH:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
                 raise ValueError(f"kalman {name} must be positive and finite, got {value!r}")
+        value = self.initial_height_velocity_weight
+        if value is not None and not (np.isfinite(value) and value > 0.0):
+            raise ValueError(
+                f"kalman initial_height_velocity_weight must be positive and finite, got {value!r}"
+            )
 
     def _noise_std(self, h: np.ndarray, weight: float, aspect: float) -> np.ndarray:
         """Per-coordinate standard deviations ``(N, 4)``: ``weight * h``, aspect absolute."""
@@ -64,8 +72,11 @@ class KalmanXYAH:
         return std
 
     def _initial_std(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        velocity = self._noise_std(h, self.initial_velocity_weight, self.std_aspect_velocity)
+        if self.initial_height_velocity_weight is not None:
+            velocity[:, 3] = self.initial_height_velocity_weight * h
         return (self._noise_std(h, 2.0 * self.std_weight_position, self.std_aspect_position),
-                self._noise_std(h, self.initial_velocity_weight, self.std_aspect_velocity))
+                velocity)
 
     def _process_std(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return (self._noise_std(h, self.std_weight_position, self.std_aspect_position),

@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 from bytetrack_reference import ReferenceByteTrack
 
-from perception.bytetrack import ByteTrack, ByteTrackParams, assign, iou_pairs
+from perception.bytetrack import (
+    ByteTrack,
+    ByteTrackParams,
+    assign,
+    drone_video_tracker,
+    iou_pairs,
+)
 from perception.detections import Detections
+from perception.kalman import KalmanXYAH
 from shared_data import shared_data
 
 MOT_TUD = shared_data() / "mot_tud"
@@ -335,3 +342,31 @@ def test_behaviour_on_a_mot_sequence(sequence, min_purity):
     purity = sum(max(np.bincount(v)) for v in owner.values()) / sum(map(len, owner.values()))
     assert purity > min_purity
     assert covered / total > 0.7
+
+
+def edge_entry_frames():
+    """A car (87 x 37 px, 35 px/frame) driving in at the left image edge, as the noise model
+    gives it: first cut to a square box, then whole, with a few pixels of jitter."""
+    frames = [dets([[0.0, 1008.0, 50.0, 1055.0]]), dets([[1.0, 1017.0, 88.0, 1053.0]]),
+              dets([[37.0, 1027.0, 119.0, 1071.0]], [0.56])]
+    jitter = [3.0, -2.0, 1.0, -3.0, 2.0, 0.0, -1.0, 3.0]
+    for k in range(3, 20):
+        x, e = 35.0 * k - 30.0, jitter[k % len(jitter)]
+        frames.append(dets([[x + e, 1030.0 - e, x + 87.0 - e, 1067.0 + e]]))
+    return frames
+
+
+def test_drone_tracker_keeps_a_vehicle_that_drives_in_at_the_frame_edge():
+    outs = run(drone_video_tracker(10.0), edge_entry_frames())
+    assert all(len(o) == 1 for o in outs[1:])
+    assert {int(i) for o in outs for i in o.track_id} == {1}
+    assert outs[-1].xyxy[0, 2] - outs[-1].xyxy[0, 0] == pytest.approx(87.0, abs=6.0)
+
+
+def test_reference_aspect_noise_loses_that_vehicle():
+    # What the drone tracker's aspect and height settings fix: the cut first box sticks.
+    params = ByteTrackParams(frame_rate=10.0, track_buffer=60, fuse_score=False,
+                             predict_unconfirmed=True)
+    tracker = ByteTrack(params, KalmanXYAH(initial_velocity_weight=1.0))
+    ids = {int(i) for o in run(tracker, edge_entry_frames()) for i in o.track_id}
+    assert len(ids) > 1

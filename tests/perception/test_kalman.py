@@ -19,6 +19,15 @@ def test_initiate_uses_height_relative_noise():
     assert np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
 
 
+def test_height_velocity_can_have_its_own_initial_weight():
+    kf = KalmanXYAH(initial_velocity_weight=1.0, initial_height_velocity_weight=1.0 / 160.0)
+    _, cov = kf.initiate(Z0)
+    # std: h = 80 px/frame on the centre's velocities, h / 160 = 0.5 px/frame on the height's.
+    np.testing.assert_allclose(np.diag(cov)[4:], [6400, 6400, 1e-10, 0.25])
+    means, blocks = kf.initiate_blocks(Z0[None])
+    np.testing.assert_allclose(blocks_to_covariance(blocks)[0], cov)
+
+
 def test_predict_moves_by_velocity_and_adds_process_noise():
     _, cov = KF.initiate(Z0)
     mean = np.array([100.0, 200.0, 0.5, 80.0, 3.0, -2.0, 0.0, 1.0])
@@ -110,7 +119,7 @@ def test_box_conversions_round_trip():
 
 
 @pytest.mark.parametrize("name", ["std_weight_position", "std_weight_velocity",
-                                  "std_aspect_measurement"])
+                                  "std_aspect_measurement", "initial_height_velocity_weight"])
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan")])
 def test_noise_weights_validated(name, bad):
     with pytest.raises(ValueError, match=name):
