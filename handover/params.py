@@ -34,7 +34,11 @@ class HandoverParams:
     ttl_clear_distance_m: float = 50.0  # adaptive TTL: distance a slow vehicle must clear
     refresh_interval_s: float = 1.0  # state samples of a vehicle in the overlap (skyrelay only)
     max_samples_per_offer: int = 240  # bound on refresh samples kept per (vehicle, edge)
-    longitudinal_weight_per_m: float = 0.02  # cost per metre of longitudinal error
+    # Cost per metre of longitudinal error. The right vehicle is predicted within 3 m (99 % of
+    # the entries in the simulated jam); a queue's next car stands about 7 m behind, and at this
+    # weight it costs more than ``new_id_cost``, so one wrong entry cannot shift every later
+    # car of the queue onto its follower's ID.
+    longitudinal_weight_per_m: float = 0.08
     longitudinal_gate_m: float = 40.0  # reject candidates predicted farther than this
     new_id_cost: float = 0.5  # joint assignment: an entry takes a new ID rather than pay more
     entry_margin_m: float = 25.0  # a new track this close to an upstream overlap is an entry

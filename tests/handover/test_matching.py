@@ -46,6 +46,17 @@ def test_longitudinal_term_prefers_the_vehicle_that_should_be_there():
     assert near < behind
 
 
+def test_the_next_car_of_a_queue_is_no_candidate_for_an_entry_whose_car_was_taken():
+    # Stop-and-go at 2 m/s: the entry's own offer is gone (an earlier wrong decision took it);
+    # the car behind it, 7 m back in the same lane, must not be taken in its place, or every
+    # later car of the queue would shift onto its follower's ID.
+    follower = candidate("uav1-2", t=9.8, s=152.6, speed=2.0)
+    (match,) = assign([entry(s=160.0)], [follower], SKY, 13.0)
+    assert match.candidate is None
+    (match,) = assign([entry(s=153.0)], [follower], SKY, 13.0)
+    assert match.candidate is follower
+
+
 def test_refreshed_offer_outlives_the_static_ttl_only_in_skyrelay_mode():
     refreshes = tuple(OfferSample(t, 170.0, -0.125, 0.0, 0.0) for t in range(11, 41))
     stopped = candidate(t=10.0, s=170.0, speed=0.0, refreshes=refreshes)
