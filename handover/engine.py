@@ -295,6 +295,13 @@ class HandoverEngine:
             (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
             along, across = abs(s - s_pred), abs(d - d_pred)
             along_limit = p.continuation_along_m + p.continuation_along_s * last.speed
+            if not last.heading_known:
+                # Seen once, no speed yet (a stub at the frame edge): it may have driven on at
+                # up to continuation_unknown_speed_mps in its zone's direction, never back.
+                forward = self._swarm.zones.direction_of(zone) * (s - s_pred)
+                along = max(0.0, -forward)
+                if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
+                    continue
             if across < p.continuation_lateral_m and along < min(along_limit, best_m):
                 best, best_m = track, along
         return best

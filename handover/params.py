@@ -50,6 +50,7 @@ class HandoverParams:
     continuation_along_m: float = 6.0  # ... this close along the road to where it should be,
     continuation_along_s: float = 0.3  # ... plus this many seconds of its travel (speed error),
     continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)
+    continuation_unknown_speed_mps: float = 30.0  # a lost track seen once may have driven on
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
     max_wait_s: float = 5.0  # past the horizon, decide without the watermark after this long
     max_offers_per_upstream: int = 1024  # bound on the inbound copy of each upstream buffer
