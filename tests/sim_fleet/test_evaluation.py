@@ -17,12 +17,13 @@ from shared_data import shared_data
 
 NGSIM = shared_data() / "ngsim_i80" / "trajectories.csv"
 
-# scenario -> (skyrelay HOSR at least, paper HOSR at most or None)
+# scenario -> (skyrelay HOSR at least, paper HOSR at most or None); skyrelay measured 100 %
+# (19 transits), 100 % (99), 98.0 % (50), 95.9 % (121)
 BOUNDS = {
     "free-flow": (0.95, None),
-    "overtaking": (0.95, 0.8),
-    "merge": (0.9, 0.8),
-    "congestion": (0.75, 0.4),
+    "overtaking": (0.97, 0.8),
+    "merge": (0.94, 0.8),
+    "congestion": (0.9, 0.4),
 }
 
 

@@ -9,8 +9,8 @@ from sim_fleet.world import WorldConfig, build_world
 
 pytestmark = pytest.mark.slow
 
-# scenario -> skyrelay HOSR at least (measured 98.9 %, 97.5 %)
-FLOORS = {"free-flow": 0.98, "overtaking": 0.96}
+# scenario -> skyrelay HOSR at least (measured 99.2 %, 98.3 %)
+FLOORS = {"free-flow": 0.985, "overtaking": 0.975}
 
 
 @pytest.mark.parametrize("scenario", sorted(FLOORS))
@@ -25,4 +25,4 @@ def test_ten_minutes_skyrelay_beats_every_baseline(scenario):
 def test_twenty_metres_of_misalignment_costs_little_in_free_flow():
     world = build_world(WorldConfig(scenario="free-flow", duration_s=600.0, misalign_m=20.0))
     sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
-    assert sky["hosr"] >= 0.98, sky
+    assert sky["hosr"] >= 0.985, sky  # measured 99.2 %
