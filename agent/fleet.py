@@ -40,7 +40,8 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
     from agent.monitor import Monitor, watch
     from protocol.zenoh_bus import SwarmListener
     from sim_fleet.harness import MethodResult, local_stage, nan_to_none, run_method, score
-    from sim_fleet.launcher import Fleet, fleet_stage, frames_detections, gather, parity
+    from sim_fleet.fleet_results import fleet_stage, frames_detections, gather, parity
+    from sim_fleet.launcher import Fleet
     from sim_fleet.world import build_world
 
     say = progress or (lambda line: None)

@@ -108,7 +108,7 @@ def _in_process(world, methods):
 def _from_run(args, methods):
     from agent.run_dir import open_run
     from sim_fleet.harness import MethodResult
-    from sim_fleet.launcher import tracks_stage
+    from sim_fleet.fleet_results import tracks_stage
 
     run = open_run(args.run_dir)
     world = run.build_world()

@@ -57,7 +57,7 @@ class RunDir:
 
 def open_run(path: Path) -> RunDir:
     """Read a run folder; ``CliError`` naming what is missing or unreadable."""
-    from sim_fleet.launcher import read_output, read_tracks
+    from sim_fleet.fleet_results import read_output, read_tracks
 
     path = Path(path)
     manifest_path = path / "run.json"

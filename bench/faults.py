@@ -27,7 +27,7 @@ from bench.markdown import markdown_table
 from sim_fleet.faults import Fault, bound_s, run_fault
 from sim_fleet.harness import local_stage, run_method
 from sim_fleet.lane_traffic import free_flow, road_length_for
-from sim_fleet.launcher import parity
+from sim_fleet.fleet_results import parity
 from sim_fleet.trajectories import write_trajectory_csv
 from sim_fleet.world import WorldConfig, build_world
 

@@ -44,7 +44,8 @@ import numpy as np
 from bench.markdown import markdown_table
 from sim_fleet.harness import MethodResult, local_stage, run_method, score
 from sim_fleet.lane_traffic import free_flow, road_length_for
-from sim_fleet.launcher import Fleet, FleetConfig, fleet_stage, gather, parity
+from sim_fleet.fleet_results import fleet_stage, gather, parity
+from sim_fleet.launcher import Fleet, FleetConfig
 from sim_fleet.trajectories import write_trajectory_csv
 from sim_fleet.world import WorldConfig, build_world
 

@@ -34,7 +34,8 @@ from pathlib import Path
 from handover.params import HandoverParams
 from sim_fleet.handover_metrics import transits
 from sim_fleet.harness import LocalStage, MethodResult, score
-from sim_fleet.launcher import Fleet, FleetConfig, fleet_stage, gather, parity
+from sim_fleet.fleet_results import fleet_stage, gather, parity
+from sim_fleet.launcher import Fleet, FleetConfig
 from sim_fleet.link_proxy import LinkProxy
 from sim_fleet.world import World
 

@@ -9,7 +9,8 @@ up and have met their neighbours, the launcher writes the start time (data time 
 ``start_lead_s`` later) there, so a slow start on a loaded machine costs no frame.
 Live telemetry is sent by one thread per drone, ``telemetry_lead_s`` ahead of the frames, so
 the pose of a frame is there when the frame is. ``parity`` is the share of (drone, local
-track) global IDs equal to the in-process run on the same input.
+track) global IDs equal to the in-process run on the same input. What the agents wrote is read
+back and compared in ``sim_fleet.fleet_results``.
 
 Hooks for fault benchmarks: ``FleetConfig.common_args`` / ``agent_args`` add agent command-line
 options (all agents / one agent, restarts included); ``connect_via(agent, peer, endpoint)``
@@ -24,7 +25,6 @@ in-process one; at much higher speeds the wait bound may be passed on a loaded m
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -35,20 +35,14 @@ import sys
 import threading
 import time
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Self
 
 import numpy as np
 
-from handover.camera import CameraSpec
-from handover.engine import Assignment
 from handover.params import HandoverParams
 from handover.topology import Swarm, parse_swarm
-from sim_fleet.harness import LocalStage
-from sim_fleet.local_tracking import DroneTracks
-from sim_fleet.motformat import MotTable
 from sim_fleet.noise import write_drone_output
 from sim_fleet.swarm_layout import (
     DEFAULT_FOOTPRINT_TOLERANCE_M,
@@ -56,7 +50,6 @@ from sim_fleet.swarm_layout import (
     layout_corridor,
 )
 from sim_fleet.recording import EPOCH_UNIX_S, drone_frames, telemetry_emitter
-from sim_fleet.truth_matching import match_tracks_to_truth
 from sim_fleet.video import write_mp4
 from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, FRAME_RATE_HZ, World
 
@@ -417,131 +410,3 @@ class Fleet:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-# -- results ------------------------------------------------------------------------------
-
-@dataclass
-class FleetOutput:
-    """What the agents wrote: assignments per agent and epoch, and their summaries."""
-
-    assignments: dict[str, dict[int, list[Assignment]]]
-    summaries: dict[str, list[dict]]
-
-    def gids(self, epoch: int = 0) -> dict[str, dict[int, str]]:
-        """``gids[agent][local_id]`` of one epoch (the last assignment of each track)."""
-        out: dict[str, dict[int, str]] = {}
-        for agent, epochs in self.assignments.items():
-            out[agent] = {a.local_id: a.gid for a in epochs.get(epoch, [])}
-        return out
-
-    def epoch_assignments(self, epoch: int = 0) -> dict[str, list[Assignment]]:
-        return {agent: list(epochs.get(epoch, [])) for agent, epochs in self.assignments.items()}
-
-    def all_assignments(self) -> dict[str, list[Assignment]]:
-        """Every epoch's assignments, local ids shifted by ``epoch * EPOCH_TRACK_STRIDE``."""
-        return {agent: [replace(a, local_id=e * EPOCH_TRACK_STRIDE + a.local_id)
-                        for e, items in sorted(epochs.items()) for a in items]
-                for agent, epochs in self.assignments.items()}
-
-    def all_gids(self) -> dict[str, dict[int, str]]:
-        return {agent: {a.local_id: a.gid for a in items}
-                for agent, items in self.all_assignments().items()}
-
-
-def frames_detections(fleet: Fleet) -> dict[str, MotTable] | None:
-    """Frames mode: what the agents' detector finds in their MP4s, found here in process
-    with the same settings (the reference run's input); None in detections mode."""
-    c = fleet.config
-    if c.mode != "frames":
-        return None
-
-    jobs = [(fleet.video(a), fleet.world.outputs[a].camera, c.detector, max(c.render_size),
-             c.detector_threads) for a in fleet.agents]
-    # A thread per core: each drone's video is independent, ONNX Runtime and OpenCV release
-    # the GIL, and each session has the agents' thread count, so the numbers are theirs.
-    workers = max(1, min(len(jobs), (os.cpu_count() or 1) // c.detector_threads))
-    with ThreadPoolExecutor(workers) as pool:
-        return dict(zip(fleet.agents, pool.map(_video_detections, *zip(*jobs))))
-
-
-def _video_detections(video: Path, camera: CameraSpec, spec: str, input_px: int,
-                      threads: int) -> MotTable:
-    from perception.factory import make_detector
-    from sim_fleet.frame_detections import video_detections
-
-    detector = make_detector(spec, input_size_px=input_px, threads=threads)
-    return video_detections(video, detector.detect, camera)
-
-
-def gather(fleet: Fleet) -> FleetOutput:
-    return read_output({agent: run.out_dir for agent, run in fleet.runs.items()})
-
-
-def read_output(out_dirs: Mapping[str, Path]) -> FleetOutput:
-    """What agents wrote under their ``--out`` folders (a run's ``agents/<id>``)."""
-    assignments: dict[str, dict[int, list[Assignment]]] = {}
-    summaries: dict[str, list[dict]] = {}
-    for agent, out_dir in out_dirs.items():
-        by_epoch: dict[int, list[Assignment]] = {}
-        path = out_dir / "assignments.jsonl"
-        if path.exists():
-            for line in path.read_text(encoding="utf-8").splitlines():
-                try:
-                    record = json.loads(line)
-                except ValueError:
-                    continue  # the last line of an agent killed mid-write
-                epoch = record.pop("epoch")
-                by_epoch.setdefault(epoch, []).append(Assignment(**record))
-        assignments[agent] = by_epoch
-        found = [json.loads(p.read_text(encoding="utf-8"))
-                 for p in out_dir.glob("summary*.json")]
-        summaries[agent] = sorted(found, key=lambda s: s["epoch"])
-    return FleetOutput(assignments, summaries)
-
-
-def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
-    """The local tracks the agents wrote (every epoch, ids shifted as in ``all_gids``)."""
-    return {agent: read_tracks(run.out_dir / "tracks.csv", agent)
-            for agent, run in fleet.runs.items()}
-
-
-def read_tracks(path: Path, agent: str) -> DroneTracks:
-    """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``)."""
-    with open(path, encoding="utf-8") as f:
-        rows = [r for r in csv.DictReader(f) if r.get("moving") in ("0", "1")]  # whole rows
-    col = {name: np.array([float(r[name]) for r in rows]) for name in (
-        "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
-        "heading_rad", "moving")}
-    ids = (col["epoch"] * EPOCH_TRACK_STRIDE + col["local_id"]).astype(np.int64)
-    return DroneTracks(
-        agent, col["frame"].astype(np.int64), col["t"], ids,
-        np.column_stack([col["x1"], col["y1"], col["x2"], col["y2"]]).reshape(-1, 4),
-        col["x"], col["y"], col["speed_mps"], col["heading_rad"], col["moving"] > 0,
-        np.ones(len(ids), dtype=bool))
-
-
-def fleet_stage(fleet: Fleet) -> LocalStage:
-    """The agents' local tracks with the ground truth they followed, for ``harness.score``
-    (with ``FleetOutput.all_gids``): honest however the agents' tracks differ from the
-    in-process ones (restarts, skipped frames)."""
-    return tracks_stage(fleet.world, fleet_tracks(fleet))
-
-
-def tracks_stage(world: World, tracks: dict[str, DroneTracks]) -> LocalStage:
-    """Agents' local tracks (``read_tracks``) with the ground truth of ``world`` they followed."""
-    truth = {a: match_tracks_to_truth(tracks[a], world.outputs[a].gt,
-                                      world.outputs[a].gt_to_vehicle, world.frame_times)
-             for a in tracks}
-    return LocalStage(tracks, truth)
-
-
-def parity(reference: Mapping[str, Mapping[int, str]], fleet: Mapping[str, Mapping[int, str]]
-           ) -> float:
-    """Share of (agent, local track) keys of either run whose global IDs are equal."""
-    keys = {(a, i) for a, ids in reference.items() for i in ids} | {
-        (a, i) for a, ids in fleet.items() for i in ids}
-    if not keys:
-        return 1.0
-    same = sum(reference.get(a, {}).get(i) == fleet.get(a, {}).get(i) for a, i in keys)
-    return same / len(keys)

@@ -24,7 +24,8 @@ from agent.local_stage import LocalStage
 from handover.messages import Offer, ResyncFloor
 from handover.params import HandoverParams
 from sim_fleet import inprocess
-from sim_fleet.launcher import fleet_swarm_mapping, free_ports, parity, toml_text
+from sim_fleet.fleet_results import parity
+from sim_fleet.launcher import fleet_swarm_mapping, free_ports, toml_text
 from sim_fleet.local_tracking import detections_of_frame, track_drone
 from sim_fleet.motformat import MotTable, write_mot
 from sim_fleet.video import write_mp4

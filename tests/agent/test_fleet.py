@@ -24,14 +24,8 @@ from handover.messages import Offer
 from protocol.codec import encode
 from protocol.zenoh_bus import NetworkParams, SwarmListener, zenoh_config
 from sim_fleet.harness import LocalStage, MethodResult, local_stage, run_method
-from sim_fleet.launcher import (
-    EPOCH_TRACK_STRIDE,
-    Fleet,
-    FleetConfig,
-    fleet_tracks,
-    gather,
-    parity,
-)
+from sim_fleet.fleet_results import fleet_tracks, gather, parity
+from sim_fleet.launcher import EPOCH_TRACK_STRIDE, Fleet, FleetConfig
 from sim_fleet.truth_matching import match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, World, WorldConfig, build_world
 
