@@ -37,8 +37,6 @@ ground position, speed, heading, moving), ``assignments.jsonl`` (every ID decisi
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import sys
 import threading
@@ -46,11 +44,11 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import TextIO
 
+from agent.agent_outputs import AgentOutputs
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
-from agent.local_stage import LocalStage, LocalTracks
+from agent.local_stage import LocalStage
 from agent.telemetry import TelemetryReader
 from handover.camera import Pose
 from handover.engine import HandoverEngine
@@ -68,8 +66,6 @@ DRAIN_EXTRA_S = 1.0  # as the in-process run: drain time_gate_s + max_wait_s + t
 PEER_POLL_S = 0.1  # how often a stop request is checked while waiting for the neighbours
 START_POLL_S = 0.02  # how often the start file is looked for
 LOGGED_ERRORS = 20  # bad messages logged one by one; the rest are only counted
-TRACK_COLUMNS = ("epoch", "frame", "t", "local_id", "gid", "x1", "y1", "x2", "y2", "x", "y",
-                 "speed_mps", "heading_rad", "moving")
 
 
 @dataclass(frozen=True)
@@ -120,45 +116,6 @@ class AgentOptions:
             raise ValueError(f"agent max_late_s must be >= 0 s, got {self.max_late_s!r}")
 
 
-class _Outputs:
-    """The files the launcher gathers: tracks, assignments, summary."""
-
-    def __init__(self, out_dir: Path, epoch: int) -> None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        self.dir = out_dir
-        self.epoch = epoch
-        tracks_path = out_dir / "tracks.csv"
-        new = not tracks_path.exists()
-        self._tracks: TextIO = open(tracks_path, "a", newline="", encoding="utf-8")  # noqa: SIM115
-        self._rows = csv.writer(self._tracks)
-        if new:
-            self._rows.writerow(TRACK_COLUMNS)
-        self._assignments: TextIO = open(out_dir / "assignments.jsonl", "a", encoding="utf-8")  # noqa: SIM115
-
-    def tracks(self, frame: int, t: float, tracks: LocalTracks,
-               gid_of: Callable[[int], str | None]) -> None:
-        for o, box in zip(tracks.observations, tracks.xyxy.tolist()):
-            self._rows.writerow((self.epoch, frame, repr(t), o.local_id, gid_of(o.local_id) or "",
-                                 *(f"{v:.2f}" for v in box), f"{o.x:.3f}", f"{o.y:.3f}",
-                                 f"{o.speed:.3f}", f"{o.heading:.4f}", int(o.moving)))
-        self._tracks.flush()  # a killed agent keeps what it wrote
-
-
-    def assignment(self, a) -> None:
-        self._assignments.write(json.dumps({"epoch": self.epoch, **asdict(a)}) + "\n")
-        self._assignments.flush()
-
-    def summary(self, summary: dict) -> None:
-        self._tracks.flush()
-        self._assignments.flush()
-        path = self.dir / ("summary.json" if self.epoch == 0 else f"summary.{self.epoch}.json")
-        path.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
-
-    def close(self) -> None:
-        self._tracks.close()
-        self._assignments.close()
-
-
 class AgentProcess:
     def __init__(self, swarm: Swarm, agent_id: str, frames: FrameSource,
                  bus_factory: Callable[[], ZenohBus], *, out_dir: Path, state_dir: Path,
@@ -183,7 +140,7 @@ class AgentProcess:
                                  frame_rate_hz or frames.frame_rate_hz)
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch)
-        self._out = _Outputs(out_dir, self.journal.epoch)
+        self._out = AgentOutputs(out_dir, self.journal.epoch)
         self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_before_telemetry": 0,
                        "frames_without_pose": 0, "frames_bad": 0,
                        "encode_errors": 0, "decode_errors_logged": 0, "assignments": 0,
