@@ -22,7 +22,9 @@ Figures, over the replay (data time 0 to the last frame), per agent (mean and ma
 - the wire against the video: an agent's sent and received payload bytes per second of data
   time, as a share of the bitrate of the drone's own video (``--video-mbps``, default 40: a
   4K30 H.264 stream), which the handover never has to carry;
-- max lag: how late (wall s) the most-lagging agent processed a frame;
+- max lag: how late (wall s) the most-lagging agent processed a frame; frames skipped as too
+  late, and frames skipped for want of a pose (no telemetry yet), summed over agents: either
+  changes the local track IDs, so parity;
 - HOSR of the fleet, and parity with the in-process run on the same input.
 The machine's load (1-min average at the end of the replay) and whole-machine CPU busy %.
 """
@@ -182,6 +184,8 @@ def run_size(n: int, args: argparse.Namespace, work: Path) -> dict:
         "handovers": len(decisions),
         "max_lag_s": max(s["max_lag_s"] for s in summaries.values()),
         "frames_skipped": sum(s["frames_skipped_late"] for s in summaries.values()),
+        "frames_no_pose": sum(s["frames_before_telemetry"] + s["frames_without_pose"]
+                              for s in summaries.values()),
         "hosr": metrics["hosr"], "parity": parity(reference.gids, output.gids()),
         "machine_busy_pct": proc["machine_busy_pct"], "load1": proc["load1"],
     }
@@ -197,7 +201,8 @@ COLUMNS = (
     ("hop_p50_ms", "hop p50 ms", "{:.2f}"),
     ("hop_p99_ms", "hop p99 ms", "{:.2f}"), ("hop_p99_worst_ms", "worst p99", "{:.1f}"),
     ("decision_p50_s", "decide p50 s", "{:.2f}"), ("decision_p99_s", "decide p99 s", "{:.2f}"),
-    ("max_lag_s", "max lag s", "{:.2f}"), ("hosr", "HOSR %", "{:.1%}"),
+    ("max_lag_s", "max lag s", "{:.2f}"), ("frames_skipped", "late frames", "{:d}"),
+    ("frames_no_pose", "no-pose frames", "{:d}"), ("hosr", "HOSR %", "{:.1%}"),
     ("parity", "parity", "{:.1%}"), ("machine_busy_pct", "machine %", "{:.0f}"),
     ("load1", "load", "{:.1f}"),
 )

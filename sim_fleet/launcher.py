@@ -249,6 +249,7 @@ class Fleet:
         self.start_file = root / "start"
         self.start_at: float | None = None
         self._stop = threading.Event()
+        self._started = threading.Event()  # set once the start time is written
         self._threads: list[threading.Thread] = []
 
     def _source(self, agent: str, drone_dir: Path) -> tuple[str, ...]:
@@ -286,6 +287,14 @@ class Fleet:
         """Launch every agent, wait until all are ready, then set data time 0
         ``start_lead_s`` ahead and start the telemetry; returns the start time (unix s)."""
         self.start_file.unlink(missing_ok=True)
+        # The telemetry is encoded while the agents start: 50 drones' streams encoded after
+        # the start time is set would miss their first frames.
+        for i, agent in enumerate(self.agents):
+            if self.runs[agent].mavlink_out is not None:
+                thread = threading.Thread(target=self._send_telemetry, args=(i, agent),
+                                          name=f"mavlink-{agent}", daemon=True)
+                thread.start()
+                self._threads.append(thread)
         for agent in self.agents:
             (self.runs[agent].out_dir / "ready").unlink(missing_ok=True)
             self.start_agent(agent)
@@ -307,12 +316,7 @@ class Fleet:
         tmp = self.start_file.with_suffix(".tmp")
         tmp.write_text(repr(self.start_at), encoding="utf-8")
         tmp.replace(self.start_file)  # whole, or not at all, for the agents polling it
-        for i, agent in enumerate(self.agents):
-            if self.runs[agent].mavlink_out is not None:
-                thread = threading.Thread(target=self._send_telemetry, args=(i, agent),
-                                          name=f"mavlink-{agent}", daemon=True)
-                thread.start()
-                self._threads.append(thread)
+        self._started.set()
         return self.start_at
 
     def connect_via(self, agent: str, peer: str, endpoint: str) -> None:
@@ -350,13 +354,15 @@ class Fleet:
         return run.process
 
     def _send_telemetry(self, i: int, agent: str) -> None:
-        lead = self.config.telemetry_lead_s
-        if self._stop.wait(max(0.0, self.start_at - lead - time.time())):
-            return
         poses = self.world.poses[agent]
-        telemetry_emitter(self.world, i).send_udp(
-            self.runs[agent].mavlink_out, poses.t, poses.poses(), speed=self.config.speed,
-            stop=self._stop)
+        emitter = telemetry_emitter(self.world, i)
+        packets = emitter.packets(poses.t, poses.poses())
+        while not self._started.wait(READY_POLL_S):
+            if self._stop.is_set():
+                return
+        emitter.send_packets(self.runs[agent].mavlink_out, packets, speed=self.config.speed,
+                             stop=self._stop, clock=time.time,
+                             start_at=self.start_at - self.config.telemetry_lead_s)
 
     def send_signal(self, agent: str, sig: int) -> None:
         """Send ``sig`` to a running agent and return at once (SIGSTOP, SIGCONT)."""

@@ -27,6 +27,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -188,37 +189,43 @@ class MavlinkEmitter:
                 f.write(struct.pack(">Q", usec) + buf)
         return len(packets)
 
-    def send_udp(
+    def send_udp(self, url: str, times: Sequence[float], poses: Sequence[Pose],
+                 **pacing: Any) -> int:
+        """Encode the stream and send it to ``url``; ``pacing`` as in ``send_packets``."""
+        return self.send_packets(url, self.packets(times, poses), **pacing)
+
+    def send_packets(
         self,
         url: str,
-        times: Sequence[float],
-        poses: Sequence[Pose],
+        packets: Sequence[tuple[float, bytes]],
         *,
         realtime: bool = True,
         speed: float = 1.0,
         stop: threading.Event | None = None,
         clock: Callable[[], float] = time.monotonic,
+        start_at: float | None = None,
     ) -> int:
-        """Send the stream to ``url`` (``udpout:HOST:PORT``; ``udpin:``/``udpbcast:`` work as
-        in mavutil). ``realtime``: pace packets by ``clock`` at ``speed`` times swarm time,
-        else send at once. ``stop`` ends the sending early. Returns the packets sent."""
+        """Send encoded ``packets`` (from ``packets``) to ``url`` (``udpout:HOST:PORT``;
+        ``udpin:``/``udpbcast:`` work as in mavutil). ``realtime``: pace them by ``clock`` at
+        ``speed`` times swarm time, else send at once. ``start_at``: the ``clock`` time the
+        first packet is due (default now). ``stop`` ends the sending early. Returns the
+        packets sent."""
         if not url.startswith(("udpout:", "udpin:", "udpbcast:")):
             raise ValueError(f"send_udp url must start with udpout:, udpin: or udpbcast:, "
                              f"got {url!r}")
         if not (math.isfinite(speed) and speed > 0.0):
             raise ValueError(f"send_udp speed must be a positive factor, got {speed!r}")
-        packets = self.packets(times, poses)
         stop = stop or threading.Event()
         conn = mavutil.mavlink_connection(url, source_system=self.system_id,
                                           source_component=self.component_id)
         sent = 0
         try:
-            wall0 = clock()
+            wall0 = clock() if start_at is None else start_at
             for t, buf in packets:
-                if realtime:
-                    delay = wall0 + (t - packets[0][0]) / speed - clock()
-                    if delay > 0.0 and stop.wait(delay):
-                        break
+                due = wall0 + (t - packets[0][0]) / speed if realtime else wall0
+                delay = due - clock()
+                if delay > 0.0 and stop.wait(delay):
+                    break
                 if stop.is_set():
                     break
                 conn.write(buf)
