@@ -40,9 +40,14 @@ def fit_road(table: TrajectoryTable) -> tuple[RoadFrame, ZoneSet]:
         zones = ZoneSet((Zone("forward" if direction > 0 else "backward", -1, direction),),
                         lateral_deadband_m=0.0)
     else:
-        offset = 0.5 * (np.median(d[forward]) + np.median(d[~forward]))
+        # The centreline runs through the gap between the two streams' inner lanes: the
+        # midpoint of their medians would fall in a lane when the streams' lanes are unevenly
+        # used (two lanes each way, the busier outer lane on one side and inner on the other).
+        forward_side = -1 if np.median(d[forward]) < np.median(d[~forward]) else 1
+        lower, upper = (d[forward], d[~forward]) if forward_side < 0 else (d[~forward], d[forward])
+        offset = 0.5 * (np.percentile(lower, LATERAL_PERCENTILES[1])
+                        + np.percentile(upper, LATERAL_PERCENTILES[0]))
         width = hi - lo + 2 * EDGE_MARGIN_M
-        forward_side = -1 if np.median(d[forward]) < offset else 1
         zones = ZoneSet((Zone("forward", forward_side, 1), Zone("backward", -forward_side, -1)))
     origin = centre + offset * left
     ends = [origin + (s.min() - 1.0) * axis, origin + (s.max() + 1.0) * axis]
