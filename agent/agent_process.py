@@ -41,6 +41,7 @@ import math
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -66,6 +67,7 @@ DRAIN_EXTRA_S = 1.0  # as the in-process run: drain time_gate_s + max_wait_s + t
 PEER_POLL_S = 0.1  # how often a stop request is checked while waiting for the neighbours
 START_POLL_S = 0.02  # how often the start file is looked for
 LOGGED_ERRORS = 20  # bad messages logged one by one; the rest are only counted
+KEPT_WATERMARK_LAGS = 100_000  # the newest watermark lags kept: a run's worth at 10 Hz
 
 
 @dataclass(frozen=True)
@@ -150,6 +152,7 @@ class AgentProcess:
         self._offsets = {peer: OffsetEstimator() for peer in self._neighbours()}
         self._next_probe = -math.inf
         self.max_lag_s = 0.0
+        self._watermark_lags: deque[float] = deque(maxlen=KEPT_WATERMARK_LAGS)
         self._start_at = self.options.start_at_unix_s
         self.bus: ZenohBus | None = None
 
@@ -341,7 +344,11 @@ class AgentProcess:
                 self.journal.claimed(item.sender, item.gid)
             elif isinstance(item, PeerState):
                 self._peer_changed(item)
-        self._publish(self.engine.step(observations, inbox, now))
+        outbox = self.engine.step(observations, inbox, now)
+        # How far the watermark trails the frame: vehicles still waiting for their ID hold it
+        # back, and a downstream neighbour's wait bound is spent by that much before the wire.
+        self._watermark_lags.extend(now - m.t for m in outbox if isinstance(m, Watermark))
+        self._publish(outbox)
         self._collect()
         self.journal.expire(now)
 
@@ -411,6 +418,7 @@ class AgentProcess:
             "wall_s": round(wall_s, 3), "max_lag_s": round(self.max_lag_s, 4),
             "bus": asdict(bus.stats),
             "one_hop_ms": _quantiles_ms(bus.one_hop_latencies_s()),
+            "watermark_lag_ms": _quantiles_ms(list(self._watermark_lags)),
             "impaired": {"duplicated": bus.duplicated, "reordered": bus.reordered}
             if isinstance(bus, ImpairedBus) else None,
             "clock_offsets_s": {p: {"offset": round(e.offset_s, 6), "samples": e.samples,

@@ -31,6 +31,7 @@ class MethodResult:
     gids: dict[str, dict[int, str]]
     assignments: dict[str, list[Assignment]]
     metrics: dict = field(default_factory=dict)
+    watermark_lag_s: float | None = None  # engine methods: see ``SwarmRun``
 
 
 @dataclass
@@ -71,7 +72,7 @@ def run_method(world: World, stage: LocalStage, method: str,
     observations = {a: tr.observations_by_time() for a, tr in stage.tracks.items()}
     run = run_in_process(world.swarm, params, [float(t) for t in world.frame_times],
                          lambda agent, t: observations[agent].get(t, []))
-    return MethodResult(method, run.gids, run.assignments)
+    return MethodResult(method, run.gids, run.assignments, watermark_lag_s=run.watermark_lag_s)
 
 
 def score(world: World, stage: LocalStage, result: MethodResult) -> dict:

@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 from handover.engine import Assignment, HandoverEngine, Observation
+from handover.messages import Watermark
 from handover.params import HandoverParams
 from handover.topology import Swarm
 from protocol.memory_bus import InMemoryNetwork
@@ -22,11 +23,17 @@ DRAIN_STEP_S = 0.1  # after the last frame, how the clock advances while message
 
 @dataclass
 class SwarmRun:
-    """Global IDs given by each agent: ``gids[agent][local_id]``, with every assignment."""
+    """Global IDs given by each agent: ``gids[agent][local_id]``, with every assignment.
+
+    ``watermark_lag_s``: the most any agent's watermark trailed its frame time (data s):
+    vehicles still waiting for their ID hold it back, and what it trails by is taken from a
+    downstream neighbour's ``max_wait_s`` before any network delay.
+    """
 
     gids: dict[str, dict[int, str]] = field(default_factory=dict)
     assignments: dict[str, list[Assignment]] = field(default_factory=dict)
     messages_sent: int = 0
+    watermark_lag_s: float = 0.0
 
 
 def neighbours(swarm: Swarm, agent: str) -> set[str]:
@@ -63,6 +70,8 @@ def run_in_process(
         for agent in agents:
             outbox = engines[agent].step(observe(agent, now), buses[agent].receive(now), now)
             for message in outbox:
+                if isinstance(message, Watermark):
+                    run.watermark_lag_s = max(run.watermark_lag_s, now - message.t)
                 buses[agent].publish(message)
             collect(agent)
     # Let in-flight messages arrive and entries resolve as they would in a live swarm.
