@@ -9,7 +9,7 @@ under its own lock. A replay is paced: data time ``t`` is processed at wall time
 observations, and the engine's watermark then makes the result equal to the in-process run as
 long as neighbours stay within ``max_wait_s`` of data time of each other: keep ``speed`` modest
 (at 4x, 5 s of data is 1.25 s of wall time). After the last frame the agent keeps stepping with
-no observations every ``DRAIN_STEP_S`` until ``time_gate_s + max_wait_s + 1`` s have passed,
+no observations every ``DRAIN_STEP_S`` until ``time_gate_s + longest_wait_s + 1`` s have passed,
 exactly as ``sim_fleet.inprocess.run_in_process`` does, then flushes.
 
 At start the agent opens the journal (a restart gets the next engine epoch and keeps the
@@ -63,7 +63,7 @@ from protocol.impaired_bus import ImpairedBus
 from protocol.zenoh_bus import ZenohBus
 
 DRAIN_STEP_S = 0.1  # must equal sim_fleet.inprocess.DRAIN_STEP_S: the drain steps the same times
-DRAIN_EXTRA_S = 1.0  # as the in-process run: drain time_gate_s + max_wait_s + this
+DRAIN_EXTRA_S = 1.0  # as the in-process run: drain time_gate_s + longest_wait_s + this
 PEER_POLL_S = 0.1  # how often a stop request is checked while waiting for the neighbours
 START_POLL_S = 0.02  # how often the start file is looked for
 LOGGED_ERRORS = 20  # bad messages logged one by one; the rest are only counted
@@ -288,7 +288,7 @@ class AgentProcess:
     def _drain(self, stop: threading.Event, now: float) -> float:
         if not math.isfinite(now):
             return now
-        settle_until = now + self.params.time_gate_s + self.params.max_wait_s + DRAIN_EXTRA_S
+        settle_until = now + self.params.time_gate_s + self.params.longest_wait_s + DRAIN_EXTRA_S
         while now < settle_until:
             now += DRAIN_STEP_S
             if not self._wait_until(self._due(now - self.options.clock_offset_s), stop):
@@ -346,7 +346,7 @@ class AgentProcess:
                 self._peer_changed(item)
         outbox = self.engine.step(observations, inbox, now)
         # How far the watermark trails the frame: vehicles still waiting for their ID hold it
-        # back, and a downstream neighbour's wait bound is spent by that much before the wire.
+        # back (max_hold_s at most), and the downstream neighbours wait that much longer.
         self._watermark_lags.extend(now - m.t for m in outbox if isinstance(m, Watermark))
         self._publish(outbox)
         self._collect()

@@ -5,9 +5,9 @@
 One fault-free run is the baseline; then each fault of ``faults()`` runs on the same input
 (``sim_fleet.faults``): kill -9 of each agent restarted after 2 s and after 20 s, a hung agent
 (SIGSTOP 5 s), the uav1-uav2 link cut for 10 s, delay and jitter on that link inside and beyond
-the watermark's bound (``max_wait_s`` of data time, 1.25 s of wall time at 4x), duplicated and
-reordered messages, and data clocks off by +-200 ms without and with the clock offset
-estimate. The table: HOSR, IDF1, parity with the baseline, offers lost, messages rejected,
+the watermark's bound (``max_wait_s`` of data time less a frame, 1.225 s of wall time at
+4x), duplicated and reordered messages, and data clocks off by +-200 ms without and with the
+clock offset estimate. The table: HOSR, IDF1, parity with the baseline, offers lost, messages rejected,
 agent restarts, and the transits the baseline handed over that were lost, inside and outside
 the fault's window (data time). Free-flow lane traffic (``sim_fleet.lane_traffic``) on 120 m
 footprints with 40 m overlaps, as in ``bench.fleet``.
@@ -44,8 +44,8 @@ def faults(bound: float, only: set[str] | None = None) -> list[Fault]:
     out += [
         Fault("SIGSTOP uav2 5 s", at, 5.0, hang="uav2"),
         Fault("cut uav1-uav2 10 s", at, 10.0, cut=("uav1", "uav2")),
-        Fault(f"delay {0.4 * bound:.2f} s + jitter {0.4 * bound:.2f} s (inside)",
-              delay_s=0.4 * bound, jitter_s=0.4 * bound),
+        Fault(f"delay {0.6 * bound:.2f} s + jitter {0.3 * bound:.2f} s (inside)",
+              delay_s=0.6 * bound, jitter_s=0.3 * bound),
         Fault(f"delay {1.6 * bound:.2f} s + jitter {0.4 * bound:.2f} s (beyond)",
               delay_s=1.6 * bound, jitter_s=0.4 * bound),
         Fault("dup 20 % + reorder 20 %", impair="dup=0.2,reorder=0.2,seed=1"),

@@ -9,8 +9,9 @@ Determinism under network delay rests on three rules:
 - offers carry samples taken in data time, published once the vehicle's ID is known;
 - an entry is decided only once every upstream's watermark has passed its horizon (entry
   window end + ``time_gate_s``) and every numbered offer up to that watermark has arrived
-  (or lies under a resync's ``ResyncFloor``), or the upstream is gone, or ``max_wait_s`` has
-  passed;
+  (or lies under a resync's ``ResyncFloor``), or the upstream is gone, or
+  ``max_hold_s + max_wait_s`` has passed (the network's bound, ``max_wait_s``, past the
+  longest an upstream's watermark waits for a vehicle's ID, ``max_hold_s``);
 - entry groups (a joint window, first or second stage) are decided in order of their
   horizon, against samples up to that horizon; an entry with no candidate at the first
   stage waits for a second, speed-dependent horizon (a slow vehicle, a misaligned overlap).
@@ -339,7 +340,7 @@ class HandoverEngine:
                 if now < window_end + self.params.entry_settle_s:
                     break
                 if not all(view.complete_until(horizon) for view in views):
-                    if now < horizon + self.params.max_wait_s:
+                    if now < horizon + self.params.longest_wait_s:
                         break
                     for view in views:
                         view.give_up_missing()
@@ -420,6 +421,6 @@ class HandoverEngine:
             del self._tracks[local_id]
             self._settling.pop(local_id, None)
         self._outgoing.prune(now, self._tracks)
-        keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.max_wait_s
+        keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.longest_wait_s
         for view in self.upstreams.values():
             view.prune(now, keep_s)

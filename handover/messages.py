@@ -18,6 +18,9 @@ class Offer:
     ``t_first`` is when the vehicle was first seen inside the overlap; ``t``, ``s``,
     ``y_rel``, ``speed`` and ``heading`` describe its latest state there. An offer is sent
     again (with a new ``seq``) as a refresh while the vehicle stays in the overlap.
+    ``published_after`` is the watermark the sender had announced before it sent this sample
+    (None before its first): a sample its watermark had already passed (the vehicle's ID came
+    after ``max_hold_s``) is used only for horizons after that watermark.
     """
 
     sender: str
@@ -31,6 +34,7 @@ class Offer:
     y_rel: float
     speed: float
     heading: float
+    published_after: float | None = None
 
 
 @dataclass(frozen=True)

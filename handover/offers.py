@@ -17,13 +17,15 @@ from handover.messages import Offer, Watermark
 
 @dataclass(frozen=True)
 class OfferSample:
-    """The offered vehicle's state at time ``t`` (road frame, m/s, radians)."""
+    """The offered vehicle's state at time ``t`` (road frame, m/s, radians); received, it
+    counts only for horizons after ``published_after`` (``Offer.published_after``)."""
 
     t: float
     s: float
     y_rel: float
     speed: float
     heading: float
+    published_after: float = -math.inf
 
 
 @dataclass
@@ -63,7 +65,8 @@ class InboundOffer:
         del self.samples[: max(0, len(self.samples) - max_samples)]
 
     def samples_until(self, horizon: float) -> list[OfferSample]:
-        return [item for item in self.samples if item.t <= horizon]
+        return [item for item in self.samples
+                if item.t <= horizon and item.published_after < horizon]
 
 
 class UpstreamView:
@@ -103,7 +106,8 @@ class UpstreamView:
             if len(self.offers) >= self._max_offers:
                 self.offers.pop(next(iter(self.offers)))  # bounded: the oldest goes
             entry = self.offers[offer.gid] = InboundOffer(offer.gid, offer.zone, offer.t_first)
-        sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading)
+        after = -math.inf if offer.published_after is None else offer.published_after
+        sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading, after)
         entry.add(sample, self._max_samples)
 
     def ingest_watermark(self, watermark: Watermark) -> None:

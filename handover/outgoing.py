@@ -29,6 +29,7 @@ class OutgoingBuffers:
         self._offers: dict[tuple[int, str], OutgoingOffer] = {}  # (local_id, target)
         self._by_gid: dict[tuple[str, str], tuple[int, str]] = {}  # (target, gid)
         self._next_seq = {edge.target: 0 for edge in edges}
+        self._announced: float | None = None  # the last watermark published
 
     def inside(self, xy: np.ndarray) -> list[np.ndarray]:
         """Per edge, which ground points ``(N, 2)`` lie in its offer area."""
@@ -72,23 +73,27 @@ class OutgoingBuffers:
         """Every unsent sample of a vehicle whose ID is known, then the watermark.
 
         The watermark stays just below the first sighting of any vehicle still waiting for
-        its ID, so a downstream agent never decides without that vehicle's offer.
+        its ID, so a downstream agent never decides without that vehicle's offer; but for
+        ``max_hold_s`` at most: then it goes on, and the vehicle's samples, once its ID is
+        known, carry the watermark they came after (``Offer.published_after``).
         """
         outbox: list[WireMessage] = []
         held_back = math.inf
         for offer in self._offers.values():
             if offer.gid is None:
-                held_back = min(held_back, offer.t_first)
+                if now - offer.t_first <= self._params.max_hold_s:
+                    held_back = min(held_back, offer.t_first)
                 continue
             for s in offer.unsent():
                 self._next_seq[offer.target] += 1
                 outbox.append(Offer(self._agent, offer.target, self._next_seq[offer.target],
                                     offer.gid, offer.zone, offer.t_first, s.t, s.s, s.y_rel,
-                                    s.speed, s.heading))
+                                    s.speed, s.heading, self._announced))
             offer.sent = len(offer.samples)
         if self._edges:
             watermark_t = now if math.isinf(held_back) else math.nextafter(held_back, -math.inf)
-            outbox.append(Watermark(self._agent, min(now, watermark_t), dict(self._next_seq)))
+            self._announced = min(now, watermark_t)
+            outbox.append(Watermark(self._agent, self._announced, dict(self._next_seq)))
         return outbox
 
     def live(self, target: str) -> list[OutgoingOffer]:

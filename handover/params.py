@@ -52,7 +52,12 @@ class HandoverParams:
     continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)
     continuation_unknown_speed_mps: float = 30.0  # a lost track seen once may have driven on
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
-    max_wait_s: float = 5.0  # past the horizon, decide without the watermark after this long
+    # An upstream's watermark waits for a vehicle's ID at most this long after the vehicle
+    # came into the overlap, then goes on without it (its offer, once the ID is known, counts
+    # only for later horizons): a chain of drones never adds up waits, and what a downstream
+    # decides stays a function of data time, not of when messages arrive.
+    max_hold_s: float = 5.0
+    max_wait_s: float = 5.0  # the network's bound: past horizon + max_hold_s, wait this long
     max_offers_per_upstream: int = 1024  # bound on the inbound copy of each upstream buffer
     track_forget_s: float = 5.0  # a local track unseen this long is forgotten
     track_update_interval_s: float = 1.0  # period of TrackUpdate messages; 0 disables them
@@ -98,6 +103,11 @@ class HandoverParams:
         if unknown:
             raise ValueError(f"unknown handover parameter(s): {', '.join(unknown)}")
         return cls(**mapping)
+
+    @property
+    def longest_wait_s(self) -> float:
+        """Data s past an entry's horizon after which it is decided whatever has arrived."""
+        return self.max_hold_s + self.max_wait_s
 
     @property
     def refreshes(self) -> bool:

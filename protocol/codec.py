@@ -19,6 +19,7 @@ what its peers would drop. Every message is one msgpack map:
     yrel    y_rel       in [-Y_REL_LIMIT, Y_REL_LIMIT]
     spd     speed       m/s in [0, SPEED_MAX_MPS]
     hdg     heading     rad in [-HEADING_LIMIT_RAD, HEADING_LIMIT_RAD]
+    wm      published_after  like t, or nil; may be absent (nil)
   claim:
     to      receiver    id, != sender
     gid     gid         id
@@ -205,6 +206,8 @@ def offer_to_wire(msg: Offer) -> dict[str, Any]:
     wire.update(to=msg.receiver, seq=_plain(msg.seq), gid=msg.gid, zone=msg.zone,
                 t0=_plain(msg.t_first), s=_plain(msg.s), yrel=_plain(msg.y_rel),
                 spd=_plain(msg.speed), hdg=_plain(msg.heading))
+    if msg.published_after is not None:
+        wire["wm"] = _plain(msg.published_after)
     return _checked(wire, offer_from_wire)
 
 
@@ -216,7 +219,8 @@ def offer_from_wire(data: dict[str, Any]) -> Offer:
     return Offer(sender=sender, receiver=_receiver(fields, sender), seq=fields.count("seq"),
                  gid=fields.ident("gid"), zone=fields.ident("zone"), t_first=t_first, t=t,
                  s=fields.coord("s"), y_rel=fields.real("yrel", -Y_REL_LIMIT, Y_REL_LIMIT),
-                 speed=fields.speed("spd"), heading=fields.heading("hdg"))
+                 speed=fields.speed("spd"), heading=fields.heading("hdg"),
+                 published_after=None if data.get("wm") is None else fields.time("wm"))
 
 
 def claim_to_wire(msg: Claim) -> dict[str, Any]:

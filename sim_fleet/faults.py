@@ -31,6 +31,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from handover.params import HandoverParams
 from sim_fleet.handover_metrics import transits
 from sim_fleet.harness import LocalStage, MethodResult, score
@@ -216,6 +218,10 @@ def _sleep_until(wall: float) -> None:
 
 def bound_s(world: World, speed: float) -> float:
     """The network delay (wall s) below which the watermark keeps the run deterministic:
-    ``max_wait_s`` of data time at this pace."""
-    return HandoverParams.from_mapping(world.swarm.handover_params).max_wait_s / speed
+    ``max_wait_s`` of data time less a frame (what arrives must be there by the frame at the
+    bound) at this pace. An upstream's watermark held back by vehicles waiting for their ID
+    (``max_hold_s``) does not take from it: the downstream's wait starts after the hold."""
+    frame_s = float(np.median(np.diff(world.frame_times)))
+    max_wait_s = HandoverParams.from_mapping(world.swarm.handover_params).max_wait_s
+    return (max_wait_s - frame_s) / speed
 

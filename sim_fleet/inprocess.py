@@ -26,8 +26,7 @@ class SwarmRun:
     """Global IDs given by each agent: ``gids[agent][local_id]``, with every assignment.
 
     ``watermark_lag_s``: the most any agent's watermark trailed its frame time (data s):
-    vehicles still waiting for their ID hold it back, and what it trails by is taken from a
-    downstream neighbour's ``max_wait_s`` before any network delay.
+    vehicles still waiting for their ID hold it back, for ``max_hold_s`` at most.
     """
 
     gids: dict[str, dict[int, str]] = field(default_factory=dict)
@@ -75,7 +74,7 @@ def run_in_process(
                 buses[agent].publish(message)
             collect(agent)
     # Let in-flight messages arrive and entries resolve as they would in a live swarm.
-    settle_until = now + params.time_gate_s + params.max_wait_s + network.max_delay_s + 1.0
+    settle_until = now + params.time_gate_s + params.longest_wait_s + network.max_delay_s + 1.0
     while now < settle_until:
         now += DRAIN_STEP_S
         network.advance(now)

@@ -278,7 +278,7 @@ class Fleet:
     def expected_end(self) -> float:
         """Wall time by which every agent should have drained, flushed and left."""
         p = HandoverParams.from_mapping(self.swarm.handover_params)
-        drain_s = p.time_gate_s + p.max_wait_s + 1.0
+        drain_s = p.time_gate_s + p.longest_wait_s + 1.0
         return self.start_at + (self.last_data_t + drain_s) / self.config.speed + 1.0
 
     # -- processes ------------------------------------------------------------------------

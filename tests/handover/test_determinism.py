@@ -50,3 +50,33 @@ def test_delay_jitter_reordering_and_duplicates_below_the_bound_change_no_global
 def test_the_zero_delay_run_hands_every_vehicle_over():
     assert all(len(ids) == 1 for ids in ZERO_DELAY.values()), ZERO_DELAY
     assert len(ZERO_DELAY) == 12
+
+
+def fast_corridor() -> list[ScriptedVehicle]:
+    """Vehicles fast enough (48 m/s) to reach uav2's exit overlap before uav2 knows their ID:
+    uav2's watermark to uav3 is then held back by them."""
+    return [
+        *(cruise(40 + i, 0.4 * i, -20.0 - 30.0 * i, 520.0, EAST_LANES[i % 2], 48.0)
+          for i in range(6)),
+        *(cruise(50 + i, 0.3 * i, 520.0 + 30.0 * i, -20.0, WEST_LANES[i % 2], 48.0)
+          for i in range(6)),
+    ]
+
+
+FAST_ZERO_DELAY = run_script(fast_corridor(), duration_s=40.0)
+
+
+@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), jitter_s=st.floats(0.0, 0.4))
+def test_a_held_back_watermark_does_not_eat_into_the_network_bound(seed, jitter_s):
+    # uav2 decides 4 s late (the delay from uav1) and the vehicles are in its exit overlap
+    # by then: its watermark trails by seconds. Delay + jitter stay below max_wait_s (5 s)
+    # minus a frame, which the hold no longer takes from.
+    network = InMemoryNetwork(delay_s=4.4, jitter_s=jitter_s, reorder=True,
+                              rng=np.random.default_rng(seed))
+    assert run_script(fast_corridor(), duration_s=40.0, network=network) == FAST_ZERO_DELAY
+
+
+def test_the_fast_zero_delay_run_hands_every_vehicle_over():
+    assert all(len(ids) == 1 for ids in FAST_ZERO_DELAY.values()), FAST_ZERO_DELAY
+    assert len(FAST_ZERO_DELAY) == 12

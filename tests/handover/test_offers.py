@@ -1,9 +1,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from pathlib import Path
 
+from agent.config import load_swarm_file
 from handover.messages import Offer, Watermark
-from handover.offers import UpstreamView
+from handover.offers import OfferSample, UpstreamView
+from handover.outgoing import OutgoingBuffers
+from handover.params import HandoverParams
 
 
 def offer(seq: int, gid: str = "uav1-1", t: float = 1.0) -> Offer:
@@ -86,3 +91,31 @@ def test_numbers_above_the_floor_are_still_waited_for_and_counted():
     assert not v.complete_until(5.0)  # 502 is missing
     v.give_up_missing()
     assert v.offers_lost == 1 and v.complete_until(5.0)
+
+
+def test_a_sample_sent_after_the_watermark_passed_it_counts_only_for_later_horizons():
+    v = view()
+    late = replace(offer(1, "uav1-7", t=2.0), published_after=6.0)  # its ID came after the hold
+    v.ingest_offer(late)
+    (inbound,) = v.offers.values()
+    assert inbound.samples_until(6.0) == []  # a decision at 6 s could not have waited for it
+    assert [s.t for s in inbound.samples_until(6.5)] == [2.0]
+
+
+def test_a_vehicle_without_its_id_holds_the_watermark_back_for_max_hold_s_at_most():
+    swarm = load_swarm_file(Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml")
+    params = HandoverParams(max_hold_s=2.0)
+    out = OutgoingBuffers("uav1", swarm.downstream_edges("uav1"), params)
+    (edge,) = swarm.downstream_edges("uav1")
+    zone = edge.zones[0]
+
+    def watermark(now: float) -> Watermark:
+        (mark,) = [m for m in out.publish(now) if isinstance(m, Watermark)]
+        return mark
+
+    out.sample(3, None, zone, OfferSample(1.0, 160.0, -0.125, 10.0, 0.0), [True])
+    assert watermark(1.0).t < 1.0 and watermark(3.0).t < 1.0  # held while the ID is unknown
+    assert watermark(3.1).t == 3.1  # 2 s on: the watermark goes on without the vehicle
+    out.set_gid(3, "uav0-9")
+    (sent,) = [m for m in out.publish(3.2) if isinstance(m, Offer)]
+    assert sent.gid == "uav0-9" and sent.t == 1.0 and sent.published_after == 3.1

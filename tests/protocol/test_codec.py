@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import msgpack
 import numpy as np
@@ -38,7 +39,7 @@ def offers(draw: st.DrawFn) -> Offer:
     receiver = draw(ids.filter(lambda r: r != sender))
     t_first, t = sorted(draw(st.lists(times, min_size=2, max_size=2)))
     return Offer(sender, receiver, draw(seqs), draw(ids), draw(ids), t_first, t, draw(coords),
-                 draw(y_rels), draw(speeds), draw(headings))
+                 draw(y_rels), draw(speeds), draw(headings), draw(st.none() | times))
 
 
 @st.composite
@@ -159,6 +160,19 @@ def test_bad_field_is_rejected_with_its_name_and_value(msg, key, value, shown) -
     with pytest.raises(DecodeError, match=key) as info:
         decode(packed(wire))
     assert shown in str(info.value)
+
+
+def test_an_offers_published_after_is_optional_and_checked() -> None:
+    late = replace(OFFER, published_after=12.0)  # may lie after t: a sample sent late
+    assert decode(encode(late)) == late
+    assert "wm" not in to_wire(OFFER)
+    wire = to_wire(late)
+    wire["wm"] = None
+    assert decode(packed(wire)) == OFFER
+    for bad, shown in ((math.inf, "inf"), ("12", "'12'"), (True, "True")):
+        wire["wm"] = bad
+        with pytest.raises(DecodeError, match=f"offer.wm must be .*got {shown}"):
+            decode(packed(wire))
 
 
 def test_bool_is_not_an_int_but_an_int_is_a_float() -> None:
