@@ -9,8 +9,8 @@ the watermark's bound (``max_wait_s`` of data time less a frame, 1.225 s of wall
 4x), duplicated and reordered messages, and data clocks off by +-200 ms without and with the
 clock offset estimate. The table: HOSR, IDF1, parity with the baseline, offers lost, messages
 rejected, agent restarts, and the transits the baseline handed over that were lost, inside
-and outside the fault's window (data time). Free-flow lane traffic (``sim_fleet.lane_traffic``) on 120 m
-footprints with 40 m overlaps, as in ``bench.fleet``.
+and outside the fault's window (data time). Free-flow lane traffic (``sim_fleet.lane_traffic``)
+on 120 m footprints with 40 m overlaps, as in ``bench.fleet``.
 """
 
 from __future__ import annotations
