@@ -1,6 +1,7 @@
 """What an agent writes for whoever gathers its run (the launcher, ``skyrelay export``):
 
-    <out>/tracks.csv          one row per confirmed local track and frame (TRACK_COLUMNS)
+    <out>/tracks.csv          one row per confirmed local track and frame (TRACK_COLUMNS);
+                              coasted 1: not seen, its predicted box (``LocalTracks.coasted``)
     <out>/assignments.jsonl   one global-ID assignment a line, with the agent's epoch
     <out>/summary[.N].json    the counters of epoch N (0: no suffix)
 
@@ -20,7 +21,7 @@ from typing import TextIO
 from agent.local_stage import LocalTracks
 
 TRACK_COLUMNS = ("epoch", "frame", "t", "local_id", "gid", "x1", "y1", "x2", "y2", "x", "y",
-                 "speed_mps", "heading_rad", "moving")
+                 "speed_mps", "heading_rad", "moving", "coasted")
 
 
 class AgentOutputs:
@@ -40,10 +41,13 @@ class AgentOutputs:
 
     def tracks(self, frame: int, t: float, tracks: LocalTracks,
                gid_of: Callable[[int], str | None]) -> None:
-        for o, box in zip(tracks.observations, tracks.xyxy.tolist()):
-            self._rows.writerow((self.epoch, frame, repr(t), o.local_id, gid_of(o.local_id) or "",
-                                 *(f"{v:.2f}" for v in box), f"{o.x:.3f}", f"{o.y:.3f}",
-                                 f"{o.speed:.3f}", f"{o.heading:.4f}", int(o.moving)))
+        for coasted, rows, boxes in ((0, tracks.observations, tracks.xyxy),
+                                     (1, tracks.coasted, tracks.coasted_xyxy)):
+            for o, box in zip(rows, boxes.tolist()):
+                self._rows.writerow((
+                    self.epoch, frame, repr(t), o.local_id, gid_of(o.local_id) or "",
+                    *(f"{v:.2f}" for v in box), f"{o.x:.3f}", f"{o.y:.3f}", f"{o.speed:.3f}",
+                    f"{o.heading:.4f}", int(o.moving), coasted))
         self._tracks.flush()  # a killed agent keeps what it wrote
 
     def assignment(self, a) -> None:

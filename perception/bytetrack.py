@@ -55,6 +55,9 @@ class ByteTrackParams:
     # velocity; where objects move far per frame (4K drone video at a low detection rate) the
     # third detection then misses the lagging box and the track breaks. True predicts them.
     predict_unconfirmed: bool = False
+    # Frames a lost track's predicted box is still reported by ``coasted`` (0: never), so a
+    # detector missing a vehicle for a frame or two leaves no gap in what is shown.
+    coast_frames: int = 0
 
     def __post_init__(self) -> None:
         for name in ("track_high_thresh", "track_low_thresh", "new_track_thresh"):
@@ -82,6 +85,12 @@ class ByteTrackParams:
         ):
             raise ValueError(
                 f"bytetrack track_buffer must be a non-negative int, got {self.track_buffer!r}"
+            )
+        if isinstance(self.coast_frames, bool) or not (
+            isinstance(self.coast_frames, int) and self.coast_frames >= 0
+        ):
+            raise ValueError(
+                f"bytetrack coast_frames must be a non-negative int, got {self.coast_frames!r}"
             )
         if not (isinstance(self.frame_rate, (int, float)) and math.isfinite(self.frame_rate)
                 and self.frame_rate > 0.0):
@@ -308,6 +317,32 @@ class ByteTrack:
         drop[p[~lost_is_younger]] = True
         self._tracks = tracks[~drop]
 
+    def coasted(self, image_size: tuple[float, float]) -> TrackSet:
+        """This frame's coasting tracks: confirmed tracks lost for at most ``coast_frames``
+        frames, at their Kalman-predicted boxes (``det_index`` -1), ordered by ID.
+
+        Call after ``update``. A box not wholly inside the image ``(width, height)`` px is left
+        out (the vehicle drove out of view), and so is one overlapping a box ``update``
+        returned: that is likely the vehicle re-found under a new track, and showing both
+        would give one vehicle two boxes.
+        """
+        tracks = self._tracks
+        coasting = tracks[tracks["activated"] & (tracks["state"] == _LOST)
+                          & (self._frame - tracks["last_frame"] <= self.params.coast_frames)]
+        boxes = xyah_to_xyxy(coasting["mean"][:, :4])
+        width, height = image_size
+        keep = ((boxes[:, 0] >= 0.0) & (boxes[:, 1] >= 0.0) & (boxes[:, 2] <= width)
+                & (boxes[:, 3] <= height))
+        shown = tracks[tracks["activated"] & (tracks["state"] == _TRACKED)]
+        on_shown, _, _ = iou_pairs(boxes, xyah_to_xyxy(shown["mean"][:, :4]))
+        keep[on_shown] = False
+        kept = coasting[keep]
+        return TrackSet(
+            track_id=kept["track_id"], xyxy=boxes[keep], score=kept["score"],
+            class_id=kept["class_id"], tracklet_len=kept["tracklet_len"],
+            det_index=np.full(len(kept), -1, dtype=np.int64),
+        )
+
     def _output(self) -> TrackSet:
         shown = self._tracks[self._tracks["activated"] & (self._tracks["state"] == _TRACKED)]
         return TrackSet(
@@ -323,6 +358,7 @@ class ByteTrack:
 DRONE_VIDEO_LOST_S = 2.0  # how long a lost vehicle is kept, in seconds of video
 DRONE_ASPECT_STD = 0.1  # initial and per-frame noise of the box's aspect ratio (w / h)
 DRONE_HEIGHT_VELOCITY_WEIGHT = 1.0 / 160.0  # initial height velocity std, share of the height
+DRONE_COAST_S = 0.3  # how long a lost vehicle's predicted box is still shown
 
 
 def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None) -> ByteTrack:
@@ -335,11 +371,13 @@ def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = N
     is first seen cut (a square box that widens over a few frames): the aspect ratio must
     follow the detections (the reference's 1e-2 lets it move 1 % a frame, so the track keeps
     the cut box, misses the next detection and breaks), while the height, which a vehicle
-    seen from above keeps, gets no wide velocity prior.
+    seen from above keeps, gets no wide velocity prior. A vehicle the detector misses for a
+    frame or two (``DRONE_COAST_S``) is shown at its predicted box meanwhile (``coasted``).
     """
     params = params or ByteTrackParams(
         frame_rate=frame_rate_hz, track_buffer=round(30 * DRONE_VIDEO_LOST_S),
         fuse_score=False, predict_unconfirmed=True,
+        coast_frames=round(DRONE_COAST_S * frame_rate_hz),
     )
     return ByteTrack(params, KalmanXYAH(
         initial_velocity_weight=1.0, initial_height_velocity_weight=DRONE_HEIGHT_VELOCITY_WEIGHT,

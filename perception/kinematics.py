@@ -119,12 +119,13 @@ class KinematicState:
 
 
 class _TrackMotion:
-    __slots__ = ("heading", "moving", "samples")
+    __slots__ = ("heading", "moving", "samples", "speed")
 
     def __init__(self, window: int) -> None:
         self.samples: deque[tuple[float, float, float]] = deque(maxlen=window + 1)
         self.moving = True
         self.heading = 0.0
+        self.speed = 0.0
 
 
 class KinematicsEstimator:
@@ -154,11 +155,25 @@ class KinematicsEstimator:
                 track = self._tracks[int(ids[i])] = _TrackMotion(self.params.window)
             track.samples.append((t, float(xy[i, 0]), float(xy[i, 1])))
             if len(track.samples) >= 2:
-                speed[i] = self._step(track)
-                estimated[i] = True
+                track.speed = self._step(track)
+            speed[i], estimated[i] = track.speed, len(track.samples) >= 2
             heading[i], moving[i] = track.heading, track.moving
         self._forget(t)
         return KinematicState(ids, speed, speed * _KMH_PER_MPS, heading, moving, estimated)
+
+    def last(self, track_ids: ArrayLike) -> KinematicState:
+        """The state each track had at its last ``update``, adding no sample: the motion of a
+        track the tracker coasts over (no detection, so no ground point to learn from)."""
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        missing = [int(i) for i in ids if int(i) not in self._tracks]
+        if missing:
+            raise ValueError(f"kinematics has no state for tracks {missing}")
+        motions = [self._tracks[int(i)] for i in ids]
+        speed = np.array([m.speed for m in motions], dtype=np.float64)
+        return KinematicState(
+            ids, speed, speed * _KMH_PER_MPS, np.array([m.heading for m in motions]),
+            np.array([m.moving for m in motions], dtype=bool),
+            np.array([len(m.samples) >= 2 for m in motions], dtype=bool))
 
     def _step(self, track: _TrackMotion) -> float:
         """Eq. 10 over the oldest and newest samples kept; update status and heading."""

@@ -21,9 +21,11 @@ from sim_fleet.trajectories import TrajectoryTable
 
 def stage_rows(tracks: Mapping[str, DroneTracks],
                gids: Mapping[str, Mapping[int, str]]) -> TrackRows:
-    """Every drone's local tracks with the global IDs of one method (``""`` where none)."""
+    """Every drone's local tracks with the global IDs of one method (``""`` where none);
+    coasted rows (predicted boxes, no sighting) are left out."""
     parts = []
     for agent, tr in sorted(tracks.items()):
+        tr = tr.seen()
         ids = gids.get(agent, {})
         parts.append(TrackRows(
             np.full(len(tr.t), agent), tr.t, tr.track_id,

@@ -117,16 +117,16 @@ def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
 def read_tracks(path: Path, agent: str) -> DroneTracks:
     """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``)."""
     with open(path, encoding="utf-8") as f:
-        rows = [r for r in csv.DictReader(f) if r.get("moving") in ("0", "1")]  # whole rows
+        rows = [r for r in csv.DictReader(f) if r.get("coasted") in ("0", "1")]  # whole rows
     col = {name: np.array([float(r[name]) for r in rows]) for name in (
         "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
-        "heading_rad", "moving")}
+        "heading_rad", "moving", "coasted")}
     ids = (col["epoch"] * EPOCH_TRACK_STRIDE + col["local_id"]).astype(np.int64)
     return DroneTracks(
         agent, col["frame"].astype(np.int64), col["t"], ids,
         np.column_stack([col["x1"], col["y1"], col["x2"], col["y2"]]).reshape(-1, 4),
         col["x"], col["y"], col["speed_mps"], col["heading_rad"], col["moving"] > 0,
-        np.ones(len(ids), dtype=bool))
+        np.ones(len(ids), dtype=bool), col["coasted"] > 0)
 
 
 def fleet_stage(fleet: Fleet) -> LocalStage:
@@ -138,7 +138,7 @@ def fleet_stage(fleet: Fleet) -> LocalStage:
 
 def tracks_stage(world: World, tracks: dict[str, DroneTracks]) -> LocalStage:
     """Agents' local tracks (``read_tracks``) with the ground truth of ``world`` they followed."""
-    truth = {a: match_tracks_to_truth(tracks[a], world.outputs[a].gt,
+    truth = {a: match_tracks_to_truth(tracks[a].seen(), world.outputs[a].gt,
                                       world.outputs[a].gt_to_vehicle, world.frame_times)
              for a in tracks}
     return LocalStage(tracks, truth)

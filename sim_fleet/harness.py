@@ -48,7 +48,7 @@ def local_stage(world: World, detections: Mapping[str, MotTable] | None = None) 
         det = output.det if detections is None else detections[agent]
         tracks[agent] = track_drone(agent, output.camera, world.poses[agent], det,
                                     FRAME_RATE_HZ)
-        truth[agent] = match_tracks_to_truth(tracks[agent], output.gt, output.gt_to_vehicle,
+        truth[agent] = match_tracks_to_truth(tracks[agent].seen(), output.gt, output.gt_to_vehicle,
                                              world.frame_times)
     return LocalStage(tracks, truth)
 
@@ -62,7 +62,7 @@ def run_method(world: World, stage: LocalStage, method: str,
     if method == "reid":
         from sim_fleet.reid import run_reid
 
-        gids, assignments = run_reid(world, stage.tracks)
+        gids, assignments = run_reid(world, {a: tr.seen() for a, tr in stage.tracks.items()})
         return MethodResult(method, gids, assignments)
     if method not in ENGINE_MODES:
         raise ValueError(f"unknown method {method!r}; choose from {METHODS}")

@@ -20,11 +20,12 @@ from agent.cli import main as cli
 from agent.config import detector_spec, load_swarm_file
 from agent.frames import DetectionReplay, FrameSourceError, VideoSource, read_frame_times
 from agent.journal import JOURNAL_FILE, OutgoingJournal
+from agent.agent_outputs import AgentOutputs
 from agent.local_stage import LocalStage
 from handover.messages import Offer, ResyncFloor
 from handover.params import HandoverParams
 from sim_fleet import inprocess
-from sim_fleet.fleet_results import parity
+from sim_fleet.fleet_results import parity, read_tracks
 from sim_fleet.launcher import fleet_swarm_mapping, free_ports, toml_text
 from sim_fleet.local_tracking import detections_of_frame, track_drone
 from sim_fleet.motformat import MotTable, write_mot
@@ -189,14 +190,29 @@ def test_a_bad_detector_in_the_swarm_file_stops_the_agent_before_it_starts(tmp_p
     assert not (tmp_path / "out").exists()
 
 
-def test_the_local_stage_gives_the_observations_of_track_drone(world):
+def test_the_local_stage_gives_the_observations_and_rows_of_track_drone(world, tmp_path):
+    coasted = 0
     for agent in world.outputs:
         out, poses = world.outputs[agent], world.poses[agent]
-        want = track_drone(agent, out.camera, poses, out.det, FRAME_RATE_HZ).observations_by_time()
+        tracks = track_drone(agent, out.camera, poses, out.det, FRAME_RATE_HZ)
+        want = tracks.observations_by_time()
         stage = LocalStage(out.camera, FRAME_RATE_HZ)
+        outputs = AgentOutputs(tmp_path / agent, 0)
         for k, t in enumerate(poses.t.tolist()):
             dets = detections_of_frame(out.det, np.flatnonzero(out.det.frame == k + 1))
-            assert stage.step(t, dets, poses.pose(k)).observations == want.get(t, [])
+            got = stage.step(t, dets, poses.pose(k))
+            assert got.observations == want.get(t, [])
+            outputs.tracks(k + 1, t, got, lambda local_id: None)
+        outputs.close()
+        # tracks.csv holds track_drone's rows, coasted ones included, to its written digits.
+        back = read_tracks(tmp_path / agent / "tracks.csv", agent)
+        for name in ("frame", "t", "track_id", "moving", "coasted"):
+            np.testing.assert_array_equal(getattr(back, name), getattr(tracks, name))
+        for name, digits in (("xyxy", 2), ("x", 3), ("y", 3), ("speed", 3), ("heading", 4)):
+            np.testing.assert_allclose(getattr(back, name), getattr(tracks, name),
+                                       rtol=0, atol=0.51 * 10.0 ** -digits)
+        coasted += int(tracks.coasted.sum())
+    assert coasted > 0
 
 
 def test_the_agent_drains_like_the_in_process_run():

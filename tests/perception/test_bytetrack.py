@@ -176,6 +176,8 @@ def test_zero_height_boxes_are_ignored():
         ({"frame_rate": 0.0}, "frame_rate must be positive, got 0.0"),
         ({"duplicate_thresh": 2}, "duplicate_thresh"),
         ({"match_thresh": 1.0}, r"match_thresh must be in \[0, 1\), got 1.0"),
+        ({"coast_frames": -1}, "coast_frames must be a non-negative int, got -1"),
+        ({"coast_frames": True}, "coast_frames must be a non-negative int, got True"),
     ],
 )
 def test_params_are_validated(kwargs, message):
@@ -370,3 +372,66 @@ def test_reference_aspect_noise_loses_that_vehicle():
     tracker = ByteTrack(params, KalmanXYAH(initial_velocity_weight=1.0))
     ids = {int(i) for o in run(tracker, edge_entry_frames()) for i in o.track_id}
     assert len(ids) > 1
+
+
+IMAGE = (1000.0, 600.0)
+
+
+def coast_run(frames, coast_frames):
+    """Each frame's (tracked, coasted) sets of a tracker coasting up to ``coast_frames``."""
+    tracker = ByteTrack(ByteTrackParams(coast_frames=coast_frames))
+    return [(tracker.update(f), tracker.coasted(IMAGE)) for f in frames]
+
+
+def moving(t):
+    return box(100 + 10 * t, 300)
+
+
+def test_coasting_bridges_a_one_frame_miss_at_the_predicted_box():
+    frames = [dets([moving(t)]) for t in range(10)] + [dets([])] + [dets([moving(11)])]
+    outs = coast_run(frames, coast_frames=1)
+    tracked, coasted = outs[10]
+    assert len(tracked) == 0
+    assert coasted.track_id.tolist() == [1] and coasted.det_index.tolist() == [-1]
+    # The Kalman prediction of where the box moved on to, not its last position.
+    np.testing.assert_allclose(coasted.xyxy[0], moving(10), atol=2.0)
+    assert outs[11][0].track_id.tolist() == [1] and len(outs[11][1]) == 0
+    assert all(len(c) == 0 for _, c in outs[:10])  # nothing coasts while it is seen
+
+
+def test_coasting_stops_after_coast_frames_and_is_off_by_default():
+    frames = [dets([moving(t)]) for t in range(10)] + [dets([])] * 4
+    coasted = [len(c) for _, c in coast_run(frames, coast_frames=2)[10:]]
+    assert coasted == [1, 1, 0, 0]
+    assert all(len(c) == 0 for _, c in coast_run(frames, coast_frames=0))
+
+
+def test_no_coasted_box_outside_the_image():
+    # Driving out at the right edge (x 1000) and lost there: its predicted boxes cross it.
+    tracker = ByteTrack(ByteTrackParams(coast_frames=3))
+    for t in range(10):
+        tracker.update(dets([box(745 + 20 * t, 300)]))
+    coasted, unbounded = [], []
+    for _ in range(3):
+        tracker.update(dets([]))
+        coasted.append(tracker.coasted(IMAGE))
+        unbounded.append(tracker.coasted((1e6, 1e6)))
+    assert [len(c) for c in unbounded] == [1, 1, 1]
+    inside = [bool(c.xyxy[0, 2] <= IMAGE[0]) for c in unbounded]
+    assert inside[0] and not inside[-1]
+    assert [len(c) for c in coasted] == [int(i) for i in inside]
+
+
+def test_no_coasted_box_on_a_vehicle_re_found_under_a_new_track():
+    # Track 1 is lost; the vehicle comes back beside its prediction, too far to be matched
+    # (IoU < 0.2), and starts track 2, shown from its second frame: track 1 stops coasting.
+    frames = [dets([moving(t)]) for t in range(10)] + [dets([])]
+    frames += [dets([box(100 + 10 * t + 34, 300)]) for t in (11, 12)]
+    outs = coast_run(frames, coast_frames=5)
+    assert outs[11][0].track_id.tolist() == [] and outs[11][1].track_id.tolist() == [1]
+    tracked, coasted = outs[12]
+    assert tracked.track_id.tolist() == [2] and len(coasted) == 0
+
+
+def test_the_drone_tracker_coasts_a_few_frames():
+    assert drone_video_tracker(10.0).params.coast_frames == 3

@@ -220,3 +220,22 @@ def test_points_on_the_horizon_are_refused():
     assert np.isfinite(hom.pixel_to_ground([[3.0, 49.0]])).all()
     with pytest.raises(ValueError, match=r"pixel \[3.0, 50.0\] maps to infinity"):
         hom.pixel_to_ground([[3.0, 49.0], [3.0, 50.0]])
+
+
+def test_last_gives_each_tracks_state_of_its_last_update_and_adds_no_sample():
+    estimator = KinematicsEstimator(KinematicsParams(window=5))
+    times = np.arange(5) * 0.1
+    drive(estimator, times, np.column_stack([10.0 * times, np.zeros(5)]), track_id=1)
+    estimator.update(0.5, np.array([2]), np.array([[50.0, 0.0]]))  # track 2 seen once
+    state = estimator.last([2, 1])
+    assert state.track_id.tolist() == [2, 1]
+    assert state.estimated.tolist() == [False, True] and state.moving.tolist() == [True, True]
+    assert state.speed_mps.tolist() == pytest.approx([0.0, 10.0])
+    assert state.heading_rad[1] == pytest.approx(0.0)
+    # Track 1, seen again where the 10 m/s it kept puts it, still goes 10 m/s: last() took
+    # no sample at t 0.5 (one at its old place would have slowed it down).
+    again = estimator.update(0.6, np.array([1]), np.array([[6.0, 0.0]]))
+    assert again.speed_mps[0] == pytest.approx(10.0)
+    assert len(estimator.last([])) == 0
+    with pytest.raises(ValueError, match=r"no state for tracks \[7\]"):
+        estimator.last([1, 7])

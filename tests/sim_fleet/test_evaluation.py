@@ -7,12 +7,17 @@ traffic when the drones start); the README has the 10-minute figures.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from agent.cli import main as cli
-from sim_fleet.harness import evaluate
-from sim_fleet.world import WorldConfig, build_world
+from perception.bytetrack import drone_video_tracker
+from sim_fleet.harness import LocalStage, evaluate, local_stage, run_method, score
+from sim_fleet.local_tracking import track_drone
+from sim_fleet.truth_matching import match_tracks_to_truth
+from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
 from shared_data import shared_data
 
 NGSIM = shared_data() / "ngsim_i80" / "trajectories.csv"
@@ -39,6 +44,28 @@ def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
     assert sky["idf1"] > none["idf1"]
     if paper_most is not None:
         assert paper["hosr"] <= paper_most, paper  # the published method's weak regimes
+
+
+def test_coasting_adds_output_rows_only_and_lifts_idf1():
+    world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, seed=1))
+    coasting = local_stage(world)
+    off = replace(drone_video_tracker(FRAME_RATE_HZ).params, coast_frames=0)
+    plain = {a: track_drone(a, o.camera, world.poses[a], o.det, FRAME_RATE_HZ, off)
+             for a, o in world.outputs.items()}
+    baseline = LocalStage(plain, {a: match_tracks_to_truth(
+        plain[a], o.gt, o.gt_to_vehicle, world.frame_times) for a, o in world.outputs.items()})
+    for agent, tracks in coasting.tracks.items():
+        assert tracks.coasted.any()
+        # The engine, the kinematics and the truth behind HOSR see what they saw without it.
+        assert tracks.observations_by_time() == plain[agent].observations_by_time()
+        seen = tracks.seen()
+        for name in ("frame", "track_id", "xyxy", "speed", "heading", "moving"):
+            np.testing.assert_array_equal(getattr(seen, name), getattr(plain[agent], name))
+        assert coasting.truth[agent] == baseline.truth[agent]
+    with_coast = score(world, coasting, run_method(world, coasting, "skyrelay"))
+    without = score(world, baseline, run_method(world, baseline, "skyrelay"))
+    assert with_coast["hosr"] == without["hosr"]
+    assert with_coast["idf1"] > without["idf1"] and with_coast["mota"] > without["mota"]
 
 
 def test_real_ngsim_trajectories_run_through_the_same_pipeline():
