@@ -117,8 +117,11 @@ def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
 def read_tracks(path: Path, agent: str) -> DroneTracks:
     """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``)."""
     with open(path, encoding="utf-8") as f:
-        rows = [r for r in csv.DictReader(f) if r.get("coasted") in ("0", "1")]  # whole rows
-    col = {name: np.array([float(r[name]) for r in rows]) for name in (
+        reader = csv.DictReader(f)
+        # Files from before coasting have no ``coasted`` column: every row was a sighting.
+        last = "coasted" if "coasted" in (reader.fieldnames or ()) else "moving"
+        rows = [r for r in reader if r.get(last) in ("0", "1")]  # whole rows
+    col = {name: np.array([float(r.get(name, 0)) for r in rows]) for name in (
         "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
         "heading_rad", "moving", "coasted")}
     ids = (col["epoch"] * EPOCH_TRACK_STRIDE + col["local_id"]).astype(np.int64)

@@ -260,3 +260,12 @@ def test_sigterm_stops_an_agent_with_a_flush_and_a_summary(world, tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert 0 < summary["frames"] < len(world.frame_times)
     assert (tmp_path / "out" / "state" / JOURNAL_FILE).exists()
+
+
+def test_a_tracks_file_from_before_coasting_still_reads(tmp_path):
+    path = tmp_path / "tracks.csv"
+    path.write_text("epoch,frame,t,local_id,gid,x1,y1,x2,y2,x,y,speed_mps,heading_rad,moving\n"
+                    "0,2,0.1,1,uav1-1,10,20,30,40,85.5,-1.8,12.0,0.0,1\n"
+                    "0,3,0.2,1,uav1-1,12,20,32,40,86.7,-1.8,12.0,0.0,", encoding="utf-8")
+    back = read_tracks(path, "uav1")  # the cut last row (a killed agent) is left out
+    assert back.frame.tolist() == [2] and back.coasted.tolist() == [False]
