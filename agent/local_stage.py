@@ -61,6 +61,8 @@ class LocalStage:
         camera = NadirCamera(self.camera, pose)
         ground = box_ground_points(tracks.xyxy, camera)
         state = self._motion.update(float(t), tracks.track_id, ground)
+        coasted = coasted.subset(self._motion.fresh(coasted.track_id,
+                                                    self._tracker.params.coast_s))
         return LocalTracks(
             _observations(tracks, ground, state), np.asarray(tracks.xyxy, dtype=float),
             _observations(coasted, box_ground_points(coasted.xyxy, camera),

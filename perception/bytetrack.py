@@ -100,6 +100,11 @@ class ByteTrackParams:
                 raise TypeError(f"bytetrack {name} must be a bool, got {getattr(self, name)!r}")
 
     @property
+    def coast_s(self) -> float:
+        """How long (s) after its last sighting a track is coasted, half a frame of slack."""
+        return (self.coast_frames + 0.5) / self.frame_rate
+
+    @property
     def max_frames_lost(self) -> int:
         """Frames a lost track is kept, ``track_buffer`` rescaled to ``frame_rate``."""
         return int(self.frame_rate / 30.0 * self.track_buffer)
@@ -122,6 +127,11 @@ class TrackSet:
 
     def __len__(self) -> int:
         return self.track_id.shape[0]
+
+    def subset(self, keep: np.ndarray) -> TrackSet:
+        """The rows where ``keep`` (a bool mask) is True."""
+        return TrackSet(self.track_id[keep], self.xyxy[keep], self.score[keep],
+                        self.class_id[keep], self.tracklet_len[keep], self.det_index[keep])
 
 
 _TRACK = np.dtype([

@@ -161,6 +161,13 @@ class KinematicsEstimator:
         self._forget(t)
         return KinematicState(ids, speed, speed * _KMH_PER_MPS, heading, moving, estimated)
 
+    def fresh(self, track_ids: ArrayLike, max_age_s: float) -> np.ndarray:
+        """Which tracks were seen at most ``max_age_s`` before the latest ``update``: a
+        tracker counts frames, and frames skipped (an agent catching up) are time it missed."""
+        return np.array([int(i) in self._tracks
+                         and self._last_t - self._tracks[int(i)].samples[-1][0] <= max_age_s
+                         for i in np.asarray(track_ids, dtype=np.int64).reshape(-1)], dtype=bool)
+
     def last(self, track_ids: ArrayLike) -> KinematicState:
         """The state each track had at its last ``update``, adding no sample: the motion of a
         track the tracker coasts over (no detection, so no ground point to learn from)."""

@@ -92,6 +92,7 @@ def track_drone(
         camera_k = NadirCamera(camera, poses.pose(k))
         ground = box_ground_points(tracks.xyxy, camera_k)
         state = motion.update(float(t), tracks.track_id, ground)
+        coasted = coasted.subset(motion.fresh(coasted.track_id, bytetrack.params.coast_s))
         parts = ((tracks, ground, state, False),  # coasted: the motion of the last update
                  (coasted, box_ground_points(coasted.xyxy, camera_k),
                   motion.last(coasted.track_id), True))

@@ -269,3 +269,20 @@ def test_a_tracks_file_from_before_coasting_still_reads(tmp_path):
                     "0,3,0.2,1,uav1-1,12,20,32,40,86.7,-1.8,12.0,0.0,", encoding="utf-8")
     back = read_tracks(path, "uav1")  # the cut last row (a killed agent) is left out
     assert back.frame.tolist() == [2] and back.coasted.tolist() == [False]
+
+
+def test_frames_skipped_while_catching_up_end_coasting(world):
+    # ByteTrack counts frames: after frames skipped (a hung agent catching up), a track lost
+    # one frame ago was last seen seconds ago; the kinematics forgot it, and it is not coasted.
+    agent = next(iter(world.outputs))
+    out, poses = world.outputs[agent], world.poses[agent]
+    stage = LocalStage(out.camera, FRAME_RATE_HZ)
+    seen = None
+    for k in range(20):
+        dets = detections_of_frame(out.det, np.flatnonzero(out.det.frame == k + 1))
+        seen = stage.step(float(poses.t[k]), dets, poses.pose(k))
+    assert seen.observations
+    empty = detections_of_frame(out.det, np.zeros(0, np.int64))
+    later = stage.step(float(poses.t[19]) + 3.0, empty, poses.pose(19))
+    assert later.observations == [] and later.coasted == []
+    assert len(later.coasted_xyxy) == 0

@@ -239,3 +239,14 @@ def test_last_gives_each_tracks_state_of_its_last_update_and_adds_no_sample():
     assert len(estimator.last([])) == 0
     with pytest.raises(ValueError, match=r"no state for tracks \[7\]"):
         estimator.last([1, 7])
+
+
+def test_fresh_tells_which_tracks_were_seen_lately_in_data_time():
+    estimator = KinematicsEstimator(KinematicsParams(forget_after_s=2.0))
+    estimator.update(0.0, np.array([1, 2]), np.array([[0.0, 0.0], [9.0, 0.0]]))
+    estimator.update(0.1, np.array([2]), np.array([[10.0, 0.0]]))
+    estimator.update(0.4, np.array([2]), np.array([[13.0, 0.0]]))
+    assert estimator.fresh([1, 2, 3], 0.35).tolist() == [False, True, False]
+    assert estimator.fresh([1], 0.45).tolist() == [True]
+    estimator.update(3.0, np.zeros(0, np.int64), np.zeros((0, 2)))  # frames skipped
+    assert estimator.fresh([1, 2], 10.0).tolist() == [False, False]  # forgotten
