@@ -229,7 +229,7 @@ class HandoverEngine:
             if obs.heading_known:  # an offer needs the vehicle's motion
                 sample = OfferSample(now, s, float(road.y_rel(d)), obs.speed, obs.heading)
                 self._outgoing.sample(track.local_id, track.gid, zone, sample,
-                                      [bool(m[i]) for m in inside])
+                                      [bool(m[i]) for m in inside], track.first_t)
 
     def _zones_of(
         self, s: np.ndarray, d: np.ndarray, heading: np.ndarray, observations: list[Observation]

@@ -39,6 +39,7 @@ class OutgoingOffer:
     gid: str | None = None
     sent: int = 0  # samples already published
     claimed: bool = False
+    hold_until: float = math.inf  # while its ID is unknown, it holds the watermark till then
 
     @property
     def last_t(self) -> float:

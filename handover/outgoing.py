@@ -36,9 +36,11 @@ class OutgoingBuffers:
         return [shapely.contains_xy(area, xy[:, 0], xy[:, 1]) for area in self._areas]
 
     def sample(self, local_id: int, gid: str | None, zone: str | None, sample: OfferSample,
-               inside: list[bool]) -> None:
+               inside: list[bool], first_seen: float) -> None:
         """Record the track's state for each downstream overlap it is in (``inside``, per edge):
-        the first sighting, then one sample per ``refresh_interval_s`` (``skyrelay`` mode)."""
+        the first sighting, then one sample per ``refresh_interval_s`` (``skyrelay`` mode).
+        ``first_seen``: when this agent first saw the track (data s), which bounds how long
+        it may hold the watermark back without its ID."""
         p = self._params
         for edge, in_area in zip(self._edges, inside):
             key = (local_id, edge.target)
@@ -46,7 +48,8 @@ class OutgoingBuffers:
             if offer is None:
                 if zone in edge.zones and in_area:
                     samples = deque([sample], maxlen=p.max_samples_per_offer)
-                    self._offers[key] = OutgoingOffer(edge.target, zone, sample.t, samples, gid)
+                    self._offers[key] = OutgoingOffer(edge.target, zone, sample.t, samples, gid,
+                                                      hold_until=first_seen + p.max_hold_s)
                     if gid is not None:
                         self._by_gid[edge.target, gid] = key
                 continue
@@ -73,15 +76,17 @@ class OutgoingBuffers:
         """Every unsent sample of a vehicle whose ID is known, then the watermark.
 
         The watermark stays just below the first sighting of any vehicle still waiting for
-        its ID, so a downstream agent never decides without that vehicle's offer; but for
-        ``max_hold_s`` at most: then it goes on, and the vehicle's samples, once its ID is
-        known, carry the watermark they came after (``Offer.published_after``).
+        its ID, so a downstream agent never decides without that vehicle's offer; but only
+        until ``max_hold_s`` after this agent first saw the vehicle (a function of its own
+        data, so the same whatever the network does): then it goes on, and the vehicle's
+        samples, once its ID is known, carry the watermark they came after
+        (``Offer.published_after``).
         """
         outbox: list[WireMessage] = []
         held_back = math.inf
         for offer in self._offers.values():
             if offer.gid is None:
-                if now - offer.t_first <= self._params.max_hold_s:
+                if now <= offer.hold_until:
                     held_back = min(held_back, offer.t_first)
                 continue
             for s in offer.unsent():

@@ -52,11 +52,13 @@ class HandoverParams:
     continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)
     continuation_unknown_speed_mps: float = 30.0  # a lost track seen once may have driven on
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
-    # An upstream's watermark waits for a vehicle's ID at most this long after the vehicle
-    # came into the overlap, then goes on without it (its offer, once the ID is known, counts
-    # only for later horizons): a chain of drones never adds up waits, and what a downstream
-    # decides stays a function of data time, not of when messages arrive.
-    max_hold_s: float = 5.0
+    # An upstream's watermark waits for a vehicle's ID at most this long after it first saw
+    # the vehicle, then goes on without it (its offer, once the ID is known, counts only for
+    # later horizons), so waits do not add up along a chain of drones. Long enough for the
+    # vehicle's own decision (its second horizon: about 5 s at 12 m/s, 11 s at 3 m/s) plus
+    # its upstream's network delay (< max_wait_s): inside that bound the hold never runs out,
+    # and what a downstream decides does not depend on when messages arrive.
+    max_hold_s: float = 15.0
     max_wait_s: float = 5.0  # the network's bound: past horizon + max_hold_s, wait this long
     max_offers_per_upstream: int = 1024  # bound on the inbound copy of each upstream buffer
     track_forget_s: float = 5.0  # a local track unseen this long is forgotten

@@ -58,6 +58,9 @@ def fast_corridor() -> list[ScriptedVehicle]:
     return [
         *(cruise(40 + i, 0.4 * i, -20.0 - 30.0 * i, 520.0, EAST_LANES[i % 2], 48.0)
           for i in range(6)),
+        # First seen by uav2 in the uav1-uav2 overlap, never by uav1: uav2 finds no offer,
+        # waits for its second horizon, then mints; its hold must outlast that plus the delay.
+        cruise(60, 2.0, 160.0, 520.0, EAST_LANES[0], 30.0, hidden=(("uav1", 0.0, 60.0),)),
         *(cruise(50 + i, 0.3 * i, 520.0 + 30.0 * i, -20.0, WEST_LANES[i % 2], 48.0)
           for i in range(6)),
     ]
@@ -79,4 +82,4 @@ def test_a_held_back_watermark_does_not_eat_into_the_network_bound(seed, jitter_
 
 def test_the_fast_zero_delay_run_hands_every_vehicle_over():
     assert all(len(ids) == 1 for ids in FAST_ZERO_DELAY.values()), FAST_ZERO_DELAY
-    assert len(FAST_ZERO_DELAY) == 12
+    assert len(FAST_ZERO_DELAY) == 13

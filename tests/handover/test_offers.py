@@ -104,7 +104,7 @@ def test_a_sample_sent_after_the_watermark_passed_it_counts_only_for_later_horiz
 
 def test_a_vehicle_without_its_id_holds_the_watermark_back_for_max_hold_s_at_most():
     swarm = load_swarm_file(Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml")
-    params = HandoverParams(max_hold_s=2.0)
+    params = HandoverParams(max_hold_s=2.5)
     out = OutgoingBuffers("uav1", swarm.downstream_edges("uav1"), params)
     (edge,) = swarm.downstream_edges("uav1")
     zone = edge.zones[0]
@@ -113,9 +113,10 @@ def test_a_vehicle_without_its_id_holds_the_watermark_back_for_max_hold_s_at_mos
         (mark,) = [m for m in out.publish(now) if isinstance(m, Watermark)]
         return mark
 
-    out.sample(3, None, zone, OfferSample(1.0, 160.0, -0.125, 10.0, 0.0), [True])
+    # First seen at 0.5 s, in the overlap from 1 s: held until 0.5 + 2.5 s, whatever happens.
+    out.sample(3, None, zone, OfferSample(1.0, 160.0, -0.125, 10.0, 0.0), [True], 0.5)
     assert watermark(1.0).t < 1.0 and watermark(3.0).t < 1.0  # held while the ID is unknown
-    assert watermark(3.1).t == 3.1  # 2 s on: the watermark goes on without the vehicle
+    assert watermark(3.1).t == 3.1  # then the watermark goes on without the vehicle
     out.set_gid(3, "uav0-9")
     (sent,) = [m for m in out.publish(3.2) if isinstance(m, Offer)]
     assert sent.gid == "uav0-9" and sent.t == 1.0 and sent.published_after == 3.1

@@ -33,7 +33,7 @@ def run_pair(seq_base: int, floor: int | None, drop_seq: int | None = None
     if floor is not None:
         to_down.append(ResyncFloor("uav1", "uav2", 0.0, floor))
     to_up: list = []
-    for t in np.round(np.arange(0.0, 30.0, FRAME_S), 6):
+    for t in np.round(np.arange(0.0, 45.0, FRAME_S), 6):
         claims = down.step(trackers["uav2"].observe([CAR], t), to_down, t)
         sent = up.step(trackers["uav1"].observe([CAR], t), to_up, t)
         to_up = [m for m in claims if isinstance(m, Claim)]
@@ -59,13 +59,13 @@ def test_a_fresh_engine_with_the_floor_decides_at_once_and_counts_no_loss():
     # As if uav2 had never had a previous life: same ID, decided at the same moment.
     assert handover(floored) == handover(never_restarted)
     assert handover(floored).gid == "uav1-1"
-    # Without the floor it waits max_wait_s for the numbers of its previous life, then counts
-    # them lost: the artefact the floor removes.
+    # Without the floor it waits longest_wait_s for the numbers of its previous life, then
+    # counts them lost: the artefact the floor removes.
     unfloored, lost = run_pair(BASE, None)
     assert lost == BASE
     late = handover(unfloored)
     assert late.gid == "uav1-1"
-    assert late.t_decided >= handover(floored).t_decided + HandoverParams().max_wait_s - 1.0
+    assert late.t_decided >= handover(floored).t_decided + HandoverParams().longest_wait_s - 1.0
 
 
 def test_an_offer_numbered_after_the_floor_and_never_delivered_is_still_lost():
