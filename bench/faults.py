@@ -46,7 +46,7 @@ def faults(bound: float, only: set[str] | None = None) -> list[Fault]:
         Fault("cut uav1-uav2 10 s", at, 10.0, cut=("uav1", "uav2")),
         Fault(f"delay {0.6 * bound:.2f} s + jitter {0.3 * bound:.2f} s (inside)",
               delay_s=0.6 * bound, jitter_s=0.3 * bound),
-        Fault(f"delay {1.6 * bound:.2f} s + jitter {0.4 * bound:.2f} s (beyond)",
+        Fault(f"delay {1.6 * bound:.2f} s + jitter {0.4 * bound:.2f} s (beyond the bound)",
               delay_s=1.6 * bound, jitter_s=0.4 * bound),
         Fault("dup 20 % + reorder 20 %", impair="dup=0.2,reorder=0.2,seed=1"),
         Fault("clocks +-200 ms, no sync", clock_offsets_s=CLOCKS),
