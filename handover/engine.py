@@ -329,23 +329,35 @@ class HandoverEngine:
     # -- decisions --------------------------------------------------------------------------
 
     def _decide_ready(self, now: float, force: bool) -> list[WireMessage]:
-        """Decide entry groups in order of their horizon, as far as the upstreams allow."""
+        """Decide entry groups in order of their horizon, as far as the upstreams allow.
+
+        Zones are decided apart: an entry only ever takes an offer of its own zone, and two
+        neighbours each waiting for the other's watermark, one per direction, would otherwise
+        hold each other up until ``longest_wait_s``."""
         outbox: list[WireMessage] = []
+        waiting: set[str | None] = set()  # zones whose earlier group still waits
         for key in sorted(self._pending):
             horizon, window, _ = key
-            entries = self._pending[key]
-            views = [self.upstreams[u] for u in sorted({u for e in entries for u in e.upstreams})]
-            if not force:
-                window_end = (window + 1) * self.params.joint_window_s
-                if now < window_end + self.params.entry_settle_s:
-                    break
-                if not all(view.complete_until(horizon) for view in views):
-                    if now < horizon + self.params.longest_wait_s:
-                        break
-                    for view in views:
-                        view.give_up_missing()
-            del self._pending[key]
-            outbox += self._decide(entries, views, key, now, force)
+            if not force and now < (window + 1) * self.params.joint_window_s \
+                    + self.params.entry_settle_s:
+                break
+            by_zone: dict[str | None, list[_PendingEntry]] = {}
+            for entry in self._pending.pop(key):
+                by_zone.setdefault(entry.zone, []).append(entry)
+            for zone, entries in by_zone.items():
+                views = [self.upstreams[u]
+                         for u in sorted({u for e in entries for u in e.upstreams})]
+                if not force and zone not in waiting \
+                        and not all(view.complete_until(horizon) for view in views):
+                    if now >= horizon + self.params.longest_wait_s:
+                        for view in views:
+                            view.give_up_missing()
+                    else:
+                        waiting.add(zone)
+                if not force and zone in waiting:
+                    self._pending.setdefault(key, []).extend(entries)
+                    continue
+                outbox += self._decide(entries, views, key, now, force)
         return outbox
 
     def _decide(

@@ -54,11 +54,19 @@ class Watermark:
 
     ``last_seq`` maps each receiver to the sequence number of the last offer sent to it, so
     a receiver knows whether it has all of them even when the network reorders messages.
+    ``target_t`` gives each receiver its own watermark (``t`` is their minimum): a vehicle
+    still waiting for its ID holds back only the receiver it is offered to, so two
+    neighbours each waiting for a vehicle headed to the other never hold each other up.
     """
 
     sender: str
     t: float
     last_seq: dict[str, int] = field(default_factory=dict)
+    target_t: dict[str, float] | None = None
+
+    def t_for(self, receiver: str) -> float:
+        """The watermark for ``receiver``."""
+        return self.t if self.target_t is None else self.target_t.get(receiver, self.t)
 
 
 @dataclass(frozen=True)

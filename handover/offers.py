@@ -112,8 +112,9 @@ class UpstreamView:
         entry.add(sample, self._max_samples)
 
     def ingest_watermark(self, watermark: Watermark) -> None:
-        if watermark.t >= self.watermark_t:
-            self.watermark_t = watermark.t
+        t = watermark.t_for(self._me)
+        if t >= self.watermark_t:
+            self.watermark_t = t
             self._watermark_seq = max(self._watermark_seq, watermark.last_seq.get(self._me, 0))
 
     def ingest_floor(self, seq: int) -> None:

@@ -29,7 +29,7 @@ class OutgoingBuffers:
         self._offers: dict[tuple[int, str], OutgoingOffer] = {}  # (local_id, target)
         self._by_gid: dict[tuple[str, str], tuple[int, str]] = {}  # (target, gid)
         self._next_seq = {edge.target: 0 for edge in edges}
-        self._announced: float | None = None  # the last watermark published
+        self._announced: dict[str, float] = {}  # the last watermark published, per target
 
     def inside(self, xy: np.ndarray) -> list[np.ndarray]:
         """Per edge, which ground points ``(N, 2)`` lie in its offer area."""
@@ -83,22 +83,24 @@ class OutgoingBuffers:
         (``Offer.published_after``).
         """
         outbox: list[WireMessage] = []
-        held_back = math.inf
+        held_back = {edge.target: math.inf for edge in self._edges}
         for offer in self._offers.values():
             if offer.gid is None:
                 if now <= offer.hold_until:
-                    held_back = min(held_back, offer.t_first)
+                    held_back[offer.target] = min(held_back[offer.target], offer.t_first)
                 continue
             for s in offer.unsent():
                 self._next_seq[offer.target] += 1
                 outbox.append(Offer(self._agent, offer.target, self._next_seq[offer.target],
                                     offer.gid, offer.zone, offer.t_first, s.t, s.s, s.y_rel,
-                                    s.speed, s.heading, self._announced))
+                                    s.speed, s.heading, self._announced.get(offer.target)))
             offer.sent = len(offer.samples)
         if self._edges:
-            watermark_t = now if math.isinf(held_back) else math.nextafter(held_back, -math.inf)
-            self._announced = min(now, watermark_t)
-            outbox.append(Watermark(self._agent, self._announced, dict(self._next_seq)))
+            per_target = {target: now if math.isinf(t) else min(now, math.nextafter(t, -math.inf))
+                          for target, t in held_back.items()}
+            self._announced = per_target
+            outbox.append(Watermark(self._agent, min(per_target.values()),
+                                    dict(self._next_seq), per_target))
         return outbox
 
     def live(self, target: str) -> list[OutgoingOffer]:

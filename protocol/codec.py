@@ -26,6 +26,8 @@ what its peers would drop. Every message is one msgpack map:
     lid     local_id    int in [0, 2**63)
   watermark:
     seqs    last_seq    map id -> int in [0, 2**63), at most MAX_WATERMARK_PEERS entries
+    tt      target_t    map id -> time (like t), at most MAX_WATERMARK_PEERS entries; may be
+                        absent (every receiver's watermark is t)
   tracks:
     tracks  tracks      array of at most MAX_TRACKS maps, each with
                         lid (local_id), gid (id or nil), x and y (ground m, |.| < COORD_LIMIT_M),
@@ -240,6 +242,10 @@ def watermark_to_wire(msg: Watermark) -> dict[str, Any]:
         raise EncodeError(f"watermark.seqs must be a map, got {_show(msg.last_seq)}")
     wire = _start("watermark", msg.sender, msg.t)
     wire["seqs"] = {_plain(peer): _plain(seq) for peer, seq in msg.last_seq.items()}
+    if msg.target_t is not None:
+        if not isinstance(msg.target_t, Mapping):
+            raise EncodeError(f"watermark.tt must be a map, got {_show(msg.target_t)}")
+        wire["tt"] = {_plain(peer): _plain(t) for peer, t in msg.target_t.items()}
     return _checked(wire, watermark_from_wire)
 
 
@@ -251,7 +257,15 @@ def watermark_from_wire(data: dict[str, Any]) -> Watermark:
         if not is_valid_id(peer):
             raise DecodeError(f"watermark.seqs key must be an id, got {_show(peer)}")
         last_seq[peer] = seqs.count(peer)  # type: ignore[arg-type]
-    return Watermark(sender=sender, t=t, last_seq=last_seq)
+    target_t: dict[str, float] | None = None
+    if data.get("tt") is not None:
+        times = _Fields(fields.mapping("tt", MAX_WATERMARK_PEERS), "watermark.tt")
+        target_t = {}
+        for peer in times.data:
+            if not is_valid_id(peer):
+                raise DecodeError(f"watermark.tt key must be an id, got {_show(peer)}")
+            target_t[peer] = times.time(peer)  # type: ignore[arg-type]
+    return Watermark(sender=sender, t=t, last_seq=last_seq, target_t=target_t)
 
 
 def floor_to_wire(msg: ResyncFloor) -> dict[str, Any]:

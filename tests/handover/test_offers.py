@@ -120,3 +120,18 @@ def test_a_vehicle_without_its_id_holds_the_watermark_back_for_max_hold_s_at_mos
     out.set_gid(3, "uav0-9")
     (sent,) = [m for m in out.publish(3.2) if isinstance(m, Offer)]
     assert sent.gid == "uav0-9" and sent.t == 1.0 and sent.published_after == 3.1
+
+
+def test_a_vehicle_without_its_id_holds_back_only_the_neighbour_it_is_offered_to():
+    swarm = load_swarm_file(Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml")
+    edges = swarm.downstream_edges("uav2")
+    out = OutgoingBuffers("uav2", edges, HandoverParams())
+    east = next(e for e in edges if e.target == "uav3")
+    out.sample(7, None, east.zones[0], OfferSample(1.0, 320.0, -0.125, 10.0, 0.0),
+               [e is east for e in edges], 0.5)
+    (mark,) = [m for m in out.publish(2.0) if isinstance(m, Watermark)]
+    assert mark.t_for("uav3") < 1.0 and mark.t_for("uav1") == 2.0
+    assert mark.t == mark.t_for("uav3")  # receivers that read only t stay safe
+    view = UpstreamView("uav2", "uav1", max_offers=4, max_samples=3)
+    view.ingest_watermark(mark)
+    assert view.complete_until(2.0)

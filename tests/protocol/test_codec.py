@@ -175,6 +175,18 @@ def test_an_offers_published_after_is_optional_and_checked() -> None:
             decode(packed(wire))
 
 
+def test_a_watermarks_per_receiver_times_are_optional_and_checked() -> None:
+    per = replace(WATERMARK, target_t={"uav2": 1.5, "uav3": 4.0})
+    assert decode(encode(per)) == per and per.t_for("uav3") == 4.0
+    assert per.t_for("uav9") == per.t and WATERMARK.t_for("uav2") == WATERMARK.t
+    for bad, shown in (({"bad id": 1.0}, "bad id"), ({"uav2": math.inf}, "inf"),
+                       ([["uav2", 1.0]], r"\[\['uav2', 1.0\]\]")):
+        wire = to_wire(per)
+        wire["tt"] = bad
+        with pytest.raises(DecodeError, match=f"watermark.tt.*{shown}"):
+            decode(packed(wire))
+
+
 def test_bool_is_not_an_int_but_an_int_is_a_float() -> None:
     wire = to_wire(OFFER)
     wire["spd"], wire["s"] = 12, -3
