@@ -25,7 +25,8 @@ import time
 
 import numpy as np
 
-from perception.bytetrack import ByteTrack, ByteTrackParams, iou_pairs
+from perception.box_pairs import iou_pairs
+from perception.bytetrack import ByteTrack, ByteTrackParams
 from perception.detections import Detections
 
 WIDTH, HEIGHT = 3840, 2160

@@ -7,13 +7,8 @@ import numpy as np
 import pytest
 from bytetrack_reference import ReferenceByteTrack
 
-from perception.bytetrack import (
-    ByteTrack,
-    ByteTrackParams,
-    assign,
-    drone_video_tracker,
-    iou_pairs,
-)
+from perception.box_pairs import assign, iou_pairs
+from perception.bytetrack import ByteTrack, ByteTrackParams, drone_video_tracker
 from perception.detections import Detections
 from perception.kalman import KalmanXYAH
 from shared_data import shared_data
