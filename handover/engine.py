@@ -347,18 +347,26 @@ class HandoverEngine:
             for zone, entries in by_zone.items():
                 views = [self.upstreams[u]
                          for u in sorted({u for e in entries for u in e.upstreams})]
-                if not force and zone not in waiting \
-                        and not all(view.complete_until(horizon) for view in views):
-                    if now >= horizon + self.params.longest_wait_s:
-                        for view in views:
-                            view.give_up_missing()
-                    else:
-                        waiting.add(zone)
-                if not force and zone in waiting:
+                if not force and not self._upstreams_allow(zone, views, horizon, now, waiting):
                     self._pending.setdefault(key, []).extend(entries)
                     continue
                 outbox += self._decide(entries, views, key, now, force)
         return outbox
+
+    def _upstreams_allow(self, zone: str | None, views: list[UpstreamView], horizon: float,
+                         now: float, waiting: set[str | None]) -> bool:
+        """Whether a zone's group at ``horizon`` may be decided now; a group that must wait
+        marks its zone ``waiting``, so that zone's later groups wait too (horizon order)."""
+        if zone in waiting:
+            return False
+        if all(view.complete_until(horizon) for view in views):
+            return True
+        if now >= horizon + self.params.longest_wait_s:
+            for view in views:
+                view.give_up_missing()
+            return True
+        waiting.add(zone)
+        return False
 
     def _decide(
         self, pending: list[_PendingEntry], views: list[UpstreamView],
