@@ -1,7 +1,9 @@
 """What an agent writes for whoever gathers its run (the launcher, ``skyrelay export``):
 
     <out>/tracks.csv          one row per confirmed local track and frame (TRACK_COLUMNS);
-                              coasted 1: not seen, its predicted box (``LocalTracks.coasted``)
+                              coasted 1: not seen, its predicted box (``LocalTracks.coasted``);
+                              late 1: a new track's first box, written after the next frame's
+                              rows, once that frame confirmed it (``LocalTracks.born``)
     <out>/assignments.jsonl   one global-ID assignment a line, with the agent's epoch
     <out>/summary[.N].json    the counters of epoch N (0: no suffix)
 
@@ -21,7 +23,7 @@ from typing import TextIO
 from agent.local_stage import LocalTracks
 
 TRACK_COLUMNS = ("epoch", "frame", "t", "local_id", "gid", "x1", "y1", "x2", "y2", "x", "y",
-                 "speed_mps", "heading_rad", "moving", "coasted")
+                 "speed_mps", "heading_rad", "moving", "coasted", "late")
 
 
 class AgentOutputs:
@@ -38,17 +40,23 @@ class AgentOutputs:
         if new:
             self._rows.writerow(TRACK_COLUMNS)
         self._assignments: TextIO = open(out_dir / "assignments.jsonl", "a", encoding="utf-8")  # noqa: SIM115
+        self._frame_before: tuple[int, float] | None = None  # (frame, t) last written
 
     def tracks(self, frame: int, t: float, tracks: LocalTracks,
                gid_of: Callable[[int], str | None]) -> None:
-        for coasted, rows, boxes in ((0, tracks.observations, tracks.xyxy),
-                                     (1, tracks.coasted, tracks.coasted_xyxy)):
+        """Write one frame's rows; the tracks born late belong to the frame written before."""
+        parts = [((frame, t), 0, 0, tracks.observations, tracks.xyxy),
+                 ((frame, t), 1, 0, tracks.coasted, tracks.coasted_xyxy)]
+        if self._frame_before is not None:
+            parts.append((self._frame_before, 0, 1, tracks.born, tracks.born_xyxy))
+        for (row_frame, row_t), coasted, late, rows, boxes in parts:
             for o, box in zip(rows, boxes.tolist()):
                 self._rows.writerow((
-                    self.epoch, frame, repr(t), o.local_id, gid_of(o.local_id) or "",
+                    self.epoch, row_frame, repr(row_t), o.local_id, gid_of(o.local_id) or "",
                     *(f"{v:.2f}" for v in box), f"{o.x:.3f}", f"{o.y:.3f}", f"{o.speed:.3f}",
-                    f"{o.heading:.4f}", int(o.moving), coasted))
+                    f"{o.heading:.4f}", int(o.moving), coasted, late))
         self._tracks.flush()  # a killed agent keeps what it wrote
+        self._frame_before = frame, t
 
     def assignment(self, a) -> None:
         self._assignments.write(json.dumps({"epoch": self.epoch, **asdict(a)}) + "\n")

@@ -1,9 +1,8 @@
 """The agent's local stage, one frame at a time: detections -> ByteTrack -> ground -> kinematics.
 
-It is the per-frame form of ``sim_fleet.local_tracking.track_drone`` (same tracker, same ground
-mapping through the pose at the frame, same kinematics, same coasted tracks), so an agent
-replaying a det file gives the engine the observations the in-process run gives it and writes
-the rows that run scores.
+``sim_fleet.local_tracking.track_drone`` runs it over a whole det file, so an agent replaying
+that file gives the engine the observations the in-process run gives it and writes the rows
+that run scores.
 """
 
 from __future__ import annotations
@@ -27,13 +26,17 @@ from perception.kinematics import (
 @dataclass(frozen=True, eq=False)
 class LocalTracks:
     """One frame's tracks: the confirmed ones seen (the engine's observations) and their
-    boxes (px), then those coasted over the frame (``ByteTrack.coasted``: predicted box, last
-    motion), which are output only and never observations."""
+    boxes (px); then, output only and never observations, those coasted over the frame
+    (``ByteTrack.coasted``: predicted box, last motion) and the first boxes of the tracks this
+    frame confirmed, which belong to the frame before (``ByteTrack.born``; ground point
+    through that frame's pose, this frame's motion)."""
 
     observations: list[Observation]
     xyxy: np.ndarray  # (n, 4)
     coasted: list[Observation]
     coasted_xyxy: np.ndarray  # (m, 4)
+    born: list[Observation]
+    born_xyxy: np.ndarray  # (b, 4)
 
 
 def _observations(tracks: TrackSet, ground: np.ndarray, state: KinematicState
@@ -53,6 +56,7 @@ class LocalStage:
         self.camera = camera
         self._tracker = drone_video_tracker(frame_rate_hz, tracker)
         self._motion = KinematicsEstimator(kinematics or KinematicsParams())
+        self._before: tuple[NadirCamera, np.ndarray] | None = None  # last frame's camera, boxes
 
     def step(self, t: float, detections: Detections, pose: Pose) -> LocalTracks:
         """Track the frame at data time ``t`` (s), mapping to ground through ``pose``."""
@@ -63,8 +67,16 @@ class LocalStage:
         state = self._motion.update(float(t), tracks.track_id, ground)
         coasted = coasted.subset(self._motion.fresh(coasted.track_id,
                                                     self._tracker.params.coast_s))
+        # On the first frame every track is confirmed at once: none is born late.
+        camera_before, shown_before = self._before or (camera, np.zeros((0, 4)))
+        born = self._tracker.born(shown_before)
+        self._before = camera, np.vstack([tracks.xyxy, coasted.xyxy])
         return LocalTracks(
             _observations(tracks, ground, state), np.asarray(tracks.xyxy, dtype=float),
             _observations(coasted, box_ground_points(coasted.xyxy, camera),
                           self._motion.last(coasted.track_id)),
-            np.asarray(coasted.xyxy, dtype=float))
+            np.asarray(coasted.xyxy, dtype=float),
+            _observations(born, box_ground_points(born.xyxy, camera_before),
+                          self._motion.last(born.track_id)),
+            np.asarray(born.xyxy, dtype=float))
+

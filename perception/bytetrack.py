@@ -58,6 +58,11 @@ class ByteTrackParams:
     # Frames a lost track's predicted box is still reported by ``coasted`` (0: never), so a
     # detector missing a vehicle for a frame or two leaves no gap in what is shown.
     coast_frames: int = 0
+    # A track lost before it was seen over this many frames is never re-found, nor kept over
+    # a new track as its duplicate (0: any lost track may be): its velocity came from a box or
+    # two, often cut at the frame edge, so its prediction drifts into the next lane and takes
+    # the vehicle driving in there. A new track takes its own vehicle over.
+    young_frames: int = 0
 
     def __post_init__(self) -> None:
         for name in ("track_high_thresh", "track_low_thresh", "new_track_thresh"):
@@ -86,12 +91,10 @@ class ByteTrackParams:
             raise ValueError(
                 f"bytetrack track_buffer must be a non-negative int, got {self.track_buffer!r}"
             )
-        if isinstance(self.coast_frames, bool) or not (
-            isinstance(self.coast_frames, int) and self.coast_frames >= 0
-        ):
-            raise ValueError(
-                f"bytetrack coast_frames must be a non-negative int, got {self.coast_frames!r}"
-            )
+        for name in ("coast_frames", "young_frames"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 0):
+                raise ValueError(f"bytetrack {name} must be a non-negative int, got {value!r}")
         if not (isinstance(self.frame_rate, (int, float)) and math.isfinite(self.frame_rate)
                 and self.frame_rate > 0.0):
             raise ValueError(f"bytetrack frame_rate must be positive, got {self.frame_rate!r}")
@@ -146,6 +149,7 @@ _TRACK = np.dtype([
     ("start_frame", np.int64),
     ("last_frame", np.int64),  # last frame with a matched detection
     ("det_index", np.int64),  # detection matched on this frame, or -1
+    ("first_xyxy", np.float64, (4,)),  # the box of the detection that started the track
 ])
 _IGNORED, _LOW, _HIGH = 0, 1, 2
 
@@ -241,8 +245,16 @@ class ByteTrack:
 
     def _associate_high(self, frame: _Frame) -> None:
         """Step 2: high detections vs confirmed and lost tracks (the activated ones)."""
-        pairs = (frame.category[frame.det] == _HIGH) & self._tracks["activated"][frame.track]
+        matchable = self._tracks["activated"] & ~self._young_lost()
+        pairs = (frame.category[frame.det] == _HIGH) & matchable[frame.track]
         frame.match(pairs, self.params.fuse_score, self.params.match_thresh)
+
+    def _young_lost(self) -> np.ndarray:
+        """Lost tracks seen over fewer than ``young_frames`` frames: never re-found, nor a
+        duplicate kept over a tracked one; they are only coasted, then expire."""
+        tracks = self._tracks
+        return (tracks["state"] == _LOST) & (
+            tracks["last_frame"] - tracks["start_frame"] < self.params.young_frames)
 
     def _associate_low(self, frame: _Frame) -> None:
         """Step 3: low detections vs confirmed tracks left; the unmatched ones become lost."""
@@ -301,6 +313,7 @@ class ByteTrack:
         new["class_id"] = frame.detections.class_id[dets]
         new["start_frame"] = new["last_frame"] = self._frame
         new["det_index"] = dets
+        new["first_xyxy"] = frame.detections.xyxy[dets]
         tracks = np.empty(len(self._tracks) + dets.size, dtype=_TRACK)
         tracks[: len(self._tracks)] = self._tracks  # faster than concatenating records
         tracks[len(self._tracks) :] = new
@@ -311,7 +324,7 @@ class ByteTrack:
         """Step 6: a tracked and a lost track on the same box: keep the longer-lived one."""
         tracks = self._tracks
         tracked = np.flatnonzero(tracks["state"] == _TRACKED)
-        lost = np.flatnonzero(tracks["state"] == _LOST)
+        lost = np.flatnonzero((tracks["state"] == _LOST) & ~self._young_lost())
         if tracked.size == 0 or lost.size == 0:
             return
         boxes = xyah_to_xyxy(tracks["mean"][:, :4])
@@ -353,6 +366,28 @@ class ByteTrack:
             det_index=np.full(len(kept), -1, dtype=np.int64),
         )
 
+    def born(self, shown_before: np.ndarray) -> TrackSet:
+        """The tracks confirmed on this frame, at the box of the detection that started each
+        on the frame before (``det_index`` -1), ordered by ID: call after ``update``.
+
+        ``update`` leaves a new track out until a second detection confirms it; this gives its
+        first frame, one frame late. A first box overlapping one of ``shown_before`` (the boxes
+        shown on the frame before, ``(N, 4)``) is left out: that vehicle was shown already,
+        most likely under the lost track this one replaces.
+        """
+        tracks = self._tracks
+        new = tracks[tracks["activated"] & (tracks["start_frame"] == self._frame - 1)
+                     & (tracks["start_frame"] > 1) & (tracks["last_frame"] == self._frame)]
+        on_shown, _, _ = iou_pairs(new["first_xyxy"], shown_before)
+        keep = np.ones(len(new), dtype=bool)
+        keep[on_shown] = False
+        new = new[keep]
+        return TrackSet(
+            track_id=new["track_id"], xyxy=new["first_xyxy"].copy(), score=new["score"],
+            class_id=new["class_id"], tracklet_len=np.zeros(len(new), dtype=np.int64),
+            det_index=np.full(len(new), -1, dtype=np.int64),
+        )
+
     def _output(self) -> TrackSet:
         shown = self._tracks[self._tracks["activated"] & (self._tracks["state"] == _TRACKED)]
         return TrackSet(
@@ -369,6 +404,10 @@ DRONE_VIDEO_LOST_S = 2.0  # how long a lost vehicle is kept, in seconds of video
 DRONE_ASPECT_STD = 0.1  # initial and per-frame noise of the box's aspect ratio (w / h)
 DRONE_HEIGHT_VELOCITY_WEIGHT = 1.0 / 160.0  # initial height velocity std, share of the height
 DRONE_COAST_S = 0.3  # how long a lost vehicle's predicted box is still shown
+DRONE_YOUNG_S = 1.0  # a track lost before it was seen this long is never re-found
+# New tracks have no velocity yet: a car at 90 km/h moves over half its length in a frame at
+# 10 Hz, and its second box overlaps its first at IoU 0.27; IoU >= 0.1 confirms it.
+DRONE_UNCONFIRMED_MATCH = 0.9
 
 
 def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None) -> ByteTrack:
@@ -383,11 +422,16 @@ def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = N
     the cut box, misses the next detection and breaks), while the height, which a vehicle
     seen from above keeps, gets no wide velocity prior. A vehicle the detector misses for a
     frame or two (``DRONE_COAST_S``) is shown at its predicted box meanwhile (``coasted``).
+    A fast vehicle's second box barely overlaps its first, so a looser IoU confirms a new
+    track (``DRONE_UNCONFIRMED_MATCH``); a track lost within its first second
+    (``DRONE_YOUNG_S``) has a velocity from a box or two and is never re-found.
     """
     params = params or ByteTrackParams(
         frame_rate=frame_rate_hz, track_buffer=round(30 * DRONE_VIDEO_LOST_S),
         fuse_score=False, predict_unconfirmed=True,
         coast_frames=round(DRONE_COAST_S * frame_rate_hz),
+        young_frames=round(DRONE_YOUNG_S * frame_rate_hz),
+        unconfirmed_match_thresh=DRONE_UNCONFIRMED_MATCH,
     )
     return ByteTrack(params, KalmanXYAH(
         initial_velocity_weight=1.0, initial_height_velocity_weight=DRONE_HEIGHT_VELOCITY_WEIGHT,

@@ -22,7 +22,7 @@ from sim_fleet.trajectories import TrajectoryTable
 def stage_rows(tracks: Mapping[str, DroneTracks],
                gids: Mapping[str, Mapping[int, str]]) -> TrackRows:
     """Every drone's local tracks with the global IDs of one method (``""`` where none);
-    coasted rows (predicted boxes, no sighting) are left out."""
+    coasted and late rows (output only) are left out."""
     parts = []
     for agent, tr in sorted(tracks.items()):
         tr = tr.seen()

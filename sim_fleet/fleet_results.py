@@ -118,18 +118,20 @@ def read_tracks(path: Path, agent: str) -> DroneTracks:
     """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``)."""
     with open(path, encoding="utf-8") as f:
         reader = csv.DictReader(f)
-        # Files from before coasting have no ``coasted`` column: every row was a sighting.
-        last = "coasted" if "coasted" in (reader.fieldnames or ()) else "moving"
+        # Older files end before ``late`` or ``coasted``: their rows were all on time, or all
+        # sightings.
+        fields = reader.fieldnames or ()
+        last = next((name for name in ("late", "coasted") if name in fields), "moving")
         rows = [r for r in reader if r.get(last) in ("0", "1")]  # whole rows
     col = {name: np.array([float(r.get(name, 0)) for r in rows]) for name in (
         "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
-        "heading_rad", "moving", "coasted")}
+        "heading_rad", "moving", "coasted", "late")}
     ids = (col["epoch"] * EPOCH_TRACK_STRIDE + col["local_id"]).astype(np.int64)
     return DroneTracks(
         agent, col["frame"].astype(np.int64), col["t"], ids,
         np.column_stack([col["x1"], col["y1"], col["x2"], col["y2"]]).reshape(-1, 4),
         col["x"], col["y"], col["speed_mps"], col["heading_rad"], col["moving"] > 0,
-        np.ones(len(ids), dtype=bool), col["coasted"] > 0)
+        np.ones(len(ids), dtype=bool), col["coasted"] > 0, col["late"] > 0)
 
 
 def fleet_stage(fleet: Fleet) -> LocalStage:

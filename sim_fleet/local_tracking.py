@@ -1,8 +1,11 @@
-"""One drone's local stage, as its agent runs it: detections -> ByteTrack -> ground -> kinematics.
+"""One drone's local stage, as its agent runs it (``agent.local_stage.LocalStage``), over a
+whole det file: detections -> ByteTrack -> ground -> kinematics.
 
 Rows flagged ``coasted`` are tracks ByteTrack lost a frame or two ago, at their predicted
-boxes with their last motion: they are output (scored by the global MOT metrics) but they are
-no observation: the engine, the ground-truth matching and the trajectories get ``seen()``.
+boxes with their last motion; rows flagged ``late`` are the first boxes of new tracks, added
+when the next frame confirmed them. Both are output only (scored by the global MOT metrics):
+the engine, the ground-truth matching and the trajectories get ``seen()``, the rows of
+tracks confirmed and seen on their frame, as the engine saw them then.
 
 The harness runs it once per drone and shares the result between all handover methods, so the
 methods differ only in how they hand IDs over.
@@ -14,19 +17,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handover.camera import CameraSpec, NadirCamera
+from agent.local_stage import LocalStage
+from handover.camera import CameraSpec
 from handover.engine import Observation
-from perception.bytetrack import ByteTrackParams, drone_video_tracker
+from perception.bytetrack import ByteTrackParams
 from perception.detections import Detections
-from perception.kinematics import KinematicsEstimator, KinematicsParams, box_ground_points
+from perception.kinematics import KinematicsParams
 from sim_fleet.drones import PoseTrack
 from sim_fleet.motformat import MotTable
 
 
 @dataclass(frozen=True, eq=False)
 class DroneTracks:
-    """Local tracks of one drone, one row per track per frame (frames from 1): the confirmed
-    tracks seen on the frame, then those coasted over it."""
+    """Local tracks of one drone, one row per track per frame (frames from 1): per frame, the
+    confirmed tracks seen on it, then those coasted over it, then the late first boxes of the
+    frame before."""
 
     drone_id: str
     frame: np.ndarray  # (N,) int64
@@ -40,17 +45,18 @@ class DroneTracks:
     moving: np.ndarray  # bool
     estimated: np.ndarray  # bool: speed and heading come from an estimate
     coasted: np.ndarray  # bool: not seen on the frame, its predicted box (ByteTrack.coasted)
+    late: np.ndarray  # bool: a new track's first box, output a frame late (ByteTrack.born)
 
     def seen(self) -> DroneTracks:
-        """The rows of tracks seen on their frame (no coasted ones)."""
-        keep = ~self.coasted
+        """The rows of tracks confirmed and seen on their frame (no coasted or late ones)."""
+        keep = ~self.coasted & ~self.late
         return DroneTracks(self.drone_id, *(getattr(self, name)[keep] for name in _COLUMNS))
 
     def observations_by_time(self) -> dict[float, list[Observation]]:
-        """The engine's input: every frame's observations (coasted rows are none), keyed by
+        """The engine's input: every frame's observations (the ``seen()`` rows), keyed by
         frame time."""
         out: dict[float, list[Observation]] = {}
-        for i in np.flatnonzero(~self.coasted):
+        for i in np.flatnonzero(~self.coasted & ~self.late):
             out.setdefault(float(self.t[i]), []).append(Observation(
                 int(self.track_id[i]), float(self.x[i]), float(self.y[i]), float(self.speed[i]),
                 float(self.heading[i]), bool(self.moving[i]), bool(self.estimated[i]),
@@ -59,7 +65,7 @@ class DroneTracks:
 
 
 _COLUMNS = ("frame", "t", "track_id", "xyxy", "x", "y", "speed", "heading", "moving", "estimated",
-            "coasted")
+            "coasted", "late")
 
 
 def detections_of_frame(det: MotTable, rows: np.ndarray) -> Detections:
@@ -79,35 +85,27 @@ def track_drone(
     kinematics: KinematicsParams | None = None,
 ) -> DroneTracks:
     """Run the drone's local stage over its detections; ``poses.t[k]`` is frame ``k + 1``."""
-    bytetrack = drone_video_tracker(frame_rate_hz, tracker)
-    motion = KinematicsEstimator(kinematics or KinematicsParams())
+    stage = LocalStage(camera, frame_rate_hz, tracker, kinematics)
     order = np.argsort(det.frame, kind="stable")
     bounds = np.searchsorted(det.frame[order], np.arange(1, len(poses.t) + 2))
-    image_size = (camera.width_px, camera.height_px)
-    columns: dict[str, list[np.ndarray]] = {k: [] for k in _COLUMNS}
-    for k, t in enumerate(poses.t):
-        rows = order[bounds[k]:bounds[k + 1]]
-        tracks = bytetrack.update(detections_of_frame(det, rows))
-        coasted = bytetrack.coasted(image_size)
-        camera_k = NadirCamera(camera, poses.pose(k))
-        ground = box_ground_points(tracks.xyxy, camera_k)
-        state = motion.update(float(t), tracks.track_id, ground)
-        coasted = coasted.subset(motion.fresh(coasted.track_id, bytetrack.params.coast_s))
-        parts = ((tracks, ground, state, False),  # coasted: the motion of the last update
-                 (coasted, box_ground_points(coasted.xyxy, camera_k),
-                  motion.last(coasted.track_id), True))
-        for part, xy, kin, flag in parts:
-            n = len(part)
-            for name, values in (
-                ("frame", np.full(n, k + 1)), ("t", np.full(n, float(t))),
-                ("track_id", part.track_id), ("xyxy", part.xyxy), ("x", xy[:, 0]),
-                ("y", xy[:, 1]), ("speed", kin.speed_mps), ("heading", kin.heading_rad),
-                ("moving", kin.moving), ("estimated", kin.estimated),
-                ("coasted", np.full(n, flag)),
-            ):
-                columns[name].append(values)
-    joined = {
-        k: np.concatenate(v) if v else np.zeros((0, 4) if k == "xyxy" else 0)
-        for k, v in columns.items()
-    }
+    columns: dict[str, list] = {k: [] for k in _COLUMNS}
+    for k, t in enumerate(poses.t.tolist()):
+        tracks = stage.step(t, detections_of_frame(det, order[bounds[k]:bounds[k + 1]]),
+                            poses.pose(k))
+        parts = ((tracks.observations, tracks.xyxy, k, False, False),
+                 (tracks.coasted, tracks.coasted_xyxy, k, True, False),
+                 (tracks.born, tracks.born_xyxy, k - 1, False, True))
+        for rows, boxes, frame, coasted, late in parts:
+            for o, box in zip(rows, boxes):
+                for name, value in (
+                    ("frame", frame + 1), ("t", poses.t[frame]), ("track_id", o.local_id),
+                    ("xyxy", box), ("x", o.x), ("y", o.y), ("speed", o.speed),
+                    ("heading", o.heading), ("moving", o.moving), ("estimated", o.heading_known),
+                    ("coasted", coasted), ("late", late),
+                ):
+                    columns[name].append(value)
+    dtypes = {"frame": np.int64, "track_id": np.int64, "moving": bool, "estimated": bool,
+              "coasted": bool, "late": bool}
+    joined = {k: np.array(v, dtype=dtypes.get(k, np.float64)) for k, v in columns.items()}
+    joined["xyxy"] = joined["xyxy"].reshape(-1, 4)
     return DroneTracks(drone_id, **joined)

@@ -191,7 +191,7 @@ def test_a_bad_detector_in_the_swarm_file_stops_the_agent_before_it_starts(tmp_p
 
 
 def test_the_local_stage_gives_the_observations_and_rows_of_track_drone(world, tmp_path):
-    coasted = 0
+    coasted = late = 0
     for agent in world.outputs:
         out, poses = world.outputs[agent], world.poses[agent]
         tracks = track_drone(agent, out.camera, poses, out.det, FRAME_RATE_HZ)
@@ -204,15 +204,21 @@ def test_the_local_stage_gives_the_observations_and_rows_of_track_drone(world, t
             assert got.observations == want.get(t, [])
             outputs.tracks(k + 1, t, got, lambda local_id: None)
         outputs.close()
-        # tracks.csv holds track_drone's rows, coasted ones included, to its written digits.
+        # tracks.csv holds track_drone's rows, coasted and late ones included, to its written
+        # digits; a late row has the frame and time of the frame before.
         back = read_tracks(tmp_path / agent / "tracks.csv", agent)
-        for name in ("frame", "t", "track_id", "moving", "coasted"):
+        for name in ("frame", "t", "track_id", "moving", "coasted", "late"):
             np.testing.assert_array_equal(getattr(back, name), getattr(tracks, name))
         for name, digits in (("xyxy", 2), ("x", 3), ("y", 3), ("speed", 3), ("heading", 4)):
             np.testing.assert_allclose(getattr(back, name), getattr(tracks, name),
                                        rtol=0, atol=0.51 * 10.0 ** -digits)
         coasted += int(tracks.coasted.sum())
-    assert coasted > 0
+        late += int(tracks.late.sum())
+        # A late row is never an observation: the track was not confirmed yet on its frame.
+        late_rows = set(zip(tracks.t[tracks.late].tolist(), tracks.track_id[tracks.late].tolist()))
+        observed = {(t, o.local_id) for t, items in want.items() for o in items}
+        assert late_rows and not late_rows & observed
+    assert coasted > 0 and late > 0
 
 
 def test_the_agent_drains_like_the_in_process_run():

@@ -173,6 +173,7 @@ def test_zero_height_boxes_are_ignored():
         ({"match_thresh": 1.0}, r"match_thresh must be in \[0, 1\), got 1.0"),
         ({"coast_frames": -1}, "coast_frames must be a non-negative int, got -1"),
         ({"coast_frames": True}, "coast_frames must be a non-negative int, got True"),
+        ({"young_frames": -2}, "young_frames must be a non-negative int, got -2"),
     ],
 )
 def test_params_are_validated(kwargs, message):
@@ -430,3 +431,72 @@ def test_no_coasted_box_on_a_vehicle_re_found_under_a_new_track():
 
 def test_the_drone_tracker_coasts_a_few_frames():
     assert drone_video_tracker(10.0).params.coast_frames == 3
+
+
+def car(t, speed_px=50.0, y=1030.0):
+    """A car seen from above, 87 x 36 px, driving right at ``speed_px`` a frame (2.6 m at
+    19 px/m: 94 km/h at 10 Hz)."""
+    return [200.0 + speed_px * t, y, 287.0 + speed_px * t, y + 36.0]
+
+
+def test_the_drone_tracker_confirms_a_fast_car_on_its_second_frame():
+    frames = [dets([car(t)]) for t in range(6)]
+    outs = run(drone_video_tracker(10.0), frames)
+    assert [o.track_id.tolist() for o in outs] == [[1]] * 6  # frame 1 confirms at once
+    late = drone_video_tracker(10.0)
+    late.update(dets([]))  # not the first frame: new tracks need confirming
+    assert [o.track_id.tolist() for o in run(late, frames)][:2] == [[], [1]]
+    # The reference's IoU > 0.3 never pairs the first two boxes (IoU 0.27): no track at all.
+    strict = ByteTrack(ByteTrackParams(frame_rate=10.0, fuse_score=False,
+                                       predict_unconfirmed=True), KalmanXYAH(1.0))
+    strict.update(dets([]))
+    assert all(len(o) == 0 for o in run(strict, frames))
+
+
+def young_lost_run(young_frames, seen):
+    """A car seen on ``seen`` frames, missed for two, then a detection where it should be."""
+    tracker = ByteTrack(ByteTrackParams(young_frames=young_frames, coast_frames=3))
+    tracker.update(dets([]))
+    outs = run(tracker, [dets([car(t, 10.0)]) for t in range(seen)] + [dets([])] * 2
+               + [dets([car(t, 10.0)]) for t in (seen + 2, seen + 3)])
+    return outs, tracker
+
+
+@pytest.mark.parametrize(("young_frames", "seen", "ids"),
+                         [(0, 3, [1]), (5, 3, [2]), (5, 8, [1])])
+def test_a_track_lost_young_is_never_re_found(young_frames, seen, ids):
+    outs, _ = young_lost_run(young_frames, seen)
+    assert outs[-1].track_id.tolist() == ids
+
+
+def test_a_track_lost_young_still_coasts_and_never_displaces_its_successor():
+    tracker = ByteTrack(ByteTrackParams(young_frames=5, coast_frames=2))
+    tracker.update(dets([]))
+    run(tracker, [dets([car(0, 0.0)])] * 3)  # a standing car
+    tracker.update(dets([]))
+    assert tracker.coasted((4000.0, 2000.0)).track_id.tolist() == [1]
+    # It is seen again on track 1's box and starts track 2, which keeps it: the older lost
+    # track on the same box would otherwise remove the younger tracked one as its duplicate.
+    outs = run(tracker, [dets([car(0, 0.0)])] * 3)
+    assert [o.track_id.tolist() for o in outs] == [[], [2], [2]]
+
+
+def test_born_gives_a_confirmed_tracks_first_box_a_frame_late():
+    tracker = drone_video_tracker(10.0)
+    tracker.update(dets([car(0)]))  # frame 1: confirmed at once, never born late
+    assert len(tracker.born(np.zeros((0, 4)))) == 0
+    first = car(0, y=1200.0)
+    tracker.update(dets([car(1), first]))  # a second car starts, unconfirmed
+    assert len(tracker.born(np.zeros((0, 4)))) == 0
+    tracker.update(dets([car(2), car(1, y=1200.0)]))
+    born = tracker.born(np.array([car(1)]))
+    assert born.track_id.tolist() == [2] and born.det_index.tolist() == [-1]
+    np.testing.assert_allclose(born.xyxy[0], first)
+    # Where the frame before showed a box on it already (a lost track coasting), none.
+    tracker.update(dets([car(3), car(2, y=1200.0), car(0, y=1400.0)]))
+    tracker.update(dets([car(4), car(3, y=1200.0), car(1, y=1400.0)]))
+    assert len(tracker.born(np.array([car(0, y=1395.0)]))) == 0
+
+
+def test_the_drone_tracker_never_re_finds_a_track_lost_in_its_first_second():
+    assert drone_video_tracker(10.0).params.young_frames == 10

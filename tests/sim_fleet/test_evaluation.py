@@ -46,16 +46,16 @@ def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
         assert paper["hosr"] <= paper_most, paper  # the published method's weak regimes
 
 
-def test_coasting_adds_output_rows_only_and_lifts_idf1():
+def test_coasted_and_late_rows_are_output_only_and_lift_idf1():
     world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, seed=1))
     coasting = local_stage(world)
     off = replace(drone_video_tracker(FRAME_RATE_HZ).params, coast_frames=0)
-    plain = {a: track_drone(a, o.camera, world.poses[a], o.det, FRAME_RATE_HZ, off)
+    plain = {a: track_drone(a, o.camera, world.poses[a], o.det, FRAME_RATE_HZ, off).seen()
              for a, o in world.outputs.items()}
     baseline = LocalStage(plain, {a: match_tracks_to_truth(
         plain[a], o.gt, o.gt_to_vehicle, world.frame_times) for a, o in world.outputs.items()})
     for agent, tracks in coasting.tracks.items():
-        assert tracks.coasted.any()
+        assert tracks.coasted.any() and tracks.late.any()
         # The engine, the kinematics and the truth behind HOSR see what they saw without it.
         assert tracks.observations_by_time() == plain[agent].observations_by_time()
         seen = tracks.seen()
