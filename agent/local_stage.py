@@ -1,5 +1,9 @@
 """The agent's local stage, one frame at a time: detections -> ByteTrack -> ground -> kinematics.
 
+ByteTrack matches boxes in pixels; on the ground the stage knows where each vehicle could have
+driven, so a track re-found off its vehicle's course is split off as a new track (a swap onto
+the next car, in a jam or at the frame edge) before the engine sees it.
+
 ``sim_fleet.local_tracking.track_drone`` runs it over a whole det file, so an agent replaying
 that file gives the engine the observations the in-process run gives it and writes the rows
 that run scores.
@@ -21,6 +25,13 @@ from perception.kinematics import (
     KinematicState,
     box_ground_points,
 )
+
+
+# A track ByteTrack re-finds this far off its vehicle's course (``off_course``), plus this much
+# per second it was lost, took another vehicle: lanes are 3.5 m apart, and a lane change moves
+# a car sideways at about 1 m/s.
+REFOUND_OFF_COURSE_M = 1.5
+REFOUND_OFF_COURSE_MPS = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,12 +69,29 @@ class LocalStage:
         self._motion = KinematicsEstimator(kinematics or KinematicsParams())
         self._before: tuple[NadirCamera, np.ndarray] | None = None  # last frame's camera, boxes
 
+    def _restart_jumps(self, t: float, tracks: TrackSet, ground: np.ndarray) -> TrackSet:
+        """A track re-found this frame where its vehicle could not have driven meanwhile
+        took another vehicle (in a jam, at the frame edge): that one gets a new track, which
+        the engine hands over or continues like any other."""
+        refound = np.flatnonzero(tracks.tracklet_len == 0)
+        if refound.size == 0:
+            return tracks
+        off, gap = self._motion.off_course(t, tracks.track_id[refound], ground[refound])
+        jumped = refound[off > REFOUND_OFF_COURSE_M + REFOUND_OFF_COURSE_MPS * gap]
+        if jumped.size == 0:
+            return tracks
+        ids = tracks.track_id.copy()
+        ids[jumped] = self._tracker.restart(ids[jumped])
+        return TrackSet(ids, tracks.xyxy, tracks.score, tracks.class_id, tracks.tracklet_len,
+                        tracks.det_index)
+
     def step(self, t: float, detections: Detections, pose: Pose) -> LocalTracks:
         """Track the frame at data time ``t`` (s), mapping to ground through ``pose``."""
         tracks = self._tracker.update(detections)
-        coasted = self._tracker.coasted((self.camera.width_px, self.camera.height_px))
         camera = NadirCamera(self.camera, pose)
         ground = box_ground_points(tracks.xyxy, camera)
+        tracks = self._restart_jumps(t, tracks, ground)
+        coasted = self._tracker.coasted((self.camera.width_px, self.camera.height_px))
         state = self._motion.update(float(t), tracks.track_id, ground)
         coasted = coasted.subset(self._motion.fresh(coasted.track_id,
                                                     self._tracker.params.coast_s))

@@ -366,6 +366,26 @@ class ByteTrack:
             det_index=np.full(len(kept), -1, dtype=np.int64),
         )
 
+    def restart(self, track_ids: np.ndarray) -> np.ndarray:
+        """Give these tracks (shown on this frame) new IDs, as tracks started now, with no
+        velocity: the caller found each on an object its own could not have become. Return
+        the new IDs, in the order given."""
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        tracks = self._tracks
+        moved = np.array([np.flatnonzero(tracks["track_id"] == i)[0] for i in ids.tolist()],
+                         dtype=np.int64)
+        restarted = tracks[moved]
+        new_ids = np.arange(self._next_id, self._next_id + len(restarted))
+        self._next_id += len(restarted)
+        restarted["track_id"] = new_ids
+        restarted["mean"], restarted["cov"] = self._kf.initiate_blocks(restarted["mean"][:, :4])
+        restarted["start_frame"] = self._frame
+        restarted["tracklet_len"] = 0
+        keep = np.ones(len(tracks), dtype=bool)
+        keep[moved] = False
+        self._tracks = np.concatenate([tracks[keep], restarted])  # still in ID order
+        return new_ids
+
     def born(self, shown_before: np.ndarray) -> TrackSet:
         """The tracks confirmed on this frame, at the box of the detection that started each
         on the frame before (``det_index`` -1), ordered by ID: call after ``update``.

@@ -161,6 +161,29 @@ class KinematicsEstimator:
         self._forget(t)
         return KinematicState(ids, speed, speed * _KMH_PER_MPS, heading, moving, estimated)
 
+    def off_course(self, t: float, track_ids: ArrayLike, ground_xy: ArrayLike
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """For tracks at ground points ``(N, 2)`` at time ``t``: how far (m) each is from where
+        its last sighting puts it, and how long (s) ago that sighting was. A moving track is
+        carried on at its speed and measured across its heading (it may have sped up or
+        braked, not jumped sideways); a stopped one's heading means nothing, so any way.
+        NaN for a track without a motion estimate yet."""
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        xy = np.asarray(ground_xy, dtype=np.float64).reshape(-1, 2)
+        off = np.full(len(ids), np.nan)
+        gap = np.full(len(ids), np.nan)
+        for i, tid in enumerate(ids.tolist()):
+            track = self._tracks.get(tid)
+            if track is None or len(track.samples) < 2:
+                continue
+            t0, x0, y0 = track.samples[-1]
+            gap[i] = t - t0
+            dx, dy = math.cos(track.heading), math.sin(track.heading)
+            ox = xy[i, 0] - x0 - track.speed * gap[i] * dx
+            oy = xy[i, 1] - y0 - track.speed * gap[i] * dy
+            off[i] = abs(ox * dy - oy * dx) if track.moving else math.hypot(ox, oy)
+        return off, gap
+
     def fresh(self, track_ids: ArrayLike, max_age_s: float) -> np.ndarray:
         """Which tracks were seen at most ``max_age_s`` before the latest ``update``: a
         tracker counts frames, and frames skipped (an agent catching up) are time it missed."""

@@ -22,6 +22,8 @@ from agent.frames import DetectionReplay, FrameSourceError, VideoSource, read_fr
 from agent.journal import JOURNAL_FILE, OutgoingJournal
 from agent.agent_outputs import AgentOutputs
 from agent.local_stage import LocalStage
+from perception.detections import Detections
+from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.messages import Offer, ResyncFloor
 from handover.params import HandoverParams
 from sim_fleet import inprocess
@@ -292,3 +294,33 @@ def test_frames_skipped_while_catching_up_end_coasting(world):
     later = stage.step(float(poses.t[19]) + 3.0, empty, poses.pose(19))
     assert later.observations == [] and later.coasted == []
     assert len(later.coasted_xyxy) == 0
+
+
+def _refound_frames(camera, speed, shift_m):
+    """A car driving east at ``speed`` m/s, seen for 1.5 s (no longer young), unseen for
+    0.5 s, then seen ``shift_m`` ahead of its course: ground metres to boxes (nadir camera)."""
+    def det(t, shift):
+        x, y = speed * t - 40.0 + shift, -1.75
+        (u0, v0), (u1, v1) = camera.ground_to_pixel(np.array([[x - 2.2, y + 0.9],
+                                                             [x + 2.2, y - 0.9]]))
+        return Detections(np.array([[min(u0, u1), min(v0, v1), max(u0, u1), max(v0, v1)]]),
+                          np.array([0.9]), np.array([0]))
+    frames = [(0.1 * k, det(0.1 * k, 0.0)) for k in range(15)]
+    frames += [(0.1 * k, Detections.empty()) for k in range(15, 20)]
+    frames += [(0.1 * k, det(0.1 * k, shift_m)) for k in range(20, 23)]
+    return frames
+
+
+@pytest.mark.parametrize(("speed", "shift_m", "same_track"), [
+    (0.0, 1.0, True), (0.0, 2.2, False),  # a standing car may have crept on, not 2.2 m
+    (15.0, 2.5, True),  # a moving one may have sped up: along its course is no jump
+])
+def test_a_track_re_found_off_its_course_is_a_new_track(speed, shift_m, same_track):
+    spec, pose = CameraSpec(3840, 2160, 84.0), Pose(0.0, 0.0, 111.0)
+    stage = LocalStage(spec, FRAME_RATE_HZ)
+    ids = [[o.local_id for o in stage.step(t, d, pose).observations]
+           for t, d in _refound_frames(NadirCamera(spec, pose), speed, shift_m)]
+    assert ids[14] == [1] and ids[15:20] == [[]] * 5
+    # ByteTrack re-finds track 1 each time (IoU > 0.2); the ground says whether its car could
+    # have got there in 0.6 s (1.5 m + 0.5 m/s).
+    assert ids[20] == ([1] if same_track else [2]) and ids[21] == ids[20]

@@ -500,3 +500,15 @@ def test_born_gives_a_confirmed_tracks_first_box_a_frame_late():
 
 def test_the_drone_tracker_never_re_finds_a_track_lost_in_its_first_second():
     assert drone_video_tracker(10.0).params.young_frames == 10
+
+
+def test_restart_gives_new_ids_and_forgets_the_velocity():
+    tracker = ByteTrack(ByteTrackParams(young_frames=5, coast_frames=2))
+    run(tracker, [dets([car(t, 10.0), car(t, 10.0, y=1200.0)]) for t in range(8)])
+    assert tracker.restart(np.array([1])).tolist() == [3]
+    out = tracker.update(dets([car(8, 10.0, y=1200.0), car(8, 10.0)]))
+    assert out.track_id.tolist() == [2, 3]  # still in ID order
+    # No velocity: a standing prediction, not the old track's 10 px a frame.
+    tracker.update(dets([car(8, 10.0, y=1200.0)]))
+    np.testing.assert_allclose(tracker.coasted((4000.0, 2000.0)).xyxy[0], car(8, 10.0),
+                               atol=6.0)

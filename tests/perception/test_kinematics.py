@@ -250,3 +250,16 @@ def test_fresh_tells_which_tracks_were_seen_lately_in_data_time():
     assert estimator.fresh([1], 0.45).tolist() == [True]
     estimator.update(3.0, np.zeros(0, np.int64), np.zeros((0, 2)))  # frames skipped
     assert estimator.fresh([1, 2], 10.0).tolist() == [False, False]  # forgotten
+
+
+def test_off_course_is_across_the_heading_for_a_moving_track_and_any_way_for_a_stopped_one():
+    estimator = KinematicsEstimator(KinematicsParams(window=5))
+    for t in np.arange(10) * 0.1:  # track 1 east at 10 m/s, track 2 standing at the origin
+        estimator.update(t, np.array([1, 2]), np.array([[10.0 * t, 0.0], [0.0, 0.0]]))
+    # 1 s after the last sighting (t 0.9): track 1 is expected at x 19; 4 m ahead of that
+    # (it sped up) is on course, 3 m to the side is not; track 2 moved 3 m along x.
+    off, gap = estimator.off_course(1.9, [1, 1, 2, 3], [[23.0, 0.0], [19.0, 3.0], [3.0, 0.0],
+                                                         [0.0, 0.0]])
+    np.testing.assert_allclose(off[:3], [0.0, 3.0, 3.0], atol=1e-9)
+    np.testing.assert_allclose(gap[:3], [1.0, 1.0, 1.0])
+    assert math.isnan(off[3]) and math.isnan(gap[3])  # never seen: no course to be off
