@@ -3,7 +3,10 @@
 A transit is a vehicle that drove from drone A into drone B across edge A -> B (seen by A's
 ground truth first, and inside both footprints in one of the edge's zones) and that both
 drones tracked with a confirmed local track. It succeeds when B's first track of the vehicle
-carries the global ID of the A track that had the vehicle when B's track began.
+carries a global ID that A gave this vehicle: usually that of the A track that had it when
+B's track began; where A broke its track of the vehicle and minted a new ID, the older one
+passed on is the vehicle's too (the ID it came with from further upstream), and counts. An
+ID A gave another vehicle is a false handover, none at all a missed one.
 """
 
 from __future__ import annotations
@@ -76,7 +79,12 @@ def _vehicles_crossing(swarm: Swarm, table: TrajectoryTable) -> dict[tuple[str, 
 
 @dataclass(frozen=True)
 class Transit:
-    """One vehicle across one edge: B's first track of it began at ``t_entry`` (data s)."""
+    """One vehicle across one edge: B's first track of it began at ``t_entry`` (data s).
+
+    ``gid_up`` is the ID of A's track that had the vehicle then; ``gids_up`` every ID A gave
+    the vehicle (A may have broken its track and minted another). The handover succeeded
+    when B's track took one of those: the vehicle's own upstream ID, older or newer.
+    """
 
     edge: str
     vehicle: int
@@ -84,10 +92,11 @@ class Transit:
     gid_up: str | None
     gid_down: str | None
     assignment: Assignment | None
+    gids_up: frozenset[str] = frozenset()
 
     @property
     def success(self) -> bool:
-        return self.gid_up is not None and self.gid_down == self.gid_up
+        return self.gid_down is not None and self.gid_down in self.gids_up
 
 
 def transits(
@@ -111,14 +120,14 @@ def transits(
                 continue
             if vehicle not in crossing[edge.source, edge.target]:
                 continue  # it never drove through this edge's overlap in the edge's direction
-            # The upstream track to compare with: the one that had the vehicle when the
-            # downstream track began (a later upstream break is an ID switch, not a handover).
+            # Shown beside B's ID: the upstream track that had the vehicle when B's began.
             t_entry = down.span[down_tracks[0]][0]
             began = [tid for tid in up_tracks if up.span[tid][0] <= t_entry]
             out.append(Transit(
                 f"{edge.source}->{edge.target}", vehicle, t_entry,
                 gids[edge.source].get(began[-1] if began else up_tracks[0]),
-                gids[edge.target].get(down_tracks[0]), by_track[edge.target].get(down_tracks[0])))
+                gids[edge.target].get(down_tracks[0]), by_track[edge.target].get(down_tracks[0]),
+                frozenset(g for tid in up_tracks if (g := gids[edge.source].get(tid)))))
     return out
 
 

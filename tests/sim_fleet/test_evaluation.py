@@ -14,9 +14,10 @@ import pytest
 
 from agent.cli import main as cli
 from perception.bytetrack import drone_video_tracker
+from sim_fleet.handover_metrics import transits
 from sim_fleet.harness import LocalStage, evaluate, local_stage, run_method, score
 from sim_fleet.local_tracking import track_drone
-from sim_fleet.truth_matching import match_tracks_to_truth
+from sim_fleet.truth_matching import TrackTruth, match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
 from shared_data import shared_data
 
@@ -134,3 +135,34 @@ def test_eval_cli_rejects_a_malformed_trajectory_csv(tmp_path, capsys):
     bad.write_text("t,vehicle_id,x\n0.0,1,2.0\n")
     assert cli(["eval", "--trajectories", str(bad)]) == 2
     assert "bad.csv" in capsys.readouterr().err
+
+
+def test_a_handover_succeeds_with_any_upstream_id_of_the_same_vehicle_only():
+    world = build_world(WorldConfig(scenario="free-flow", duration_s=40.0, seed=2))
+    stage = local_stage(world)
+    result = run_method(world, stage, "skyrelay")
+    first = next(t for t in transits(world.swarm, stage.truth, result.gids, result.assignments,
+                                     world.truth) if t.success)
+    up, down = first.edge.split("->")
+    down_track = stage.truth[down].tracks_of(first.vehicle)[0]
+    # Upstream broke its track of the vehicle at once and minted a new ID for the rest: the
+    # downstream still carrying the older ID carries the vehicle's own ID.
+    broken = TrackTruth(dict(stage.truth[up].vehicle_of), dict(stage.truth[up].span),
+                        dict(stage.truth[up].vehicle_first_seen))
+    broken.vehicle_of[-1] = first.vehicle
+    broken.span[-1] = (first.t_entry - 0.1, first.t_entry + 5.0)
+    gids = {a: dict(ids) for a, ids in result.gids.items()}
+    gids[up][-1] = "minted-after-the-break"
+
+    def outcome(gid_down):
+        gids[down][down_track] = gid_down
+        return next(t for t in transits(world.swarm, {**stage.truth, up: broken}, gids,
+                                        result.assignments, world.truth)
+                    if (t.edge, t.vehicle) == (first.edge, first.vehicle))
+
+    kept = outcome(first.gid_down)
+    assert kept.gid_up == "minted-after-the-break" and kept.success
+    other = next(g for tid, g in result.gids[up].items()
+                 if stage.truth[up].vehicle_of.get(tid) not in (None, first.vehicle))
+    assert not outcome(other).success  # another vehicle's upstream ID
+    assert not outcome(None).success
