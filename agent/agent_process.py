@@ -139,7 +139,8 @@ class AgentProcess:
         self._log = log or (lambda line: print(f"{agent_id}: {line}", file=sys.stderr, flush=True))
         self._nominal = swarm.agents[agent_id].pose
         self._stage = LocalStage(swarm.agents[agent_id].camera,
-                                 frame_rate_hz or frames.frame_rate_hz)
+                                 frame_rate_hz or frames.frame_rate_hz,
+                                 split_tracks=self.params.continues_tracks)
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch)
         self._out = AgentOutputs(out_dir, self.journal.epoch)

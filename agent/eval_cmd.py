@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim_fleet.harness import METHODS, evaluate, local_stage, nan_to_none
+    from sim_fleet.harness import METHODS, evaluate, nan_to_none, splits_tracks
     from sim_fleet.report import results_table, write_report
     from sim_fleet.trajectories import TrajectoryFormatError
     from sim_fleet.world import WorldConfig, build_world
@@ -67,20 +67,18 @@ def run(args: argparse.Namespace) -> int:
     methods = METHODS if args.method == "all" else (args.method,)
     name = str(args.trajectories) if args.trajectories else args.scenario
     detect = _frames_detector(args) if args.mode == "frames" else None
-    progress = _Progress(len(methods) + 2 + (config.drones if detect else 0))
+    progress = _Progress(len(methods) + 1 + (config.drones if detect else 0))
     progress.step(f"building {name}: traffic, drones, detections")
     started = time.perf_counter()
     try:
         world = build_world(config)
     except TrajectoryFormatError as error:
         raise CliError(str(error)) from None
+    progress.add(len({splits_tracks(world, m) for m in methods}))  # local stages to run
     detections = None
     if detect is not None:
         detections = _detect_rendered(world, detect, args.render_size, progress)
-    progress.step("local tracking on every drone")
-    stage = local_stage(world, detections)
-    results = evaluate(world, methods, progress=lambda m: progress.step(f"method {m}"),
-                       stage=stage)
+    results = evaluate(world, methods, progress=progress.step, detections=detections)
     progress.done(time.perf_counter() - started)
     metrics = {m: r.metrics for m, r in results.items()}
     source = (f"frames {args.render_size[0]}x{args.render_size[1]} through {args.detector}"
@@ -103,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         from sim_fleet.export_mot import export_mot
 
-        export_mot(args.out, world, stage, results)
+        export_mot(args.out, world, results)
     return 0
 
 
@@ -139,6 +137,9 @@ class _Progress:
     def __init__(self, total: int) -> None:
         self._total, self._done = total, 0
         self._tty = sys.stderr.isatty()
+
+    def add(self, steps: int) -> None:
+        self._total += steps
 
     def step(self, label: str) -> None:
         bar = "#" * self._done + "." * (self._total - self._done)

@@ -61,11 +61,16 @@ def _observations(tracks: TrackSet, ground: np.ndarray, state: KinematicState
 
 
 class LocalStage:
+    """``split_tracks``: split a track where it may have changed vehicles (one lost young,
+    one re-found off course), for an engine that continues broken tracks; without it each
+    split would cost the vehicle its ID."""
+
     def __init__(self, camera: CameraSpec, frame_rate_hz: float,
                  tracker: ByteTrackParams | None = None,
-                 kinematics: KinematicsParams | None = None) -> None:
+                 kinematics: KinematicsParams | None = None, split_tracks: bool = True) -> None:
         self.camera = camera
-        self._tracker = drone_video_tracker(frame_rate_hz, tracker)
+        self.split_tracks = split_tracks
+        self._tracker = drone_video_tracker(frame_rate_hz, tracker, refind_young=not split_tracks)
         self._motion = KinematicsEstimator(kinematics or KinematicsParams())
         self._before: tuple[NadirCamera, np.ndarray] | None = None  # last frame's camera, boxes
 
@@ -74,7 +79,7 @@ class LocalStage:
         took another vehicle (in a jam, at the frame edge): that one gets a new track, which
         the engine hands over or continues like any other."""
         refound = np.flatnonzero(tracks.tracklet_len == 0)
-        if refound.size == 0:
+        if refound.size == 0 or not self.split_tracks:
             return tracks
         off, gap = self._motion.off_course(t, tracks.track_id[refound], ground[refound])
         jumped = refound[off > REFOUND_OFF_COURSE_M + REFOUND_OFF_COURSE_MPS * gap]

@@ -430,7 +430,8 @@ DRONE_YOUNG_S = 1.0  # a track lost before it was seen this long is never re-fou
 DRONE_UNCONFIRMED_MATCH = 0.9
 
 
-def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None) -> ByteTrack:
+def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None, *,
+                        refind_young: bool = False) -> ByteTrack:
     """ByteTrack set up for nadir drone video of vehicles at ``frame_rate_hz`` detections/s.
 
     At 4K and a low detection rate a vehicle moves a third of its length between frames, so
@@ -444,13 +445,14 @@ def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = N
     frame or two (``DRONE_COAST_S``) is shown at its predicted box meanwhile (``coasted``).
     A fast vehicle's second box barely overlaps its first, so a looser IoU confirms a new
     track (``DRONE_UNCONFIRMED_MATCH``); a track lost within its first second
-    (``DRONE_YOUNG_S``) has a velocity from a box or two and is never re-found.
+    (``DRONE_YOUNG_S``) has a velocity from a box or two and is never re-found, unless
+    ``refind_young`` (for a handover method that cannot continue the track it breaks).
     """
     params = params or ByteTrackParams(
         frame_rate=frame_rate_hz, track_buffer=round(30 * DRONE_VIDEO_LOST_S),
         fuse_score=False, predict_unconfirmed=True,
         coast_frames=round(DRONE_COAST_S * frame_rate_hz),
-        young_frames=round(DRONE_YOUNG_S * frame_rate_hz),
+        young_frames=0 if refind_young else round(DRONE_YOUNG_S * frame_rate_hz),
         unconfirmed_match_thresh=DRONE_UNCONFIRMED_MATCH,
     )
     return ByteTrack(params, KalmanXYAH(

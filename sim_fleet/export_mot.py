@@ -12,13 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_fleet.harness import LocalStage, MethodResult
+from sim_fleet.harness import MethodResult
 from sim_fleet.motformat import MotTable, write_mot
 from sim_fleet.world import World
 
 
-def export_mot(directory: Path, world: World, stage: LocalStage,
-               results: dict[str, MethodResult]) -> None:
+def export_mot(directory: Path, world: World, results: dict[str, MethodResult]) -> None:
+    """Each method's tracks (``evaluate``'s results: each knows its local stage)."""
     for agent, output in world.outputs.items():
         target = directory / "gt" / agent
         target.mkdir(parents=True, exist_ok=True)
@@ -28,7 +28,7 @@ def export_mot(directory: Path, world: World, stage: LocalStage,
                                  gt.visibility), target / "gt.txt", n_columns=9)
     for method, result in results.items():
         numbers: dict[str, int] = {}
-        for agent, tracks in stage.tracks.items():
+        for agent, tracks in result.stage.tracks.items():
             ids = np.array([numbers.setdefault(result.gids[agent].get(int(t), f"{agent}-?{t}"),
                                                len(numbers) + 1) for t in tracks.track_id])
             xywh = np.hstack([tracks.xyxy[:, :2], tracks.xyxy[:, 2:] - tracks.xyxy[:, :2]])

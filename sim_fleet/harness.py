@@ -1,9 +1,12 @@
 """The evaluation harness: one world, the same local tracks, every handover method, scored.
 
-    world -> per-drone ByteTrack + kinematics (shared) -> method -> global IDs -> metrics
+    world -> per-drone ByteTrack + kinematics -> method -> global IDs -> metrics
 
 The per-drone detections are the noise model's (``--mode detections``) or a detector's on the
 rendered frames (``--mode frames``, ``sim_fleet.frame_detections``); the rest is the same.
+Every method gets the same detections and tracker. Only ``skyrelay`` continues broken tracks,
+so only it gets tracks split where they may have changed vehicles (``LocalStage``'s
+``split_tracks``); the others would pay for each split with a new ID, and get them whole.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ class MethodResult:
     assignments: dict[str, list[Assignment]]
     metrics: dict = field(default_factory=dict)
     watermark_lag_s: float | None = None  # engine methods: see ``SwarmRun``
+    stage: LocalStage | None = None  # the local tracks it was run on (``evaluate``)
 
 
 @dataclass
@@ -40,14 +44,21 @@ class LocalStage:
     truth: dict[str, TrackTruth]
 
 
-def local_stage(world: World, detections: Mapping[str, MotTable] | None = None) -> LocalStage:
+def splits_tracks(world: World, method: str) -> bool:
+    """Whether ``method`` continues broken local tracks, so can take split ones."""
+    return method in ENGINE_MODES and HandoverParams.from_mapping(
+        {**world.swarm.handover_params, "mode": method}).continues_tracks
+
+
+def local_stage(world: World, detections: Mapping[str, MotTable] | None = None,
+                split_tracks: bool = True) -> LocalStage:
     """ByteTrack and kinematics on every drone, over the noise model's detections or over
     ``detections`` per drone (frames mode: a detector's output on rendered frames)."""
     tracks, truth = {}, {}
     for agent, output in world.outputs.items():
         det = output.det if detections is None else detections[agent]
         tracks[agent] = track_drone(agent, output.camera, world.poses[agent], det,
-                                    FRAME_RATE_HZ)
+                                    FRAME_RATE_HZ, split_tracks=split_tracks)
         truth[agent] = match_tracks_to_truth(tracks[agent].seen(), output.gt, output.gt_to_vehicle,
                                              world.frame_times)
     return LocalStage(tracks, truth)
@@ -102,14 +113,21 @@ def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
 
 def evaluate(world: World, methods: tuple[str, ...] = METHODS,
              progress: Callable[[str], None] | None = None,
-             stage: LocalStage | None = None) -> dict[str, MethodResult]:
-    stage = stage or local_stage(world)
+             detections: Mapping[str, MotTable] | None = None) -> dict[str, MethodResult]:
+    """Each method on its local stage (``splits_tracks``), each stage computed once."""
+    stages: dict[bool, LocalStage] = {}
     results = {}
     for method in methods:
+        split = splits_tracks(world, method)
+        if split not in stages:
+            if progress:
+                progress(f"local tracking on every drone{'' if split else ', tracks whole'}")
+            stages[split] = local_stage(world, detections, split)
         if progress:
-            progress(method)
-        result = run_method(world, stage, method)
-        result.metrics = score(world, stage, result)
+            progress(f"method {method}")
+        result = run_method(world, stages[split], method)
+        result.metrics = score(world, stages[split], result)
+        result.stage = stages[split]
         results[method] = result
     return results
 

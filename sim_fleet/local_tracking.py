@@ -83,9 +83,10 @@ def track_drone(
     frame_rate_hz: float,
     tracker: ByteTrackParams | None = None,
     kinematics: KinematicsParams | None = None,
+    split_tracks: bool = True,
 ) -> DroneTracks:
     """Run the drone's local stage over its detections; ``poses.t[k]`` is frame ``k + 1``."""
-    stage = LocalStage(camera, frame_rate_hz, tracker, kinematics)
+    stage = LocalStage(camera, frame_rate_hz, tracker, kinematics, split_tracks)
     order = np.argsort(det.frame, kind="stable")
     bounds = np.searchsorted(det.frame[order], np.arange(1, len(poses.t) + 2))
     columns: dict[str, list] = {k: [] for k in _COLUMNS}
