@@ -15,7 +15,7 @@ import pytest
 from agent.cli import main as cli
 from perception.bytetrack import drone_video_tracker
 from sim_fleet.handover_metrics import transits
-from sim_fleet.harness import LocalStage, evaluate, local_stage, run_method, score
+from sim_fleet.harness import LocalStage, evaluate, local_stage, run_method, score, splits_tracks
 from sim_fleet.local_tracking import track_drone
 from sim_fleet.truth_matching import TrackTruth, match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
@@ -24,12 +24,12 @@ from shared_data import shared_data
 NGSIM = shared_data() / "ngsim_i80" / "trajectories.csv"
 
 # scenario -> (skyrelay HOSR at least, paper HOSR at most or None); skyrelay measured 100 %
-# (19 transits), 100 % (99), 98.0 % (50), 95.9 % (121)
+# (19 transits), 100 % (99), 100 % (50), 100 % (123); paper 89 %, 48 %, 42 %, 11 %
 BOUNDS = {
     "free-flow": (0.95, None),
-    "overtaking": (0.97, 0.8),
-    "merge": (0.94, 0.8),
-    "congestion": (0.9, 0.4),
+    "overtaking": (0.98, 0.8),
+    "merge": (0.96, 0.8),
+    "congestion": (0.97, 0.4),
 }
 
 
@@ -166,3 +166,16 @@ def test_a_handover_succeeds_with_any_upstream_id_of_the_same_vehicle_only():
                  if stage.truth[up].vehicle_of.get(tid) not in (None, first.vehicle))
     assert not outcome(other).success  # another vehicle's upstream ID
     assert not outcome(None).success
+
+
+def test_only_skyrelay_gets_tracks_split_where_they_may_have_changed_vehicles():
+    world = build_world(WorldConfig(scenario="congestion", duration_s=40.0, seed=1))
+    assert [splits_tracks(world, m) for m in ("none", "fifo", "paper", "reid", "skyrelay")] == [
+        False, False, False, False, True]
+    results = evaluate(world, ("none", "paper", "skyrelay"))
+    whole, split = results["paper"].stage, results["skyrelay"].stage
+    assert results["none"].stage is whole and split is not whole
+    # Splitting adds tracks (young ones lost and not re-found, restarts off course).
+    count = {name: sum(len(set(tr.track_id.tolist())) for tr in stage.tracks.values())
+             for name, stage in (("whole", whole), ("split", split))}
+    assert count["split"] > count["whole"]

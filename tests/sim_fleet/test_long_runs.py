@@ -9,8 +9,8 @@ from sim_fleet.world import WorldConfig, build_world
 
 pytestmark = pytest.mark.slow
 
-# scenario -> skyrelay HOSR at least (measured 99.2 %, 98.3 %)
-FLOORS = {"free-flow": 0.985, "overtaking": 0.975}
+# scenario -> skyrelay HOSR at least (measured 99.6 %, 100 %; IDF1 98.2 %, 98.4 %)
+FLOORS = {"free-flow": 0.99, "overtaking": 0.995}
 
 
 @pytest.mark.parametrize("scenario", sorted(FLOORS))
@@ -18,11 +18,11 @@ def test_ten_minutes_skyrelay_beats_every_baseline(scenario):
     world = build_world(WorldConfig(scenario=scenario, duration_s=600.0, seed=0))
     results = {m: r.metrics for m, r in evaluate(world).items()}
     sky = results.pop("skyrelay")
-    assert sky["hosr"] >= FLOORS[scenario], sky
+    assert sky["hosr"] >= FLOORS[scenario] and sky["idf1"] >= 0.975, sky
     assert all(sky["hosr"] > m["hosr"] and sky["idf1"] > m["idf1"] for m in results.values())
 
 
 def test_twenty_metres_of_misalignment_costs_little_in_free_flow():
     world = build_world(WorldConfig(scenario="free-flow", duration_s=600.0, misalign_m=20.0))
     sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
-    assert sky["hosr"] >= 0.985, sky  # measured 99.2 %
+    assert sky["hosr"] >= 0.99, sky  # measured 99.6 %
