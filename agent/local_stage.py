@@ -17,7 +17,8 @@ import numpy as np
 
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.engine import Observation
-from perception.bytetrack import ByteTrackParams, TrackSet, drone_video_tracker
+from perception.bytetrack import ByteTrackParams, TrackSet
+from perception.drone_tracker import drone_video_tracker
 from perception.detections import Detections
 from perception.kinematics import (
     KinematicsEstimator,

@@ -8,7 +8,8 @@ import pytest
 from bytetrack_reference import ReferenceByteTrack
 
 from perception.box_pairs import assign, iou_pairs
-from perception.bytetrack import ByteTrack, ByteTrackParams, drone_video_tracker
+from perception.bytetrack import ByteTrack, ByteTrackParams
+from perception.drone_tracker import drone_video_tracker
 from perception.detections import Detections
 from perception.kalman import KalmanXYAH
 from shared_data import shared_data

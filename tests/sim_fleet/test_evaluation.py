@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from agent.cli import main as cli
-from perception.bytetrack import drone_video_tracker
+from perception.drone_tracker import drone_video_tracker
 from sim_fleet.handover_metrics import transits
 from sim_fleet.harness import LocalStage, evaluate, local_stage, run_method, score, splits_tracks
 from sim_fleet.local_tracking import track_drone
