@@ -287,7 +287,7 @@ class HandoverEngine:
         p = self.params
         if not p.continues_tracks or zone is None:
             return None
-        best, best_m = None, math.inf
+        best, best_key = None, (True, math.inf)
         for track in self._tracks.values():
             last = track.observation
             age = now - track.last_t
@@ -309,8 +309,10 @@ class HandoverEngine:
                 along = max(0.0, -forward)
                 if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
                     continue
-            if across < p.continuation_lateral_m and along < min(along_limit, best_m):
-                best, best_m = track, along
+            # A stub's along is only a bound: a track whose motion is known predicts better.
+            key = (not last.heading_known, along)
+            if across < p.continuation_lateral_m and along < along_limit and key < best_key:
+                best, best_key = track, key
         return best
 
     def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
