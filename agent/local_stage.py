@@ -11,7 +11,7 @@ that run scores.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -88,8 +88,7 @@ class LocalStage:
             return tracks
         ids = tracks.track_id.copy()
         ids[jumped] = self._tracker.restart(ids[jumped])
-        return TrackSet(ids, tracks.xyxy, tracks.score, tracks.class_id, tracks.tracklet_len,
-                        tracks.det_index)
+        return replace(tracks, track_id=ids)
 
     def step(self, t: float, detections: Detections, pose: Pose) -> LocalTracks:
         """Track the frame at data time ``t`` (s), mapping to ground through ``pose``."""
@@ -113,4 +112,3 @@ class LocalStage:
             _observations(born, box_ground_points(born.xyxy, camera_before),
                           self._motion.last(born.track_id)),
             np.asarray(born.xyxy, dtype=float))
-

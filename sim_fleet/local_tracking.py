@@ -49,14 +49,17 @@ class DroneTracks:
 
     def seen(self) -> DroneTracks:
         """The rows of tracks confirmed and seen on their frame (no coasted or late ones)."""
-        keep = ~self.coasted & ~self.late
+        keep = self._seen_rows()
         return DroneTracks(self.drone_id, *(getattr(self, name)[keep] for name in _COLUMNS))
+
+    def _seen_rows(self) -> np.ndarray:
+        return ~self.coasted & ~self.late
 
     def observations_by_time(self) -> dict[float, list[Observation]]:
         """The engine's input: every frame's observations (the ``seen()`` rows), keyed by
         frame time."""
         out: dict[float, list[Observation]] = {}
-        for i in np.flatnonzero(~self.coasted & ~self.late):
+        for i in np.flatnonzero(self._seen_rows()):
             out.setdefault(float(self.t[i]), []).append(Observation(
                 int(self.track_id[i]), float(self.x[i]), float(self.y[i]), float(self.speed[i]),
                 float(self.heading[i]), bool(self.moving[i]), bool(self.estimated[i]),
