@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from handover.continuation import Continuation, LocalTrack
 from handover.matching import Candidate, Entry, Match, assign
 from handover.messages import (
     Claim,
@@ -75,17 +76,6 @@ class Assignment:
 
 
 @dataclass
-class _Track:
-    local_id: int
-    first_t: float
-    last_t: float
-    gid: str | None = None
-    observation: Observation | None = None
-    zone: str | None = None
-    successor: int | None = None  # the later local track that continues this one
-
-
-@dataclass
 class _PendingEntry:
     """An entry whose attributes settle during its first ``entry_settle_s``."""
 
@@ -128,7 +118,8 @@ class HandoverEngine:
             )
             for edge in self._upstream_edges
         }
-        self._tracks: dict[int, _Track] = {}
+        self._tracks: dict[int, LocalTrack] = {}
+        self._continuation = Continuation(swarm, self._view, params)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
@@ -213,15 +204,10 @@ class HandoverEngine:
             s, d, zone = float(s_all[i]), float(d_all[i]), zones[i]
             track = self._tracks.get(obs.local_id)
             if track is None:
-                track = self._tracks[obs.local_id] = _Track(obs.local_id, now, now)
+                track = self._tracks[obs.local_id] = LocalTrack(obs.local_id, now, now)
                 self._start_track(track, obs, s, d, zone, now)
             elif track.successor is not None and track.last_t < now:
-                # A continued track came back: it keeps its ID, its successor gets a new one.
-                successor, track.successor = track.successor, None
-                followers = self._followers.get(track.local_id, [])
-                if successor in followers:
-                    followers.remove(successor)
-                self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
+                self._came_back(track, obs, now)
             track.last_t = now
             track.observation = obs
             track.zone = zone or track.zone
@@ -230,6 +216,19 @@ class HandoverEngine:
                 sample = OfferSample(now, s, float(road.y_rel(d)), obs.speed, obs.heading)
                 self._outgoing.sample(track.local_id, track.gid, zone, sample,
                                       [bool(m[i]) for m in inside], track.first_t)
+
+    def _came_back(self, track: LocalTrack, obs: Observation, now: float) -> None:
+        """A continued track was seen again: it keeps its ID and its successor gets a new
+        one, unless the latest track down its chain of successors is the same vehicle (seen
+        within the continuation window, closer than a lane): then one vehicle flickered
+        between two tracks and every ID stays."""
+        successor, track.successor = track.successor, None
+        if self._continuation.flickered(self._tracks, successor, obs, now):
+            return
+        followers = self._followers.get(track.local_id, [])
+        if successor in followers:
+            followers.remove(successor)
+        self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
 
     def _zones_of(
         self, s: np.ndarray, d: np.ndarray, heading: np.ndarray, observations: list[Observation]
@@ -250,9 +249,9 @@ class HandoverEngine:
         return obs.heading_known and obs.speed >= self.params.heading_min_speed_mps
 
     def _start_track(
-        self, track: _Track, obs: Observation, s: float, d: float, zone: str | None, now: float
+        self, track: LocalTrack, obs: Observation, s: float, d: float, zone: str | None, now: float
     ) -> None:
-        leader = self._broken_track_near(s, d, zone, now)
+        leader = self._continuation.leader_for(self._tracks.values(), s, d, zone, now)
         if leader is not None:
             leader.successor = track.local_id
             if leader.gid is None:  # takes the ID when the leader gets it
@@ -274,46 +273,6 @@ class HandoverEngine:
         window = math.floor(now / self.params.joint_window_s)
         horizon = (window + 1) * self.params.joint_window_s + self.params.time_gate_s
         self._pending.setdefault((horizon, window, 1), []).append(entry)
-
-    def _broken_track_near(
-        self, s: float, d: float, zone: str | None, now: float
-    ) -> _Track | None:
-        """The recently lost local track that a new one at ``(s, d)`` continues, if any.
-
-        Only a track of the same zone, lost while its predicted position is still in view,
-        close along the road and closer than a lane across it: a vehicle that drove out of the
-        frame is never continued by another one driving in.
-        """
-        p = self.params
-        if not p.continues_tracks or zone is None:
-            return None
-        best, best_key = None, (True, math.inf)
-        for track in self._tracks.values():
-            last = track.observation
-            age = now - track.last_t
-            if track.successor is not None or last is None or track.zone != zone:
-                continue
-            if not 0 < age <= p.continuation_window_s:
-                continue
-            x = last.x + last.speed * age * math.cos(last.heading)
-            y = last.y + last.speed * age * math.sin(last.heading)
-            if not shapely.contains_xy(self._view, x, y):
-                continue
-            (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
-            along, across = abs(s - s_pred), abs(d - d_pred)
-            along_limit = p.continuation_along_m + p.continuation_along_s * last.speed
-            if not last.heading_known:
-                # Seen once, no speed yet (a stub at the frame edge): it may have driven on at
-                # up to continuation_unknown_speed_mps in its zone's direction, never back.
-                forward = self._swarm.zones.direction_of(zone) * (s - s_pred)
-                along = max(0.0, -forward)
-                if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
-                    continue
-            # A stub's along is only a bound: a track whose motion is known predicts better.
-            key = (not last.heading_known, along)
-            if across < p.continuation_lateral_m and along < along_limit and key < best_key:
-                best, best_key = track, key
-        return best
 
     def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
         """Zone and heading of a new track firm up over its first frames (data time only)."""

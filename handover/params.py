@@ -46,7 +46,7 @@ class HandoverParams:
     calibration_slack_m: float = 20.0  # how far a calibrated overlap may be off (skyrelay only)
     max_gap_s: float = 30.0  # bound on the time gate that the calibration slack widens
     entry_settle_s: float = 0.5  # entry attributes are taken from this first stretch of track
-    continuation_window_s: float = 1.0  # a new track may continue one lost this recently ...
+    continuation_window_s: float = 2.0  # a new track may continue one lost this recently ...
     continuation_along_m: float = 6.0  # ... this close along the road to where it should be,
     continuation_along_s: float = 0.3  # ... plus this many seconds of its travel (speed error),
     continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)

@@ -50,3 +50,48 @@ def test_a_track_with_known_motion_is_continued_before_a_stub_behind_it():
     engine.step([], [], 10.6)
     engine.step([Observation(3, 71.1, y, 0.0, 0.0, heading_known=False)], [], 10.7)
     assert engine.gid_of(3) == engine.gid_of(1) != engine.gid_of(2)
+
+
+def _continue_then_see_again(returning_x: float) -> tuple[str, str]:
+    """Car 1 stands at x 60 and is lost; track 2 starts beside where it stood and continues
+    it; 0.5 s later track 2 is lost in turn and track 1 is seen again at ``returning_x``."""
+    engine = HandoverEngine("uav1", swarm(), HandoverParams())
+    y = EAST_LANES[0]
+    engine.step([Observation(1, 60.0, y, 0.0, 0.0, moving=False)], [], 10.0)
+    engine.step([Observation(2, 60.3, y, 0.0, 0.0, moving=False)], [], 10.2)
+    engine.step([Observation(2, 60.3, y, 0.0, 0.0, moving=False)], [], 10.3)
+    assert engine.gid_of(2) == engine.gid_of(1) == "uav1-1"
+    engine.step([Observation(1, returning_x, y, 0.0, 0.0, moving=False)], [], 10.8)
+    return engine.gid_of(1), engine.gid_of(2)
+
+
+def test_a_track_that_flickers_back_beside_its_successor_keeps_one_id():
+    # One standing car's detections went to track 1, then 2, then 1 again: one vehicle.
+    assert _continue_then_see_again(returning_x=60.1) == ("uav1-1", "uav1-1")
+
+
+def test_a_continued_track_that_comes_back_elsewhere_takes_the_id_back():
+    # Track 1 is seen again a car length from where its successor was: two vehicles, and the
+    # successor, which took the ID by mistake, gets a new one.
+    assert _continue_then_see_again(returning_x=53.0) == ("uav1-1", "uav1-2")
+
+
+def _gids_at_the_frame_edge(x: float, speed: float, new_x: float) -> tuple[str, str]:
+    """uav1's calibrated view ends at x 200 (eastbound exit). Car 1, last seen at ``x``
+    with ``speed``, is lost; 0.5 s later a new track starts at ``new_x`` in its lane."""
+    engine = HandoverEngine("uav1", swarm(), HandoverParams())
+    y = EAST_LANES[0]
+    for k in range(3):
+        engine.step([Observation(1, x, y, speed, 0.0, moving=speed > 0)], [], 10.0 + 0.1 * k)
+    engine.step([Observation(2, new_x, y, 0.0, 0.0, heading_known=False)], [], 10.7)
+    return engine.gid_of(1), engine.gid_of(2)
+
+
+def test_a_standing_car_seen_just_outside_the_calibrated_view_is_continued():
+    # Drift put the sighting 0.6 m past the calibrated edge; its prediction is no farther out.
+    assert _gids_at_the_frame_edge(x=200.6, speed=0.0, new_x=200.4) == ("uav1-1", "uav1-1")
+
+
+def test_a_car_predicted_to_have_driven_out_of_view_is_not_continued():
+    # At 10 m/s it should be 3 m past the edge by now: whatever starts at the edge is another.
+    assert _gids_at_the_frame_edge(x=198.0, speed=10.0, new_x=199.5) == ("uav1-1", "uav1-2")

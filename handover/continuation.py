@@ -1,0 +1,100 @@
+"""Local track continuation: a local track that breaks passes its global ID to the new track
+that starts where it should be, and takes the ID back if it returns somewhere else.
+
+The tracker loses a vehicle for a moment (a missed detection, a tree, the frame edge) and
+starts a new track on it; without continuation every such break would mint a new global ID.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import shapely
+
+from handover.params import HandoverParams
+from handover.topology import Swarm
+
+if TYPE_CHECKING:
+    from handover.engine import Observation
+
+
+@dataclass
+class LocalTrack:
+    """The engine's record of one local track."""
+
+    local_id: int
+    first_t: float
+    last_t: float
+    gid: str | None = None
+    observation: Observation | None = None
+    zone: str | None = None
+    successor: int | None = None  # the later local track that continues this one
+
+
+class Continuation:
+    def __init__(self, swarm: Swarm, view: shapely.Geometry, params: HandoverParams) -> None:
+        self._swarm = swarm
+        self._view = view  # the drone's calibrated footprint
+        self._params = params
+
+    def leader_for(
+        self, tracks: Iterable[LocalTrack], s: float, d: float, zone: str | None, now: float
+    ) -> LocalTrack | None:
+        """The recently lost local track that a new one at ``(s, d)`` continues, if any.
+
+        Only a track of the same zone, lost while its predicted position is still in view,
+        close along the road and closer than a lane across it: a vehicle that drove out of the
+        frame is never continued by another one driving in.
+        """
+        p = self._params
+        if not p.continues_tracks or zone is None:
+            return None
+        best, best_key = None, (True, math.inf)
+        for track in tracks:
+            last = track.observation
+            age = now - track.last_t
+            if track.successor is not None or last is None or track.zone != zone:
+                continue
+            if not 0 < age <= p.continuation_window_s:
+                continue
+            x = last.x + last.speed * age * math.cos(last.heading)
+            y = last.y + last.speed * age * math.sin(last.heading)
+            # Drift can put a sighting at the frame edge just outside the calibrated view:
+            # the prediction may lie out of view by no more than the sighting did.
+            if shapely.distance(self._view, shapely.Point(x, y)) > shapely.distance(
+                    self._view, shapely.Point(last.x, last.y)):
+                continue
+            (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
+            along, across = abs(s - s_pred), abs(d - d_pred)
+            along_limit = p.continuation_along_m + p.continuation_along_s * last.speed
+            if not last.heading_known:
+                # Seen once, no speed yet (a stub at the frame edge): it may have driven on at
+                # up to continuation_unknown_speed_mps in its zone's direction, never back.
+                forward = self._swarm.zones.direction_of(zone) * (s - s_pred)
+                along = max(0.0, -forward)
+                if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
+                    continue
+            # A stub's along is only a bound: a track whose motion is known predicts better.
+            key = (not last.heading_known, along)
+            if across < p.continuation_lateral_m and along < along_limit and key < best_key:
+                best, best_key = track, key
+        return best
+
+    def flickered(
+        self, tracks: Mapping[int, LocalTrack], successor: int, obs: Observation, now: float
+    ) -> bool:
+        """Whether a continued track seen again at ``obs`` is the same vehicle as the latest
+        track down its chain of successors: seen within the continuation window, closer than
+        a lane. Then one vehicle flickered between tracks, not two vehicles."""
+        latest = tracks.get(successor)
+        while latest is not None and latest.successor is not None:
+            latest = tracks.get(latest.successor)
+        if latest is None or latest.observation is None:
+            return False
+        last, p = latest.observation, self._params
+        return (now - latest.last_t <= p.continuation_window_s
+                and math.hypot(last.x - obs.x, last.y - obs.y) < p.continuation_lateral_m)
