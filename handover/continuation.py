@@ -3,6 +3,9 @@ that starts where it should be, and takes the ID back if it returns somewhere el
 
 The tracker loses a vehicle for a moment (a missed detection, a tree, the frame edge) and
 starts a new track on it; without continuation every such break would mint a new global ID.
+A vehicle standing where it keeps being lost (a queue at the frame edge) is re-entered: a
+track lost standing is remembered for ``reentry_window_s``, and a new track that would
+otherwise get a new ID where it stood takes its ID instead.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ class Continuation:
         self._swarm = swarm
         self._view = view  # the drone's calibrated footprint
         self._params = params
+        self._parked: dict[int, LocalTrack] = {}  # forgotten tracks lost standing, by local ID
 
     def leader_for(
         self, tracks: Iterable[LocalTrack], s: float, d: float, zone: str | None, now: float
@@ -98,3 +102,43 @@ class Continuation:
         last, p = latest.observation, self._params
         return (now - latest.last_t <= p.continuation_window_s
                 and math.hypot(last.x - obs.x, last.y - obs.y) < p.continuation_lateral_m)
+
+    def park(self, track: LocalTrack) -> None:
+        """Remember a track the engine forgets, if it was lost standing with an ID."""
+        last = track.observation
+        if (self._params.reenters_tracks and track.gid is not None and track.successor is None
+                and last is not None and last.speed <= self._params.reentry_max_speed_mps):
+            self._parked[track.local_id] = track
+
+    def prune(self, now: float) -> None:
+        p = self._params
+        # A new track waits for its entry decision at most max_gap_s + longest_wait_s (and
+        # its joint window) after it starts; the window counts from its start.
+        keep_s = p.reentry_window_s + p.max_gap_s + p.longest_wait_s + p.joint_window_s
+        for local_id in [i for i, t in self._parked.items() if now - t.last_t > keep_s]:
+            del self._parked[local_id]
+
+    def reentered(
+        self, tracks: Mapping[int, LocalTrack], local_id: int, t_start: float, s: float,
+        d: float, zone: str | None,
+    ) -> LocalTrack | None:
+        """The track lost standing where new track ``local_id``, started at ``t_start`` at
+        ``(s, d)``, now stands, if any: the nearest along the road. It must be lost before
+        ``t_start`` and its ID held by no track seen since, which would be the vehicle."""
+        p = self._params
+        if not p.reenters_tracks or zone is None:
+            return None
+        live = {t.gid for t in tracks.values() if t.last_t >= t_start and t.local_id != local_id}
+        best, best_along = None, p.reentry_along_m
+        for track in [*self._parked.values(), *tracks.values()]:
+            last = track.observation
+            if (last is None or track.gid is None or track.gid in live
+                    or track.successor is not None or track.zone != zone
+                    or not 0 < t_start - track.last_t <= p.reentry_window_s
+                    or last.speed > p.reentry_max_speed_mps):
+                continue
+            (s_last,), (d_last,) = self._swarm.road.to_road(np.array([[last.x, last.y]]))
+            along = abs(s - s_last)
+            if abs(d - d_last) < p.continuation_lateral_m and along < best_along:
+                best, best_along = track, along
+        return best

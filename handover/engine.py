@@ -265,7 +265,8 @@ class HandoverEngine:
             if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
         )
         if not upstreams:
-            self._set_gid(track.local_id, self._mint(track.local_id), now, now, None, 0.0)
+            gid = self._reentry_or_mint(track.local_id, now, s, d, zone)
+            self._set_gid(track.local_id, gid, now, now, None, 0.0)
             return
         y_rel = float(self._swarm.road.y_rel(d))
         entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams)
@@ -356,12 +357,23 @@ class HandoverEngine:
     def _apply(self, match: Match, now: float) -> list[WireMessage]:
         entry = match.entry
         if match.candidate is None:
-            self._set_gid(entry.local_id, self._mint(entry.local_id), entry.t, now, None, 0.0)
+            d = entry.y_rel * self._swarm.road.width_m
+            gid = self._reentry_or_mint(entry.local_id, entry.t, entry.s, d, entry.zone)
+            self._set_gid(entry.local_id, gid, entry.t, now, None, 0.0)
             return []
         gid, upstream = match.candidate.offer.gid, match.candidate.upstream
         self.upstreams[upstream].take(gid, now)
         self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
         return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
+
+    def _reentry_or_mint(
+        self, local_id: int, t_start: float, s: float, d: float, zone: str | None
+    ) -> str:
+        stood = self._continuation.reentered(self._tracks, local_id, t_start, s, d, zone)
+        if stood is None:
+            return self._mint(local_id)
+        stood.successor = local_id
+        return stood.gid
 
     def _mint(self, local_id: int) -> str:
         return f"{self._id_prefix}-{local_id}"
@@ -399,8 +411,9 @@ class HandoverEngine:
     def _prune(self, now: float) -> None:
         forget = self.params.track_forget_s
         for local_id in [i for i, t in self._tracks.items() if now - t.last_t > forget]:
-            del self._tracks[local_id]
+            self._continuation.park(self._tracks.pop(local_id))
             self._settling.pop(local_id, None)
+        self._continuation.prune(now)
         self._outgoing.prune(now, self._tracks)
         keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.longest_wait_s
         for view in self.upstreams.values():

@@ -51,6 +51,13 @@ class HandoverParams:
     continuation_along_s: float = 0.3  # ... plus this many seconds of its travel (speed error),
     continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)
     continuation_unknown_speed_mps: float = 30.0  # a lost track seen once may have driven on
+    # Re-entry: a vehicle standing where the tracker keeps losing it (the frame edge, under a
+    # tree) for longer than the continuation window. A new track that would get a new ID
+    # takes the ID of a track lost standing this recently ...
+    reentry_window_s: float = 30.0
+    reentry_max_speed_mps: float = 2.0  # ... last seen at most this fast,
+    reentry_along_m: float = 5.0  # ... this close along the road (less than a car and its gap
+    # in a standing queue) and closer than a lane across, if no live track holds that ID.
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
     # An upstream's watermark waits for a vehicle's ID at most this long after it first saw
     # the vehicle, then goes on without it (its offer, once the ID is known, counts only for
@@ -119,6 +126,11 @@ class HandoverParams:
     def continues_tracks(self) -> bool:
         """Local track continuation: a broken local track passes its ID to its successor."""
         return self.mode == "skyrelay" and self.continuation_window_s > 0
+
+    @property
+    def reenters_tracks(self) -> bool:
+        """Re-entry: a track lost standing passes its ID to a new track where it stood."""
+        return self.continues_tracks and self.reentry_window_s > 0
 
     def time_gate_for(self, speed_mps: float | None) -> float:
         """Largest allowed gap between the upstream sighting and the entry.

@@ -95,3 +95,56 @@ def test_a_standing_car_seen_just_outside_the_calibrated_view_is_continued():
 def test_a_car_predicted_to_have_driven_out_of_view_is_not_continued():
     # At 10 m/s it should be 3 m past the edge by now: whatever starts at the edge is another.
     assert _gids_at_the_frame_edge(x=198.0, speed=10.0, new_x=199.5) == ("uav1-1", "uav1-2")
+
+
+def _standing_then_new_track(
+    agent: str, x: float, lost_s: float, new_x: float, speed: float = 0.0,
+    live_successor: bool = False, seen_s: float = 1.0,
+) -> tuple[str | None, str | None]:
+    """Car 1 stands at ``x`` in the first eastbound lane (creeping at ``speed``) for
+    ``seen_s`` and is lost; ``lost_s`` later track 2 starts at ``new_x``. With
+    ``live_successor`` the car drove on first and track 3 continued it; it is still seen.
+    Runs long enough for every entry to be decided without an upstream (its wait runs out)."""
+    engine = HandoverEngine(agent, swarm(), HandoverParams())
+    y, t = EAST_LANES[0], 10.0
+    for k in range(round(seen_s / 0.1)):
+        engine.step([Observation(1, x, y, speed, 0.0, moving=speed > 0)], [], t + 0.1 * k)
+    t_lost = t + seen_s
+    t_new = t_lost - 0.1 + lost_s
+    times = [round(t_lost + 0.1 * k, 6) for k in range(int((lost_s + 40.0) / 0.1))]
+    for now in times:
+        seen = []
+        if live_successor and now < t_new + 1.0:
+            seen.append(Observation(3, x + 3.0 + 2.0 * (now - t_lost), y, 2.0, 0.0))
+        if t_new <= now < t_new + 1.0:
+            seen.append(Observation(2, new_x, y, 0.0, 0.0, moving=False))
+        engine.step(seen, [], now)
+    engine.flush(times[-1])
+    gids = {a.local_id: a.gid for a in engine.take_assignments()}  # the last one counts
+    return gids.get(1), gids.get(2)
+
+
+def test_a_car_lost_standing_is_re_entered_by_the_new_track_where_it_stood():
+    # Far past the continuation window and the engine's memory of tracks (track_forget_s).
+    first, second = _standing_then_new_track("uav1", x=60.0, lost_s=12.0, new_x=60.8)
+    assert first == "uav1-1" and second == "uav1-1"
+
+
+def test_a_car_standing_at_an_entry_edge_re_enters_when_no_upstream_offers_it():
+    # uav2's eastbound entry lies at its frame edge (x 150): both tracks are entries and no
+    # offer from uav1 comes. The first gets a new ID once its wait runs out (about 50 s for
+    # a standing car, seen all along), the second takes the first's.
+    first, second = _standing_then_new_track("uav2", x=151.0, lost_s=8.0, new_x=151.5,
+                                             seen_s=60.0)
+    assert first == second is not None
+
+
+def test_no_re_entry_a_car_length_away_after_the_window_or_when_the_car_drove_on():
+    params = HandoverParams()
+    away = _standing_then_new_track("uav1", x=60.0, lost_s=5.0, new_x=60.0 + 6.5)
+    late = _standing_then_new_track("uav1", x=60.0, lost_s=params.reentry_window_s + 1,
+                                    new_x=60.0)
+    fast = _standing_then_new_track("uav1", x=60.0, lost_s=5.0, new_x=60.0, speed=4.0)
+    drove_on = _standing_then_new_track("uav1", x=60.0, lost_s=5.0, new_x=60.0,
+                                        live_successor=True)
+    assert away == late == fast == drove_on == ("uav1-1", "uav1-2")
