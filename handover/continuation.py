@@ -42,17 +42,21 @@ class Continuation:
     def __init__(self, swarm: Swarm, view: shapely.Geometry, params: HandoverParams) -> None:
         self._swarm = swarm
         self._view = view  # the drone's calibrated footprint
+        self._edge = shapely.boundary(view)
+        shapely.prepare(self._edge)
         self._params = params
         self._parked: dict[int, LocalTrack] = {}  # forgotten tracks lost standing, by local ID
 
     def leader_for(
-        self, tracks: Iterable[LocalTrack], s: float, d: float, zone: str | None, now: float
+        self, tracks: Iterable[LocalTrack], s: float, d: float, zone: str | None, now: float,
+        entering: bool = False,
     ) -> LocalTrack | None:
         """The recently lost local track that a new one at ``(s, d)`` continues, if any.
 
         Only a track of the same zone, lost while its predicted position is still in view,
         close along the road and closer than a lane across it: a vehicle that drove out of the
-        frame is never continued by another one driving in.
+        frame is never continued by another one driving in. ``entering``: the new track
+        starts in an upstream overlap (the upstream's offers know better than a guess).
         """
         p = self._params
         if not p.continues_tracks or zone is None:
@@ -65,28 +69,43 @@ class Continuation:
                 continue
             if not 0 < age <= p.continuation_window_s:
                 continue
-            x = last.x + last.speed * age * math.cos(last.heading)
-            y = last.y + last.speed * age * math.sin(last.heading)
-            # Drift can put a sighting at the frame edge just outside the calibrated view:
-            # the prediction may lie out of view by no more than the sighting did.
-            if shapely.distance(self._view, shapely.Point(x, y)) > shapely.distance(
-                    self._view, shapely.Point(last.x, last.y)):
-                continue
-            (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
-            along, across = abs(s - s_pred), abs(d - d_pred)
-            along_limit = p.continuation_along_m + p.continuation_along_s * last.speed
-            if not last.heading_known:
-                # Seen once, no speed yet (a stub at the frame edge): it may have driven on at
-                # up to continuation_unknown_speed_mps in its zone's direction, never back.
-                forward = self._swarm.zones.direction_of(zone) * (s - s_pred)
-                along = max(0.0, -forward)
-                if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
+            for x, y, along_limit in self._predictions(last, age, entering):
+                # Drift can put a sighting at the frame edge just outside the calibrated
+                # view: the prediction may lie out of view by no more than the sighting did.
+                if shapely.distance(self._view, shapely.Point(x, y)) > shapely.distance(
+                        self._view, shapely.Point(last.x, last.y)):
                     continue
-            # A stub's along is only a bound: a track whose motion is known predicts better.
-            key = (not last.heading_known, along)
-            if across < p.continuation_lateral_m and along < along_limit and key < best_key:
-                best, best_key = track, key
+                (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
+                along, across = abs(s - s_pred), abs(d - d_pred)
+                if not last.heading_known:
+                    # Seen once, no speed yet (a stub at the frame edge): it may have driven
+                    # on at up to continuation_unknown_speed_mps in its zone's direction.
+                    forward = self._swarm.zones.direction_of(zone) * (s - s_pred)
+                    along = max(0.0, -forward)
+                    if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
+                        continue
+                # A stub's along is only a bound: a track whose motion is known predicts better.
+                key = (not last.heading_known, along)
+                if across < p.continuation_lateral_m and along < along_limit and key < best_key:
+                    best, best_key = track, key
         return best
+
+    def _predictions(
+        self, last: Observation, age: float, entering: bool
+    ) -> list[tuple[float, float, float]]:
+        """Where a track last seen at ``last`` may be ``age`` later, each with the distance
+        along the road it may be off by."""
+        p = self._params
+        moved = (last.x + last.speed * age * math.cos(last.heading),
+                 last.y + last.speed * age * math.sin(last.heading),
+                 p.continuation_along_m + p.continuation_along_s * last.speed)
+        # A box cut by the frame edge grows and shrinks as the vehicle's visible part does,
+        # so a car standing there seems to move: away from upstream overlaps it may also
+        # stand where it was seen.
+        edge_m = shapely.distance(self._edge, shapely.Point(last.x, last.y))
+        if edge_m < p.continuation_edge_m and last.speed > 0 and not entering:
+            return [moved, (last.x, last.y, p.continuation_edge_along_m)]
+        return [moved]
 
     def flickered(
         self, tracks: Mapping[int, LocalTrack], successor: int, obs: Observation, now: float

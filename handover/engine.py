@@ -251,7 +251,13 @@ class HandoverEngine:
     def _start_track(
         self, track: LocalTrack, obs: Observation, s: float, d: float, zone: str | None, now: float
     ) -> None:
-        leader = self._continuation.leader_for(self._tracks.values(), s, d, zone, now)
+        upstreams = tuple(
+            edge.source
+            for edge, area in zip(self._upstream_edges, self._entry_areas)
+            if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
+        )
+        leader = self._continuation.leader_for(
+            self._tracks.values(), s, d, zone, now, entering=bool(upstreams))
         if leader is not None:
             leader.successor = track.local_id
             if leader.gid is None:  # takes the ID when the leader gets it
@@ -259,11 +265,6 @@ class HandoverEngine:
             else:
                 self._set_gid(track.local_id, leader.gid, now, now, None, 0.0)
             return
-        upstreams = tuple(
-            edge.source
-            for edge, area in zip(self._upstream_edges, self._entry_areas)
-            if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
-        )
         if not upstreams:
             gid = self._reentry_or_mint(track.local_id, now, s, d, zone)
             self._set_gid(track.local_id, gid, now, now, None, 0.0)

@@ -51,6 +51,8 @@ class HandoverParams:
     continuation_along_s: float = 0.3  # ... plus this many seconds of its travel (speed error),
     continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)
     continuation_unknown_speed_mps: float = 30.0  # a lost track seen once may have driven on
+    continuation_edge_m: float = 6.0  # this close to the frame edge a cut box's motion is
+    continuation_edge_along_m: float = 2.0  # unreliable: it may stand still, this close
     # Re-entry: a vehicle standing where the tracker keeps losing it (the frame edge, under a
     # tree) for longer than the continuation window. A new track that would get a new ID
     # takes the ID of a track lost standing this recently ...

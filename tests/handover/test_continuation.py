@@ -93,8 +93,9 @@ def test_a_standing_car_seen_just_outside_the_calibrated_view_is_continued():
 
 
 def test_a_car_predicted_to_have_driven_out_of_view_is_not_continued():
-    # At 10 m/s it should be 3 m past the edge by now: whatever starts at the edge is another.
-    assert _gids_at_the_frame_edge(x=198.0, speed=10.0, new_x=199.5) == ("uav1-1", "uav1-2")
+    # Last seen whole, 7 m from the edge, at 15 m/s: it should be 3.5 m past the edge by now,
+    # so whatever starts at the edge is another vehicle.
+    assert _gids_at_the_frame_edge(x=193.0, speed=15.0, new_x=199.5) == ("uav1-1", "uav1-2")
 
 
 def _standing_then_new_track(
@@ -148,3 +149,10 @@ def test_no_re_entry_a_car_length_away_after_the_window_or_when_the_car_drove_on
     drove_on = _standing_then_new_track("uav1", x=60.0, lost_s=5.0, new_x=60.0,
                                         live_successor=True)
     assert away == late == fast == drove_on == ("uav1-1", "uav1-2")
+
+
+def test_a_car_cut_by_the_frame_edge_may_stand_where_it_was_seen():
+    # Its cut box made it seem to drive out at 3 m/s: by its speed it left the view, but it
+    # stood there, and the new track where it was seen continues it; 3 m away is another.
+    assert _gids_at_the_frame_edge(x=199.0, speed=3.0, new_x=199.3) == ("uav1-1", "uav1-1")
+    assert _gids_at_the_frame_edge(x=199.0, speed=3.0, new_x=196.0) == ("uav1-1", "uav1-2")
