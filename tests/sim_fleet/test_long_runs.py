@@ -26,3 +26,10 @@ def test_twenty_metres_of_misalignment_costs_little_in_free_flow():
     world = build_world(WorldConfig(scenario="free-flow", duration_s=600.0, misalign_m=20.0))
     sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
     assert sky["hosr"] >= 0.99, sky  # measured 99.6 %
+
+
+def test_ten_minutes_of_the_jam_keep_handovers_and_identities():
+    # Stop-and-go, vehicles standing at the frame edges and in the overlaps for minutes.
+    world = build_world(WorldConfig(scenario="congestion", duration_s=600.0, seed=0))
+    sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
+    assert sky["hosr"] >= 0.995 and sky["idf1"] >= 0.975, sky  # measured 99.7 %, 98.0 %
