@@ -17,7 +17,8 @@ Determinism under network delay rests on three rules:
   stage waits for a second, speed-dependent horizon (a slow vehicle, a misaligned overlap).
 Minted IDs come from the local track ID (``uav2-17``), not from a counter, so they do not
 depend on the order in which decisions happen. A local track that breaks and restarts where
-the old one should be (same zone, lane and predicted position) keeps the old ID.
+the old one should be (same zone, lane and predicted position) keeps the old ID, and a new
+track where one was lost standing takes its ID (``handover/continuation.py``).
 """
 
 from __future__ import annotations
