@@ -69,11 +69,11 @@ class Continuation:
                 continue
             if not 0 < age <= p.continuation_window_s:
                 continue
+            # Drift can put a sighting at the frame edge just outside the calibrated view:
+            # a prediction may lie out of view by no more than the sighting did.
+            sighting_out_m = shapely.distance(self._view, shapely.Point(last.x, last.y))
             for x, y, along_limit in self._predictions(last, age, entering):
-                # Drift can put a sighting at the frame edge just outside the calibrated
-                # view: the prediction may lie out of view by no more than the sighting did.
-                if shapely.distance(self._view, shapely.Point(x, y)) > shapely.distance(
-                        self._view, shapely.Point(last.x, last.y)):
+                if shapely.distance(self._view, shapely.Point(x, y)) > sighting_out_m:
                     continue
                 (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
                 along, across = abs(s - s_pred), abs(d - d_pred)
