@@ -51,7 +51,7 @@ from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
 from agent.local_stage import LocalStage
 from agent.telemetry import TelemetryReader
-from handover.camera import Pose
+from handover.camera import NadirCamera, Pose
 from handover.engine import HandoverEngine
 from handover.messages import Claim, InboxItem, Offer, PeerState, Watermark, WireMessage
 from handover.params import HandoverParams
@@ -272,7 +272,7 @@ class AgentProcess:
                 self.counts["frames_before_telemetry"] += 1
                 continue
             try:
-                detections = self._detections(frame)
+                detections = self._detections(frame, pose)
             except ValueError as e:  # a frame the camera model cannot take: skipped, counted
                 if self.counts["frames_bad"] < LOGGED_ERRORS:
                     self._log(f"frame {frame.index} skipped: {e}")
@@ -299,15 +299,19 @@ class AgentProcess:
 
     # -- one step ----------------------------------------------------------------------
 
-    def _detections(self, frame: Frame):
+    def _detections(self, frame: Frame, pose: Pose):
         if frame.detections is not None:
             return frame.detections
         import cv2  # images come from OpenCV sources only
 
         image = frame.image
+        camera = self._stage.camera
         # A stream smaller than the calibrated camera (1080p of a 4K camera): boxes to camera px.
-        scale = self._stage.camera.scale_from(image.shape[1], image.shape[0])
-        return self._detect(cv2.cvtColor(image, cv2.COLOR_BGR2RGB)).scaled(scale)
+        scale = camera.scale_from(image.shape[1], image.shape[0])
+        # The frame's GSD from this pose's altitude: the detector scales it to its model's.
+        gsd = NadirCamera(camera, pose).gsd_m * scale
+        return self._detect(cv2.cvtColor(image, cv2.COLOR_BGR2RGB),
+                            gsd_m_per_px=gsd).scaled(scale)
 
     def _pose(self, t: float) -> Pose | None:
         """The pose at data time ``t``; None while the telemetry has nothing that old yet

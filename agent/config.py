@@ -59,12 +59,23 @@ def swarm_from_mapping(mapping: Mapping[str, Any], name: str, *,
 
 def detector_spec(swarm: Swarm, agent_id: str, swarm_path: str | os.PathLike[str]) -> str | None:
     """The detector the swarm file names for ``agent_id`` (None: none named), with a relative
-    ``yolo:PATH`` made relative to the swarm file's folder, where a user keeps it."""
+    ``yolo:PATH`` (and ``names=PATH`` option) made relative to the swarm file's folder, where
+    a user keeps them."""
     spec = swarm.agents[agent_id].detector
     if spec is None:
         return None
-    kind, sep, model = spec.strip().partition(":")
-    if kind != "yolo" or not sep or os.path.isabs(os.path.expanduser(model.strip())):
-        return spec
     folder = os.path.dirname(os.path.abspath(os.fspath(swarm_path)))
-    return f"yolo:{os.path.join(folder, model.strip())}"
+
+    def placed(path: str) -> str:
+        path = path.strip()
+        return path if os.path.isabs(os.path.expanduser(path)) else os.path.join(folder, path)
+
+    head, *options = spec.strip().split(";")
+    kind, sep, model = head.partition(":")
+    if kind == "yolo" and sep:
+        head = f"yolo:{placed(model)}"
+    for i, option in enumerate(options):
+        key, sep, value = option.partition("=")
+        if key.strip() == "names" and sep:
+            options[i] = f"names={placed(value)}"
+    return ";".join([head, *options])

@@ -1,9 +1,12 @@
 """``skyrelay train-detector``: render a training set, train the bundled CenterNet, export it.
 
 Steps: write a YOLO training set of rendered frames under ``--data`` if that folder is empty
-(``sim_fleet.training_set``); train for ``--minutes`` of wall clock (``perception.train``);
-export to ``--out`` in the ultralytics ONNX layout; score it with ``OnnxDetector`` on the
-held-out (val) frames; write the facts next to the model as ``<out>.json``.
+(``sim_fleet.training_set``); train for ``--minutes`` of wall clock (``perception.train``) on
+crops of the renders and, with ``--real DIR``, of real labelled frames (split by tile: the
+``--real-val-tiles`` are held out); export to ``--out`` in the ultralytics ONNX layout, with
+the GSD the model was trained for in its metadata; score it with ``OnnxDetector`` on the
+held-out renders and real tiles, each frame scaled by its GSD; write the facts next to the
+model as ``<out>.json``. ``--evaluate-only`` scores an exported model again.
 
 Training saves ``<data>/checkpoint.pt`` every minute (weights, optimiser, where the schedule
 stands, totals so far). ``--resume`` goes on from it: an interrupted run finishes its own
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -25,10 +29,11 @@ import numpy as np
 from agent.cli import CliError
 
 IMAGE_SIZE = (1280, 720)  # a 4K camera rendered at the size the detector letterboxes it to
-# Wider than the sim's ~111 m: 50 m gives the vehicle sizes of a 4K frame cut in 2x2 tiles.
-TRAIN_ALTITUDE_M = (50.0, 150.0)
+# From 35 m (a car ~95 px at 1280 px) to 150 m (~21 px): the GSDs crops are drawn from.
+TRAIN_ALTITUDE_M = (35.0, 150.0)
 VAL_FRACTION = 0.1
 CHECKPOINT = "checkpoint.pt"
+DEFAULT_REAL_VAL_TILES = "2,6"
 
 
 def add_arguments(parser) -> None:
@@ -42,6 +47,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch and ONNX Runtime threads")
     parser.add_argument("--resume", action="store_true",
                         help=f"go on from <data>/{CHECKPOINT} of an earlier run")
+    parser.add_argument("--real", type=Path, metavar="DIR",
+                        help="real labelled frames (images/<tile>_<frame>.jpg, labels/...txt)")
+    parser.add_argument("--real-val-tiles", default=DEFAULT_REAL_VAL_TILES, metavar="T,T",
+                        help="tiles of --real held out for validation")
+    parser.add_argument("--real-share", type=float, default=0.5,
+                        help="share of training crops taken from --real")
+    parser.add_argument("--real-gsd", type=float, metavar="M_PER_PX",
+                        help="GSD of --real (default: estimated from its boxes)")
+    parser.add_argument("--evaluate-only", action="store_true",
+                        help="score the model at --out again and rewrite its facts")
 
 
 def run(args) -> int:
@@ -55,21 +70,63 @@ def run(args) -> int:
         raise CliError(f"--minutes must be positive, got {args.minutes}")
     if args.frames < 10:
         raise CliError(f"--frames must be at least 10, got {args.frames}")
+    if not 0.0 <= args.real_share < 1.0:
+        raise CliError(f"--real-share must be in [0, 1), got {args.real_share}")
+    if args.real_gsd is not None and not 0.0 < args.real_gsd < 10.0:
+        raise CliError(f"--real-gsd must be in (0, 10) m per px, got {args.real_gsd}")
     command = "skyrelay train-detector " + " ".join(sys.argv[2:])
-    manifest = _training_set(args.data, args.frames, args.seed)
-    facts = train_and_export(args.data, args.out, args.minutes * 60.0, args.seed, args.threads,
-                             args.resume, command)
-    facts["training_set"] = {k: manifest[k] for k in ("image_size", "seed", "counts", "note")
-                             if k in manifest}
-    facts["training_set"]["altitude_m"] = list(TRAIN_ALTITUDE_M)
-    facts["torch"] = torch.__version__
+    real = _real_sets(args)
     meta_path = args.out.with_suffix(".json")
+    if args.evaluate_only:
+        if not meta_path.is_file():
+            raise CliError(f"--evaluate-only: no {meta_path} beside the model")
+        facts = json.loads(meta_path.read_text())
+    else:
+        manifest = _training_set(args.data, args.frames, args.seed)
+        facts = train_and_export(args.data, args.out, args.minutes * 60.0, args.seed,
+                                 args.threads, args.resume, command, real, args.real_share)
+        facts["training_set"] = {k: manifest[k] for k in ("image_size", "seed", "counts",
+                                                          "note") if k in manifest}
+        facts["training_set"]["altitude_m"] = list(TRAIN_ALTITUDE_M)
+        facts["torch"] = torch.__version__
+        meta_path.write_text(json.dumps(facts, indent=2) + "\n")  # kept if scoring fails
+    facts["evaluation"] = evaluate_on_split(args.out, args.data, "val", args.threads)
+    if real is not None:
+        facts["real"] = {"source": str(args.real.name), "train_frames": len(real[0]),
+                         "gsd_m_per_px": round(real[0][0].gsd_m_per_px, 4),
+                         "val_tiles": sorted(real[2]), "share": args.real_share}
+        facts["evaluation_real"] = evaluate_samples(args.out, real[1], args.threads,
+                                                    f"{args.real.name} tiles {sorted(real[2])}")
     meta_path.write_text(json.dumps(facts, indent=2) + "\n")
-    e = facts["evaluation"]
-    print(f"wrote {args.out} ({facts['model_bytes'] / 1e6:.2f} MB) and {meta_path}: "
-          f"AP50 {e['ap50']:.3f}, recall {e['recall']:.3f} at conf {e['conf_threshold']} "
-          f"on {e['frames']} held-out frames ({e['boxes']} vehicles)")
+    for e in (facts["evaluation"], facts.get("evaluation_real")):
+        if e is not None:
+            print(f"{e['split']}: AP50 {e['ap50']:.3f}, recall {e['recall']:.3f}, precision "
+                  f"{e['precision']:.3f} at conf {e['conf_threshold']} on {e['frames']} "
+                  f"held-out frames ({e['boxes']} vehicles)")
+    print(f"wrote {args.out} ({facts['model_bytes'] / 1e6:.2f} MB) and {meta_path}")
     return 0
+
+
+def _real_sets(args):
+    """``(train samples, val samples, val tiles)`` of ``--real``, or None."""
+    if args.real is None:
+        return None
+    from perception.train.dataset import read_real_set
+
+    val_tiles = {t.strip() for t in args.real_val_tiles.split(",") if t.strip()}
+    stems = [p.stem for p in (args.real / "images").glob("*.jpg")]
+    tiles = {stem.rsplit("_", 1)[0] for stem in stems}
+    if not tiles:
+        raise CliError(f"--real {args.real}: no images/<tile>_<frame>.jpg there")
+    if not val_tiles or not val_tiles < tiles:
+        raise CliError(f"--real-val-tiles {args.real_val_tiles!r} must be some, not all, of "
+                       f"the tiles of {args.real}: {sorted(tiles)}")
+    try:
+        train = read_real_set(args.real, tiles - val_tiles, args.real_gsd)
+        val = read_real_set(args.real, val_tiles, train[0].gsd_m_per_px)
+    except (OSError, ValueError) as e:
+        raise CliError(f"--real {args.real}: {e}") from e
+    return train, val, val_tiles
 
 
 def _training_set(data: Path, frames: int, seed: int) -> dict:
@@ -89,7 +146,7 @@ def _training_set(data: Path, frames: int, seed: int) -> dict:
 
 
 def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads: int,
-                     resume: bool, command: str) -> dict:
+                     resume: bool, command: str, real, real_share: float) -> dict:
     import torch
 
     from perception.train.dataset import read_split
@@ -101,6 +158,7 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
     samples = read_split(data, "train")
     if not samples:
         raise CliError(f"{data}: no training images under images/train")
+    pools = [(samples, 1.0 - real_share)] + ([(real[0], real_share)] if real else [])
     net = CenterNet(len(CLASS_NAMES))
     totals = {"seconds": 0.0, "steps": 0, "crops": 0, "runs": []}
     params, optimizer_state = TrainParams(budget_s=budget_s, threads=threads), None
@@ -116,7 +174,7 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
                                  threads=threads)
             optimizer_state = saved["optimizer"]
     n_params = sum(p.numel() for p in net.parameters())
-    print(f"training {n_params} parameters on {len(samples)} frames, "
+    print(f"training {n_params} parameters on {sum(len(p) for p, _ in pools)} frames, "
           f"{(params.budget_s - params.start_s) / 60:.1f} min", flush=True)
     before = dict(totals)
 
@@ -128,48 +186,61 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
         torch.save({"state_dict": net.state_dict(), "optimizer": optimizer, "totals": totals,
                     "schedule_s": stats.schedule_s, "budget_s": params.budget_s}, path)
 
-    stats = train(net, samples, params, np.random.default_rng([seed, 1, len(totals["runs"])]),
+    stats = train(net, pools, params, np.random.default_rng([seed, 1, len(totals["runs"])]),
                   time.monotonic, checkpoint, optimizer_state)
     out.parent.mkdir(parents=True, exist_ok=True)
+    lo, hi = params.augment.gsd_range_m_per_px
     export_onnx(net, out, CLASS_NAMES, {
-        "description": "skyrelay vehicle detector (CenterNet, stride 8) trained on renders",
-        "author": "skyrelay", "license": "Apache-2.0"})
+        "description": "skyrelay vehicle detector (CenterNet, stride 8) trained on renders"
+                       + (" and real drone frames" if real else ""),
+        "author": "skyrelay", "license": "Apache-2.0",
+        # The GSD the detector scales frames to: the middle of the range trained on.
+        "gsd_m_per_px": f"{math.sqrt(lo * hi):.4f}", "gsd_range_m_per_px": repr([lo, hi])})
     blob = out.read_bytes()
     return {
         "model": out.name, "model_bytes": len(blob),
         "sha256": hashlib.sha256(blob).hexdigest(), "opset": OPSET,
         "architecture": "CenterNet, stride 8, peak picking in the graph, ultralytics layout",
         "parameters": n_params, "class_names": list(CLASS_NAMES),
+        "gsd_m_per_px": round(math.sqrt(lo * hi), 4),
         "training": {**totals, "crop_px": params.augment.crop_px,
                      "batch_size": params.batch_size, "final_loss": round(stats.final_loss, 4),
                      "threads": threads},
-        "evaluation": evaluate_on_split(out, data, "val", threads),
     }
 
 
 def evaluate_on_split(model: Path, data: Path, split: str, threads: int) -> dict:
-    """AP50 and recall at conf 0.25 of ``model`` on one split of a training set."""
+    """Scores of ``model`` on one split of a rendered training set."""
+    from perception.train.dataset import read_split
+
+    samples = read_split(data, split)
+    if not samples:
+        raise CliError(f"{data}: no held-out images under images/{split}")
+    return evaluate_samples(model, samples, threads, f"renders {split}")
+
+
+def evaluate_samples(model: Path, samples, threads: int, name: str) -> dict:
+    """AP50, recall and precision at conf 0.25 of ``model`` on ``samples``, each frame
+    scaled by its GSD, and the time per frame."""
     from perception.onnx_detector import DetectorParams, OnnxDetector
-    from perception.train.dataset import labels_to_xyxy, read_rgb, read_split
+    from perception.train.dataset import labels_to_xyxy, read_rgb
     from perception.train.evaluate import FrameTruth, evaluate
-    from perception.yolo_decode import VEHICLE_CLASS_IDS
+    from perception.class_map import VEHICLE_CLASS_IDS
     from sim_fleet.training_set import CLASS_NAMES
 
     params = DetectorParams()
     detector = OnnxDetector(model, params, threads=threads)
     coco = np.array([VEHICLE_CLASS_IDS[name] for name in CLASS_NAMES])
     predictions, truths, seconds = [], [], 0.0
-    for path, labels in read_split(data, split):
-        image = read_rgb(path)
+    for sample in samples:
+        image = read_rgb(sample.path)
         start = time.perf_counter()
-        predictions.append(detector.detect(image))
+        predictions.append(detector.detect(image, gsd_m_per_px=sample.gsd_m_per_px))
         seconds += time.perf_counter() - start
-        truths.append(FrameTruth(labels_to_xyxy(labels, image.shape[1], image.shape[0]),
-                                 coco[labels[:, 0].astype(int)]))
-    if not truths:
-        raise CliError(f"{data}: no held-out images under images/{split}")
+        truths.append(FrameTruth(labels_to_xyxy(sample.labels, image.shape[1], image.shape[0]),
+                                 coco[sample.labels[:, 0].astype(int)]))
     scores = evaluate(predictions, truths, 0.5, params.conf_threshold)
-    return {"split": split, "frames": len(truths), "boxes": scores.n_truth,
+    return {"split": name, "frames": len(truths), "boxes": scores.n_truth,
             "iou_threshold": 0.5, "conf_threshold": params.conf_threshold,
             "ap50": round(scores.ap50, 4), "recall": round(scores.recall, 4),
             "precision": round(scores.precision, 4),

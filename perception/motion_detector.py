@@ -127,8 +127,9 @@ class MotionDetector:
         self._history.clear()
         self._frames = 0
 
-    def detect(self, frame: np.ndarray, warp_from_previous: np.ndarray | None = None
-               ) -> Detections:
+    def detect(self, frame: np.ndarray, warp_from_previous: np.ndarray | None = None, *,
+               gsd_m_per_px: float | None = None) -> Detections:
+        del gsd_m_per_px  # a moving blob has no trained size: every scale is the same
         check_frame(frame)
         h, w = frame.shape[:2]
         if self._size != (w, h):

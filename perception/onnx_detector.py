@@ -1,11 +1,21 @@
 """A vehicle detector running a YOLO ONNX model with ONNX Runtime, whole-frame or tiled.
 
-Any ultralytics YOLO11 / YOLOv8 detection export loads unchanged, and so does skyrelay's
-bundled model (same layout, ``perception.yolo_decode``). The model's input size comes from
-its input shape; a model with free ``H`` and ``W`` gets the frame scaled to
-``input_size_px`` on its long side, padded to a multiple of its stride. Class names come from
-the model's ``names`` metadata (ultralytics writes it), or ``class_names`` when given, or
-COCO's 80 when the model has 80 classes and no names.
+Any ultralytics detection export loads unchanged (YOLOv8 / 11 / 12 / 26, classic or
+end-to-end, fixed or free input size, fp32 or fp16), and so does skyrelay's bundled model
+(the classic layout, ``perception.yolo_decode``). Class names come from ``class_names`` when
+given (a names file), else the model's ``names`` metadata (ultralytics writes it), else COCO's
+80 when the model has 80 classes; ``class_map`` says which are vehicles when the names do not
+(``perception.class_map``). A pose, segmentation, OBB or classification export is refused
+with its task named.
+
+Scale. When the frame's GSD is known (``detect(frame, gsd_m_per_px=...)``: the agent passes
+the one its altitude and camera give) and the model's is (its ``gsd_m_per_px`` metadata or
+``DetectorParams.model_gsd_m_per_px``), the frame reaches the model at the model's GSD, in
+tiles when it is too large for one run (``perception.gsd_scale``); the scale is planned
+again when the frame's GSD moves by more than ``REPLAN_FACTOR``. A frame of unknown GSD is
+run with its long side at ``input_size_px`` at most (a model with free ``H`` and ``W``; never
+enlarged), and, with ``auto_gsd``, run again at the GSD its vehicles give when that is far
+from the first scale. ``last_plan`` tells what the last frame got.
 
 Tiling (4K frames, small vehicles): the frame is cut into ``columns x rows`` slices that
 overlap by ``overlap_px``, each is letterboxed to the model input, and the boxes of all slices
@@ -28,25 +38,36 @@ from dataclasses import dataclass
 import numpy as np
 import onnxruntime as ort
 
+from perception.class_map import vehicle_columns
 from perception.detections import Detections
+from perception.gsd_scale import ScalePlan, check_gsd, estimate_gsd, plan_scale
 from perception.yolo_decode import (
     COCO80_NAMES,
     contained_in_other,
     decode,
+    decode_end_to_end,
     dynamic_input_hw,
     letterbox,
     nms,
     parse_class_names,
     to_detections,
     to_input_tensor,
-    vehicle_columns,
 )
 
 PREFERRED_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider",
                        "CPUExecutionProvider")
-EXPECTED_LAYOUT = "input 1x3xHxW, output 1x(4+nc)xN (an ultralytics YOLO detection export)"
+EXPECTED_LAYOUT = ("input 1x3xHxW, output 1x(4+nc)xN or end-to-end 1xKx6 (an ultralytics "
+                   "YOLO detection export)")
 CUT_EDGE_PX = 2.0  # a box this close to a slice edge inside the frame was cut by it
 CUT_CONTAINED_SHARE = 0.6  # a cut box with this share of its area inside another is a duplicate
+END_TO_END_ROW = 6  # x1, y1, x2, y2, score, class
+OTHER_TASKS = {"pose": "a pose model", "segment": "a segmentation model",
+               "obb": "an oriented-box (OBB) model", "classify": "a classification model"}
+AUTO_GSD_TOLERANCE = 1.25  # a first pass within this factor of the model's GSD is kept
+# The scale is planned again when the frame's GSD leaves this factor of the one it was planned
+# for (a climb, a zoom): a hovering drone's altitude jitter keeps one input size, so the
+# detections of two runs of one flight (the agent's, the in-process reference's) agree.
+REPLAN_FACTOR = 1.1
 
 
 class ModelError(ValueError):
@@ -100,14 +121,20 @@ class DetectorParams:
     max_detections: int = 1000  # per frame, best scores first
     max_candidates: int = 30000  # boxes entering NMS, per model run
     include_motorcycles: bool = False
-    tiles: TileGrid | None = None  # None: the whole frame in one run
+    tiles: TileGrid | None = None  # frames of unknown GSD: None, the whole frame in one run
+    model_gsd_m_per_px: float | None = None  # the model's GSD, over its metadata
+    max_input_px: int = 1920  # long side of one run of a GSD-scaled frame (free input)
+    auto_gsd: bool = True  # a frame of unknown GSD: estimated from a first pass
+    class_map: tuple[tuple[str, str], ...] | None = None  # perception.class_map
 
     def __post_init__(self) -> None:
         for name in ("conf_threshold", "iou_threshold"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
                 raise ValueError(f"detector {name} must be in [0, 1], got {value!r}")
-        for name, lo in (("input_size_px", 32), ("max_detections", 1), ("max_candidates", 1)):
+        check_gsd("detector model_gsd_m_per_px", self.model_gsd_m_per_px)
+        for name, lo in (("input_size_px", 32), ("max_detections", 1), ("max_candidates", 1),
+                         ("max_input_px", 32)):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and value >= lo):
                 raise ValueError(f"detector {name} must be an int >= {lo}, got {value!r}")
@@ -143,13 +170,21 @@ class OnnxDetector:
         self.metadata = dict(self._session.get_modelmeta().custom_metadata_map)
         self._input = self._session.get_inputs()[0]
         self._dtype = np.float16 if self._input.type == "tensor(float16)" else np.float32
-        self.input_hw, self.stride_px, n_outputs = self._check_layout()
-        self.class_names = self._class_names(class_names, n_outputs)
-        self._columns, self._class_ids = vehicle_columns(self.class_names,
-                                                         self.params.include_motorcycles)
+        self._check_task()
+        self.input_hw, self.stride_px, rows, last = self._check_layout()
+        self.class_names = self._class_names(class_names, rows, last)
+        try:
+            self._columns, self._class_ids = vehicle_columns(
+                self.class_names, self.params.include_motorcycles, self.params.class_map)
+        except ValueError as e:
+            raise ModelError(f"{self.path}: {e}") from e
         if self._columns.size == 0:
             raise ModelError(f"{self.path}: no vehicle class among the model's classes "
-                             f"{list(self.class_names)[:12]}; expected car, van, truck or bus")
+                             f"{list(self.class_names)[:12]}; expected car, van, truck or bus, "
+                             f"or a class map such as car=0,truck=1")
+        self.model_gsd_m_per_px = self._model_gsd()
+        self.last_plan: ScalePlan | None = None
+        self._held_gsd: float | None = None  # the GSD the scale was last planned for
 
     def _open(self, threads: int | None, providers: list[str] | None) -> ort.InferenceSession:
         if not os.path.isfile(self.path):
@@ -166,8 +201,23 @@ class OnnxDetector:
             raise ModelError(f"{self.path}: not a loadable ONNX model ({_first_line(e)}); "
                              f"expected {EXPECTED_LAYOUT}") from e
 
-    def _check_layout(self) -> tuple[tuple[int, int] | None, int, int | None]:
-        """Input size (None: free), stride, and the output's ``4+nc`` when fixed."""
+    def _check_task(self) -> None:
+        task = self.metadata.get("task", "detect").strip().lower()
+        if task in OTHER_TASKS:
+            raise ModelError(f"{self.path}: {OTHER_TASKS[task]} (task={task}): skyrelay needs "
+                             f"a detection export (task=detect)")
+        outputs = self._session.get_outputs()
+        if len(outputs) == 2 and len(outputs[1].shape) == 4:
+            raise ModelError(f"{self.path}: a segmentation model (2 outputs, the second "
+                             f"{outputs[1].shape}, mask prototypes): skyrelay needs a detection "
+                             f"export (task=detect)")
+        if len(outputs) == 1 and len(outputs[0].shape) == 2 and outputs[0].shape[0] == 1:
+            raise ModelError(f"{self.path}: output shape {outputs[0].shape}, a classification "
+                             f"model: skyrelay needs a detection export (task=detect)")
+
+    def _check_layout(self) -> tuple[tuple[int, int] | None, int, int | None, int | None]:
+        """Input size (None: free), stride, and the output's second and third axes (None:
+        free)."""
         inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
         shape = list(self._input.shape)
         channels_ok = len(shape) == 4 and (shape[1] == 3 or not isinstance(shape[1], int))
@@ -183,47 +233,116 @@ class OnnxDetector:
             stride = int(self.metadata.get("stride", 32))
         except ValueError:
             stride = 32
-        rows = outputs[0].shape[1]
-        return input_hw, max(stride, 1), rows if isinstance(rows, int) else None
+        rows, last = (v if isinstance(v, int) else None for v in outputs[0].shape[1:])
+        return input_hw, max(stride, 1), rows, last
 
-    def _class_names(self, names: tuple[str, ...] | None, rows: int | None) -> tuple[str, ...]:
+    def _class_names(self, names: tuple[str, ...] | None, rows: int | None,
+                     last: int | None) -> tuple[str, ...]:
+        """The class names, and whether the output is end-to-end (``self.end_to_end``): the
+        ``end2end`` metadata says so, or rows of 6 that are not ``4 + nc`` columns."""
         if names is None and "names" in self.metadata:
             try:
                 names = parse_class_names(self.metadata["names"])
             except ValueError as e:
                 raise ModelError(f"{self.path}: {e}") from e
-        if names is None and rows == 4 + len(COCO80_NAMES):
+        columns = 4 + (len(names) if names is not None else len(COCO80_NAMES))
+        self.end_to_end = (self.metadata.get("end2end", "").strip().lower() == "true"
+                           or (last == END_TO_END_ROW and rows != columns))
+        if names is None and not self.end_to_end and rows == 4 + len(COCO80_NAMES):
             names = COCO80_NAMES
         if names is None:
             raise ModelError(f"{self.path}: no 'names' metadata and output rows {rows} do not "
-                             f"match COCO's 80 classes; pass class_names")
-        if rows is not None and rows != 4 + len(names):
+                             f"match COCO's 80 classes; give the class names (a names file)")
+        if not self.end_to_end and rows is not None and rows != 4 + len(names):
             raise ModelError(f"{self.path}: output has {rows} rows per box; expected "
-                             f"4 + {len(names)} classes = {4 + len(names)} ({EXPECTED_LAYOUT}; "
-                             f"an export with nms=True gives 1xKx6: export without it)")
+                             f"4 + {len(names)} classes = {4 + len(names)} ({EXPECTED_LAYOUT}); "
+                             f"is the output transposed, or are the class names another "
+                             f"model's?")
         return tuple(names)
 
-    def detect(self, frame: np.ndarray) -> Detections:
-        """Vehicles in an RGB ``(H, W, 3)`` uint8 frame."""
+    def _model_gsd(self) -> float | None:
+        if self.params.model_gsd_m_per_px is not None:
+            return float(self.params.model_gsd_m_per_px)
+        text = self.metadata.get("gsd_m_per_px")
+        if text is None:
+            return None
+        try:
+            value = float(text)
+            check_gsd("model metadata gsd_m_per_px", value)
+        except ValueError as e:
+            raise ModelError(f"{self.path}: {e}") from e
+        return value
+
+    def detect(self, frame: np.ndarray, gsd_m_per_px: float | None = None) -> Detections:
+        """Vehicles in an RGB ``(H, W, 3)`` uint8 frame whose GSD (m per pixel) is
+        ``gsd_m_per_px`` (None: unknown)."""
         check_frame(frame)
+        check_gsd("frame gsd_m_per_px", gsd_m_per_px)
         h, w = frame.shape[:2]
-        p = self.params
-        if p.tiles is None:
-            boxes, scores, ids = self._run(frame)
-            keep = nms(boxes, scores, ids, p.iou_threshold)
+        p, model_gsd = self.params, self.model_gsd_m_per_px
+        if gsd_m_per_px is not None and model_gsd is not None:
+            held = self._held_gsd
+            if held is None or abs(math.log(gsd_m_per_px / held)) > math.log(REPLAN_FACTOR):
+                self._held_gsd = held = gsd_m_per_px
+            plan = plan_scale((w, h), held, model_gsd, self.input_hw, p.max_input_px, "given")
         else:
-            boxes, scores, ids, cut = self._run_tiles(frame, p.tiles)
-            keep = nms(boxes, scores, ids, p.iou_threshold)
+            plan = self._unknown_gsd_plan(w, h)
+        detections = self._detect_planned(frame, plan)
+        if gsd_m_per_px is None and model_gsd is not None and p.auto_gsd:
+            estimate = estimate_gsd(detections.xyxy)
+            if estimate is not None and not (1.0 / AUTO_GSD_TOLERANCE
+                                             <= estimate / model_gsd / plan.scale
+                                             <= AUTO_GSD_TOLERANCE):
+                plan = plan_scale((w, h), estimate, model_gsd, self.input_hw, p.max_input_px,
+                                  f"estimated from {len(detections)} vehicles")
+                detections = self._detect_planned(frame, plan)
+        self.last_plan = plan
+        return detections
+
+    def _unknown_gsd_plan(self, w: int, h: int) -> ScalePlan:
+        """The whole frame (or ``params.tiles``), its long side at ``input_size_px`` at most
+        for a free input, letterboxed into a fixed one."""
+        if self.params.tiles is not None:
+            slices = tuple(self.params.tiles.slices(w, h))
+            reason = f"GSD unknown, {self.params.tiles.columns}x{self.params.tiles.rows} tiles"
+            return ScalePlan(0.0, slices, reason)
+        if self.input_hw is None:
+            scale = min(1.0, self.params.input_size_px / max(w, h))
+        else:
+            scale = min(self.input_hw[0] / h, self.input_hw[1] / w)
+        return ScalePlan(scale, ((0, 0, w, h),), "GSD unknown")
+
+    def _detect_planned(self, frame: np.ndarray, plan: ScalePlan) -> Detections:
+        h, w = frame.shape[:2]
+        scale = plan.scale or None  # 0: each tile fills the input (legacy tiles)
+        parts = []
+        for x0, y0, x1, y1 in plan.slices:
+            xyxy, scores, ids = self._run(frame[y0:y1, x0:x1], scale)
+            # Cut: touching a slice edge that is not a frame edge.
+            inner = np.array([x0 > 0, y0 > 0, x1 < w, y1 < h])
+            gap = np.abs(np.column_stack([xyxy[:, 0], xyxy[:, 1], x1 - x0 - xyxy[:, 2],
+                                          y1 - y0 - xyxy[:, 3]]))
+            cut = ((gap <= CUT_EDGE_PX) & inner).any(axis=1)
+            parts.append((xyxy + [x0, y0, x0, y0], scores, ids, cut))
+        boxes, scores, ids, cut = (np.concatenate(column) for column in zip(*parts, strict=True))
+        keep = nms(boxes, scores, ids, self.params.iou_threshold)
+        if len(plan.slices) > 1:
             keep = keep[~contained_in_other(boxes[keep], cut[keep], ids[keep],
                                             CUT_CONTAINED_SHARE)]
-        keep = keep[:p.max_detections]
+        keep = keep[:self.params.max_detections]
         return to_detections(boxes[keep], scores[keep], ids[keep], (w, h))
 
-    def _run(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One model run on ``image``: boxes in its pixels, scores, class ids (before NMS)."""
-        hw = self.input_hw or dynamic_input_hw(image.shape[:2], self.params.input_size_px,
-                                               self.stride_px)
-        fitted, box = letterbox(image, hw)
+    def _run(self, image: np.ndarray, scale: float | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One model run on ``image`` at ``scale`` (None: filling the input): boxes in its
+        pixels, scores, class ids (before NMS)."""
+        h, w = image.shape[:2]
+        long_side = self.params.input_size_px if scale is None else max(
+            round(max(h, w) * scale), self.stride_px)
+        hw = self.input_hw or dynamic_input_hw((h, w), long_side, self.stride_px)
+        # A free input is filled (its size, on the stride, is the scale); a fixed one is
+        # letterboxed at the scale, never beyond it.
+        fitted, box = letterbox(image, hw, scale if self.input_hw else None)
         try:
             output = self._session.run(None, {self._input.name: to_input_tensor(fitted,
                                                                                 self._dtype)})[0]
@@ -231,24 +350,20 @@ class OnnxDetector:
             raise ModelError(f"{self.path}: inference on a {list(fitted.shape)} input failed "
                              f"({_first_line(e)}); expected {EXPECTED_LAYOUT}") from e
         self._check_output(output)
-        xyxy, scores, ids = decode(output[0], self._columns, self._class_ids,
-                                   self.params.conf_threshold, self.params.max_candidates)
+        if self.end_to_end:
+            xyxy, scores, ids = decode_end_to_end(output[0], self._columns, self._class_ids,
+                                                  self.params.conf_threshold)
+        else:
+            xyxy, scores, ids = decode(output[0], self._columns, self._class_ids,
+                                       self.params.conf_threshold, self.params.max_candidates)
         return box.to_frame(xyxy), scores, ids
 
-    def _run_tiles(self, frame: np.ndarray, grid: TileGrid):
-        h, w = frame.shape[:2]
-        parts = []
-        for x0, y0, x1, y1 in grid.slices(w, h):
-            xyxy, scores, ids = self._run(frame[y0:y1, x0:x1])
-            # Cut: touching a slice edge that is not a frame edge.
-            inner = np.array([x0 > 0, y0 > 0, x1 < w, y1 < h])
-            gap = np.abs(np.column_stack([xyxy[:, 0], xyxy[:, 1], x1 - x0 - xyxy[:, 2],
-                                          y1 - y0 - xyxy[:, 3]]))
-            cut = ((gap <= CUT_EDGE_PX) & inner).any(axis=1)
-            parts.append((xyxy + [x0, y0, x0, y0], scores, ids, cut))
-        return tuple(np.concatenate(column) for column in zip(*parts, strict=True))
-
     def _check_output(self, output: np.ndarray) -> None:
+        if self.end_to_end:
+            if output.ndim != 3 or output.shape[0] != 1 or output.shape[2] != END_TO_END_ROW:
+                raise ModelError(f"{self.path}: output shape {list(output.shape)}; expected "
+                                 f"[1, K, 6] (end-to-end: x1, y1, x2, y2, score, class)")
+            return
         rows = 4 + len(self.class_names)
         if output.ndim != 3 or output.shape[0] != 1 or output.shape[1] != rows:
             raise ModelError(f"{self.path}: output shape {list(output.shape)}; expected "

@@ -1,14 +1,16 @@
 """The numeric half of a YOLO detector: letterbox, decode, class-aware NMS, class names.
 
-The layout is that of an ultralytics YOLO11 / YOLOv8 detection export: input ``1x3xHxW`` RGB
-in ``[0, 1]``, output ``1x(4+nc)xN``, each column ``cx, cy, w, h`` in input pixels followed by
-``nc`` class scores already passed through a sigmoid. Letterboxing follows ultralytics too
-(keep the aspect ratio, pad equally on both sides with grey 114), so a model exported by it
-sees the pixels it was trained on.
+Two output layouts of ultralytics detection exports are read. The classic one (YOLOv8, 11,
+12, 26 without ``end2end``): input ``1x3xHxW`` RGB in ``[0, 1]``, output ``1x(4+nc)xN``,
+each column ``cx, cy, w, h`` in input pixels followed by ``nc`` class scores already passed
+through a sigmoid. The end-to-end one (YOLOv10 and YOLO26 ``end2end`` exports, or
+``nms=True``): output ``1xKx6``, each row ``x1, y1, x2, y2, score, class`` of a box already
+chosen. Letterboxing follows ultralytics (keep the aspect ratio, pad equally on both sides
+with grey 114), so a model exported by it sees the pixels it was trained on.
 
 Detections come out in skyrelay's label space, the COCO ids the pipeline uses
-(``VEHICLE_CLASS_IDS``); the model's own class names (COCO's or VisDrone's) are mapped to it
-by name and every other class (pedestrian, bicycle, ...) is ignored.
+(``perception.class_map.VEHICLE_CLASS_IDS``); the model's own classes are mapped to it
+there and every other class (pedestrian, bicycle, ...) is ignored.
 """
 
 from __future__ import annotations
@@ -22,11 +24,6 @@ import numpy as np
 
 from perception.detections import Detections
 
-# skyrelay's vehicle classes, as COCO ids (van has none in COCO: it counts as a car).
-VEHICLE_CLASS_IDS = {"car": 2, "van": 2, "motorcycle": 3, "bus": 5, "truck": 7}
-# Model class names, lower case, that mean a skyrelay class (COCO and VisDrone spellings).
-NAME_ALIASES = {"car": "car", "van": "van", "truck": "truck", "bus": "bus",
-                "motorcycle": "motorcycle", "motor": "motorcycle", "motorbike": "motorcycle"}
 PAD_GREY = 114  # ultralytics' letterbox fill
 COCO80_NAMES = (
     "person", "bicycle", "car", "motorcycle", "airplane", "bus", "train", "truck", "boat",
@@ -55,11 +52,13 @@ class Letterbox:
         return (xyxy - pad) / self.scale
 
 
-def letterbox(image: np.ndarray, input_hw: tuple[int, int]) -> tuple[np.ndarray, Letterbox]:
-    """Resize ``image (h, w, 3)`` into ``input_hw`` keeping its aspect ratio, grey padding."""
+def letterbox(image: np.ndarray, input_hw: tuple[int, int],
+              scale: float | None = None) -> tuple[np.ndarray, Letterbox]:
+    """Resize ``image (h, w, 3)`` into ``input_hw`` keeping its aspect ratio, grey padding:
+    to fill it, or by ``scale`` when given (no more than fills it)."""
     h, w = image.shape[:2]
     in_h, in_w = input_hw
-    scale = min(in_h / h, in_w / w)
+    scale = min(in_h / h, in_w / w, scale or math.inf)
     new_w, new_h = round(w * scale), round(h * scale)
     if (new_w, new_h) != (w, h):
         image = cv2.resize(image, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
@@ -102,19 +101,6 @@ def parse_class_names(text: str) -> tuple[str, ...]:
     return tuple(value[k] for k in range(len(value)))
 
 
-def vehicle_columns(names: tuple[str, ...], include_motorcycles: bool
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Which model classes are vehicles: their indices and skyrelay (COCO) class ids."""
-    columns, ids = [], []
-    for i, name in enumerate(names):
-        ours = NAME_ALIASES.get(name.strip().lower())
-        if ours is None or (ours == "motorcycle" and not include_motorcycles):
-            continue
-        columns.append(i)
-        ids.append(VEHICLE_CLASS_IDS[ours])
-    return np.array(columns, np.int64), np.array(ids, np.int64)
-
-
 def decode(output: np.ndarray, columns: np.ndarray, class_ids: np.ndarray,
            conf_threshold: float, max_candidates: int) -> tuple[np.ndarray, np.ndarray,
                                                                  np.ndarray]:
@@ -130,6 +116,18 @@ def decode(output: np.ndarray, columns: np.ndarray, class_ids: np.ndarray,
     cx, cy, w, h = output[:4, keep].astype(np.float64)
     xyxy = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
     return xyxy, conf[keep].astype(np.float64), class_ids[best[keep]]
+
+
+def decode_end_to_end(output: np.ndarray, columns: np.ndarray, class_ids: np.ndarray,
+                      conf_threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One image's end-to-end output ``(K, 6)`` (``x1 y1 x2 y2 score class``) to input-pixel
+    boxes, scores and skyrelay class ids of the vehicle ``columns`` (model class indices)."""
+    rows = output[np.isfinite(output).all(axis=1)].astype(np.float64)
+    model_class = np.rint(rows[:, 5]).astype(np.int64)
+    lookup = dict(zip(columns.tolist(), class_ids.tolist(), strict=True))
+    keep = (rows[:, 4] >= conf_threshold) & np.isin(model_class, columns)
+    ids = np.array([lookup[c] for c in model_class[keep].tolist()], np.int64)
+    return rows[keep, :4], rows[keep, 4], ids
 
 
 def nms(xyxy: np.ndarray, scores: np.ndarray, class_ids: np.ndarray,

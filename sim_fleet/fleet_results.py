@@ -64,8 +64,10 @@ def frames_detections(fleet: Fleet) -> dict[str, MotTable] | None:
     if c.mode != "frames":
         return None
 
-    jobs = [(fleet.video(a), fleet.world.outputs[a].camera, c.detector, max(c.render_size),
-             c.detector_threads) for a in fleet.agents]
+    from sim_fleet.frame_detections import camera_gsds
+
+    jobs = [(fleet.video(a), fleet.world.outputs[a].camera, camera_gsds(fleet.world, a),
+             c.detector, max(c.render_size), c.detector_threads) for a in fleet.agents]
     # A thread per core: each drone's video is independent, ONNX Runtime and OpenCV release
     # the GIL, and each session has the agents' thread count, so the numbers are theirs.
     workers = max(1, min(len(jobs), (os.cpu_count() or 1) // c.detector_threads))
@@ -73,13 +75,13 @@ def frames_detections(fleet: Fleet) -> dict[str, MotTable] | None:
         return dict(zip(fleet.agents, pool.map(_video_detections, *zip(*jobs))))
 
 
-def _video_detections(video: Path, camera: CameraSpec, spec: str, input_px: int,
-                      threads: int) -> MotTable:
+def _video_detections(video: Path, camera: CameraSpec, gsds: list[float], spec: str,
+                      input_px: int, threads: int) -> MotTable:
     from perception.factory import make_detector
     from sim_fleet.frame_detections import video_detections
 
     detector = make_detector(spec, input_size_px=input_px, threads=threads)
-    return video_detections(video, detector.detect, camera)
+    return video_detections(video, detector.detect, camera, gsds)
 
 
 def gather(fleet: Fleet) -> FleetOutput:

@@ -1,11 +1,13 @@
 """Frames mode: a drone's frames through a real detector, as MOT det rows in camera pixels.
 
-    rendered (or decoded) frames -> detector -> boxes scaled to the camera's resolution
-    -> MotTable, the shape of the noise model's detections
+    rendered (or decoded) frames, each with its GSD -> detector -> boxes scaled to the
+    camera's resolution -> MotTable, the shape of the noise model's detections
 
 So ``--mode frames`` feeds the same local stage and handover methods as ``--mode detections``;
 only where the boxes come from differs. Frames may be smaller than the camera (4K is costly to
-render and to detect on 2 cores): boxes are scaled up by ``CameraSpec.scale_from``.
+render and to detect on 2 cores): boxes are scaled up by ``CameraSpec.scale_from``. Each
+frame's GSD comes from its drone's pose, as an agent's comes from its telemetry, so the
+detector sees vehicles at its model's scale (``perception.gsd_scale``).
 """
 
 from __future__ import annotations
@@ -15,21 +17,33 @@ from pathlib import Path
 
 import numpy as np
 
-from handover.camera import CameraSpec
+from handover.camera import CameraSpec, NadirCamera
 from perception.detections import Detections
 from sim_fleet.motformat import MotTable
 from sim_fleet.recording import drone_frames
 from sim_fleet.world import World
 
-Detect = Callable[[np.ndarray], Detections]  # RGB uint8 (H, W, 3) -> boxes in its pixels
+# RGB uint8 (H, W, 3) and its GSD (m per pixel) -> boxes in its pixels
+Detect = Callable[..., Detections]
+
+
+def camera_gsds(world: World, agent: str) -> list[float]:
+    """The GSD of each of the drone's frames at the camera's resolution (m per pixel)."""
+    spec, poses = world.outputs[agent].camera, world.poses[agent]
+    return [NadirCamera(spec, poses.pose(k)).gsd_m for k in range(len(world.frame_times))]
 
 
 def detect_frames(frames: Iterable[np.ndarray], detect: Detect, camera: CameraSpec,
-                  on_frame: Callable[[int], None] | None = None) -> MotTable:
-    """Detections of RGB ``frames`` (frame numbers from 1), boxes in ``camera`` pixels."""
+                  gsds: list[float], on_frame: Callable[[int], None] | None = None
+                  ) -> MotTable:
+    """Detections of RGB ``frames`` (frame numbers from 1) whose GSDs at the camera's
+    resolution are ``gsds``, boxes in ``camera`` pixels."""
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("frame", "xyxy", "conf", "class")}
     for number, image in enumerate(frames, start=1):
-        found = detect(image).scaled(camera.scale_from(image.shape[1], image.shape[0]))
+        if number > len(gsds):
+            raise ValueError(f"frame {number} has no GSD: {len(gsds)} given")
+        scale = camera.scale_from(image.shape[1], image.shape[0])
+        found = detect(image, gsd_m_per_px=gsds[number - 1] * scale).scaled(scale)
         columns["frame"].append(np.full(len(found), number))
         columns["xyxy"].append(found.xyxy)
         columns["conf"].append(found.confidence)
@@ -49,10 +63,11 @@ def rendered_detections(world: World, agent: str, detect: Detect, render_size: t
                         on_frame: Callable[[int], None] | None = None) -> MotTable:
     """The drone's frames rendered at ``render_size`` (width, height), then detected."""
     return detect_frames(drone_frames(world, agent, render_size), detect,
-                         world.outputs[agent].camera, on_frame)
+                         world.outputs[agent].camera, camera_gsds(world, agent), on_frame)
 
 
-def video_detections(path: Path, detect: Detect, camera: CameraSpec) -> MotTable:
+def video_detections(path: Path, detect: Detect, camera: CameraSpec,
+                     gsds: list[float]) -> MotTable:
     """Detections of every frame of a video file (the fleet's per-drone MP4s)."""
     import cv2  # decoding only
 
@@ -70,7 +85,7 @@ def video_detections(path: Path, detect: Detect, camera: CameraSpec) -> MotTable
         finally:
             capture.release()
 
-    return detect_frames(frames(), detect, camera)
+    return detect_frames(frames(), detect, camera, gsds)
 
 
 def _joined(parts: list[np.ndarray]) -> np.ndarray:

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from handover.camera import CameraSpec, NadirCamera, Pose
-from perception.yolo_decode import VEHICLE_CLASS_IDS
+from perception.class_map import VEHICLE_CLASS_IDS
 from sim_fleet.motformat import MotTable, write_mot
 from sim_fleet.scene import Scene
 from sim_fleet.trajectories import TrajectoryTable

@@ -118,10 +118,12 @@ def write_training_set(out_dir: Path, n_frames: int, seed: int,
     for split in counts:
         (out_dir / "images" / split).mkdir(parents=True, exist_ok=True)
         (out_dir / "labels" / split).mkdir(parents=True, exist_ok=True)
+    gsd_by_image: dict[str, float] = {}
     for i in range(n_frames):
         split = "val" if i in val else "train"
-        image, labels = sample_frame(np.random.default_rng([seed, i]), config, image_size)
+        image, labels, gsd = sample_frame(np.random.default_rng([seed, i]), config, image_size)
         name = f"{i:06d}"
+        gsd_by_image[name] = round(gsd, 5)
         path = out_dir / "images" / split / f"{name}.jpg"
         ok = cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
                          [cv2.IMWRITE_JPEG_QUALITY, config.jpeg_quality])
@@ -142,14 +144,16 @@ def write_training_set(out_dir: Path, n_frames: int, seed: int,
         "label_rule": "labelled if visible share (in frame x not under canopy) >= "
                       "min_visible_fraction",
         "counts": counts,
+        "gsd_m_per_px": gsd_by_image,
     }
     (out_dir / "dataset.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
 
 
 def sample_frame(rng: np.random.Generator, config: TrainingSetConfig,
-                 image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """One random frame: RGB uint8 image and its labels ``(K, 5)``: class, cx, cy, w, h."""
+                 image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, float]:
+    """One random frame: RGB uint8 image, its labels ``(K, 5)`` (class, cx, cy, w, h) and
+    its ground sampling distance (m per image pixel)."""
     roads = _random_roads(rng, config)
     scene = _random_scene(rng, config, roads)
     main = roads[0]
@@ -173,7 +177,7 @@ def sample_frame(rng: np.random.Generator, config: TrainingSetConfig,
         classes.reshape(-1), (boxes[:, 0] + boxes[:, 2]) / (2 * w),
         (boxes[:, 1] + boxes[:, 3]) / (2 * h), (boxes[:, 2] - boxes[:, 0]) / w,
         (boxes[:, 3] - boxes[:, 1]) / h]).reshape(-1, 5)
-    return image, labels
+    return image, labels, camera.gsd_m * config.camera.width_px / w
 
 
 def _random_roads(rng: np.random.Generator, config: TrainingSetConfig) -> list[RoadFrame]:

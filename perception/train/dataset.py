@@ -1,17 +1,27 @@
-"""Training batches from a YOLO training set (``sim_fleet.training_set`` writes one).
+"""Training batches from YOLO training sets: skyrelay's renders and real labelled frames.
 
 A sample is a square crop of a frame: centred near a labelled vehicle most of the time (the
-rest anywhere, for background), scaled by a random factor, under a random one of the 8
-flips and quarter turns (a nadir view has no up), with a little brightness and contrast
-jitter. Targets are CenterNet's at stride 8: per class a heatmap with an elliptic gaussian at
-each box centre (TTFNet's sigma: ``alpha * side / 6``), and at the centre cell the log size
-in stride units and the centre's offset within the cell.
+rest anywhere, for background), under a random one of the 8 flips and quarter turns (a nadir
+view has no up). Its scale brings the frame to a ground sampling distance (GSD) drawn from
+``gsd_range_m_per_px``: the model learns vehicles at the sizes they have at those GSDs, and
+the detector scales each frame to the model's GSD when it knows the frame's (so one model
+serves every altitude and camera). A sample of unknown GSD gets ``scale_range`` instead.
+
+Real footage differs from renders in ways the crop imitates: colour and exposure, blur,
+sensor noise and JPEG artefacts, and road clutter (markings, curbs, people) drawn away from
+the vehicles. A share of the crops is pure noise or texture with no vehicle, so the model
+learns to leave such frames empty.
+
+Targets are CenterNet's at stride 8: per class a heatmap with an elliptic gaussian at each box
+centre (TTFNet's sigma: ``alpha * side / 6``), and at the centre cell the log size in stride
+units and the centre's offset within the cell.
 
 numpy and OpenCV only (no torch): the arrays become tensors in ``perception.train.loop``.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,17 +34,29 @@ GAUSSIAN_ALPHA = 0.54  # TTFNet's
 MIN_SIGMA_CELLS = 0.5  # small vehicles still get a peak wider than one cell
 CENTRE_JITTER = 0.25  # object-centred crops: the centre moves this share of the crop
 MIN_BOX_PX = 2.0  # boxes smaller than this after cropping are dropped from the targets
+# The median vehicle of a real labelled set is taken to be a car this long, to estimate the
+# set's GSD from its boxes when its altitude is not known.
+MEDIAN_VEHICLE_LENGTH_M = 4.5
+PAD_GREY = 114
 
 
 @dataclass(frozen=True)
 class AugmentParams:
-    """Crop side (px, a multiple of 8), scale range (factor), shares and jitters."""
+    """Crop side (px, a multiple of 8), GSD and scale ranges, shares and jitters."""
 
     crop_px: int = 320
-    scale_range: tuple[float, float] = (0.8, 1.25)
+    gsd_range_m_per_px: tuple[float, float] = (0.05, 0.2)  # log-uniform; a car 22..90 px
+    scale_range: tuple[float, float] = (0.8, 1.25)  # for samples of unknown GSD
     object_centred_share: float = 0.8
-    brightness_jitter: float = 0.15  # multiplicative, +-
-    contrast_jitter: float = 0.15
+    brightness_jitter: float = 0.25  # multiplicative, +-
+    contrast_jitter: float = 0.25
+    hue_jitter_deg: float = 10.0
+    saturation_jitter: float = 0.35
+    blur_share: float = 0.25  # of crops blurred (gaussian, sigma up to 1.5 px)
+    noise_share: float = 0.25  # of crops with sensor noise (sigma up to 8 DN)
+    jpeg_share: float = 0.3  # of crops compressed again (quality 30..90)
+    clutter_share: float = 0.5  # of crops with markings, curbs and small blobs drawn in
+    negative_share: float = 0.05  # of crops that are noise or texture with no vehicle
 
     def __post_init__(self) -> None:
         if not (isinstance(self.crop_px, int) and self.crop_px >= 64
@@ -45,18 +67,73 @@ class AugmentParams:
         if not 0.1 <= lo <= hi <= 10.0:
             raise ValueError(f"augment scale_range must be 0.1 <= lo <= hi <= 10, "
                              f"got {self.scale_range!r}")
-        for name in ("object_centred_share", "brightness_jitter", "contrast_jitter"):
+        lo, hi = self.gsd_range_m_per_px
+        if not 0.005 <= lo <= hi <= 1.0:
+            raise ValueError(f"augment gsd_range_m_per_px must be 0.005 <= lo <= hi <= 1, "
+                             f"got {self.gsd_range_m_per_px!r}")
+        if not 0.0 <= self.hue_jitter_deg <= 90.0:
+            raise ValueError(f"augment hue_jitter_deg must be in [0, 90], "
+                             f"got {self.hue_jitter_deg!r}")
+        for name in ("object_centred_share", "brightness_jitter", "contrast_jitter",
+                     "saturation_jitter", "blur_share", "noise_share", "jpeg_share",
+                     "clutter_share", "negative_share"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"augment {name} must be in [0, 1], got {value!r}")
 
 
-def read_split(root: Path, split: str) -> list[tuple[Path, np.ndarray]]:
-    """``(image path, labels (K, 5) class cx cy w h normalised)`` of a split of a YOLO set."""
-    images = sorted((root / "images" / split).glob("*.jpg"))
+@dataclass(frozen=True)
+class Sample:
+    """A labelled frame: its path, labels ``(K, 5)`` (class cx cy w h, normalised) and
+    ground sampling distance (m per pixel; None: unknown)."""
+
+    path: Path
+    labels: np.ndarray
+    gsd_m_per_px: float | None
+
+
+def read_split(root: Path, split: str) -> list[Sample]:
+    """The samples of a split of a training set ``sim_fleet.training_set`` wrote, with the
+    per-image GSD of its manifest."""
+    manifest = root / "dataset.json"
+    gsd = json.loads(manifest.read_text()).get("gsd_m_per_px", {}) if manifest.is_file() else {}
+    return [Sample(path, labels, gsd.get(path.stem))
+            for path, labels in _labelled(root / "images" / split, root / "labels" / split)]
+
+
+def read_real_set(root: Path, tiles: set[str] | None = None,
+                  gsd_m_per_px: float | None = None) -> list[Sample]:
+    """Frames of a real YOLO set laid out as ``images/<tile>_<frame>.jpg`` and
+    ``labels/<tile>_<frame>.txt``, those of ``tiles`` only (None: all; frames of one tile
+    are near-duplicates, so sets are split by tile). Every class is taken as class 0 (car:
+    such sets label every vehicle alike). The GSD is ``gsd_m_per_px``, else estimated from
+    the boxes (``estimate_gsd``)."""
+    pairs = [(path, labels) for path, labels in _labelled(root / "images", root / "labels")
+             if tiles is None or path.stem.rsplit("_", 1)[0] in tiles]
+    if not pairs:
+        raise ValueError(f"{root}: no labelled images" + (f" of tiles {sorted(tiles)}"
+                                                           if tiles else ""))
+    for _, labels in pairs:
+        labels[:, 0] = 0.0
+    gsd = gsd_m_per_px if gsd_m_per_px is not None else estimate_gsd(
+        [(labels, read_rgb(path).shape[1::-1]) for path, labels in pairs[:50]])
+    return [Sample(path, labels, gsd) for path, labels in pairs]
+
+
+def estimate_gsd(frames: list[tuple[np.ndarray, tuple[int, int]]]) -> float:
+    """GSD (m per px) of frames ``(labels, (width, height))`` from the median long side of
+    their boxes, taken as a car of ``MEDIAN_VEHICLE_LENGTH_M``."""
+    sides = [np.maximum(labels[:, 3] * w, labels[:, 4] * h) for labels, (w, h) in frames]
+    joined = np.concatenate(sides) if sides else np.zeros(0)
+    if joined.size == 0:
+        raise ValueError("cannot estimate a GSD from frames without boxes")
+    return MEDIAN_VEHICLE_LENGTH_M / float(np.median(joined))
+
+
+def _labelled(images: Path, labels: Path) -> list[tuple[Path, np.ndarray]]:
     out = []
-    for path in images:
-        label_path = root / "labels" / split / f"{path.stem}.txt"
+    for path in sorted(images.glob("*.jpg")):
+        label_path = labels / f"{path.stem}.txt"
         rows = [line.split() for line in label_path.read_text().splitlines() if line.strip()]
         out.append((path, np.array(rows, dtype=np.float64).reshape(-1, 5)))
     return out
@@ -77,12 +154,15 @@ def labels_to_xyxy(labels: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def sample_crop(rng: np.random.Generator, image: np.ndarray, xyxy: np.ndarray,
-                classes: np.ndarray, params: AugmentParams
+                classes: np.ndarray, params: AugmentParams, gsd_m_per_px: float | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One augmented crop ``(S, S, 3)`` uint8 and its boxes ``(K, 4)`` and classes ``(K,)``."""
     h, w = image.shape[:2]
     side = params.crop_px
-    scale = math.exp(rng.uniform(*np.log(params.scale_range)))
+    if gsd_m_per_px is None:
+        scale = math.exp(rng.uniform(*np.log(params.scale_range)))
+    else:
+        scale = gsd_m_per_px / math.exp(rng.uniform(*np.log(params.gsd_range_m_per_px)))
     window = side / scale  # source pixels covered by the crop
     if len(xyxy) and rng.random() < params.object_centred_share:
         centre = (xyxy[rng.integers(len(xyxy))].reshape(2, 2).mean(axis=0)
@@ -91,18 +171,93 @@ def sample_crop(rng: np.random.Generator, image: np.ndarray, xyxy: np.ndarray,
         centre = rng.uniform([0.0, 0.0], [w, h])
     x0, y0 = centre - window / 2.0
     affine = np.array([[scale, 0.0, -x0 * scale], [0.0, scale, -y0 * scale]])
-    crop = cv2.warpAffine(image, affine, (side, side), flags=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=(114, 114, 114))
+    # Area averaging when shrinking, as a camera at that GSD would see it.
+    flags = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
+    crop = cv2.warpAffine(image, affine, (side, side), flags=flags,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=(PAD_GREY,) * 3)
     boxes = (xyxy - [x0, y0, x0, y0]) * scale
     clipped = np.clip(boxes, 0.0, side)
     keep = ((clipped[:, 2] - clipped[:, 0] >= MIN_BOX_PX)
             & (clipped[:, 3] - clipped[:, 1] >= MIN_BOX_PX)
             & (_area(clipped) >= 0.4 * _area(boxes)))
     crop, boxes = _dihedral(crop, clipped[keep], int(rng.integers(8)))
+    if rng.random() < params.clutter_share:
+        draw_clutter(rng, crop, boxes)
+    return photometric(rng, crop, params), boxes, classes[keep]
+
+
+def photometric(rng: np.random.Generator, crop: np.ndarray, params: AugmentParams
+                ) -> np.ndarray:
+    """Colour, exposure, blur, sensor noise and JPEG artefacts of another camera."""
+    hsv = cv2.cvtColor(crop, cv2.COLOR_RGB2HSV).astype(np.float32)
+    hsv[..., 0] = (hsv[..., 0] + rng.uniform(-1, 1) * params.hue_jitter_deg / 2.0) % 180.0
+    hsv[..., 1] *= rng.uniform(1 - params.saturation_jitter, 1 + params.saturation_jitter)
+    crop = cv2.cvtColor(np.clip(hsv, 0, 255).astype(np.uint8), cv2.COLOR_HSV2RGB)
     gain = rng.uniform(1 - params.contrast_jitter, 1 + params.contrast_jitter)
     bias = (rng.uniform(1 - params.brightness_jitter, 1 + params.brightness_jitter) - gain) * 128
     crop = cv2.convertScaleAbs(crop, alpha=gain, beta=bias)
-    return crop, boxes, classes[keep]
+    if rng.random() < params.blur_share:
+        crop = cv2.GaussianBlur(crop, (0, 0), rng.uniform(0.3, 1.5))
+    if rng.random() < params.noise_share:
+        noise = rng.normal(0.0, rng.uniform(1.0, 8.0), crop.shape)
+        crop = np.clip(crop + noise, 0, 255).astype(np.uint8)
+    if rng.random() < params.jpeg_share:
+        ok, blob = cv2.imencode(".jpg", crop, [cv2.IMWRITE_JPEG_QUALITY,
+                                               int(rng.integers(30, 91))])
+        crop = cv2.imdecode(blob, cv2.IMREAD_UNCHANGED) if ok else crop
+    return np.ascontiguousarray(crop)
+
+
+CLUTTER_COLOURS = ((235, 235, 230), (225, 195, 60), (150, 150, 145), (40, 40, 40),
+                   (200, 60, 50), (60, 120, 200))
+
+
+def draw_clutter(rng: np.random.Generator, crop: np.ndarray, boxes: np.ndarray) -> None:
+    """Draw, in place and clear of ``boxes``, what real roads have and renders lack: long
+    markings and curbs, crosswalk bars, and small blobs (people, bikes, manholes)."""
+    side = crop.shape[0]
+    occupied = np.zeros(crop.shape[:2], np.uint8)
+    for x1, y1, x2, y2 in boxes.round().astype(int):
+        occupied[max(y1 - 2, 0):y2 + 3, max(x1 - 2, 0):x2 + 3] = 1
+    layer = crop.copy()
+    for _ in range(int(rng.integers(1, 7))):
+        colour = tuple(int(c) for c in CLUTTER_COLOURS[int(rng.integers(len(CLUTTER_COLOURS)))])
+        kind = rng.random()
+        if kind < 0.45:  # a marking or curb: a long thin line
+            p, q = rng.uniform(-0.2, 1.2, (2, 2)) * side
+            cv2.line(layer, tuple(p.astype(int)), tuple(q.astype(int)), colour,
+                     int(rng.integers(1, 5)), cv2.LINE_AA)
+        elif kind < 0.7:  # crosswalk or stop-line bars
+            centre = rng.uniform(0, side, 2)
+            angle, bar, gap = rng.uniform(0, math.pi), rng.uniform(4, 25), rng.uniform(3, 10)
+            for k in range(int(rng.integers(2, 8))):
+                offset = centre + k * (gap + 4) * np.array([math.cos(angle), math.sin(angle)])
+                rect = ((float(offset[0]), float(offset[1])), (4.0, bar), math.degrees(angle))
+                cv2.fillPoly(layer, [cv2.boxPoints(rect).astype(np.int32)], colour)
+        else:  # a person, a bike, a manhole, a bush
+            centre = tuple(rng.uniform(0, side, 2).astype(int))
+            axes = tuple(rng.uniform(1.5, 7.0, 2).astype(int))
+            cv2.ellipse(layer, centre, axes, rng.uniform(0, 180), 0, 360, colour, -1,
+                        cv2.LINE_AA)
+    free = occupied == 0
+    crop[free] = layer[free]
+
+
+def negative_crop(rng: np.random.Generator, side: int) -> np.ndarray:
+    """A crop with no vehicle: white, coloured or low-frequency noise, or a flat colour."""
+    kind = rng.integers(4)
+    if kind == 0:
+        image = rng.integers(0, 256, (side, side, 3))
+    elif kind == 1:
+        image = rng.normal(rng.uniform(40, 200), rng.uniform(5, 80), (side, side, 3))
+    elif kind == 2:
+        cells = int(rng.integers(4, 41))
+        coarse = rng.uniform(0, 255, (cells, cells, 3)).astype(np.float32)
+        image = cv2.resize(coarse, (side, side), interpolation=cv2.INTER_CUBIC)
+        image = image + rng.normal(0.0, rng.uniform(0, 20), image.shape)
+    else:
+        image = np.broadcast_to(rng.uniform(0, 255, 3), (side, side, 3))
+    return np.ascontiguousarray(np.clip(image, 0, 255).astype(np.uint8))
 
 
 def _area(xyxy: np.ndarray) -> np.ndarray:
@@ -148,18 +303,27 @@ def centernet_targets(xyxy: np.ndarray, classes: np.ndarray, num_classes: int,
     return heat, reg, mask
 
 
-def make_batch(rng: np.random.Generator, samples: list[tuple[Path, np.ndarray]],
+def make_batch(rng: np.random.Generator, pools: list[tuple[list[Sample], float]],
                batch_size: int, num_classes: int, params: AugmentParams
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Images ``(B, 3, S, S)`` float32 in [0, 1], heatmaps, regression targets, masks."""
+    """Images ``(B, 3, S, S)`` float32 in [0, 1], heatmaps, regression targets, masks.
+
+    ``pools``: ``(samples, share)``, each crop drawn from a pool by share (renders and real
+    frames, say), after ``params.negative_share`` of them are made negatives."""
+    shares = np.array([share for _, share in pools], float)
+    side = params.crop_px
     images, heats, regs, masks = [], [], [], []
-    for k in rng.integers(len(samples), size=batch_size):
-        path, labels = samples[int(k)]
-        image = read_rgb(path)
-        xyxy = labels_to_xyxy(labels, image.shape[1], image.shape[0])
-        crop, boxes, classes = sample_crop(rng, image, xyxy, labels[:, 0], params)
-        heat, reg, mask = centernet_targets(boxes, classes, num_classes,
-                                            (params.crop_px, params.crop_px))
+    for _ in range(batch_size):
+        if rng.random() < params.negative_share:
+            crop, boxes, classes = negative_crop(rng, side), np.zeros((0, 4)), np.zeros(0)
+        else:
+            samples = pools[int(rng.choice(len(pools), p=shares / shares.sum()))][0]
+            sample = samples[int(rng.integers(len(samples)))]
+            image = read_rgb(sample.path)
+            xyxy = labels_to_xyxy(sample.labels, image.shape[1], image.shape[0])
+            crop, boxes, classes = sample_crop(rng, image, xyxy, sample.labels[:, 0], params,
+                                               sample.gsd_m_per_px)
+        heat, reg, mask = centernet_targets(boxes, classes, num_classes, (side, side))
         images.append(crop.transpose(2, 0, 1))
         heats.append(heat)
         regs.append(reg)

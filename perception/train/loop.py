@@ -13,12 +13,11 @@ import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from perception.train.dataset import AugmentParams, make_batch
+from perception.train.dataset import AugmentParams, Sample, make_batch
 from perception.train.network import CenterNet
 
 FOCAL_ALPHA, FOCAL_BETA = 2.0, 4.0  # CenterNet's exponents
@@ -82,12 +81,13 @@ def centernet_loss(out: torch.Tensor, heat: torch.Tensor, reg: torch.Tensor,
     return (focal + SIZE_WEIGHT * l1[:, :2].sum() + OFFSET_WEIGHT * l1[:, 2:].sum()) / n
 
 
-def train(net: CenterNet, samples: list[tuple[Path, np.ndarray]], params: TrainParams,
+def train(net: CenterNet, pools: list[tuple[list[Sample], float]], params: TrainParams,
           rng: np.random.Generator, clock: Callable[[], float],
           checkpoint: Callable[[TrainStats, dict], None] | None = None,
           optimizer_state: dict | None = None, log: Callable[[str], None] = print
           ) -> TrainStats:
-    """Train ``net`` in place until the budget of ``clock`` seconds is spent.
+    """Train ``net`` in place until the budget of ``clock`` seconds is spent, on crops of
+    ``pools`` of samples drawn by their shares (``perception.train.dataset.make_batch``).
 
     Every ``checkpoint_every_s`` and at the end, ``checkpoint(stats, optimizer_state)`` is
     called (to save them: a run killed half-way resumes with ``start_s`` and the state).
@@ -102,7 +102,7 @@ def train(net: CenterNet, samples: list[tuple[Path, np.ndarray]], params: TrainP
     nc = net.num_classes
 
     def batch(seed: int):
-        return make_batch(np.random.default_rng(seed), samples, params.batch_size, nc,
+        return make_batch(np.random.default_rng(seed), pools, params.batch_size, nc,
                           params.augment)
 
     def stats() -> TrainStats:

@@ -10,7 +10,7 @@ import pytest
 from perception.factory import BUNDLED_MODEL
 from perception.onnx_detector import OnnxDetector
 from perception.train.evaluate import FrameTruth, evaluate
-from perception.yolo_decode import VEHICLE_CLASS_IDS
+from perception.class_map import VEHICLE_CLASS_IDS
 from sim_fleet.training_set import CLASS_NAMES, TrainingSetConfig, sample_frame
 
 TEST_SEED = 90210  # training used seed 0 (see perception/model/vehicles.json)
@@ -25,7 +25,7 @@ def scored():
     predictions, truths = [], []
     for i in range(N_FRAMES):
         # The sim's altitudes (default 80..150 m; the sim flies at ~111 m).
-        image, labels = sample_frame(np.random.default_rng([TEST_SEED, i]),
+        image, labels, _ = sample_frame(np.random.default_rng([TEST_SEED, i]),
                                      TrainingSetConfig(), SIZE)
         w, h = SIZE
         xyxy = np.column_stack([(labels[:, 1] - labels[:, 3] / 2) * w,

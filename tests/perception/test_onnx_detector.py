@@ -15,14 +15,8 @@ from perception.onnx_detector import (
     TileGrid,
     select_providers,
 )
-from perception.yolo_decode import (
-    VEHICLE_CLASS_IDS,
-    contained_in_other,
-    letterbox,
-    nms,
-    parse_class_names,
-    vehicle_columns,
-)
+from perception.class_map import VEHICLE_CLASS_IDS, vehicle_columns
+from perception.yolo_decode import contained_in_other, letterbox, nms, parse_class_names
 
 VISDRONE = ("pedestrian", "people", "bicycle", "car", "van", "truck", "tricycle",
             "awning-tricycle", "bus", "motor")

@@ -8,7 +8,12 @@ import pytest
 from handover.camera import CameraSpec
 from perception.detections import Detections
 from perception.factory import make_detector
-from sim_fleet.frame_detections import detect_frames, rendered_detections, video_detections
+from sim_fleet.frame_detections import (
+    camera_gsds,
+    detect_frames,
+    rendered_detections,
+    video_detections,
+)
 from sim_fleet.recording import drone_frames
 from sim_fleet.video import write_mp4
 from sim_fleet.world import WorldConfig, build_world
@@ -22,18 +27,26 @@ def world():
 
 
 def test_boxes_are_scaled_to_camera_pixels_and_numbered_from_one():
-    def detect(image):
+    seen_gsds = []
+
+    def detect(image, gsd_m_per_px):
+        seen_gsds.append(gsd_m_per_px)
         h, w = image.shape[:2]
         return Detections(np.array([[0.0, 0.0, w / 4, h / 4]]), np.array([0.8]),
                           np.array([int(image[0, 0, 0])]))
 
     frames = [np.full((540, 960, 3), k, np.uint8) for k in (2, 7)]
-    table = detect_frames(frames, detect, CameraSpec(3840, 2160, 84.0))
+    table = detect_frames(frames, detect, CameraSpec(3840, 2160, 84.0), [0.05, 0.06])
     assert table.frame.tolist() == [1, 2]
     assert table.w.tolist() == [960.0, 960.0] and table.h.tolist() == [540.0, 540.0]
     assert table.class_id.tolist() == [2.0, 7.0] and table.conf.tolist() == [0.8, 0.8]
+    # A quarter-resolution frame: each of its pixels covers 4 camera pixels of ground.
+    np.testing.assert_allclose(seen_gsds, [0.2, 0.24])
     with pytest.raises(ValueError, match="aspect ratios differ"):
-        detect_frames([np.zeros((100, 100, 3), np.uint8)], detect, CameraSpec(3840, 2160, 84.0))
+        detect_frames([np.zeros((100, 100, 3), np.uint8)], detect, CameraSpec(3840, 2160, 84.0),
+                      [0.05])
+    with pytest.raises(ValueError, match="frame 2 has no GSD"):
+        detect_frames(frames, detect, CameraSpec(3840, 2160, 84.0), [0.05])
 
 
 def _recall(world, agent, table) -> float:
@@ -61,8 +74,10 @@ def test_a_video_file_gives_the_detections_of_its_frames(world, tmp_path):
     detector = make_detector("bundled", input_size_px=max(RENDER))
     path = tmp_path / "uav2.mp4"
     count = write_mp4(drone_frames(world, "uav2", RENDER), path, 10.0)
-    table = video_detections(path, detector.detect, world.outputs["uav2"].camera)
+    table = video_detections(path, detector.detect, world.outputs["uav2"].camera,
+                             camera_gsds(world, "uav2"))
     assert count == len(world.frame_times) and table.frame.max() <= count
     assert _recall(world, "uav2", table) >= 0.9
     with pytest.raises(OSError, match="cannot open video"):
-        video_detections(tmp_path / "none.mp4", detector.detect, world.outputs["uav2"].camera)
+        video_detections(tmp_path / "none.mp4", detector.detect, world.outputs["uav2"].camera,
+                         [])

@@ -46,16 +46,16 @@ def test_writes_images_labels_and_a_manifest(tmp_path):
 
 def test_frames_depend_only_on_seed_and_index():
     config = TrainingSetConfig()
-    a_img, a_labels = sample_frame(np.random.default_rng([7, 2]), config, SIZE)
-    b_img, b_labels = sample_frame(np.random.default_rng([7, 2]), config, SIZE)
+    a_img, a_labels, _ = sample_frame(np.random.default_rng([7, 2]), config, SIZE)
+    b_img, b_labels, _ = sample_frame(np.random.default_rng([7, 2]), config, SIZE)
     assert np.array_equal(a_img, b_img) and np.array_equal(a_labels, b_labels)
-    c_img, _ = sample_frame(np.random.default_rng([7, 3]), config, SIZE)
+    c_img, _, _ = sample_frame(np.random.default_rng([7, 3]), config, SIZE)
     assert not np.array_equal(a_img, c_img)
 
 
 def test_a_vehicle_clipped_to_one_pixel_at_the_frame_edge_renders():
     # This frame once crashed OpenCV: a 1x1 patch next to a scalar is read as a scalar.
-    image, _ = sample_frame(np.random.default_rng([0, 1186]),
+    image, _, _ = sample_frame(np.random.default_rng([0, 1186]),
                             TrainingSetConfig(altitude_m=(50.0, 150.0)), (1280, 720))
     assert image.shape == (720, 1280, 3) and image.dtype == np.uint8
 

@@ -1,0 +1,86 @@
+"""GSD-aware inference: at what scale, and in which tiles, a frame reaches the model.
+
+A detector sees vehicles best at the size it was trained on, which is a ground sampling
+distance (GSD, metres per pixel), not an input size: a car is ~45 px at 0.1 m/px whether the
+frame is a 640 px tile from 30 m or a 4K frame from 100 m. Given the frame's GSD (from the
+drone's altitude and camera, or ``--gsd``) and the model's (its ``gsd_m_per_px`` metadata, or
+the user's), the frame is scaled by ``frame_gsd / model_gsd``; when the scaled frame is
+larger than the model takes in one run, it is cut into overlapping tiles, each of which
+reaches the model at that same scale.
+
+``estimate_gsd`` reads a frame's GSD off the vehicles a first pass found, for a bare image
+whose GSD nobody knows: the median vehicle is taken to be a car of
+``MEDIAN_VEHICLE_LENGTH_M``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+MEDIAN_VEHICLE_LENGTH_M = 4.5
+TILE_OVERLAP_M = 20.0  # longer than a bus or an articulated truck: each is whole in a tile
+SCALE_LIMITS = (1.0 / 16.0, 4.0)  # a GSD beyond these is a units mistake, not a camera
+MIN_BOXES_FOR_ESTIMATE = 3
+
+
+@dataclass(frozen=True)
+class ScalePlan:
+    """Model input pixels per frame pixel, the tiles (``(x0, y0, x1, y1)`` in frame pixels;
+    one covering the frame when it fits one run) and how the scale was chosen."""
+
+    scale: float
+    slices: tuple[tuple[int, int, int, int], ...]
+    reason: str
+
+    def describe(self) -> str:
+        tiles = "" if len(self.slices) == 1 else f", {len(self.slices)} tiles"
+        return f"scale {self.scale:.3g}{tiles} ({self.reason})"
+
+
+def check_gsd(name: str, value: float | None) -> None:
+    if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)
+                                  and 0.0 < value < 10.0):
+        raise ValueError(f"{name} must be a GSD in (0, 10) m per pixel, got {value!r}")
+
+
+def estimate_gsd(xyxy: np.ndarray) -> float | None:
+    """GSD of a frame from its vehicles' boxes, None with fewer than
+    ``MIN_BOXES_FOR_ESTIMATE``."""
+    if len(xyxy) < MIN_BOXES_FOR_ESTIMATE:
+        return None
+    sides = np.maximum(xyxy[:, 2] - xyxy[:, 0], xyxy[:, 3] - xyxy[:, 1])
+    return MEDIAN_VEHICLE_LENGTH_M / max(float(np.median(sides)), 1.0)
+
+
+def plan_scale(frame_wh: tuple[int, int], frame_gsd: float, model_gsd: float,
+               input_hw: tuple[int, int] | None, max_input_px: int, reason: str) -> ScalePlan:
+    """The plan for a ``frame_wh`` frame at ``frame_gsd`` through a model of ``model_gsd``
+    whose input is ``input_hw`` (None: free, up to ``max_input_px`` on the long side)."""
+    lo, hi = SCALE_LIMITS
+    scale = min(max(frame_gsd / model_gsd, lo), hi)
+    w, h = frame_wh
+    if input_hw is None:
+        tile_w = tile_h = max_input_px / scale
+    else:
+        tile_h, tile_w = input_hw[0] / scale, input_hw[1] / scale
+    overlap = math.ceil(TILE_OVERLAP_M / frame_gsd)
+    xs = _spans(w, tile_w, overlap)
+    ys = _spans(h, tile_h, overlap)
+    slices = tuple((x0, y0, x1, y1) for y0, y1 in ys for x0, x1 in xs)
+    return ScalePlan(scale, slices, f"{reason}: frame GSD {frame_gsd:.3g} m/px, model "
+                                    f"{model_gsd:.3g} m/px")
+
+
+def _spans(length: int, tile: float, overlap: int) -> list[tuple[int, int]]:
+    """Spans of at most ``tile`` px covering ``length``, neighbours sharing ``overlap`` px
+    (less when the tile is too small for that)."""
+    size = math.floor(tile)
+    if size >= length:
+        return [(0, length)]
+    overlap = min(overlap, size // 2)
+    count = math.ceil((length - overlap) / (size - overlap))
+    starts = [round(i * (length - size) / (count - 1)) for i in range(count)]
+    return [(s, s + size) for s in starts]
