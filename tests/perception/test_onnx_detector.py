@@ -6,6 +6,7 @@ import numpy as np
 import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
+from onnx_graphs import columns, constant_model
 
 from perception.onnx_detector import (
     DetectorParams,
@@ -20,38 +21,6 @@ from perception.yolo_decode import contained_in_other, letterbox, nms, parse_cla
 
 VISDRONE = ("pedestrian", "people", "bicycle", "car", "van", "truck", "tricycle",
             "awning-tricycle", "bus", "motor")
-
-
-def constant_model(path, output: np.ndarray, input_shape=(1, 3, 640, 640),
-                   names: tuple[str, ...] | None = None, opset: int = 17):
-    """A graph ``images -> output0`` that returns ``output`` whatever the image (plus 0 x its
-    mean, so the input is used)."""
-    images = helper.make_tensor_value_info("images", TensorProto.FLOAT, list(input_shape))
-    out = helper.make_tensor_value_info("output0", TensorProto.FLOAT,
-                                        list(output.shape))
-    nodes = [
-        helper.make_node("ReduceMean", ["images"], ["mean"], axes=[1, 2, 3], keepdims=0),
-        helper.make_node("Mul", ["mean", "zero"], ["nothing"]),
-        helper.make_node("Add", ["table", "nothing"], ["output0"]),
-    ]
-    inits = [numpy_helper.from_array(output.astype(np.float32), "table"),
-             numpy_helper.from_array(np.zeros(1, np.float32), "zero")]
-    graph = helper.make_graph(nodes, "constant", [images], [out], inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
-    if names is not None:
-        entry = model.metadata_props.add()
-        entry.key, entry.value = "names", repr(dict(enumerate(names)))
-    onnx.save(model, str(path))
-    return path
-
-
-def columns(nc: int, rows: list[tuple[float, float, float, float, int, float]]) -> np.ndarray:
-    """Output ``(1, 4+nc, N)`` with one column per ``(cx, cy, w, h, class, score)``."""
-    out = np.zeros((1, 4 + nc, len(rows)), np.float32)
-    for k, (cx, cy, w, h, c, s) in enumerate(rows):
-        out[0, :4, k] = cx, cy, w, h
-        out[0, 4 + c, k] = s
-    return out
 
 
 def frame(w=1280, h=720) -> np.ndarray:
