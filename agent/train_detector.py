@@ -33,7 +33,9 @@ IMAGE_SIZE = (1280, 720)  # a 4K camera rendered at the size the detector letter
 TRAIN_ALTITUDE_M = (35.0, 150.0)
 VAL_FRACTION = 0.1
 CHECKPOINT = "checkpoint.pt"
-DEFAULT_REAL_VAL_TILES = "2,6"
+DEFAULT_REAL_VAL_TILES = "2"  # calibration (GSD, scores)
+DEFAULT_REAL_TEST_TILES = "6"  # reported only, never used for a choice
+CALIBRATION_RENDERS = 25  # held-out renders used for calibration (each costs up to ~1 s)
 
 
 def add_arguments(parser) -> None:
@@ -50,7 +52,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--real", type=Path, metavar="DIR",
                         help="real labelled frames (images/<tile>_<frame>.jpg, labels/...txt)")
     parser.add_argument("--real-val-tiles", default=DEFAULT_REAL_VAL_TILES, metavar="T,T",
-                        help="tiles of --real held out for validation")
+                        help="tiles of --real held out for calibration")
+    parser.add_argument("--real-test-tiles", default=DEFAULT_REAL_TEST_TILES, metavar="T,T",
+                        help="tiles of --real held out for the reported scores only")
     parser.add_argument("--real-share", type=float, default=0.5,
                         help="share of training crops taken from --real")
     parser.add_argument("--real-gsd", type=float, metavar="M_PER_PX",
@@ -85,6 +89,9 @@ def run(args) -> int:
         manifest = _training_set(args.data, args.frames, args.seed)
         facts = train_and_export(args.data, args.out, args.minutes * 60.0, args.seed,
                                  args.threads, args.resume, command, real, args.real_share)
+        facts["calibration"] = calibrate_and_export(args.out, args.data, real, args.threads,
+                                                    facts.pop("net"),
+                                                    tuple(facts["gsd_range_m_per_px"]))
         facts["training_set"] = {k: manifest[k] for k in ("image_size", "seed", "counts",
                                                           "note") if k in manifest}
         facts["training_set"]["altitude_m"] = list(TRAIN_ALTITUDE_M)
@@ -92,13 +99,20 @@ def run(args) -> int:
         meta_path.write_text(json.dumps(facts, indent=2) + "\n")  # kept if scoring fails
     facts["evaluation"] = evaluate_on_split(args.out, args.data, "val", args.threads)
     if real is not None:
-        facts["real"] = {"source": str(args.real.name), "train_frames": len(real[0]),
-                         "gsd_m_per_px": round(real[0][0].gsd_m_per_px, 4),
-                         "val_tiles": sorted(real[2]), "share": args.real_share}
-        facts["evaluation_real"] = evaluate_samples(args.out, real[1], args.threads,
-                                                    f"{args.real.name} tiles {sorted(real[2])}")
+        train, val, test, tiles = real
+        facts["real"] = {"source": str(args.real.name), "train_frames": len(train),
+                         "gsd_m_per_px": round(train[0].gsd_m_per_px, 4),
+                         "val_tiles": tiles[0], "test_tiles": tiles[1],
+                         "share": args.real_share}
+        facts["evaluation_real_val"] = evaluate_samples(
+            args.out, val, args.threads, f"{args.real.name} tiles {tiles[0]} (calibration)")
+        facts["evaluation_real"] = evaluate_samples(
+            args.out, test, args.threads, f"{args.real.name} tiles {tiles[1]} (test)")
+    blob = args.out.read_bytes()
+    facts.update(model_bytes=len(blob), sha256=hashlib.sha256(blob).hexdigest())
     meta_path.write_text(json.dumps(facts, indent=2) + "\n")
-    for e in (facts["evaluation"], facts.get("evaluation_real")):
+    for e in (facts["evaluation"], facts.get("evaluation_real_val"),
+              facts.get("evaluation_real")):
         if e is not None:
             print(f"{e['split']}: AP50 {e['ap50']:.3f}, recall {e['recall']:.3f}, precision "
                   f"{e['precision']:.3f} at conf {e['conf_threshold']} on {e['frames']} "
@@ -108,25 +122,33 @@ def run(args) -> int:
 
 
 def _real_sets(args):
-    """``(train samples, val samples, val tiles)`` of ``--real``, or None."""
+    """``(train, val, test samples, (val tiles, test tiles))`` of ``--real``, or None."""
     if args.real is None:
         return None
     from perception.train.dataset import read_real_set
 
-    val_tiles = {t.strip() for t in args.real_val_tiles.split(",") if t.strip()}
     stems = [p.stem for p in (args.real / "images").glob("*.jpg")]
     tiles = {stem.rsplit("_", 1)[0] for stem in stems}
     if not tiles:
         raise CliError(f"--real {args.real}: no images/<tile>_<frame>.jpg there")
-    if not val_tiles or not val_tiles < tiles:
-        raise CliError(f"--real-val-tiles {args.real_val_tiles!r} must be some, not all, of "
-                       f"the tiles of {args.real}: {sorted(tiles)}")
+    held = []
+    for flag, text in (("--real-val-tiles", args.real_val_tiles),
+                       ("--real-test-tiles", args.real_test_tiles)):
+        chosen = {t.strip() for t in text.split(",") if t.strip()}
+        if not chosen or not chosen < tiles:
+            raise CliError(f"{flag} {text!r} must be some, not all, of the tiles of "
+                           f"{args.real}: {sorted(tiles)}")
+        held.append(chosen)
+    if held[0] & held[1] or held[0] | held[1] == tiles:
+        raise CliError(f"--real-val-tiles and --real-test-tiles must be apart and leave "
+                       f"tiles to train on, got {sorted(held[0])} and {sorted(held[1])}")
     try:
-        train = read_real_set(args.real, tiles - val_tiles, args.real_gsd)
-        val = read_real_set(args.real, val_tiles, train[0].gsd_m_per_px)
+        train = read_real_set(args.real, tiles - held[0] - held[1], args.real_gsd)
+        gsd = train[0].gsd_m_per_px
+        val, test = (read_real_set(args.real, chosen, gsd) for chosen in held)
     except (OSError, ValueError) as e:
         raise CliError(f"--real {args.real}: {e}") from e
-    return train, val, val_tiles
+    return train, val, test, tuple(sorted(chosen) for chosen in held)
 
 
 def _training_set(data: Path, frames: int, seed: int) -> dict:
@@ -190,23 +212,44 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
                   time.monotonic, checkpoint, optimizer_state)
     out.parent.mkdir(parents=True, exist_ok=True)
     lo, hi = params.augment.gsd_range_m_per_px
-    export_onnx(net, out, CLASS_NAMES, {
-        "description": "skyrelay vehicle detector (CenterNet, stride 8) trained on renders"
-                       + (" and real drone frames" if real else ""),
-        "author": "skyrelay", "license": "Apache-2.0",
-        # The GSD the detector scales frames to: the middle of the range trained on.
-        "gsd_m_per_px": f"{math.sqrt(lo * hi):.4f}", "gsd_range_m_per_px": repr([lo, hi])})
-    blob = out.read_bytes()
+    # Scores and GSD as trained; calibrate_and_export chooses both and exports again.
+    export_onnx(net, out, CLASS_NAMES, model_metadata(math.sqrt(lo * hi), (lo, hi), real))
     return {
-        "model": out.name, "model_bytes": len(blob),
-        "sha256": hashlib.sha256(blob).hexdigest(), "opset": OPSET,
+        "net": net, "model": out.name, "opset": OPSET,
         "architecture": "CenterNet, stride 8, peak picking in the graph, ultralytics layout",
         "parameters": n_params, "class_names": list(CLASS_NAMES),
-        "gsd_m_per_px": round(math.sqrt(lo * hi), 4),
+        "gsd_range_m_per_px": [lo, hi],
         "training": {**totals, "crop_px": params.augment.crop_px,
                      "batch_size": params.batch_size, "final_loss": round(stats.final_loss, 4),
                      "threads": threads},
     }
+
+
+def model_metadata(gsd_m_per_px: float, gsd_range: tuple[float, float], real) -> dict:
+    return {"description": "skyrelay vehicle detector (CenterNet, stride 8) trained on renders"
+                           + (" and real drone frames" if real else ""),
+            "author": "skyrelay", "license": "Apache-2.0",
+            "gsd_m_per_px": f"{gsd_m_per_px:.4f}", "gsd_range_m_per_px": repr(list(gsd_range))}
+
+
+def calibrate_and_export(out: Path, data: Path, real, threads: int, net,
+                         gsd_range: tuple[float, float]) -> dict:
+    """Choose the model's GSD and score power on held-out renders and real val tiles
+    (``perception.train.calibrate``), export it again with them; the facts."""
+    from perception.train.calibrate import calibrate
+    from perception.train.dataset import read_split
+    from perception.train.export import export_onnx
+    from sim_fleet.training_set import CLASS_NAMES
+
+    sets = [read_split(data, "val")[:CALIBRATION_RENDERS]] + ([real[1]] if real else [])
+    print(f"calibrating on {' + '.join(str(len(s)) for s in sets)} held-out frames ...",
+          flush=True)
+    result = calibrate(out, sets, threads)
+    export_onnx(net, out, CLASS_NAMES, model_metadata(result.gsd_m_per_px, gsd_range, real),
+                score_power=result.score_power)
+    return {"gsd_m_per_px": result.gsd_m_per_px, "score_power": result.score_power,
+            "best_f1_and_conf_by_gsd": {str(g): v for g, v in result.best_f1_by_gsd.items()},
+            "frames": [len(s) for s in sets]}
 
 
 def evaluate_on_split(model: Path, data: Path, split: str, threads: int) -> dict:

@@ -1,5 +1,8 @@
-"""Detector speed: ms per frame of the bundled model at 640 and 1280 px and tiled 4K, and the
-detector's share of the agent's per-frame time (detector + ByteTrack + kinematics).
+"""Detector speed and quality: ms per frame of the bundled model at 640 and 1280 px, tiled 4K
+and at its own GSD, the detector's share of the agent's per-frame time (detector + ByteTrack
++ kinematics), and, with ``--real DIR`` (real labelled frames, ``images/<tile>_<frame>.jpg``),
+recall, precision and ms per frame on real tiles for the bundled model and ``--user-model``
+(a YOLO export) at the same threads.
 
 Frames are rendered by ``sim_fleet.training_set`` (a 4K camera at the sim's altitudes) at the
 size each case runs on; ByteTrack and kinematics get the bundled model's own detections of a
@@ -7,13 +10,15 @@ size each case runs on; ByteTrack and kinematics get the bundled model's own det
 boxes, not on where they come from; the busiest frame's are used). Run from the repository
 root:
 
-    .venv/bin/python -m bench.detector [--threads 2] [--repeats 5]
+    .venv/bin/python -m bench.detector [--threads 2] [--repeats 5] [--real DIR --tiles 2,6]
+        [--user-model yolo11n.onnx]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -60,27 +65,54 @@ def time_tracking(detections: Detections, n_frames: int) -> float:
     return 1e3 * (time.perf_counter() - start) / n_frames
 
 
-def main(threads: int, repeats: int, n_frames: int) -> None:
+def real_scores(model: Path, samples, threads: int, use_gsd: bool) -> str:
+    """Recall and precision at IoU 0.5 and conf 0.25, and ms per frame, on real ``samples``
+    (class-agnostic: real sets label every vehicle alike)."""
+    from perception.train.dataset import labels_to_xyxy, read_rgb
+    from perception.train.evaluate import FrameTruth, evaluate
+
+    detector = OnnxDetector(model, threads=threads)
+    predictions, truths, seconds = [], [], 0.0
+    for sample in samples:
+        image = read_rgb(sample.path)
+        start = time.perf_counter()
+        found = detector.detect(image, gsd_m_per_px=sample.gsd_m_per_px if use_gsd else None)
+        seconds += time.perf_counter() - start
+        predictions.append(Detections(found.xyxy, found.confidence,
+                                      np.zeros(len(found), np.int64)))
+        xyxy = labels_to_xyxy(sample.labels, image.shape[1], image.shape[0])
+        truths.append(FrameTruth(xyxy, np.zeros(len(xyxy), np.int64)))
+    scores = evaluate(predictions, truths, 0.5, 0.25)
+    return (f"recall {scores.recall:.3f}  precision {scores.precision:.3f}  AP50 "
+            f"{scores.ap50:.3f}  {1e3 * seconds / len(samples):.1f} ms/frame")
+
+
+def main(threads: int, repeats: int, n_frames: int, real: Path | None, tiles: set[str],
+         user_model: Path | None) -> None:
     config = TrainingSetConfig(altitude_m=(100.0, 120.0))
     rngs = [np.random.default_rng([SEED, i]) for i in range(n_frames)]
-    hd = [sample_frame(np.random.default_rng([SEED, i]), config, (1280, 720))[0]
-          for i in range(n_frames)]
+    hd_rendered = [sample_frame(np.random.default_rng([SEED, i]), config, (1280, 720))
+                   for i in range(n_frames)]
+    hd, hd_gsds = [f[0] for f in hd_rendered], [f[2] for f in hd_rendered]
     uhd = [sample_frame(rng, config, (3840, 2160))[0] for rng in rngs]
-    cases = [("1280x720 frame at 640 px", DetectorParams(input_size_px=640), hd),
-             ("1280x720 frame at 1280 px", DetectorParams(), hd),
-             ("3840x2160 frame at 1280 px", DetectorParams(), uhd),
-             ("3840x2160 frame, 2x2 tiles at 1280 px", DetectorParams(tiles=TileGrid(2, 2)),
-              uhd)]
+    fixed = DetectorParams(auto_gsd=False)  # the input size the case names, whatever is seen
+    cases = [("1280x720 frame at 640 px", DetectorParams(input_size_px=640, auto_gsd=False),
+              hd, None),
+             ("1280x720 frame at 1280 px", fixed, hd, None),
+             ("1280x720 frame at the model's GSD", DetectorParams(), hd, hd_gsds),
+             ("3840x2160 frame at 1280 px", fixed, uhd, None),
+             ("3840x2160 frame, 2x2 tiles at 1280 px",
+              DetectorParams(tiles=TileGrid(2, 2), auto_gsd=False), uhd, None)]
     print(f"bundled model {BUNDLED_MODEL.name}, {threads} ONNX Runtime threads, "
           f"best of {repeats} over {n_frames} frames")
     figures = {}
-    for name, params, frames in cases:
+    for name, params, frames, gsds in cases:
         detector = OnnxDetector(BUNDLED_MODEL, params, threads=threads)
-        ms, count = time_detector(detector, frames, repeats)
+        ms, count = time_detector(detector, frames, repeats, gsds)
         figures[name] = ms
         print(f"  {name:40s} {ms:7.1f} ms/frame  ({count} vehicles on the last frame, "
               f"providers {','.join(detector.providers)})")
-    detector = OnnxDetector(BUNDLED_MODEL, threads=threads)
+    detector = OnnxDetector(BUNDLED_MODEL, fixed, threads=threads)
     detections = max((detector.detect(frame) for frame in uhd), key=len)  # the busiest frame
     track_ms = time_tracking(detections, 300)
     print(f"  ByteTrack + kinematics, {len(detections)} vehicles: {track_ms:.2f} ms/frame")
@@ -88,6 +120,19 @@ def main(threads: int, repeats: int, n_frames: int) -> None:
         ms = figures[name]
         print(f"  detector share of the per-frame agent time, {name}: "
               f"{100 * ms / (ms + track_ms):.1f} %")
+    if real is None:
+        print("real frames: skipped (no --real DIR)")
+        return
+    from perception.train.dataset import read_real_set
+
+    samples = read_real_set(real, tiles)
+    print(f"real frames: {real.name} tiles {sorted(tiles)}, {len(samples)} frames, GSD "
+          f"{samples[0].gsd_m_per_px:.3f} m/px (from the boxes)")
+    models = [("bundled", BUNDLED_MODEL)] + ([("user", user_model)] if user_model else [])
+    for name, model in models:
+        for use_gsd in (True, False):
+            how = "GSD given" if use_gsd else "GSD unknown"
+            print(f"  {name:8s} {how:12s} {real_scores(model, samples, threads, use_gsd)}")
 
 
 if __name__ == "__main__":
@@ -95,5 +140,9 @@ if __name__ == "__main__":
     parser.add_argument("--threads", type=int, default=2, help="ONNX Runtime intra-op threads")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--frames", type=int, default=4, help="rendered frames per case")
+    parser.add_argument("--real", type=Path, help="real labelled frames (YOLO, by tile)")
+    parser.add_argument("--tiles", default="2,6", help="tiles of --real to score")
+    parser.add_argument("--user-model", type=Path, help="a YOLO ONNX export to score beside")
     args = parser.parse_args()
-    main(args.threads, args.repeats, args.frames)
+    main(args.threads, args.repeats, args.frames, args.real,
+         {t.strip() for t in args.tiles.split(",")}, args.user_model)

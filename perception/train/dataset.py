@@ -1,11 +1,12 @@
 """Training batches from YOLO training sets: skyrelay's renders and real labelled frames.
 
 A sample is a square crop of a frame: centred near a labelled vehicle most of the time (the
-rest anywhere, for background), under a random one of the 8 flips and quarter turns (a nadir
-view has no up). Its scale brings the frame to a ground sampling distance (GSD) drawn from
-``gsd_range_m_per_px``: the model learns vehicles at the sizes they have at those GSDs, and
-the detector scales each frame to the model's GSD when it knows the frame's (so one model
-serves every altitude and camera). A sample of unknown GSD gets ``scale_range`` instead.
+rest anywhere, for background), often turned by up to 45 degrees, then under a random one of
+the 8 flips and quarter turns (a nadir view has no up). Its scale brings the frame to a
+ground sampling distance (GSD) drawn from ``gsd_range_m_per_px``: the model learns vehicles
+at the sizes they have at those GSDs, and the detector scales each frame to the model's GSD
+when it knows the frame's (so one model serves every altitude and camera). A sample of
+unknown GSD gets ``scale_range`` instead.
 
 Real footage differs from renders in ways the crop imitates: colour and exposure, blur,
 sensor noise and JPEG artefacts, and road clutter (markings, curbs, people) drawn away from
@@ -48,6 +49,7 @@ class AugmentParams:
     gsd_range_m_per_px: tuple[float, float] = (0.05, 0.2)  # log-uniform; a car 22..90 px
     scale_range: tuple[float, float] = (0.8, 1.25)  # for samples of unknown GSD
     object_centred_share: float = 0.8
+    rotate_share: float = 0.5  # of crops turned by up to 45 deg
     brightness_jitter: float = 0.25  # multiplicative, +-
     contrast_jitter: float = 0.25
     hue_jitter_deg: float = 10.0
@@ -57,6 +59,7 @@ class AugmentParams:
     jpeg_share: float = 0.3  # of crops compressed again (quality 30..90)
     clutter_share: float = 0.5  # of crops with markings, curbs and small blobs drawn in
     negative_share: float = 0.05  # of crops that are noise or texture with no vehicle
+    mosaic_share: float = 0.5  # of crops of four frames of one GSD side by side
 
     def __post_init__(self) -> None:
         if not (isinstance(self.crop_px, int) and self.crop_px >= 64
@@ -74,9 +77,10 @@ class AugmentParams:
         if not 0.0 <= self.hue_jitter_deg <= 90.0:
             raise ValueError(f"augment hue_jitter_deg must be in [0, 90], "
                              f"got {self.hue_jitter_deg!r}")
-        for name in ("object_centred_share", "brightness_jitter", "contrast_jitter",
+        for name in ("object_centred_share", "rotate_share", "brightness_jitter",
+                     "contrast_jitter",
                      "saturation_jitter", "blur_share", "noise_share", "jpeg_share",
-                     "clutter_share", "negative_share"):
+                     "clutter_share", "negative_share", "mosaic_share"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"augment {name} must be in [0, 1], got {value!r}")
@@ -169,13 +173,17 @@ def sample_crop(rng: np.random.Generator, image: np.ndarray, xyxy: np.ndarray,
                   + rng.uniform(-CENTRE_JITTER, CENTRE_JITTER, 2) * window)
     else:
         centre = rng.uniform([0.0, 0.0], [w, h])
-    x0, y0 = centre - window / 2.0
-    affine = np.array([[scale, 0.0, -x0 * scale], [0.0, scale, -y0 * scale]])
+    # Source point p lands at scale * R (p - centre) + side / 2: a road at any angle, not
+    # only those of the training frames (the quarter turns come after).
+    angle = rng.uniform(-math.pi / 4, math.pi / 4) if rng.random() < params.rotate_share else 0.0
+    linear = scale * np.array([[math.cos(angle), -math.sin(angle)],
+                               [math.sin(angle), math.cos(angle)]])
+    affine = np.hstack([linear, (side / 2.0 - linear @ centre)[:, None]])
     # Area averaging when shrinking, as a camera at that GSD would see it.
-    flags = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
+    flags = cv2.INTER_AREA if scale < 1.0 and angle == 0.0 else cv2.INTER_LINEAR
     crop = cv2.warpAffine(image, affine, (side, side), flags=flags,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=(PAD_GREY,) * 3)
-    boxes = (xyxy - [x0, y0, x0, y0]) * scale
+    boxes = _warp_boxes(xyxy, affine)
     clipped = np.clip(boxes, 0.0, side)
     keep = ((clipped[:, 2] - clipped[:, 0] >= MIN_BOX_PX)
             & (clipped[:, 3] - clipped[:, 1] >= MIN_BOX_PX)
@@ -260,6 +268,14 @@ def negative_crop(rng: np.random.Generator, side: int) -> np.ndarray:
     return np.ascontiguousarray(np.clip(image, 0, 255).astype(np.uint8))
 
 
+def _warp_boxes(xyxy: np.ndarray, affine: np.ndarray) -> np.ndarray:
+    """The axis-aligned boxes of ``xyxy`` boxes under ``affine`` (a vehicle seen from above
+    fills its box, so the box of its turned box is its own)."""
+    corners = xyxy[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2)
+    moved = corners @ affine[:, :2].T + affine[:, 2]
+    return np.hstack([moved.min(axis=1), moved.max(axis=1)]).reshape(-1, 4)
+
+
 def _area(xyxy: np.ndarray) -> np.ndarray:
     return np.prod(xyxy[:, 2:] - xyxy[:, :2], axis=1)
 
@@ -303,6 +319,23 @@ def centernet_targets(xyxy: np.ndarray, classes: np.ndarray, num_classes: int,
     return heat, reg, mask
 
 
+def mosaic(samples: list[Sample]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Four frames of one GSD side by side, 2 x 2 (YOLO's mosaic): a shrunk small frame fills
+    a crop with vehicles instead of padding. Image, boxes ``(K, 4)`` in its pixels, labels."""
+    images = [read_rgb(s.path) for s in samples]
+    cell_h = max(i.shape[0] for i in images)
+    cell_w = max(i.shape[1] for i in images)
+    canvas = np.full((2 * cell_h, 2 * cell_w, 3), PAD_GREY, np.uint8)
+    boxes, labels = [], []
+    for k, (image, sample) in enumerate(zip(images, samples, strict=True)):
+        y0, x0 = (k // 2) * cell_h, (k % 2) * cell_w
+        h, w = image.shape[:2]
+        canvas[y0:y0 + h, x0:x0 + w] = image
+        boxes.append(labels_to_xyxy(sample.labels, w, h) + [x0, y0, x0, y0])
+        labels.append(sample.labels)
+    return canvas, np.vstack(boxes), np.vstack(labels)
+
+
 def make_batch(rng: np.random.Generator, pools: list[tuple[list[Sample], float]],
                batch_size: int, num_classes: int, params: AugmentParams
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -318,11 +351,14 @@ def make_batch(rng: np.random.Generator, pools: list[tuple[list[Sample], float]]
             crop, boxes, classes = negative_crop(rng, side), np.zeros((0, 4)), np.zeros(0)
         else:
             samples = pools[int(rng.choice(len(pools), p=shares / shares.sum()))][0]
-            sample = samples[int(rng.integers(len(samples)))]
-            image = read_rgb(sample.path)
-            xyxy = labels_to_xyxy(sample.labels, image.shape[1], image.shape[0])
-            crop, boxes, classes = sample_crop(rng, image, xyxy, sample.labels[:, 0], params,
-                                               sample.gsd_m_per_px)
+            picked = [samples[int(k)] for k in rng.integers(len(samples), size=4)]
+            if rng.random() < params.mosaic_share and len({s.gsd_m_per_px for s in picked}) == 1:
+                image, xyxy, labels = mosaic(picked)
+            else:
+                image, labels = read_rgb(picked[0].path), picked[0].labels
+                xyxy = labels_to_xyxy(labels, image.shape[1], image.shape[0])
+            crop, boxes, classes = sample_crop(rng, image, xyxy, labels[:, 0], params,
+                                               picked[0].gsd_m_per_px)
         heat, reg, mask = centernet_targets(boxes, classes, num_classes, (side, side))
         images.append(crop.transpose(2, 0, 1))
         heats.append(heat)

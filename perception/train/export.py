@@ -19,11 +19,12 @@ EXPORT_SIZE_PX = (736, 1280)  # (H, W) of the example input; the axes stay free
 
 
 def export_onnx(net: CenterNet, path: Path, class_names: tuple[str, ...],
-                metadata: dict[str, str]) -> None:
-    """Write ``net`` to ``path`` with ``class_names`` and extra ``metadata`` strings."""
+                metadata: dict[str, str], score_power: float = 1.0) -> None:
+    """Write ``net`` to ``path`` with ``class_names`` and extra ``metadata`` strings, its
+    scores raised to ``score_power``."""
     net.eval()
     example = torch.zeros(1, 3, *EXPORT_SIZE_PX)
-    torch.onnx.export(ExportWrapper(net), (example,), str(path), dynamo=False,
+    torch.onnx.export(ExportWrapper(net, score_power), (example,), str(path), dynamo=False,
                       opset_version=OPSET, input_names=["images"], output_names=["output0"],
                       dynamic_axes={"images": {2: "height", 3: "width"},
                                     "output0": {2: "anchors"}})

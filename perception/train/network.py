@@ -73,16 +73,22 @@ def _up(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
 
 
 class ExportWrapper(nn.Module):
-    """The network with peak picking and box decoding, for ONNX export."""
+    """The network with peak picking and box decoding, for ONNX export. ``score_power``
+    raises the scores to a power (monotonic: the same peaks in the same order), calibrated so
+    the detector's default confidence threshold is the model's best one
+    (``perception.train.calibrate``)."""
 
-    def __init__(self, net: CenterNet) -> None:
+    def __init__(self, net: CenterNet, score_power: float = 1.0) -> None:
         super().__init__()
         self.net = net
+        self.score_power = score_power
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         out = self.net(images)
         nc = self.net.num_classes
         heat = torch.sigmoid(out[:, :nc])
+        if self.score_power != 1.0:
+            heat = heat ** self.score_power
         best = heat.amax(dim=1, keepdim=True)
         pooled = nn.functional.max_pool2d(best, PEAK_WINDOW, 1, PEAK_WINDOW // 2)
         scores = heat * (best >= pooled).to(heat.dtype)
