@@ -46,10 +46,9 @@ def check_gsd(name: str, value: float | None) -> None:
         raise ValueError(f"{name} must be a GSD in (0, 10) m per pixel, got {value!r}")
 
 
-def estimate_gsd(xyxy: np.ndarray) -> float | None:
-    """GSD of a frame from its vehicles' boxes, None with fewer than
-    ``MIN_BOXES_FOR_ESTIMATE``."""
-    if len(xyxy) < MIN_BOXES_FOR_ESTIMATE:
+def estimate_gsd(xyxy: np.ndarray, min_boxes: int = MIN_BOXES_FOR_ESTIMATE) -> float | None:
+    """GSD of a frame from its vehicles' boxes, None with fewer than ``min_boxes``."""
+    if len(xyxy) < max(min_boxes, 1):
         return None
     sides = np.maximum(xyxy[:, 2] - xyxy[:, 0], xyxy[:, 3] - xyxy[:, 1])
     return MEDIAN_VEHICLE_LENGTH_M / max(float(np.median(sides)), 1.0)

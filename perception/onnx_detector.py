@@ -14,8 +14,8 @@ the one its altitude and camera give) and the model's is (its ``gsd_m_per_px`` m
 tiles when it is too large for one run (``perception.gsd_scale``); the scale is planned
 again when the frame's GSD moves by more than ``REPLAN_FACTOR``. A frame of unknown GSD is
 run with its long side at ``input_size_px`` at most (a model with free ``H`` and ``W``; never
-enlarged), and, with ``auto_gsd``, run again at the GSD its vehicles give when that is far
-from the first scale. ``last_plan`` tells what the last frame got.
+enlarged), or, with ``auto_gsd``, probed from coarse to fine until two passes read the same
+GSD off its vehicles, then run at that GSD. ``last_plan`` tells what the last frame got.
 
 Tiling (4K frames, small vehicles): the frame is cut into ``columns x rows`` slices that
 overlap by ``overlap_px``, each is letterboxed to the model input, and the boxes of all slices
@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import onnxruntime as ort
@@ -63,7 +63,10 @@ CUT_CONTAINED_SHARE = 0.6  # a cut box with this share of its area inside anothe
 END_TO_END_ROW = 6  # x1, y1, x2, y2, score, class
 OTHER_TASKS = {"pose": "a pose model", "segment": "a segmentation model",
                "obb": "an oriented-box (OBB) model", "classify": "a classification model"}
-AUTO_GSD_TOLERANCE = 1.25  # a first pass within this factor of the model's GSD is kept
+# A frame of unknown GSD is probed at these factors of its unknown-GSD scale, coarse first;
+# two GSDs read off vehicles agree within AUTO_GSD_TOLERANCE.
+PROBE_FACTORS = (0.25, 0.5, 1.0, 2.0)
+AUTO_GSD_TOLERANCE = 1.25
 # The scale is planned again when the frame's GSD leaves this factor of the one it was planned
 # for (a climb, a zoom): a hovering drone's altitude jitter keeps one input size, so the
 # detections of two runs of one flight (the agent's, the in-process reference's) agree.
@@ -124,7 +127,7 @@ class DetectorParams:
     tiles: TileGrid | None = None  # frames of unknown GSD: None, the whole frame in one run
     model_gsd_m_per_px: float | None = None  # the model's GSD, over its metadata
     max_input_px: int = 1920  # long side of one run of a GSD-scaled frame (free input)
-    auto_gsd: bool = True  # a frame of unknown GSD: estimated from a first pass
+    auto_gsd: bool = True  # a frame of unknown GSD: its GSD read off its vehicles
     class_map: tuple[tuple[str, str], ...] | None = None  # perception.class_map
 
     def __post_init__(self) -> None:
@@ -185,6 +188,7 @@ class OnnxDetector:
         self.model_gsd_m_per_px = self._model_gsd()
         self.last_plan: ScalePlan | None = None
         self._held_gsd: float | None = None  # the GSD the scale was last planned for
+        self._probed_gsd: float | None = None  # the GSD last read off a frame's vehicles
 
     def _open(self, threads: int | None, providers: list[str] | None) -> ort.InferenceSession:
         if not os.path.isfile(self.path):
@@ -285,19 +289,51 @@ class OnnxDetector:
             if held is None or abs(math.log(gsd_m_per_px / held)) > math.log(REPLAN_FACTOR):
                 self._held_gsd = held = gsd_m_per_px
             plan = plan_scale((w, h), held, model_gsd, self.input_hw, p.max_input_px, "given")
+            detections = self._detect_planned(frame, plan)
+        elif model_gsd is not None and p.auto_gsd and p.tiles is None:
+            plan, detections = self._detect_probing(frame, model_gsd)
         else:
             plan = self._unknown_gsd_plan(w, h)
-        detections = self._detect_planned(frame, plan)
-        if gsd_m_per_px is None and model_gsd is not None and p.auto_gsd:
-            estimate = estimate_gsd(detections.xyxy)
-            if estimate is not None and not (1.0 / AUTO_GSD_TOLERANCE
-                                             <= estimate / model_gsd / plan.scale
-                                             <= AUTO_GSD_TOLERANCE):
-                plan = plan_scale((w, h), estimate, model_gsd, self.input_hw, p.max_input_px,
-                                  f"estimated from {len(detections)} vehicles")
-                detections = self._detect_planned(frame, plan)
+            detections = self._detect_planned(frame, plan)
         self.last_plan = plan
         return detections
+
+    def _detect_probing(self, frame: np.ndarray, model_gsd: float
+                        ) -> tuple[ScalePlan, Detections]:
+        """A frame of unknown GSD: passes from coarse to fine (``PROBE_FACTORS`` of the
+        unknown-GSD scale, never enlarged past the frame's own pixels) until two in a row read
+        the same GSD off their vehicles (within ``AUTO_GSD_TOLERANCE``; at a wrong scale the
+        model finds car parts or nothing, whose sizes do not agree), then the frame at that
+        GSD. Without agreement (a frame with no vehicle, or one the model cannot read): the
+        GSD agreed on the last frame that had one (frames of one camera share it), else the
+        unknown-GSD plan."""
+        h, w = frame.shape[:2]
+        base = self._unknown_gsd_plan(w, h)
+        passes: dict[float, Detections] = {}
+        previous = None
+        for scale in [base.scale * f for f in PROBE_FACTORS if f <= 1.0 or base.scale * f <= 1.0]:
+            probe = plan_scale((w, h), scale * model_gsd, model_gsd, self.input_hw,
+                               self.params.max_input_px, "probe")
+            passes[scale] = self._detect_planned(frame, probe)
+            # One vehicle will do: two passes must agree on it.
+            estimate = estimate_gsd(passes[scale].xyxy, min_boxes=1)
+            if estimate is not None and previous is not None and _agree(estimate, previous):
+                self._probed_gsd = estimate
+                reason = f"estimated from {len(passes[scale])} vehicles"
+                break
+            previous = estimate
+        else:
+            estimate, reason = self._probed_gsd, "estimated on an earlier frame"
+        if estimate is None:
+            if base.scale not in passes:
+                passes[base.scale] = self._detect_planned(frame, base)
+            return base, passes[base.scale]
+        plan = plan_scale((w, h), estimate, model_gsd, self.input_hw, self.params.max_input_px,
+                          reason)
+        near = [s for s in passes if _agree(s, plan.scale)]
+        if near and len(plan.slices) == 1:  # a pass at about that scale is already done
+            return replace(plan, scale=near[0]), passes[near[0]]
+        return plan, self._detect_planned(frame, plan)
 
     def _unknown_gsd_plan(self, w: int, h: int) -> ScalePlan:
         """The whole frame (or ``params.tiles``), its long side at ``input_size_px`` at most
@@ -368,6 +404,10 @@ class OnnxDetector:
         if output.ndim != 3 or output.shape[0] != 1 or output.shape[1] != rows:
             raise ModelError(f"{self.path}: output shape {list(output.shape)}; expected "
                              f"[1, {rows}, N] ({EXPECTED_LAYOUT})")
+
+
+def _agree(a: float, b: float) -> bool:
+    return abs(math.log(a / b)) <= math.log(AUTO_GSD_TOLERANCE)
 
 
 def _first_line(error: Exception) -> str:

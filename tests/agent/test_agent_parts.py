@@ -110,6 +110,10 @@ def test_a_floor_never_covers_a_pending_offer_missing_from_its_answer(tmp_path):
             *offers, floor = journal.answer("uav2")
             assert {o.seq for o in offers} == set(range(1, floor.seq + 1))
             answers += 1
+        writer.join(timeout=30.0)
+        # The writer may finish between the last answer and the check of `done`.
+        *offers, floor = journal.answer("uav2")
+        assert {o.seq for o in offers} == set(range(1, floor.seq + 1))
     finally:
         writer.join(timeout=30.0)
         journal.close()
@@ -173,6 +177,9 @@ def _swarm_with_detector(folder: Path, detector: str) -> Path:
     ("yolo:models/visdrone.onnx", "yolo:{folder}/models/visdrone.onnx"),  # from the file's folder
     ("yolo:/opt/m.onnx", "yolo:/opt/m.onnx"),
     ("motion", "motion"),
+    # The model's options ride along; a names file is found beside the swarm file too.
+    ("yolo:m.onnx;classes=car=0;names=n.txt;gsd=0.05",
+     "yolo:{folder}/m.onnx;classes=car=0;names={folder}/n.txt;gsd=0.05"),
 ])
 def test_the_swarm_file_names_the_agents_detector(tmp_path, named, resolved):
     path = _swarm_with_detector(tmp_path / "conf", named)

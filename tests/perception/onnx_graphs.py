@@ -48,3 +48,44 @@ def columns(nc: int, rows: list[tuple[float, float, float, float, int, float]]) 
         out[0, :4, k] = cx, cy, w, h
         out[0, 4 + c, k] = s
     return out
+
+
+def scene_model(path, output: np.ndarray, frame_width_px: int,
+                names: tuple[str, ...] | None = None, metadata: dict[str, str] | None = None):
+    """A free-input graph whose ``output`` (``1 x (4+nc) x N``) is a scene of a frame
+    ``frame_width_px`` wide: its boxes scale with the input width, as real vehicles do when the
+    frame is resized (scores stay), so every scale finds them at the same frame pixels."""
+    images = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, "h", "w"])
+    out = helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(output.shape))
+    rows = output.shape[1]
+    gain = np.ones((1, rows, 1), np.float32)
+    nodes = [
+        helper.make_node("Shape", ["images"], ["shape"]),
+        helper.make_node("Gather", ["shape", "width_axis"], ["width_int"]),
+        helper.make_node("Cast", ["width_int"], ["width"], to=TensorProto.FLOAT),
+        helper.make_node("Div", ["width", "frame_width"], ["zoom"]),
+        # Box rows times the zoom, score rows times one: table * (1 + (zoom - 1) * box_rows).
+        helper.make_node("Sub", ["zoom", "one"], ["zoom_less_one"]),
+        helper.make_node("Mul", ["box_rows", "zoom_less_one"], ["extra"]),
+        helper.make_node("Add", ["gain", "extra"], ["row_gain"]),
+        helper.make_node("Mul", ["table", "row_gain"], ["output0"]),
+    ]
+    box_rows = np.zeros((1, rows, 1), np.float32)
+    box_rows[0, :4] = 1.0
+    inits = [numpy_helper.from_array(output.astype(np.float32), "table"),
+             numpy_helper.from_array(np.array(3, np.int64), "width_axis"),
+             numpy_helper.from_array(np.array(float(frame_width_px), np.float32),
+                                     "frame_width"),
+             numpy_helper.from_array(np.array(1.0, np.float32), "one"),
+             numpy_helper.from_array(gain, "gain"),
+             numpy_helper.from_array(box_rows, "box_rows")]
+    graph = helper.make_graph(nodes, "scene", [images], [out], inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    props = dict(metadata or {})
+    if names is not None:
+        props["names"] = repr(dict(enumerate(names)))
+    for key, value in props.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(model, str(path))
+    return path

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from onnx_graphs import columns, constant_model
+from onnx_graphs import columns, constant_model, scene_model
 
 from perception.gsd_scale import TILE_OVERLAP_M, check_gsd, estimate_gsd, plan_scale
 from perception.onnx_detector import DetectorParams, OnnxDetector
@@ -73,18 +73,29 @@ def test_a_fixed_input_is_letterboxed_at_the_scale_not_filled(tmp_path):
     np.testing.assert_allclose(det.xyxy, [[280, 300, 360, 340]])
 
 
-def test_a_frame_of_unknown_gsd_is_never_enlarged_and_is_rescaled_by_its_vehicles(tmp_path):
-    # Three 90 px cars in the first pass: GSD 0.05, half the model's, so a second run at 0.5.
+def test_a_frame_of_unknown_gsd_is_probed_until_two_scales_agree_on_its_gsd(tmp_path):
+    # Three 90 px cars of a 640 px frame (GSD 0.05): found at every scale, so the first two
+    # probes (0.25, 0.5) agree, and the frame is run at 0.05 / 0.1 = 0.5.
     rows = [(100 + 120 * k, 100, 90, 36, 0, 0.9) for k in range(3)]
+    path = scene_model(tmp_path / "scene.onnx", columns(4, rows), 640, VEHICLES,
+                       metadata={"gsd_m_per_px": "0.1"})
+    detector = OnnxDetector(path)
+    det = detector.detect(np.zeros((640, 640, 3), np.uint8))
+    assert detector.last_plan.scale == pytest.approx(0.5)
+    assert detector.last_plan.reason.startswith("estimated from 3 vehicles")
+    np.testing.assert_allclose(det.xyxy[0], [55, 82, 145, 118], atol=0.5)
+    # A blank frame: nothing to agree on, the GSD the last frame agreed on.
+    detector.detect(np.zeros((640, 640, 3), np.uint8) + 1)
+    assert detector.last_plan.scale == pytest.approx(0.5)
+
+
+def test_without_agreement_a_frame_is_never_enlarged(tmp_path):
+    # A constant graph: its boxes keep their input size at every scale, so no two probes
+    # read the same GSD; the frame gets its own pixels (not enlarged to 1280).
+    rows = [(100 + 60 * k, 100, 45, 18, 0, 0.9) for k in range(3)]
     detector = OnnxDetector(model(tmp_path, rows))
     detector.detect(np.zeros((640, 640, 3), np.uint8))
-    assert detector.last_plan.scale == 0.5
-    assert detector.last_plan.reason.startswith("estimated from 3 vehicles")
-    cars_at_size = OnnxDetector(model(tmp_path, [(100 + 60 * k, 100, 45, 18, 0, 0.9)
-                                                 for k in range(3)]))
-    cars_at_size.detect(np.zeros((640, 640, 3), np.uint8))
-    assert cars_at_size.last_plan.scale == 1.0  # not enlarged to 1280
-    assert cars_at_size.last_plan.reason == "GSD unknown"
+    assert detector.last_plan.scale == 1.0 and detector.last_plan.reason == "GSD unknown"
     fixed_scale = OnnxDetector(model(tmp_path, rows), DetectorParams(auto_gsd=False))
     fixed_scale.detect(np.zeros((640, 640, 3), np.uint8))
     assert fixed_scale.last_plan.scale == 1.0
