@@ -4,9 +4,9 @@ A detector sees vehicles best at the size it was trained on, which is a ground s
 distance (GSD, metres per pixel), not an input size: a car is ~45 px at 0.1 m/px whether the
 frame is a 640 px tile from 30 m or a 4K frame from 100 m. Given the frame's GSD (from the
 drone's altitude and camera, or ``--gsd``) and the model's (its ``gsd_m_per_px`` metadata, or
-the user's), the frame is scaled by ``frame_gsd / model_gsd``; when the scaled frame is
-larger than the model takes in one run, it is cut into overlapping tiles, each of which
-reaches the model at that same scale.
+the user's), the frame is scaled by ``frame_gsd / model_gsd`` (a coarser frame only as far
+as the model needs: ``plan_scale``); when the scaled frame is larger than the model takes in
+one run, it is cut into overlapping tiles, each of which reaches the model at that scale.
 
 ``estimate_gsd`` reads a frame's GSD off the vehicles a first pass found, for a bare image
 whose GSD nobody knows: the median vehicle is taken to be a car of
@@ -55,11 +55,19 @@ def estimate_gsd(xyxy: np.ndarray, min_boxes: int = MIN_BOXES_FOR_ESTIMATE) -> f
 
 
 def plan_scale(frame_wh: tuple[int, int], frame_gsd: float, model_gsd: float,
-               input_hw: tuple[int, int] | None, max_input_px: int, reason: str) -> ScalePlan:
+               input_hw: tuple[int, int] | None, max_input_px: int, reason: str,
+               coarsest_gsd: float | None = None) -> ScalePlan:
     """The plan for a ``frame_wh`` frame at ``frame_gsd`` through a model of ``model_gsd``
-    whose input is ``input_hw`` (None: free, up to ``max_input_px`` on the long side)."""
+    whose input is ``input_hw`` (None: free, up to ``max_input_px`` on the long side).
+
+    A finer frame is shrunk to ``model_gsd``; a coarser one is enlarged to it, or, when the
+    model reads GSDs up to ``coarsest_gsd`` (the coarse end of what it was trained on), left
+    at its own pixels up to there: enlarging costs the square of the factor in compute."""
+    target = model_gsd
+    if coarsest_gsd is not None and frame_gsd > model_gsd:
+        target = min(frame_gsd, max(coarsest_gsd, model_gsd))
     lo, hi = SCALE_LIMITS
-    scale = min(max(frame_gsd / model_gsd, lo), hi)
+    scale = min(max(frame_gsd / target, lo), hi)
     w, h = frame_wh
     if input_hw is None:
         tile_w = tile_h = max_input_px / scale
@@ -70,7 +78,7 @@ def plan_scale(frame_wh: tuple[int, int], frame_gsd: float, model_gsd: float,
     ys = _spans(h, tile_h, overlap)
     slices = tuple((x0, y0, x1, y1) for y0, y1 in ys for x0, x1 in xs)
     return ScalePlan(scale, slices, f"{reason}: frame GSD {frame_gsd:.3g} m/px, model "
-                                    f"{model_gsd:.3g} m/px")
+                                    f"{target:.3g} m/px")
 
 
 def _spans(length: int, tile: float, overlap: int) -> list[tuple[int, int]]:

@@ -10,7 +10,8 @@ with its task named.
 
 Scale. When the frame's GSD is known (``detect(frame, gsd_m_per_px=...)``: the agent passes
 the one its altitude and camera give) and the model's is (its ``gsd_m_per_px`` metadata or
-``DetectorParams.model_gsd_m_per_px``), the frame reaches the model at the model's GSD, in
+``DetectorParams.model_gsd_m_per_px``), the frame reaches the model at the model's GSD (a
+coarser frame stays at its own pixels while within the model's ``gsd_range_m_per_px``), in
 tiles when it is too large for one run (``perception.gsd_scale``); the scale is planned
 again when the frame's GSD moves by more than ``REPLAN_FACTOR``. A frame of unknown GSD is
 run with its long side at ``input_size_px`` at most (a model with free ``H`` and ``W``; never
@@ -31,6 +32,7 @@ Errors::
 
 from __future__ import annotations
 
+import ast
 import math
 import os
 from dataclasses import dataclass, replace
@@ -186,6 +188,7 @@ class OnnxDetector:
                              f"{list(self.class_names)[:12]}; expected car, van, truck or bus, "
                              f"or a class map such as car=0,truck=1")
         self.model_gsd_m_per_px = self._model_gsd()
+        self.coarsest_gsd_m_per_px = self._coarsest_gsd()
         self.last_plan: ScalePlan | None = None
         self._held_gsd: float | None = None  # the GSD the scale was last planned for
         self._probed_gsd: float | None = None  # the GSD last read off a frame's vehicles
@@ -277,6 +280,20 @@ class OnnxDetector:
             raise ModelError(f"{self.path}: {e}") from e
         return value
 
+    def _coarsest_gsd(self) -> float | None:
+        """The coarse end of the model's ``gsd_range_m_per_px`` metadata (frames up to it are
+        not enlarged), None for a model without it or with a GSD of the user's."""
+        text = self.metadata.get("gsd_range_m_per_px")
+        if text is None or self.params.model_gsd_m_per_px is not None:
+            return None
+        try:
+            lo, hi = (float(v) for v in ast.literal_eval(text))
+            check_gsd("model metadata gsd_range_m_per_px", hi)
+        except (ValueError, TypeError, SyntaxError) as e:
+            raise ModelError(f"{self.path}: gsd_range_m_per_px metadata {text!r} is not "
+                             f"[fine, coarse] m per pixel ({e})") from e
+        return hi
+
     def detect(self, frame: np.ndarray, gsd_m_per_px: float | None = None) -> Detections:
         """Vehicles in an RGB ``(H, W, 3)`` uint8 frame whose GSD (m per pixel) is
         ``gsd_m_per_px`` (None: unknown)."""
@@ -288,7 +305,8 @@ class OnnxDetector:
             held = self._held_gsd
             if held is None or abs(math.log(gsd_m_per_px / held)) > math.log(REPLAN_FACTOR):
                 self._held_gsd = held = gsd_m_per_px
-            plan = plan_scale((w, h), held, model_gsd, self.input_hw, p.max_input_px, "given")
+            plan = plan_scale((w, h), held, model_gsd, self.input_hw, p.max_input_px, "given",
+                              self.coarsest_gsd_m_per_px)
             detections = self._detect_planned(frame, plan)
         elif model_gsd is not None and p.auto_gsd and p.tiles is None:
             plan, detections = self._detect_probing(frame, model_gsd)
@@ -329,7 +347,7 @@ class OnnxDetector:
                 passes[base.scale] = self._detect_planned(frame, base)
             return base, passes[base.scale]
         plan = plan_scale((w, h), estimate, model_gsd, self.input_hw, self.params.max_input_px,
-                          reason)
+                          reason, self.coarsest_gsd_m_per_px)
         near = [s for s in passes if _agree(s, plan.scale)]
         if near and len(plan.slices) == 1:  # a pass at about that scale is already done
             return replace(plan, scale=near[0]), passes[near[0]]

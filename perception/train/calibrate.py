@@ -24,7 +24,7 @@ from perception.onnx_detector import DetectorParams, OnnxDetector
 from perception.train.dataset import Sample, labels_to_xyxy, read_rgb
 from perception.train.evaluate import match
 
-CANDIDATE_GSDS_M_PER_PX = (0.08, 0.1, 0.12, 0.14, 0.16)
+CANDIDATE_GSDS_M_PER_PX = (0.08, 0.1, 0.12, 0.14, 0.16, 0.2)
 F1_TOLERANCE = 0.005
 DEFAULT_CONF = 0.25  # DetectorParams' default
 LOWEST_CONF = 0.02  # predictions scored below this are not considered

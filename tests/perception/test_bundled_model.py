@@ -1,4 +1,5 @@
-"""The bundled model finds the vehicles of frames rendered with a seed it was not trained on."""
+"""The bundled model finds the vehicles of frames rendered with a seed it was not trained on,
+each frame at its GSD (as frames mode and the agents run it)."""
 
 from __future__ import annotations
 
@@ -25,14 +26,14 @@ def scored():
     predictions, truths = [], []
     for i in range(N_FRAMES):
         # The sim's altitudes (default 80..150 m; the sim flies at ~111 m).
-        image, labels, _ = sample_frame(np.random.default_rng([TEST_SEED, i]),
-                                     TrainingSetConfig(), SIZE)
+        image, labels, gsd = sample_frame(np.random.default_rng([TEST_SEED, i]),
+                                          TrainingSetConfig(), SIZE)
         w, h = SIZE
         xyxy = np.column_stack([(labels[:, 1] - labels[:, 3] / 2) * w,
                                 (labels[:, 2] - labels[:, 4] / 2) * h,
                                 (labels[:, 1] + labels[:, 3] / 2) * w,
                                 (labels[:, 2] + labels[:, 4] / 2) * h]).reshape(-1, 4)
-        predictions.append(detector.detect(image))
+        predictions.append(detector.detect(image, gsd_m_per_px=gsd))
         truths.append(FrameTruth(xyxy, coco[labels[:, 0].astype(int)]))
     return evaluate(predictions, truths, iou_threshold=0.5, conf_threshold=0.25)
 

@@ -116,3 +116,25 @@ def test_a_model_without_a_gsd_takes_one_from_the_user(tmp_path):
     own = OnnxDetector(path, DetectorParams(model_gsd_m_per_px=0.2))
     own.detect(np.zeros((640, 640, 3), np.uint8), gsd_m_per_px=0.1)
     assert own.model_gsd_m_per_px == 0.2 and own.last_plan.scale == 0.5
+
+
+def test_a_coarser_frame_is_enlarged_only_past_what_the_model_reads():
+    # Model at 0.1 m/px reading up to 0.2: 0.05 is shrunk, 0.15 left alone, 0.3 enlarged to 0.2.
+    scales = [plan_scale((1280, 720), g, 0.1, None, 1920, "given", coarsest_gsd=0.2).scale
+              for g in (0.05, 0.15, 0.3)]
+    assert scales == pytest.approx([0.5, 1.0, 1.5])
+    assert plan_scale((1280, 720), 0.15, 0.1, None, 1920, "given").scale == pytest.approx(1.5)
+
+
+def test_the_models_gsd_range_comes_from_its_metadata(tmp_path):
+    out = columns(4, [(100, 100, 40, 20, 0, 0.9)])
+    path = constant_model(tmp_path / "r.onnx", out, FREE, VEHICLES,
+                          metadata={"gsd_m_per_px": "0.1", "gsd_range_m_per_px": "[0.05, 0.2]"})
+    detector = OnnxDetector(path)
+    assert detector.coarsest_gsd_m_per_px == 0.2
+    detector.detect(np.zeros((720, 1280, 3), np.uint8), gsd_m_per_px=0.16)
+    assert detector.last_plan.scale == 1.0
+    bad = constant_model(tmp_path / "bad.onnx", out, FREE, VEHICLES,
+                         metadata={"gsd_m_per_px": "0.1", "gsd_range_m_per_px": "fine"})
+    with pytest.raises(ValueError, match="gsd_range_m_per_px metadata 'fine'"):
+        OnnxDetector(bad)
