@@ -49,6 +49,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch and ONNX Runtime threads")
     parser.add_argument("--resume", action="store_true",
                         help=f"go on from <data>/{CHECKPOINT} of an earlier run")
+    parser.add_argument("--learning-rate", type=float, default=3e-3,
+                        help="peak learning rate (lower to fine-tune a resumed model)")
     parser.add_argument("--real", type=Path, metavar="DIR",
                         help="real labelled frames (images/<tile>_<frame>.jpg, labels/...txt)")
     parser.add_argument("--real-val-tiles", default=DEFAULT_REAL_VAL_TILES, metavar="T,T",
@@ -74,6 +76,8 @@ def run(args) -> int:
         raise CliError(f"--minutes must be positive, got {args.minutes}")
     if args.frames < 10:
         raise CliError(f"--frames must be at least 10, got {args.frames}")
+    if not 0.0 < args.learning_rate < 1.0:
+        raise CliError(f"--learning-rate must be in (0, 1), got {args.learning_rate}")
     if not 0.0 <= args.real_share < 1.0:
         raise CliError(f"--real-share must be in [0, 1), got {args.real_share}")
     if args.real_gsd is not None and not 0.0 < args.real_gsd < 10.0:
@@ -88,7 +92,8 @@ def run(args) -> int:
     else:
         manifest = _training_set(args.data, args.frames, args.seed)
         facts = train_and_export(args.data, args.out, args.minutes * 60.0, args.seed,
-                                 args.threads, args.resume, command, real, args.real_share)
+                                 args.threads, args.resume, command, real, args.real_share,
+                                 args.learning_rate)
         facts["calibration"] = calibrate_and_export(args.out, args.data, real, args.threads,
                                                     facts.pop("net"),
                                                     tuple(facts["gsd_range_m_per_px"]))
@@ -168,7 +173,8 @@ def _training_set(data: Path, frames: int, seed: int) -> dict:
 
 
 def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads: int,
-                     resume: bool, command: str, real, real_share: float) -> dict:
+                     resume: bool, command: str, real, real_share: float,
+                     learning_rate: float) -> dict:
     import torch
 
     from perception.train.dataset import read_split
@@ -183,7 +189,8 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
     pools = [(samples, 1.0 - real_share)] + ([(real[0], real_share)] if real else [])
     net = CenterNet(len(CLASS_NAMES))
     totals = {"seconds": 0.0, "steps": 0, "crops": 0, "runs": []}
-    params, optimizer_state = TrainParams(budget_s=budget_s, threads=threads), None
+    params = TrainParams(budget_s=budget_s, threads=threads, learning_rate=learning_rate)
+    optimizer_state = None
     path = data / CHECKPOINT
     if resume:
         if not path.is_file():
@@ -193,7 +200,7 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
         totals = saved["totals"]
         if saved["schedule_s"] < saved["budget_s"]:  # interrupted: finish its schedule
             params = TrainParams(budget_s=saved["budget_s"], start_s=saved["schedule_s"],
-                                 threads=threads)
+                                 threads=threads, learning_rate=learning_rate)
             optimizer_state = saved["optimizer"]
     n_params = sum(p.numel() for p in net.parameters())
     print(f"training {n_params} parameters on {sum(len(p) for p, _ in pools)} frames, "

@@ -88,12 +88,14 @@ class AugmentParams:
 
 @dataclass(frozen=True)
 class Sample:
-    """A labelled frame: its path, labels ``(K, 5)`` (class cx cy w h, normalised) and
-    ground sampling distance (m per pixel; None: unknown)."""
+    """A labelled frame: its path, labels ``(K, 5)`` (class cx cy w h, normalised), ground
+    sampling distance (m per pixel; None: unknown), and whether its classes are unknown (a
+    real set that labels every vehicle alike: any class will do for its boxes)."""
 
     path: Path
     labels: np.ndarray
     gsd_m_per_px: float | None
+    class_agnostic: bool = False
 
 
 def read_split(root: Path, split: str) -> list[Sample]:
@@ -121,7 +123,7 @@ def read_real_set(root: Path, tiles: set[str] | None = None,
         labels[:, 0] = 0.0
     gsd = gsd_m_per_px if gsd_m_per_px is not None else estimate_gsd(
         [(labels, read_rgb(path).shape[1::-1]) for path, labels in pairs[:50]])
-    return [Sample(path, labels, gsd) for path, labels in pairs]
+    return [Sample(path, labels, gsd, class_agnostic=True) for path, labels in pairs]
 
 
 def estimate_gsd(frames: list[tuple[np.ndarray, tuple[int, int]]]) -> float:
@@ -338,15 +340,17 @@ def mosaic(samples: list[Sample]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def make_batch(rng: np.random.Generator, pools: list[tuple[list[Sample], float]],
                batch_size: int, num_classes: int, params: AugmentParams
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Images ``(B, 3, S, S)`` float32 in [0, 1], heatmaps, regression targets, masks.
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Images ``(B, 3, S, S)`` float32 in [0, 1], heatmaps, regression targets, masks, and
+    which crops are class-agnostic ``(B,)``.
 
     ``pools``: ``(samples, share)``, each crop drawn from a pool by share (renders and real
     frames, say), after ``params.negative_share`` of them are made negatives."""
     shares = np.array([share for _, share in pools], float)
     side = params.crop_px
-    images, heats, regs, masks = [], [], [], []
+    images, heats, regs, masks, agnostic = [], [], [], [], []
     for _ in range(batch_size):
+        agnostic.append(False)
         if rng.random() < params.negative_share:
             crop, boxes, classes = negative_crop(rng, side), np.zeros((0, 4)), np.zeros(0)
         else:
@@ -359,10 +363,11 @@ def make_batch(rng: np.random.Generator, pools: list[tuple[list[Sample], float]]
                 xyxy = labels_to_xyxy(labels, image.shape[1], image.shape[0])
             crop, boxes, classes = sample_crop(rng, image, xyxy, labels[:, 0], params,
                                                picked[0].gsd_m_per_px)
+            agnostic[-1] = picked[0].class_agnostic
         heat, reg, mask = centernet_targets(boxes, classes, num_classes, (side, side))
         images.append(crop.transpose(2, 0, 1))
         heats.append(heat)
         regs.append(reg)
         masks.append(mask)
     return (np.stack(images).astype(np.float32) / 255.0, np.stack(heats), np.stack(regs),
-            np.stack(masks))
+            np.stack(masks), np.array(agnostic))

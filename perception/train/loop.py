@@ -65,16 +65,28 @@ class TrainStats:
     schedule_s: float
 
 
-def centernet_loss(out: torch.Tensor, heat: torch.Tensor, reg: torch.Tensor,
-                   mask: torch.Tensor) -> torch.Tensor:
-    nc = heat.shape[1]
-    logits = out[:, :nc]
+def focal_loss(logits: torch.Tensor, heat: torch.Tensor) -> torch.Tensor:
+    """CenterNet's penalty-reduced focal loss, summed per sample ``(B,)``."""
     p = torch.sigmoid(logits)
     pos = (heat >= 1.0).to(p.dtype)
     log_p, log_not_p = torch.nn.functional.logsigmoid(logits), torch.nn.functional.logsigmoid(
         -logits)
-    focal = -(pos * (1 - p) ** FOCAL_ALPHA * log_p
-              + (1 - pos) * (1 - heat) ** FOCAL_BETA * p ** FOCAL_ALPHA * log_not_p).sum()
+    return -(pos * (1 - p) ** FOCAL_ALPHA * log_p
+             + (1 - pos) * (1 - heat) ** FOCAL_BETA * p ** FOCAL_ALPHA * log_not_p
+             ).flatten(1).sum(dim=1)
+
+
+def centernet_loss(out: torch.Tensor, heat: torch.Tensor, reg: torch.Tensor,
+                   mask: torch.Tensor, agnostic: torch.Tensor | None = None) -> torch.Tensor:
+    """The batch's loss; ``agnostic`` crops (B,) are scored on their best class at each cell
+    against the union of their heatmaps: a real set's "vehicle" may be any class."""
+    nc = heat.shape[1]
+    logits = out[:, :nc]
+    focal = focal_loss(logits, heat)
+    if agnostic is not None and bool(agnostic.any()):
+        any_class = focal_loss(logits.amax(dim=1, keepdim=True), heat.amax(dim=1, keepdim=True))
+        focal = torch.where(agnostic, any_class, focal)
+    focal = focal.sum()
     n = mask.sum().clamp(min=1.0)
     m = mask.unsqueeze(1)
     l1 = (out[:, nc:] - reg).abs() * m
@@ -116,7 +128,7 @@ def train(net: CenterNet, pools: list[tuple[list[Sample], float]], params: Train
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending = pool.submit(batch, int(rng.integers(2**63)))
         while (schedule := params.start_s + clock() - start) < params.budget_s:
-            images, heat, reg, mask = pending.result()
+            images, heat, reg, mask, agnostic = pending.result()
             pending = pool.submit(batch, int(rng.integers(2**63)))
             warm = min(1.0, (step + 1) / params.warmup_steps)
             cosine = 0.5 * (1.0 + math.cos(math.pi * schedule / params.budget_s))
@@ -124,7 +136,7 @@ def train(net: CenterNet, pools: list[tuple[list[Sample], float]], params: Train
                 group["lr"] = params.learning_rate * warm * max(cosine, 0.02)
             out = net(torch.from_numpy(images).contiguous(memory_format=torch.channels_last))
             loss = centernet_loss(out, torch.from_numpy(heat), torch.from_numpy(reg),
-                                  torch.from_numpy(mask))
+                                  torch.from_numpy(mask), torch.from_numpy(agnostic))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

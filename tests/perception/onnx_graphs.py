@@ -31,14 +31,7 @@ def constant_model(path, output: np.ndarray, input_shape=(1, 3, 640, 640),
         outputs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, list(extra.shape)))
     graph = helper.make_graph(nodes, "constant", [images], outputs, inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
-    props = dict(metadata or {})
-    if names is not None:
-        props["names"] = repr(dict(enumerate(names)))
-    for key, value in props.items():
-        entry = model.metadata_props.add()
-        entry.key, entry.value = key, value
-    onnx.save(model, str(path))
-    return path
+    return save_with_metadata(model, path, names, metadata)
 
 
 def columns(nc: int, rows: list[tuple[float, float, float, float, int, float]]) -> np.ndarray:
@@ -81,6 +74,12 @@ def scene_model(path, output: np.ndarray, frame_width_px: int,
              numpy_helper.from_array(box_rows, "box_rows")]
     graph = helper.make_graph(nodes, "scene", [images], [out], inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    return save_with_metadata(model, path, names, metadata)
+
+
+def save_with_metadata(model, path, names: tuple[str, ...] | None,
+                       metadata: dict[str, str] | None):
+    """Save ``model`` to ``path`` with ultralytics' ``names`` and other ``metadata``."""
     props = dict(metadata or {})
     if names is not None:
         props["names"] = repr(dict(enumerate(names)))
