@@ -43,11 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="telemetry (GPS) time of data time 0 (default 0: data time is "
                         "GPS time)")
     parser.add_argument("--detector",
-                        help="detector for --video: bundled, motion or yolo:PATH (default: the "
-                        "agent's `detector` in the swarm file, else bundled)")
+                        help="detector for --video: bundled, motion or yolo:PATH[;gsd=...] "
+                        "(default: the agent's `detector` in the swarm file, else bundled)")
     parser.add_argument("--detector-input", type=int, default=1280, metavar="PX",
                         help="long side of the detector's input for a model whose input size "
-                        "is free (default 1280, the paper's)")
+                        "is free and that knows no GSD of its own (a GSD-aware model gets "
+                        "each frame scaled to its GSD instead; default 1280, the paper's)")
     parser.add_argument("--detector-threads", type=int, metavar="N",
                         help="ONNX Runtime threads of the detector (default: all cores)")
     parser.add_argument("--out", help="output folder (default runs/<id>)")
