@@ -252,9 +252,11 @@ def calibrate_and_export(out: Path, data: Path, real, threads: int, net,
     print(f"calibrating on {' + '.join(str(len(s)) for s in sets)} held-out frames ...",
           flush=True)
     result = calibrate(out, sets, threads)
-    export_onnx(net, out, CLASS_NAMES, model_metadata(result.gsd_m_per_px, gsd_range, real),
+    read_range = (gsd_range[0], result.coarsest_gsd_m_per_px)
+    export_onnx(net, out, CLASS_NAMES, model_metadata(result.gsd_m_per_px, read_range, real),
                 score_power=result.score_power)
-    return {"gsd_m_per_px": result.gsd_m_per_px, "score_power": result.score_power,
+    return {"gsd_m_per_px": result.gsd_m_per_px, "gsd_range_m_per_px": list(read_range),
+            "score_power": result.score_power,
             "best_f1_and_conf_by_gsd": {str(g): v for g, v in result.best_f1_by_gsd.items()},
             "frames": [len(s) for s in sets]}
 

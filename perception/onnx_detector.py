@@ -281,8 +281,9 @@ class OnnxDetector:
         return value
 
     def _coarsest_gsd(self) -> float | None:
-        """The coarse end of the model's ``gsd_range_m_per_px`` metadata (frames up to it are
-        not enlarged), None for a model without it or with a GSD of the user's."""
+        """The coarse end of the model's ``gsd_range_m_per_px`` metadata, the GSDs it reads
+        well (frames up to it are not enlarged); None for a model without it or with a GSD of
+        the user's."""
         text = self.metadata.get("gsd_range_m_per_px")
         if text is None or self.params.model_gsd_m_per_px is not None:
             return None

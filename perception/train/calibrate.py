@@ -3,10 +3,12 @@
 Two choices that training does not make. The GSD: the model is trained on a range of GSDs,
 and the detector scales every frame to one of them (``perception.gsd_scale``); the coarser
 it is, the fewer pixels a frame costs, so the coarsest candidate whose best F1 is within
-``F1_TOLERANCE`` of the best one is taken. The scores: a CenterNet's peak scores are not
-probabilities, and the confidence that gives the best F1 need not be the detector's default
-0.25; the exported scores are raised to the power that maps the best-F1 confidence to 0.25
-(monotonic, so AP and every ranking stay the same).
+``F1_TOLERANCE`` of the best one is taken; frames up to the coarsest candidate within
+``RANGE_F1_TOLERANCE`` are left at their own pixels (the coarse end of the model's
+``gsd_range_m_per_px``: enlarging costs the square of the factor). The scores: a
+CenterNet's peak scores are not probabilities, and the confidence that gives the best F1
+need not be the detector's default 0.25; the exported scores are raised to the power that
+maps the best-F1 confidence to 0.25 (monotonic, so AP and every ranking stay the same).
 
 Scored class-agnostic at IoU 0.5 (real sets label every vehicle alike).
 """
@@ -26,6 +28,8 @@ from perception.train.evaluate import match
 
 CANDIDATE_GSDS_M_PER_PX = (0.08, 0.1, 0.12, 0.14, 0.16, 0.2)
 F1_TOLERANCE = 0.005
+# Frames up to the coarsest GSD within this of the best F1 are read at their own pixels.
+RANGE_F1_TOLERANCE = 0.02
 DEFAULT_CONF = 0.25  # DetectorParams' default
 LOWEST_CONF = 0.02  # predictions scored below this are not considered
 IOU_THRESHOLD = 0.5
@@ -36,6 +40,7 @@ class Calibration:
     """The chosen GSD and score power, with the best F1 and its confidence at each GSD."""
 
     gsd_m_per_px: float
+    coarsest_gsd_m_per_px: float
     score_power: float
     best_f1_by_gsd: dict[float, tuple[float, float]]  # gsd -> (F1, confidence)
 
@@ -85,6 +90,7 @@ def calibrate(model: Path, sets: list[list[Sample]], threads: int,
         by_gsd[gsd] = (round(mean_f1, 4), round(threshold, 4))
     best = max(f1 for f1, _ in by_gsd.values())
     chosen = max(g for g, (f1, _) in by_gsd.items() if f1 >= best - F1_TOLERANCE)
+    coarsest = max(g for g, (f1, _) in by_gsd.items() if f1 >= best - RANGE_F1_TOLERANCE)
     threshold = by_gsd[chosen][1]
     power = math.log(DEFAULT_CONF) / math.log(min(max(threshold, 1e-3), 0.999))
-    return Calibration(chosen, round(power, 4), by_gsd)
+    return Calibration(chosen, coarsest, round(power, 4), by_gsd)
