@@ -35,15 +35,16 @@ CAMERA = CameraSpec(3840, 2160, 84.0)
 FRAME_S = 0.1
 
 
-def time_detector(detector: OnnxDetector, frames: list[np.ndarray], repeats: int
-                  ) -> tuple[float, int]:
+def time_detector(detector: OnnxDetector, frames: list[np.ndarray], repeats: int,
+                  gsds: list[float | None] | None = None) -> tuple[float, int]:
     """Best-of-``repeats`` mean ms per frame, and detections on the last frame."""
-    detector.detect(frames[0])  # warm-up: allocations, thread pools
+    gsds = gsds or [None] * len(frames)
+    detector.detect(frames[0], gsd_m_per_px=gsds[0])  # warm-up: allocations, thread pools
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
-        for frame in frames:
-            detections = detector.detect(frame)
+        for frame, gsd in zip(frames, gsds, strict=True):
+            detections = detector.detect(frame, gsd_m_per_px=gsd)
         best = min(best, (time.perf_counter() - start) / len(frames))
     return 1e3 * best, len(detections)
 
