@@ -30,14 +30,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from perception.gsd_scale import MEDIAN_VEHICLE_LENGTH_M
+
 STRIDE_PX = 8
 GAUSSIAN_ALPHA = 0.54  # TTFNet's
 MIN_SIGMA_CELLS = 0.5  # small vehicles still get a peak wider than one cell
 CENTRE_JITTER = 0.25  # object-centred crops: the centre moves this share of the crop
 MIN_BOX_PX = 2.0  # boxes smaller than this after cropping are dropped from the targets
-# The median vehicle of a real labelled set is taken to be a car this long, to estimate the
-# set's GSD from its boxes when its altitude is not known.
-MEDIAN_VEHICLE_LENGTH_M = 4.5
 PAD_GREY = 114
 
 
