@@ -304,7 +304,7 @@ class OnnxDetector:
         p, model_gsd = self.params, self.model_gsd_m_per_px
         if gsd_m_per_px is not None and model_gsd is not None:
             held = self._held_gsd
-            if held is None or abs(math.log(gsd_m_per_px / held)) > math.log(REPLAN_FACTOR):
+            if held is None or not _within(gsd_m_per_px, held, REPLAN_FACTOR):
                 self._held_gsd = held = gsd_m_per_px
             plan = plan_scale((w, h), held, model_gsd, self.input_hw, p.max_input_px, "given",
                               self.coarsest_gsd_m_per_px)
@@ -425,8 +425,13 @@ class OnnxDetector:
                              f"[1, {rows}, N] ({EXPECTED_LAYOUT})")
 
 
+def _within(a: float, b: float, factor: float) -> bool:
+    """Whether ``a`` and ``b`` are within ``factor`` of each other."""
+    return abs(math.log(a / b)) <= math.log(factor)
+
+
 def _agree(a: float, b: float) -> bool:
-    return abs(math.log(a / b)) <= math.log(AUTO_GSD_TOLERANCE)
+    return _within(a, b, AUTO_GSD_TOLERANCE)
 
 
 def _first_line(error: Exception) -> str:

@@ -30,7 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.gsd_scale import MEDIAN_VEHICLE_LENGTH_M
+from perception.gsd_scale import estimate_gsd as gsd_from_boxes
 
 STRIDE_PX = 8
 GAUSSIAN_ALPHA = 0.54  # TTFNet's
@@ -126,13 +126,13 @@ def read_real_set(root: Path, tiles: set[str] | None = None,
 
 
 def estimate_gsd(frames: list[tuple[np.ndarray, tuple[int, int]]]) -> float:
-    """GSD (m per px) of frames ``(labels, (width, height))`` from the median long side of
-    their boxes, taken as a car of ``MEDIAN_VEHICLE_LENGTH_M``."""
-    sides = [np.maximum(labels[:, 3] * w, labels[:, 4] * h) for labels, (w, h) in frames]
-    joined = np.concatenate(sides) if sides else np.zeros(0)
-    if joined.size == 0:
-        raise ValueError("cannot estimate a GSD from frames without boxes")
-    return MEDIAN_VEHICLE_LENGTH_M / float(np.median(joined))
+    """GSD (m per px) of frames ``(labels, (width, height))`` from their pooled boxes
+    (``perception.gsd_scale.estimate_gsd``)."""
+    boxes = [labels_to_xyxy(labels, w, h) for labels, (w, h) in frames]
+    gsd = gsd_from_boxes(np.vstack(boxes)) if boxes else None
+    if gsd is None:
+        raise ValueError("cannot estimate a GSD from frames with so few boxes")
+    return gsd
 
 
 def _labelled(images: Path, labels: Path) -> list[tuple[Path, np.ndarray]]:
