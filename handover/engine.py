@@ -43,7 +43,7 @@ from handover.messages import (
     Watermark,
     WireMessage,
 )
-from handover.offers import OfferSample, OutgoingOffer, UpstreamView
+from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers
 from handover.params import HandoverParams
 from handover.topology import Swarm
@@ -158,14 +158,6 @@ class HandoverEngine:
     def gid_of(self, local_id: int) -> str | None:
         track = self._tracks.get(local_id)
         return track.gid if track else None
-
-    def outgoing_buffer(self, target: str) -> list[OutgoingOffer]:
-        """The live (unclaimed) offers to ``target``, for resync queries."""
-        return self._outgoing.live(target)
-
-    @property
-    def pending_entries(self) -> int:
-        return sum(len(entries) for entries in self._pending.values())
 
     # -- inbox ------------------------------------------------------------------------------
 

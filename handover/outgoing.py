@@ -16,7 +16,7 @@ from handover.topology import Edge
 
 
 class OutgoingBuffers:
-    """One buffer per downstream edge, keyed by local track; A owns them (DESIGN.md)."""
+    """One buffer per downstream edge, keyed by local track: the upstream agent owns its offers."""
 
     def __init__(self, agent_id: str, edges: tuple[Edge, ...], params: HandoverParams) -> None:
         self._agent = agent_id
@@ -102,10 +102,6 @@ class OutgoingBuffers:
             outbox.append(Watermark(self._agent, min(per_target.values()),
                                     dict(self._next_seq), per_target))
         return outbox
-
-    def live(self, target: str) -> list[OutgoingOffer]:
-        """The unclaimed offers to ``target`` (what a resync query answers)."""
-        return [o for (_, t), o in self._offers.items() if t == target and not o.claimed]
 
     def prune(self, now: float, live_tracks: Container[int]) -> None:
         """Drop expired offers, and claimed ones whose track is gone (bounded state)."""

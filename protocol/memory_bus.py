@@ -140,11 +140,6 @@ class InMemoryNetwork:
         """Counters summed over every endpoint this network has had."""
         return self._totals.snapshot()
 
-    @property
-    def in_flight(self) -> int:
-        """Items scheduled and not yet received, over all open endpoints."""
-        return sum(len(bus._inbox) for bus in self._endpoints.values())
-
     def advance(self, now: float) -> None:
         """Move the clock to ``now`` (s); it never goes back."""
         if not (math.isfinite(now) and now >= self._now):

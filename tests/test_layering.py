@@ -1,4 +1,4 @@
-"""The layering of DESIGN.md: each package imports only what it is allowed to."""
+"""The layering: each package imports only what it is allowed to (pure core, protocol on it)."""
 
 from __future__ import annotations
 
