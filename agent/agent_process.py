@@ -9,8 +9,8 @@ under its own lock. A replay is paced: data time ``t`` is processed at wall time
 observations, and the engine's watermark then makes the result equal to the in-process run as
 long as neighbours stay within ``max_wait_s`` of data time of each other: keep ``speed`` modest
 (at 4x, 5 s of data is 1.25 s of wall time). After the last frame the agent keeps stepping with
-no observations every ``DRAIN_STEP_S`` until ``time_gate_s + longest_wait_s + 1`` s have passed,
-exactly as ``sim_fleet.inprocess.run_in_process`` does, then flushes.
+no observations at the times of ``handover.drain.drain_times``, as the in-process reference
+does, then flushes.
 
 At start the agent opens the journal (a restart gets the next engine epoch and keeps the
 pending offers and sequence numbers of the previous run), waits for its neighbours'
@@ -52,9 +52,9 @@ from agent.journal import OutgoingJournal
 from agent.local_stage import LocalStage
 from agent.telemetry import TelemetryReader
 from handover.camera import NadirCamera, Pose
+from handover.drain import drain_times
 from handover.engine import HandoverEngine
 from handover.messages import Claim, InboxItem, Offer, PeerState, Watermark, WireMessage
-from handover.params import HandoverParams
 from handover.topology import Swarm
 from protocol.clock_offset import OffsetEstimator, to_local_time
 from protocol.codec import encode
@@ -62,8 +62,6 @@ from protocol.errors import EncodeError
 from protocol.impaired_bus import ImpairedBus
 from protocol.zenoh_bus import ZenohBus
 
-DRAIN_STEP_S = 0.1  # must equal sim_fleet.inprocess.DRAIN_STEP_S: the drain steps the same times
-DRAIN_EXTRA_S = 1.0  # as the in-process run: drain time_gate_s + longest_wait_s + this
 PEER_POLL_S = 0.1  # how often a stop request is checked while waiting for the neighbours
 START_POLL_S = 0.02  # how often the start file is looked for
 LOGGED_ERRORS = 20  # bad messages logged one by one; the rest are only counted
@@ -130,7 +128,7 @@ class AgentProcess:
         self.agent = agent_id
         self.frames = frames
         self.options = options or AgentOptions()
-        self.params = HandoverParams.from_mapping(swarm.handover_params)
+        self.params = swarm.handover
         self._bus_factory = bus_factory
         self._telemetry = telemetry
         self._detect = detect
@@ -289,11 +287,10 @@ class AgentProcess:
     def _drain(self, stop: threading.Event, now: float) -> float:
         if not math.isfinite(now):
             return now
-        settle_until = now + self.params.time_gate_s + self.params.longest_wait_s + DRAIN_EXTRA_S
-        while now < settle_until:
-            now += DRAIN_STEP_S
-            if not self._wait_until(self._due(now - self.options.clock_offset_s), stop):
+        for t in drain_times(now, self.params):
+            if not self._wait_until(self._due(t - self.options.clock_offset_s), stop):
                 break
+            now = t
             self._step(now, [])
         return now
 

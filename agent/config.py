@@ -12,7 +12,6 @@ import tomllib
 from collections.abc import Mapping
 from typing import Any
 
-from handover.params import HandoverParams
 from handover.swarm_file import parse_swarm
 from handover.topology import Swarm, TopologyError
 from protocol.network import NetworkParams
@@ -48,12 +47,10 @@ def swarm_from_mapping(mapping: Mapping[str, Any], name: str, *,
         swarm = parse_swarm(mapping, footprint_tolerance_m=footprint_tolerance_m)
     except TopologyError as e:
         raise ConfigError(f"{name}: invalid swarm: {e}") from e
-    for table, values, parse in (("handover", swarm.handover_params, HandoverParams.from_mapping),
-                                 ("network", swarm.network, NetworkParams.from_mapping)):
-        try:
-            parse(values)
-        except (ValueError, TypeError) as e:
-            raise ConfigError(f"{name}: [{table}] {e}") from e
+    try:
+        NetworkParams.from_mapping(swarm.network)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"{name}: [network] {e}") from e
     return swarm
 
 

@@ -63,7 +63,6 @@ from handover.messages import (
     TrackUpdate,
     Watermark,
 )
-from handover.params import HandoverParams
 from protocol.codec import decode, encode
 from protocol.errors import DecodeError
 from protocol.inbox import ReceiveInbox
@@ -155,7 +154,7 @@ def inbox_target() -> Callable[[random.Random, Tally], None]:
     state = {"now": 0.0, "batch": 0, "offered": 0}
     clock = [0.0]
     inbox = ReceiveInbox(swarm.name, params, frozenset({"uav1", "uav3"}), lambda: clock[0])
-    engine = HandoverEngine(me, swarm, HandoverParams.from_mapping(swarm.handover_params))
+    engine = HandoverEngine(me, swarm, swarm.handover)
     seen = Counter()
 
     def key_for(rng: random.Random, payload: bytes) -> str:

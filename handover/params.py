@@ -115,6 +115,11 @@ class HandoverParams:
             raise ValueError(f"unknown handover parameter(s): {', '.join(unknown)}")
         return cls(**mapping)
 
+    def to_mapping(self) -> dict[str, Any]:
+        """The ``[handover]`` table that gives these parameters: the fields off their default."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if getattr(self, f.name) != f.default}
+
     @property
     def longest_wait_s(self) -> float:
         """Data s past an entry's horizon after which it is decided whatever has arrived."""

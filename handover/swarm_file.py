@@ -49,13 +49,13 @@ the file). Every problem raises ``TopologyError`` naming the bad thing by its pa
     zones = ["eastbound"]              # zones whose traffic flows from -> to
     polygon = [[150.0, -7.0], [200.0, -7.0], [200.0, 0.0], [150.0, 0.0]]  # ground overlap
 
-    [handover]                         # optional, passed through as Swarm.handover_params
+    [handover]                         # optional: HandoverParams, parsed here (Swarm.handover)
     [network]                          # optional, passed through as Swarm.network
 
 Polygons may be non-convex; they must be simple (not self-intersecting), have a non-zero
 area and lie inside the nominal footprints of both drones of their edge, give or take
-``footprint_tolerance_m``. Unknown keys are rejected everywhere except inside the two
-pass-through tables.
+``footprint_tolerance_m``. Unknown keys are rejected everywhere except inside the
+pass-through ``[network]`` table (the protocol layer parses it).
 """
 
 from __future__ import annotations
@@ -70,6 +70,7 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Polygon
 
+from handover.params import HandoverParams
 from handover.camera import CameraSpec, Pose
 from handover.road import RoadFrame
 from handover.topology import AgentSpec, Edge, Swarm, TopologyError, check_origin
@@ -111,13 +112,20 @@ def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.
         _edge(t, f"edges[{i}]")
         for i, t in enumerate(_array(top.get("edges", []), "edges", allow_empty=True))
     )
-    handover = copy.deepcopy(dict(_table(top.get("handover", {}), "handover", passthrough=True)))
+    handover = _handover(_table(top.get("handover", {}), "handover", passthrough=True))
     network = copy.deepcopy(dict(_table(top.get("network", {}), "network", passthrough=True)))
     args = (name, origin, road, zones, agents, edges, handover, network, footprint_tolerance_m)
     return Swarm(*args)
 
 
 _CAMERA_KEYS = {"width_px", "height_px", "hfov_deg"}
+
+
+def _handover(table: Mapping[str, Any]) -> HandoverParams:
+    try:
+        return HandoverParams.from_mapping(dict(table))
+    except (ValueError, TypeError) as e:
+        raise TopologyError(f"[handover] {e}") from e
 
 
 def _build(path: str, cls: type, *args: Any, **kwargs: Any) -> Any:

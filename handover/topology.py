@@ -15,6 +15,7 @@ from shapely.geometry import Point, Polygon
 from shapely.validation import explain_validity
 
 from handover.camera import CameraSpec, NadirCamera, Pose
+from handover.params import HandoverParams
 from handover.road import RoadFrame
 from handover.zones import ID_PATTERN, ZoneSet, shown
 
@@ -120,9 +121,10 @@ class Swarm:
     """The validated swarm: everything an agent needs to know about its neighbours.
 
     ``origin`` is ``(lat_deg, lon_deg, alt_m)`` of the ground frame's origin, or ``None``.
-    ``handover_params`` and ``network`` are the file's ``[handover]`` and ``[network]``
-    tables, untouched (their own modules validate them). ``footprint_tolerance_m``: how far
-    (m) an overlap polygon may reach outside a drone's nominal footprint.
+    ``handover``: the file's ``[handover]`` table, parsed once; ``network``: its
+    ``[network]`` table, untouched (the protocol layer parses it).
+    ``footprint_tolerance_m``: how far (m) an overlap polygon may reach outside a drone's
+    nominal footprint.
     """
 
     name: str
@@ -131,7 +133,7 @@ class Swarm:
     zones: ZoneSet
     agents: dict[str, AgentSpec]
     edges: tuple[Edge, ...]
-    handover_params: dict[str, Any] = field(default_factory=dict)
+    handover: HandoverParams = field(default_factory=HandoverParams)
     network: dict[str, Any] = field(default_factory=dict)
     footprint_tolerance_m: float = 5.0
     _footprints: dict[str, Polygon] = field(init=False, repr=False)
@@ -145,6 +147,8 @@ class Swarm:
             raise TopologyError("swarm road must be a RoadFrame")
         if not isinstance(self.zones, ZoneSet):
             raise TopologyError("swarm zones must be a ZoneSet")
+        if not isinstance(self.handover, HandoverParams):
+            raise TopologyError("swarm handover must be HandoverParams")
         if not self.agents:
             raise TopologyError("swarm has no agents")
         for key, spec in self.agents.items():

@@ -33,7 +33,6 @@ from pathlib import Path
 
 import numpy as np
 
-from handover.params import HandoverParams
 from sim_fleet.handover_metrics import transits
 from sim_fleet.harness import LocalStage, MethodResult, score
 from sim_fleet.fleet_results import fleet_stage, gather, parity
@@ -222,6 +221,6 @@ def bound_s(world: World, speed: float) -> float:
     bound) at this pace. An upstream's watermark held back by vehicles waiting for their ID
     (``max_hold_s``) does not take from it: the downstream's wait starts after the hold."""
     frame_s = float(np.median(np.diff(world.frame_times)))
-    max_wait_s = HandoverParams.from_mapping(world.swarm.handover_params).max_wait_s
+    max_wait_s = world.swarm.handover.max_wait_s
     return (max_wait_s - frame_s) / speed
 

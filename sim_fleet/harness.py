@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from handover.engine import Assignment
 from handover.params import HandoverParams
@@ -46,8 +46,7 @@ class LocalStage:
 
 def splits_tracks(world: World, method: str) -> bool:
     """Whether ``method`` continues broken local tracks, so can take split ones."""
-    return method in ENGINE_MODES and HandoverParams.from_mapping(
-        {**world.swarm.handover_params, "mode": method}).continues_tracks
+    return method in ENGINE_MODES and replace(world.swarm.handover, mode=method).continues_tracks
 
 
 def local_stage(world: World, detections: Mapping[str, MotTable] | None = None,
@@ -78,8 +77,7 @@ def run_method(world: World, stage: LocalStage, method: str,
     if method not in ENGINE_MODES:
         raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
     # TrackUpdates feed monitors, not IDs: the in-process reference leaves them out.
-    params = params or HandoverParams.from_mapping(
-        {**world.swarm.handover_params, "mode": method, "track_update_interval_s": 0.0})
+    params = params or replace(world.swarm.handover, mode=method, track_update_interval_s=0.0)
     observations = {a: tr.observations_by_time() for a, tr in stage.tracks.items()}
     run = run_in_process(world.swarm, params, [float(t) for t in world.frame_times],
                          lambda agent, t: observations[agent].get(t, []))

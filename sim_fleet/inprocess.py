@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
+from handover.drain import drain_times
 from handover.engine import Assignment, HandoverEngine, Observation
 from handover.messages import Watermark
 from handover.params import HandoverParams
@@ -17,8 +18,6 @@ from handover.topology import Swarm
 from protocol.memory_bus import InMemoryNetwork
 
 ObserveFn = Callable[[str, float], list[Observation]]
-
-DRAIN_STEP_S = 0.1  # after the last frame, how the clock advances while messages settle
 
 
 @dataclass
@@ -74,9 +73,7 @@ def run_in_process(
                 buses[agent].publish(message)
             collect(agent)
     # Let in-flight messages arrive and entries resolve as they would in a live swarm.
-    settle_until = now + params.time_gate_s + params.longest_wait_s + network.max_delay_s + 1.0
-    while now < settle_until:
-        now += DRAIN_STEP_S
+    for now in drain_times(now, params, network.max_delay_s):
         network.advance(now)
         for agent in agents:
             for message in engines[agent].step([], buses[agent].receive(now), now):

@@ -41,7 +41,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from handover.params import HandoverParams
+from handover.drain import drain_duration_s
 from handover.topology import Swarm, parse_swarm
 from sim_fleet.noise import write_drone_output
 from sim_fleet.swarm_layout import (
@@ -165,7 +165,8 @@ def fleet_swarm_mapping(world: World, endpoints: list[str]) -> dict[str, Any]:
     layout = layout_corridor(road, config.drones, config.overlap_m)
     rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(3)[0])
     mapping = build_swarm_mapping(zones, layout, config.misalign_m, rng, name=world.swarm.name,
-                                  base_port=None, handover=world.swarm.handover_params or None,
+                                  base_port=None,
+                                  handover=world.swarm.handover.to_mapping() or None,
                                   network=world.swarm.network or None)
     for agent, endpoint in zip(mapping["agents"], endpoints):
         agent["endpoint"] = endpoint
@@ -277,8 +278,7 @@ class Fleet:
     @property
     def expected_end(self) -> float:
         """Wall time by which every agent should have drained, flushed and left."""
-        p = HandoverParams.from_mapping(self.swarm.handover_params)
-        drain_s = p.time_gate_s + p.longest_wait_s + 1.0
+        drain_s = drain_duration_s(self.swarm.handover)
         return self.start_at + (self.last_data_t + drain_s) / self.config.speed + 1.0
 
     # -- processes ------------------------------------------------------------------------

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent import agent_process
 from agent.cli import main as cli
 from agent.config import detector_spec, load_swarm_file
 from agent.frames import DetectionReplay, FrameSourceError, VideoSource, read_frame_times
@@ -26,7 +25,6 @@ from perception.detections import Detections
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.messages import Offer, ResyncFloor
 from handover.params import HandoverParams
-from sim_fleet import inprocess
 from sim_fleet.fleet_results import parity, read_tracks
 from sim_fleet.launcher import fleet_swarm_mapping, free_ports, toml_text
 from sim_fleet.local_tracking import detections_of_frame, track_drone
@@ -228,10 +226,6 @@ def test_the_local_stage_gives_the_observations_and_rows_of_track_drone(world, t
         observed = {(t, o.local_id) for t, items in want.items() for o in items}
         assert late_rows and not late_rows & observed
     assert coasted > 0 and late > 0
-
-
-def test_the_agent_drains_like_the_in_process_run():
-    assert agent_process.DRAIN_STEP_S == inprocess.DRAIN_STEP_S
 
 
 def test_the_fleet_swarm_file_reads_back_as_the_worlds_swarm(world):

@@ -9,6 +9,7 @@ from shapely.geometry import Polygon
 
 from agent.config import ConfigError, load_swarm_file
 from handover.camera import CameraSpec, Pose
+from handover.params import HandoverParams
 from handover.topology import AgentSpec, Edge, Swarm, TopologyError, parse_swarm
 
 SWARM_3 = Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml"
@@ -53,7 +54,7 @@ def test_swarm_3_file():
         (side,) = {swarm.zones.side_of(z) for z in edge.zones}
         _, d = swarm.road.to_road(np.array(edge.polygon.representative_point().coords))
         assert np.sign(d[0]) == side
-    assert swarm.handover_params == {} and swarm.network == {}
+    assert swarm.handover == HandoverParams() and swarm.network == {}
     with pytest.raises(KeyError, match="uav1->uav3"):
         swarm.edge("uav1", "uav3")
     with pytest.raises(KeyError, match="uav9"):
@@ -109,14 +110,21 @@ def test_polygon_slightly_outside_footprint_is_tolerated():
         parse_swarm(m, footprint_tolerance_m=1.0)
 
 
-def test_passthrough_tables_are_copied():
+def test_the_handover_table_is_parsed_once_and_the_network_table_copied():
     m = base()
-    m["handover"] = {"dt_s": 2.0, "buffers": {"ttl_s": 30.0}}
-    m["network"] = {"mode": "peer"}
+    m["handover"] = {"time_gate_s": 2.0, "mode": "paper"}
+    m["network"] = {"mode": "peer", "buffers": {"ttl_s": 30.0}}
     swarm = parse_swarm(m)
-    m["handover"]["buffers"]["ttl_s"] = 1.0
-    assert swarm.handover_params == {"dt_s": 2.0, "buffers": {"ttl_s": 30.0}}
-    assert swarm.network == {"mode": "peer"}
+    m["network"]["buffers"]["ttl_s"] = 1.0
+    assert swarm.handover == HandoverParams(time_gate_s=2.0, mode="paper")
+    assert swarm.handover.to_mapping() == {"time_gate_s": 2.0, "mode": "paper"}
+    assert swarm.network == {"mode": "peer", "buffers": {"ttl_s": 30.0}}
+    m["handover"] = {"dt_s": 2.0}
+    with pytest.raises(TopologyError, match=r"\[handover\] unknown handover parameter\(s\): dt_s"):
+        parse_swarm(m)
+    m["handover"] = {"time_gate_s": -1.0}
+    with pytest.raises(TopologyError, match="time_gate_s must be finite and >= 0, got -1.0"):
+        parse_swarm(m)
 
 
 def test_defaults_and_overrides():

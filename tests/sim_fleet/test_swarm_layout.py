@@ -138,9 +138,9 @@ def test_the_mapping_carries_camera_zoning_and_pass_through_tables():
     zones = ZoneSet(TWO_WAY.zones, lateral_deadband_m=0.5, cos_min=0.2)
     camera = CameraSpec(1920, 1080, 70.0)
     swarm = build_swarm(zones, layout_corridor(STRAIGHT, 4, 40.0, camera), name="c4",
-                        base_port=None, origin=(35.0, 33.0, 10.0), handover={"ttl_s": 9.0})
+                        base_port=None, origin=(35.0, 33.0, 10.0), handover={"ttl_static_s": 9.0})
     assert swarm.name == "c4" and swarm.origin == (35.0, 33.0, 10.0)
-    assert swarm.handover_params == {"ttl_s": 9.0}
+    assert swarm.handover.ttl_static_s == 9.0
     assert (swarm.zones.lateral_deadband_m, swarm.zones.cos_min) == (0.5, 0.2)
     assert all(a.camera == camera and a.endpoint is None for a in swarm.agents.values())
 
