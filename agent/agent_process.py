@@ -43,7 +43,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from agent.agent_outputs import AgentOutputs
@@ -54,7 +54,7 @@ from agent.telemetry import TelemetryReader
 from handover.camera import NadirCamera, Pose
 from handover.drain import drain_times
 from handover.engine import HandoverEngine
-from handover.messages import Claim, InboxItem, Offer, PeerState, Watermark, WireMessage
+from handover.messages import InboxItem, Offer, PeerState, Watermark, WireMessage
 from handover.topology import Swarm
 from protocol.clock_offset import OffsetEstimator, to_local_time
 from protocol.codec import encode
@@ -140,7 +140,8 @@ class AgentProcess:
                                  frame_rate_hz or frames.frame_rate_hz,
                                  split_tracks=self.params.continues_tracks)
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
-        self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch)
+        self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch,
+                                     restored=self.journal.state)
         self._out = AgentOutputs(out_dir, self.journal.epoch)
         self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_before_telemetry": 0,
                        "frames_without_pose": 0, "frames_bad": 0,
@@ -342,9 +343,7 @@ class AgentProcess:
         if self.options.clock_sync:
             inbox = self._on_own_clock(inbox)
         for item in inbox:
-            if isinstance(item, Claim) and item.receiver == self.agent:
-                self.journal.claimed(item.sender, item.gid)
-            elif isinstance(item, PeerState):
+            if isinstance(item, PeerState):
                 self._peer_changed(item)
         outbox = self.engine.step(observations, inbox, now)
         # How far the watermark trails the frame: vehicles still waiting for their ID hold it
@@ -352,7 +351,7 @@ class AgentProcess:
         self._watermark_lags.extend(now - m.t for m in outbox if isinstance(m, Watermark))
         self._publish(outbox)
         self._collect()
-        self.journal.expire(now)
+        self.journal.retire(self.engine.take_retired(), now)
 
     def _peer_changed(self, state: PeerState) -> None:
         """An upstream back after it went away: ask for what it published meanwhile."""
@@ -380,14 +379,7 @@ class AgentProcess:
                 else to_local_time(item, self._offsets[item.sender].offset_s) for item in inbox]
 
     def _publish(self, outbox: list[WireMessage]) -> None:
-        base = self.journal.seq_base
         for msg in outbox:
-            # Sequence numbers go on from the previous run's (the engine restarts at 0).
-            if isinstance(msg, Offer):
-                msg = replace(msg, seq=msg.seq + base.get(msg.receiver, 0))
-            elif isinstance(msg, Watermark):
-                msg = replace(msg, last_seq={k: v + base.get(k, 0)
-                                             for k, v in msg.last_seq.items()})
             try:
                 encode(msg)  # never journal what peers would refuse
             except EncodeError as exc:

@@ -1,27 +1,25 @@
-"""The journal of an agent's outgoing buffer: a restarted agent loses no pending offer.
+"""The journal of an agent's outgoing state: a restarted agent loses no pending offer.
 
-An append-only JSON-lines file under the agent's state folder. Every offer is written (and
-flushed to the OS, so a kill -9 cannot lose it) before it is published; every claim that comes
-back is written when it arrives. Lines, in wire-map form (``protocol.codec.to_wire``)::
+The engine decides what is pending; the journal only persists it, in an append-only JSON-lines
+file under the agent's state folder. Every offer is written (and flushed to the OS, so a kill -9
+cannot lose it) before it is published; every offer the engine retires (claimed or expired,
+``HandoverEngine.take_retired``) is written when the engine says so. Lines, in wire-map form
+(``protocol.codec.to_wire``)::
 
     {"start": 2}                         the agent's start number (its engine epoch)
     {"seq": {"uav2": 41}}                last sequence number used per downstream neighbour
     {"offer": {...wire map...}}          an offer as published
-    {"claim": {"to": "uav2", "gid": "uav1-7"}}   uav2 took uav1-7
+    {"retired": {"to": "uav2", "gid": "uav1-7"}}   uav1-7 is no longer pending for uav2
 
 On open the file is replayed and compacted to the pending offers. The journal then:
-- gives the next start number (``epoch``): minted IDs of a restart cannot collide with the
-  ones before it (``HandoverEngine(epoch=...)``);
-- gives ``seq_base``, the last sequence number used per neighbour, which the agent adds to the
-  engine's (restarting at 0), so a downstream neighbour never takes a new offer for a duplicate;
+- gives the next start number (``epoch``) and the previous run's outgoing state (``state``:
+  sequence numbers and pending offers), both for ``HandoverEngine(epoch=..., restored=...)``;
 - answers resync queries with ``answer(peer)`` (thread-safe: Zenoh's threads call it): the
   pending offers to ``peer``, then a ``ResyncFloor`` with the last sequence number used for it,
   both read under one lock, so the floor never covers an offer that is pending and not in the
   answer.
 
-A pending offer expires by the engine's rule (``ttl_s`` of its last speed plus
-``track_forget_s`` after its last sample). A line that does not parse (a torn write) is
-skipped and counted in ``bad_lines``.
+A line that does not parse (a torn write) is skipped and counted in ``bad_lines``.
 """
 
 from __future__ import annotations
@@ -33,6 +31,7 @@ from collections import OrderedDict
 from pathlib import Path
 
 from handover.messages import Offer, ResyncFloor
+from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
 from protocol.codec import DecodeError, from_wire, to_wire
 
@@ -55,8 +54,9 @@ class OutgoingJournal:
         self._now = 0.0  # the newest data time this journal was told (s), for floors
         self.bad_lines = 0
         self.epoch = self._replay()
-        self.seq_base = dict(self._last_seq)
-        self.restored = sum(len(v) for v in self._pending.values())
+        self.state = OutgoingState(dict(self._last_seq), tuple(
+            o for offers in self._pending.values() for samples in offers.values() for o in samples))
+        self.restored = sum(len(offers) for offers in self._pending.values())  # (peer, gid)
         self._appended = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self._compact()
@@ -79,8 +79,8 @@ class OutgoingJournal:
                             self._note_seq(str(peer), int(seq))
                     elif "offer" in record:
                         self._add(self._offer(record["offer"]))
-                    elif "claim" in record:
-                        self._drop(str(record["claim"]["to"]), str(record["claim"]["gid"]))
+                    elif "retired" in record:
+                        self._drop(str(record["retired"]["to"]), str(record["retired"]["gid"]))
                     else:
                         self.bad_lines += 1
                 except (ValueError, TypeError, KeyError, AttributeError, DecodeError):
@@ -145,24 +145,14 @@ class OutgoingJournal:
             self._add(offer)
             self._append({"offer": to_wire(offer)})
 
-    def claimed(self, peer: str, gid: str) -> None:
-        """``peer`` took ``gid``: it is no longer pending."""
-        with self._lock:
-            if gid in self._pending.get(peer, {}):
-                self._drop(peer, gid)
-                self._append({"claim": {"to": peer, "gid": gid}})
-
-    def expire(self, now: float) -> int:
-        """Forget offers past their TTL at data time ``now`` (s); returns how many."""
-        p = self._params
+    def retire(self, retired: list[tuple[str, str]], now: float) -> None:
+        """The engine's ``(peer, gid)`` offers no longer pending at data time ``now`` (s)."""
         with self._lock:
             self._now = max(self._now, now)
-            stale = [(peer, gid) for peer, offers in self._pending.items()
-                     for gid, samples in offers.items()
-                     if now - samples[-1].t > p.ttl_s(samples[-1].speed) + p.track_forget_s]
-            for peer, gid in stale:
-                self._drop(peer, gid)
-        return len(stale)
+            for peer, gid in retired:
+                if gid in self._pending.get(peer, {}):
+                    self._drop(peer, gid)
+                    self._append({"retired": {"to": peer, "gid": gid}})
 
     def pending(self, peer: str) -> list[Offer]:
         """Every sample of the offers to ``peer`` that were not claimed or expired."""

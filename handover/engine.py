@@ -44,7 +44,7 @@ from handover.messages import (
     WireMessage,
 )
 from handover.offers import OfferSample, UpstreamView
-from handover.outgoing import OutgoingBuffers
+from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
 from handover.topology import Swarm
 
@@ -98,8 +98,11 @@ class _PendingEntry:
 
 class HandoverEngine:
     def __init__(
-        self, agent_id: str, swarm: Swarm, params: HandoverParams, epoch: int = 0
+        self, agent_id: str, swarm: Swarm, params: HandoverParams, epoch: int = 0,
+        restored: OutgoingState | None = None,
     ) -> None:
+        """``epoch``: this agent's start number (minted IDs of a restart cannot collide with
+        the ones before it); ``restored``: its outgoing state at the end of the previous run."""
         if agent_id not in swarm.agents:
             raise ValueError(f"agent {agent_id!r} is not in swarm {swarm.name!r}")
         self.agent_id = agent_id
@@ -125,7 +128,7 @@ class HandoverEngine:
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
         self._followers: dict[int, list[int]] = {}  # pending leader -> tracks continuing it
-        self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params)
+        self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored)
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self.claims_unknown = 0  # claims for gids this agent never offered
@@ -154,6 +157,11 @@ class HandoverEngine:
         taken = list(self._assignments)
         self._assignments.clear()
         return taken
+
+    def take_retired(self) -> list[tuple[str, str]]:
+        """``(downstream, gid)`` of the offers claimed or expired since the last call: what the
+        agent's journal drops from the outgoing state it persists."""
+        return self._outgoing.take_retired()
 
     def gid_of(self, local_id: int) -> str | None:
         track = self._tracks.get(local_id)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Container
+from collections.abc import Container, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -15,10 +16,26 @@ from handover.params import HandoverParams
 from handover.topology import Edge
 
 
-class OutgoingBuffers:
-    """One buffer per downstream edge, keyed by local track: the upstream agent owns its offers."""
+@dataclass(frozen=True)
+class OutgoingState:
+    """What the outgoing side must survive a restart with: the last sequence number used per
+    downstream neighbour (a neighbour never takes a new offer for a duplicate), and every
+    sample of the offers still pending (published, neither claimed nor expired)."""
 
-    def __init__(self, agent_id: str, edges: tuple[Edge, ...], params: HandoverParams) -> None:
+    last_seq: Mapping[str, int] = field(default_factory=dict)
+    offers: tuple[Offer, ...] = ()
+
+
+class OutgoingBuffers:
+    """One buffer per downstream edge, keyed by local track: the upstream agent owns its offers.
+
+    Offers restored from a previous run (``OutgoingState``) are keyed by their global ID
+    instead, as their local tracks are gone; they expire and are claimed like the others.
+    Every offer that stops being pending (claimed, or expired) is reported once by
+    ``take_retired``, which is all the agent's journal needs to know."""
+
+    def __init__(self, agent_id: str, edges: tuple[Edge, ...], params: HandoverParams,
+                 restored: OutgoingState | None = None) -> None:
         self._agent = agent_id
         self._edges = edges
         self._params = params
@@ -26,10 +43,31 @@ class OutgoingBuffers:
         self._areas = [e.polygon.buffer(params.offer_margin_m) for e in edges]
         for area in self._areas:
             shapely.prepare(area)
-        self._offers: dict[tuple[int, str], OutgoingOffer] = {}  # (local_id, target)
-        self._by_gid: dict[tuple[str, str], tuple[int, str]] = {}  # (target, gid)
-        self._next_seq = {edge.target: 0 for edge in edges}
+        # (local_id, target), or (gid, target) for a restored offer
+        self._offers: dict[tuple[int | str, str], OutgoingOffer] = {}
+        self._by_gid: dict[tuple[str, str], tuple[int | str, str]] = {}  # (target, gid)
+        restored = restored or OutgoingState()
+        self._next_seq = {edge.target: restored.last_seq.get(edge.target, 0) for edge in edges}
         self._announced: dict[str, float] = {}  # the last watermark published, per target
+        self._retired: list[tuple[str, str]] = []  # (target, gid) no longer pending
+        for offer in restored.offers:
+            self._restore(offer)
+
+    def _restore(self, offer: Offer) -> None:
+        if offer.receiver not in self._next_seq:  # an edge the swarm file no longer has
+            self._retired.append((offer.receiver, offer.gid))
+            return
+        sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading)
+        key = (offer.gid, offer.receiver)
+        known = self._offers.get(key)
+        if known is None:
+            samples = deque([sample], maxlen=self._params.max_samples_per_offer)
+            self._offers[key] = OutgoingOffer(offer.receiver, offer.zone, offer.t_first, samples,
+                                              offer.gid, sent=1)
+            self._by_gid[offer.receiver, offer.gid] = key
+        else:
+            known.samples.append(sample)
+            known.sent = len(known.samples)
 
     def inside(self, xy: np.ndarray) -> list[np.ndarray]:
         """Per edge, which ground points ``(N, 2)`` lie in its offer area."""
@@ -69,8 +107,16 @@ class OutgoingBuffers:
         key = self._by_gid.get((claimant, gid))
         if key is None:
             return False
-        self._offers[key].claimed = True
+        offer = self._offers[key]
+        if not offer.claimed:
+            offer.claimed = True
+            self._retired.append((claimant, gid))
         return True
+
+    def take_retired(self) -> list[tuple[str, str]]:
+        """``(target, gid)`` of every offer claimed or expired since the last call."""
+        retired, self._retired = self._retired, []
+        return retired
 
     def publish(self, now: float) -> list[WireMessage]:
         """Every unsent sample of a vehicle whose ID is known, then the watermark.
@@ -111,3 +157,5 @@ class OutgoingBuffers:
             if offer.gid is not None and (expired or offer.claimed and key[0] not in live_tracks):
                 del self._offers[key]
                 self._by_gid.pop((offer.target, offer.gid), None)
+                if not offer.claimed:
+                    self._retired.append((offer.target, offer.gid))

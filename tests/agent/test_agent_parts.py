@@ -24,6 +24,7 @@ from agent.local_stage import LocalStage
 from perception.detections import Detections
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.messages import Offer, ResyncFloor
+from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
 from sim_fleet.fleet_results import parity, read_tracks
 from sim_fleet.launcher import fleet_swarm_mapping, free_ports, toml_text
@@ -47,30 +48,30 @@ def world():
 def test_a_restart_gets_its_pending_offers_sequence_numbers_and_a_new_epoch(tmp_path):
     params = HandoverParams()
     journal = OutgoingJournal(tmp_path, "uav1", params)
-    assert (journal.epoch, journal.seq_base, journal.restored) == (0, {}, 0)
+    assert (journal.epoch, journal.state, journal.restored) == (0, OutgoingState(), 0)
     journal.record(offer(1, "uav1-4", 1.0))
     journal.record(offer(2, "uav1-5", 1.5))
     journal.record(offer(3, "uav1-4", 2.0))
     journal.record(offer(1, "uav1-4", 2.0, receiver="uav0"))
-    journal.claimed("uav2", "uav1-5")
-    journal.claimed("uav2", "uav1-99")  # unknown: nothing to drop
+    journal.retire([("uav2", "uav1-5"), ("uav2", "uav1-99")], 2.0)  # uav1-99: nothing to drop
     journal.close()
     with open(tmp_path / JOURNAL_FILE, "a", encoding="utf-8") as f:
         f.write('{"offer": {"v": 1, "k": "off')  # torn by a kill -9 mid-write
     restarted = OutgoingJournal(tmp_path, "uav1", params)
     assert restarted.epoch == 1 and restarted.bad_lines == 1
-    assert restarted.seq_base == {"uav2": 3, "uav0": 1}
+    assert restarted.state.last_seq == {"uav2": 3, "uav0": 1}
     assert restarted.pending("uav2") == [offer(1, "uav1-4", 1.0), offer(3, "uav1-4", 2.0)]
-    assert restarted.restored == 2 and restarted.pending_count == 2
-    ttl = params.ttl_s(12.0) + params.track_forget_s
-    assert restarted.expire(2.0 + ttl - 0.1) == 0
-    assert restarted.expire(2.0 + ttl + 0.1) == 2 and restarted.pending("uav2") == []
+    assert restarted.restored == 2 and restarted.pending_count == 2  # (peer, gid) pairs
+    assert set(restarted.state.offers) == {offer(1, "uav1-4", 1.0), offer(3, "uav1-4", 2.0),
+                                           offer(1, "uav1-4", 2.0, receiver="uav0")}
+    restarted.retire([("uav0", "uav1-4")], 3.0)
     restarted.close()
     third = OutgoingJournal(tmp_path, "uav1", params)
-    assert third.epoch == 2 and third.seq_base == {"uav2": 3, "uav0": 1}
+    assert third.epoch == 2 and third.state.last_seq == {"uav2": 3, "uav0": 1}
+    assert third.pending("uav0") == [] and third.restored == 1
     third.close()
     lines = (tmp_path / JOURNAL_FILE).read_text().splitlines()
-    assert len(lines) == 2 + 3  # compacted: start, seq and the three pending samples
+    assert len(lines) == 2 + 2  # compacted: start, seq and the two pending samples
 
 
 def test_a_resync_answer_ends_with_the_floor_of_the_numbers_used(tmp_path):
@@ -78,8 +79,7 @@ def test_a_resync_answer_ends_with_the_floor_of_the_numbers_used(tmp_path):
     assert journal.answer("uav2") == [ResyncFloor("uav1", "uav2", 0.0, 0)]  # nothing numbered
     journal.record(offer(1, "uav1-4", 1.0))
     journal.record(offer(2, "uav1-5", 1.5))
-    journal.claimed("uav2", "uav1-5")
-    journal.expire(3.0)  # data time goes on; nothing is stale yet
+    journal.retire([("uav2", "uav1-5")], 3.0)  # data time goes on
     assert journal.answer("uav2") == [offer(1, "uav1-4", 1.0),
                                       ResyncFloor("uav1", "uav2", 3.0, 2)]
     journal.close()

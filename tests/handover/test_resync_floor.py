@@ -1,18 +1,17 @@
 """A restarted downstream engine and its upstream's sequence numbers: the resync floor.
 
-uav1's engine hands one car to a fresh uav2 engine with no delay. ``seq_base`` plays uav1's
-journal: its numbers go on from a previous life of uav2 (1..seq_base went there and were
-claimed), as the agent adds ``OutgoingJournal.seq_base`` to them.
+uav1's engine hands one car to a fresh uav2 engine with no delay. uav1 restarts from its
+journal's outgoing state (``restored``): its numbers go on from a previous life of uav2
+(1..seq_base went there and were claimed).
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 
 from handover.engine import Assignment, HandoverEngine
 from handover.messages import Claim, Offer, PeerState, ResyncFloor, Watermark
+from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
 from sim_fleet.scripted import cruise, ideal_trackers
 
@@ -28,7 +27,8 @@ def run_pair(seq_base: int, floor: int | None, drop_seq: int | None = None
     answer) and an offer of uav1 lost on the way (``drop_seq``)."""
     topology, params = swarm(), HandoverParams()
     trackers = ideal_trackers(topology)
-    up, down = HandoverEngine("uav1", topology, params), HandoverEngine("uav2", topology, params)
+    up = HandoverEngine("uav1", topology, params, restored=OutgoingState({"uav2": seq_base}))
+    down = HandoverEngine("uav2", topology, params)
     to_down: list = [PeerState("uav3", False)]  # only uav1 hands over here
     if floor is not None:
         to_down.append(ResyncFloor("uav1", "uav2", 0.0, floor))
@@ -37,13 +37,7 @@ def run_pair(seq_base: int, floor: int | None, drop_seq: int | None = None
         claims = down.step(trackers["uav2"].observe([CAR], t), to_down, t)
         sent = up.step(trackers["uav1"].observe([CAR], t), to_up, t)
         to_up = [m for m in claims if isinstance(m, Claim)]
-        to_down = []
-        for msg in sent:
-            if isinstance(msg, Offer) and msg.seq + seq_base != drop_seq:
-                to_down.append(replace(msg, seq=msg.seq + seq_base))
-            elif isinstance(msg, Watermark):
-                to_down.append(replace(msg, last_seq={k: v + seq_base
-                                                      for k, v in msg.last_seq.items()}))
+        to_down = [m for m in sent if not (isinstance(m, Offer) and m.seq == drop_seq)]
     return down.take_assignments(), down.upstreams["uav1"].offers_lost
 
 
@@ -73,3 +67,28 @@ def test_an_offer_numbered_after_the_floor_and_never_delivered_is_still_lost():
     missing, lost = run_pair(BASE, BASE, drop_seq=BASE + 1)
     assert lost == 1
     assert handover(missing).t_decided > handover(floored).t_decided
+
+
+def test_a_restored_offer_is_claimed_or_expires_by_the_engines_rule_and_is_retired_once():
+    topology, params = swarm(), HandoverParams()
+    pending = [Offer("uav1", "uav2", 7, "uav1-3", "eastbound", 1.0, t, 180.0, 0.2, 12.0, 0.0)
+               for t in (1.0, 2.0)]
+    gone = Offer("uav1", "uav0", 2, "uav1-4", "eastbound", 1.0, 1.0, 180.0, 0.2, 12.0, 0.0)
+    state = OutgoingState({"uav2": 7}, (*pending, gone))
+    claimed = HandoverEngine("uav1", topology, params, epoch=1, restored=state)
+    assert claimed.take_retired() == [("uav0", "uav1-4")]  # uav0 is no neighbour any more
+    claimed.step([], [Claim("uav2", "uav1", "uav1-3", 2.5, 11)], 3.0)
+    assert claimed.take_retired() == [("uav2", "uav1-3")] and claimed.claims_unknown == 0
+    claimed.step([], [Claim("uav2", "uav1", "uav1-3", 2.5, 11)], 3.1)  # a duplicate
+    assert claimed.take_retired() == []
+    expiring = HandoverEngine("uav1", topology, params, epoch=1, restored=state)
+    expiring.take_retired()
+    expires_after = params.ttl_s(12.0) + params.track_forget_s
+    expiring.step([], [], 2.0 + expires_after - 0.1)
+    assert expiring.take_retired() == []
+    outbox = expiring.step([], [], 2.0 + expires_after + 0.1)
+    assert expiring.take_retired() == [("uav2", "uav1-3")]
+    # Numbers go on from the previous run's; nothing restored is published again.
+    assert not [m for m in outbox if isinstance(m, Offer)]
+    (watermark,) = [m for m in outbox if isinstance(m, Watermark)]
+    assert watermark.last_seq == {"uav2": 7}
