@@ -20,7 +20,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import TextIO
 
-from agent.local_stage import LocalTracks
+from perception.local_stage import LocalTracks
 
 TRACK_COLUMNS = ("epoch", "frame", "t", "local_id", "gid", "x1", "y1", "x2", "y2", "x", "y",
                  "speed_mps", "heading_rad", "moving", "coasted", "late")

@@ -49,7 +49,7 @@ from pathlib import Path
 from agent.agent_outputs import AgentOutputs
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
-from agent.local_stage import LocalStage
+from perception.local_stage import LocalStage
 from agent.telemetry import TelemetryReader
 from handover.camera import NadirCamera, Pose
 from handover.engine import HandoverEngine

@@ -1,5 +1,5 @@
-"""One drone's local stage, as its agent runs it (``agent.local_stage.LocalStage``), over a
-whole det file: detections -> ByteTrack -> ground -> kinematics.
+"""One drone's local stage, as its agent runs it (``perception.local_stage.LocalStage``),
+over a whole det file: detections -> ByteTrack -> ground -> kinematics.
 
 Rows flagged ``coasted`` are tracks ByteTrack lost a frame or two ago, at their predicted
 boxes with their last motion; rows flagged ``late`` are the first boxes of new tracks, added
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.local_stage import LocalStage
+from perception.local_stage import LocalStage
 from handover.camera import CameraSpec
 from handover.engine import Observation
 from perception.bytetrack import ByteTrackParams

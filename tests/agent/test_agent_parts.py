@@ -21,7 +21,7 @@ from agent.config import detector_spec, load_swarm_file
 from agent.frames import DetectionReplay, FrameSourceError, VideoSource, read_frame_times
 from agent.journal import JOURNAL_FILE, OutgoingJournal
 from agent.agent_outputs import AgentOutputs
-from agent.local_stage import LocalStage
+from perception.local_stage import LocalStage
 from perception.detections import Detections
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.messages import Offer, ResyncFloor
