@@ -18,7 +18,8 @@ Determinism under network delay rests on three rules:
 Minted IDs come from the local track ID (``uav2-17``), not from a counter, so they do not
 depend on the order in which decisions happen. A local track that breaks and restarts where
 the old one should be (same zone, lane and predicted position) keeps the old ID, and a new
-track where one was lost standing takes its ID (``handover/continuation.py``).
+track where one was lost standing takes its ID (``handover/identity.py``, which keeps the
+engine's record of its local tracks).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from handover.continuation import Continuation, LocalTrack
+from handover.identity import IdentityPolicy
 from handover.matching import Candidate, Entry, Match, assign
 from handover.messages import (
     Claim,
@@ -119,12 +120,10 @@ class HandoverEngine:
             )
             for edge in self._upstream_edges
         }
-        self._tracks: dict[int, LocalTrack] = {}
-        self._continuation = Continuation(swarm, self._view, params)
+        self._identity = IdentityPolicy(swarm, self._view, params)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
-        self._followers: dict[int, list[int]] = {}  # pending leader -> tracks continuing it
         self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params)
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
@@ -156,7 +155,7 @@ class HandoverEngine:
         return taken
 
     def gid_of(self, local_id: int) -> str | None:
-        track = self._tracks.get(local_id)
+        track = self._identity.tracks.get(local_id)
         return track.gid if track else None
 
     def outgoing_buffer(self, target: str) -> list[OutgoingOffer]:
@@ -203,33 +202,18 @@ class HandoverEngine:
         inside = self._outgoing.inside(xy)
         for i, obs in enumerate(observations):
             s, d, zone = float(s_all[i]), float(d_all[i]), zones[i]
-            track = self._tracks.get(obs.local_id)
-            if track is None:
-                track = self._tracks[obs.local_id] = LocalTrack(obs.local_id, now, now)
-                self._start_track(track, obs, s, d, zone, now)
-            elif track.successor is not None and track.last_t < now:
-                self._came_back(track, obs, now)
-            track.last_t = now
-            track.observation = obs
-            track.zone = zone or track.zone
+            if obs.local_id not in self._identity.tracks:
+                self._start_track(obs, s, d, zone, now)
+            # A continued track seen again takes its ID back from its successor.
+            successor = self._identity.seen(obs, zone, now)
+            if successor is not None:
+                self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
             self._settle_entry(obs, zone, now)
             if obs.heading_known:  # an offer needs the vehicle's motion
+                track = self._identity.tracks[obs.local_id]
                 sample = OfferSample(now, s, float(road.y_rel(d)), obs.speed, obs.heading)
                 self._outgoing.sample(track.local_id, track.gid, zone, sample,
                                       [bool(m[i]) for m in inside], track.first_t)
-
-    def _came_back(self, track: LocalTrack, obs: Observation, now: float) -> None:
-        """A continued track was seen again: it keeps its ID and its successor gets a new
-        one, unless the latest track down its chain of successors is the same vehicle (seen
-        within the continuation window, closer than a lane): then one vehicle flickered
-        between two tracks and every ID stays."""
-        successor, track.successor = track.successor, None
-        if self._continuation.flickered(self._tracks, successor, obs, now):
-            return
-        followers = self._followers.get(track.local_id, [])
-        if successor in followers:
-            followers.remove(successor)
-        self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
 
     def _zones_of(
         self, s: np.ndarray, d: np.ndarray, heading: np.ndarray, observations: list[Observation]
@@ -250,25 +234,21 @@ class HandoverEngine:
         return obs.heading_known and obs.speed >= self.params.heading_min_speed_mps
 
     def _start_track(
-        self, track: LocalTrack, obs: Observation, s: float, d: float, zone: str | None, now: float
+        self, obs: Observation, s: float, d: float, zone: str | None, now: float
     ) -> None:
         upstreams = tuple(
             edge.source
             for edge, area in zip(self._upstream_edges, self._entry_areas)
             if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
         )
-        leader = self._continuation.leader_for(
-            self._tracks.values(), s, d, zone, now, entering=bool(upstreams))
-        if leader is not None:
-            leader.successor = track.local_id
-            if leader.gid is None:  # takes the ID when the leader gets it
-                self._followers.setdefault(leader.local_id, []).append(track.local_id)
-            else:
-                self._set_gid(track.local_id, leader.gid, now, now, None, 0.0)
+        continued = self._identity.start(obs.local_id, s, d, zone, now, entering=bool(upstreams))
+        if continued is not None:
+            if continued.gid is not None:  # else it takes the ID when its leader gets one
+                self._set_gid(obs.local_id, continued.gid, now, now, None, 0.0)
             return
         if not upstreams:
-            gid = self._reentry_or_mint(track.local_id, now, s, d, zone)
-            self._set_gid(track.local_id, gid, now, now, None, 0.0)
+            gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)
+            self._set_gid(obs.local_id, gid, now, now, None, 0.0)
             return
         y_rel = float(self._swarm.road.y_rel(d))
         entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams)
@@ -371,11 +351,8 @@ class HandoverEngine:
     def _reentry_or_mint(
         self, local_id: int, t_start: float, s: float, d: float, zone: str | None
     ) -> str:
-        stood = self._continuation.reentered(self._tracks, local_id, t_start, s, d, zone)
-        if stood is None:
-            return self._mint(local_id)
-        stood.successor = local_id
-        return stood.gid
+        gid = self._identity.reentered(local_id, t_start, s, d, zone)
+        return self._mint(local_id) if gid is None else gid
 
     def _mint(self, local_id: int) -> str:
         return f"{self._id_prefix}-{local_id}"
@@ -383,10 +360,7 @@ class HandoverEngine:
     def _set_gid(
         self, local_id: int, gid: str, t_entry: float, now: float, upstream: str | None, cost: float
     ) -> None:
-        track = self._tracks.get(local_id)
-        if track is not None:
-            track.gid = gid
-        for follower in self._followers.pop(local_id, []):
+        for follower in self._identity.took_id(local_id, gid):
             self._set_gid(follower, gid, t_entry, now, None, 0.0)
         self._outgoing.set_gid(local_id, gid)
         self._assignments.append(Assignment(local_id, gid, t_entry, now, upstream, cost))
@@ -403,7 +377,7 @@ class HandoverEngine:
         self._next_track_update = now + interval
         tracks = tuple(
             TrackState(t.local_id, t.gid, o.x, o.y, o.speed, o.heading, o.moving)
-            for t in self._tracks.values()
+            for t in self._identity.tracks.values()
             if t.last_t == now and (o := t.observation) is not None
         )
         return [TrackUpdate(self.agent_id, now, tracks)]
@@ -411,12 +385,9 @@ class HandoverEngine:
     # -- bounded state ----------------------------------------------------------------------
 
     def _prune(self, now: float) -> None:
-        forget = self.params.track_forget_s
-        for local_id in [i for i, t in self._tracks.items() if now - t.last_t > forget]:
-            self._continuation.park(self._tracks.pop(local_id))
+        for local_id in self._identity.forget(now):
             self._settling.pop(local_id, None)
-        self._continuation.prune(now)
-        self._outgoing.prune(now, self._tracks)
+        self._outgoing.prune(now, self._identity.tracks)
         keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.longest_wait_s
         for view in self.upstreams.values():
             view.prune(now, keep_s)

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Literal
 
+from handover.identity import IdentityParams
+
 Mode = Literal["fifo", "paper", "skyrelay"]
 MODES: tuple[str, ...] = ("fifo", "paper", "skyrelay")
 
@@ -46,20 +48,9 @@ class HandoverParams:
     calibration_slack_m: float = 20.0  # how far a calibrated overlap may be off (skyrelay only)
     max_gap_s: float = 30.0  # bound on the time gate that the calibration slack widens
     entry_settle_s: float = 0.5  # entry attributes are taken from this first stretch of track
-    continuation_window_s: float = 2.0  # a new track may continue one lost this recently ...
-    continuation_along_m: float = 6.0  # ... this close along the road to where it should be,
-    continuation_along_s: float = 0.3  # ... plus this many seconds of its travel (speed error),
-    continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)
-    continuation_unknown_speed_mps: float = 30.0  # a lost track seen once may have driven on
-    continuation_edge_m: float = 6.0  # this close to the frame edge a cut box's motion is
-    continuation_edge_along_m: float = 2.0  # unreliable: it may stand still, this close
-    # Re-entry: a vehicle standing where the tracker keeps losing it (the frame edge, under a
-    # tree) for longer than the continuation window. A new track that would get a new ID
-    # takes the ID of a track lost standing this recently ...
-    reentry_window_s: float = 30.0
-    reentry_max_speed_mps: float = 2.0  # ... last seen at most this fast,
-    reentry_along_m: float = 5.0  # ... this close along the road (less than a car and its gap
-    # in a standing queue) and closer than a lane across, if no live track holds that ID.
+    # Local track identity (continuation, re-entry, splits; ``handover/identity.py``): its keys
+    # sit flat in the config table beside these (``from_mapping``).
+    identity: IdentityParams = IdentityParams()
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
     # An upstream's watermark waits for a vehicle's ID at most this long after it first saw
     # the vehicle, then goes on without it (its offer, once the ID is known, counts only for
@@ -76,9 +67,11 @@ class HandoverParams:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"handover mode must be one of {MODES}, got {self.mode!r}")
+        if not isinstance(self.identity, IdentityParams):
+            raise ValueError(f"handover identity must be IdentityParams, got {self.identity!r}")
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "mode":
+            if f.name in ("mode", "identity"):
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"handover {f.name} must be a number, got {value!r}")
@@ -108,12 +101,16 @@ class HandoverParams:
 
     @classmethod
     def from_mapping(cls, mapping: dict[str, Any]) -> HandoverParams:
-        """Build from a config table, rejecting unknown keys by name."""
-        known = {f.name for f in fields(cls)}
+        """Build from a config table, rejecting unknown keys by name; the identity policy's
+        keys (``IdentityParams``) are flat among the others."""
+        identity_keys = {f.name for f in fields(IdentityParams)}
+        known = {f.name for f in fields(cls)} - {"identity"} | identity_keys
         unknown = sorted(set(mapping) - known)
         if unknown:
             raise ValueError(f"unknown handover parameter(s): {', '.join(unknown)}")
-        return cls(**mapping)
+        identity = IdentityParams(**{k: v for k, v in mapping.items() if k in identity_keys})
+        return cls(identity=identity,
+                   **{k: v for k, v in mapping.items() if k not in identity_keys})
 
     @property
     def longest_wait_s(self) -> float:
@@ -127,12 +124,12 @@ class HandoverParams:
     @property
     def continues_tracks(self) -> bool:
         """Local track continuation: a broken local track passes its ID to its successor."""
-        return self.mode == "skyrelay" and self.continuation_window_s > 0
+        return self.mode == "skyrelay" and self.identity.continuation_window_s > 0
 
     @property
     def reenters_tracks(self) -> bool:
         """Re-entry: a track lost standing passes its ID to a new track where it stood."""
-        return self.continues_tracks and self.reentry_window_s > 0
+        return self.continues_tracks and self.identity.reentry_window_s > 0
 
     def time_gate_for(self, speed_mps: float | None) -> float:
         """Largest allowed gap between the upstream sighting and the entry.

@@ -1,8 +1,13 @@
-"""Local track continuation in one engine: a broken track's successor keeps its ID."""
+"""The identity policy in one engine: a broken track's successor keeps its ID, a track lost
+standing is re-entered; and each of its parameters changes what a scripted case gives."""
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
+
 from handover.engine import HandoverEngine, Observation
+from handover.identity import IdentityParams
 from handover.params import HandoverParams
 
 from corridor import EAST_LANES, swarm
@@ -27,14 +32,15 @@ def test_a_stub_seen_once_is_continued_by_the_track_that_drove_on():
 
 def test_a_stub_is_not_continued_beyond_the_unknown_speed_nor_backwards():
     params = HandoverParams()
-    for gap_m in (params.continuation_along_m + 0.4 * params.continuation_unknown_speed_mps + 1,
-                  -params.continuation_along_m - 1):
+    rules = params.identity
+    for gap_m in (rules.continuation_along_m + 0.4 * rules.continuation_unknown_speed_mps + 1,
+                  -rules.continuation_along_m - 1):
         stub, successor = _gids_of_a_stub_then_its_successor(params, gap_m)
         assert stub == "uav1-1" and successor == "uav1-2", gap_m
 
 
 def test_without_the_unknown_speed_allowance_the_stub_breaks():
-    params = HandoverParams(continuation_unknown_speed_mps=0.0)
+    params = HandoverParams.from_mapping({"continuation_unknown_speed_mps": 0.0})
     assert _gids_of_a_stub_then_its_successor(params, gap_m=6.8) == ("uav1-1", "uav1-2")
 
 
@@ -52,10 +58,11 @@ def test_a_track_with_known_motion_is_continued_before_a_stub_behind_it():
     assert engine.gid_of(3) == engine.gid_of(1) != engine.gid_of(2)
 
 
-def _continue_then_see_again(returning_x: float) -> tuple[str, str]:
+def _continue_then_see_again(returning_x: float, params: HandoverParams = HandoverParams()
+                             ) -> tuple[str, str]:
     """Car 1 stands at x 60 and is lost; track 2 starts beside where it stood and continues
     it; 0.5 s later track 2 is lost in turn and track 1 is seen again at ``returning_x``."""
-    engine = HandoverEngine("uav1", swarm(), HandoverParams())
+    engine = HandoverEngine("uav1", swarm(), params)
     y = EAST_LANES[0]
     engine.step([Observation(1, 60.0, y, 0.0, 0.0, moving=False)], [], 10.0)
     engine.step([Observation(2, 60.3, y, 0.0, 0.0, moving=False)], [], 10.2)
@@ -76,10 +83,11 @@ def test_a_continued_track_that_comes_back_elsewhere_takes_the_id_back():
     assert _continue_then_see_again(returning_x=53.0) == ("uav1-1", "uav1-2")
 
 
-def _gids_at_the_frame_edge(x: float, speed: float, new_x: float) -> tuple[str, str]:
+def _gids_at_the_frame_edge(x: float, speed: float, new_x: float,
+                            params: HandoverParams = HandoverParams()) -> tuple[str, str]:
     """uav1's calibrated view ends at x 200 (eastbound exit). Car 1, last seen at ``x``
     with ``speed``, is lost; 0.5 s later a new track starts at ``new_x`` in its lane."""
-    engine = HandoverEngine("uav1", swarm(), HandoverParams())
+    engine = HandoverEngine("uav1", swarm(), params)
     y = EAST_LANES[0]
     for k in range(3):
         engine.step([Observation(1, x, y, speed, 0.0, moving=speed > 0)], [], 10.0 + 0.1 * k)
@@ -100,13 +108,13 @@ def test_a_car_predicted_to_have_driven_out_of_view_is_not_continued():
 
 def _standing_then_new_track(
     agent: str, x: float, lost_s: float, new_x: float, speed: float = 0.0,
-    live_successor: bool = False, seen_s: float = 1.0,
+    live_successor: bool = False, seen_s: float = 1.0, params: HandoverParams = HandoverParams(),
 ) -> tuple[str | None, str | None]:
     """Car 1 stands at ``x`` in the first eastbound lane (creeping at ``speed``) for
     ``seen_s`` and is lost; ``lost_s`` later track 2 starts at ``new_x``. With
     ``live_successor`` the car drove on first and track 3 continued it; it is still seen.
     Runs long enough for every entry to be decided without an upstream (its wait runs out)."""
-    engine = HandoverEngine(agent, swarm(), HandoverParams())
+    engine = HandoverEngine(agent, swarm(), params)
     y, t = EAST_LANES[0], 10.0
     for k in range(round(seen_s / 0.1)):
         engine.step([Observation(1, x, y, speed, 0.0, moving=speed > 0)], [], t + 0.1 * k)
@@ -143,7 +151,7 @@ def test_a_car_standing_at_an_entry_edge_re_enters_when_no_upstream_offers_it():
 def test_no_re_entry_a_car_length_away_after_the_window_or_when_the_car_drove_on():
     params = HandoverParams()
     away = _standing_then_new_track("uav1", x=60.0, lost_s=5.0, new_x=60.0 + 6.5)
-    late = _standing_then_new_track("uav1", x=60.0, lost_s=params.reentry_window_s + 1,
+    late = _standing_then_new_track("uav1", x=60.0, lost_s=params.identity.reentry_window_s + 1,
                                     new_x=60.0)
     fast = _standing_then_new_track("uav1", x=60.0, lost_s=5.0, new_x=60.0, speed=4.0)
     drove_on = _standing_then_new_track("uav1", x=60.0, lost_s=5.0, new_x=60.0,
@@ -156,3 +164,85 @@ def test_a_car_cut_by_the_frame_edge_may_stand_where_it_was_seen():
     # stood there, and the new track where it was seen continues it; 3 m away is another.
     assert _gids_at_the_frame_edge(x=199.0, speed=3.0, new_x=199.3) == ("uav1-1", "uav1-1")
     assert _gids_at_the_frame_edge(x=199.0, speed=3.0, new_x=196.0) == ("uav1-1", "uav1-2")
+
+
+def _gids_of_a_break(params: HandoverParams, lost_s: float, along_m: float = 0.0,
+                     across_m: float = 0.0) -> tuple[str, str]:
+    """Car 1 drives east at 10 m/s and is lost; ``lost_s`` later track 2 starts ``along_m``
+    ahead of where it should be by then and ``across_m`` beside it."""
+    engine = HandoverEngine("uav1", swarm(), params)
+    y = EAST_LANES[0]
+    for k in range(5):
+        engine.step([Observation(1, 60.0 + k, y, 10.0, 0.0)], [], 10.0 + 0.1 * k)
+    due_x = 64.0 + 10.0 * lost_s
+    engine.step([Observation(2, due_x + along_m, y + across_m, 10.0, 0.0)], [], 10.4 + lost_s)
+    return engine.gid_of(1), engine.gid_of(2)
+
+
+def _with(**identity) -> HandoverParams:
+    """The default parameters but ``identity``'s, set as a swarm file's flat keys."""
+    return HandoverParams.from_mapping(identity)
+
+
+CONTINUED, NEW_ID = ("uav1-1", "uav1-1"), ("uav1-1", "uav1-2")
+
+# Per identity parameter: a scripted case the default continues (or re-enters), and a value of
+# that parameter under which the same case gets a new ID.
+CASES = {
+    "continuation_window_s": (lambda p: _gids_of_a_break(p, lost_s=1.5), 1.0),
+    "continuation_along_m": (lambda p: _gids_of_a_break(p, lost_s=0.5, along_m=7.5), 4.0),
+    "continuation_along_s": (lambda p: _gids_of_a_break(p, lost_s=0.5, along_m=7.5), 0.1),
+    "continuation_lateral_m": (lambda p: _gids_of_a_break(p, lost_s=0.5, across_m=1.0), 0.5),
+    "continuation_unknown_speed_mps": (
+        lambda p: _gids_of_a_stub_then_its_successor(p, gap_m=6.8), 0.0),
+    "continuation_edge_m": (
+        lambda p: _gids_at_the_frame_edge(x=199.0, speed=3.0, new_x=199.3, params=p), 0.5),
+    "continuation_edge_along_m": (
+        lambda p: _gids_at_the_frame_edge(x=199.0, speed=3.0, new_x=199.3, params=p), 0.2),
+    "reentry_window_s": (
+        lambda p: _standing_then_new_track("uav1", 60.0, lost_s=12.0, new_x=60.8, params=p),
+        10.0),
+    "reentry_max_speed_mps": (
+        lambda p: _standing_then_new_track("uav1", 60.0, lost_s=5.0, new_x=60.0, speed=1.5,
+                                           params=p), 1.0),
+    "reentry_along_m": (
+        lambda p: _standing_then_new_track("uav1", 60.0, lost_s=5.0, new_x=64.0, params=p),
+        3.0),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_each_identity_parameter_decides_its_case(name):
+    case, breaking_value = CASES[name]
+    assert case(HandoverParams()) == CONTINUED
+    assert case(_with(**{name: breaking_value})) == NEW_ID
+
+
+def test_a_flicker_is_one_vehicle_only_within_a_lane_of_the_successor():
+    # Track 1 comes back 0.2 m from its successor: one vehicle at the default lateral 1.5 m,
+    # two (the successor gets a new ID) when a lane is taken to be 0.1 m.
+    assert _continue_then_see_again(60.1) == CONTINUED
+    assert _continue_then_see_again(60.1, _with(continuation_lateral_m=0.1)) == NEW_ID
+
+
+def test_the_identity_keys_stay_flat_in_the_handover_table():
+    params = HandoverParams.from_mapping({"mode": "paper", "reentry_window_s": 12.0})
+    assert params.mode == "paper" and params.identity.reentry_window_s == 12.0
+    assert HandoverParams().identity == IdentityParams()
+    with pytest.raises(ValueError, match="handover continuation_window_s must be finite"):
+        HandoverParams.from_mapping({"continuation_window_s": -1.0})
+    with pytest.raises(ValueError, match="unknown handover parameter.*: identity"):
+        HandoverParams.from_mapping({"identity": {}})
+
+
+def test_a_re_found_track_changed_vehicles_past_its_off_course_allowance():
+    # 2 m off course after 0.5 s lost: past the default 1.5 m + 0.5 m/s, within either raised.
+    off, lost = np.array([2.0, np.nan]), np.array([0.5, 0.5])
+    assert IdentityParams().changed_vehicle(off, lost).tolist() == [True, False]
+    assert not IdentityParams(refound_off_course_m=2.0).changed_vehicle(off, lost).any()
+    assert not IdentityParams(refound_off_course_mps=1.0).changed_vehicle(off, lost).any()
+
+
+def test_the_young_track_rule_counts_frames_at_the_frame_rate():
+    assert IdentityParams().young_frames(10.0) == 10
+    assert IdentityParams(young_track_s=0.5).young_frames(30.0) == 15

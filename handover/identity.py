@@ -1,0 +1,285 @@
+"""The identity policy: which global ID a drone's local track carries when tracks break.
+
+The tracker loses a vehicle for a moment (a missed detection, a tree, the frame edge) and
+starts a new track on it; without this policy every such break would mint a new global ID.
+Three stages meet here, and their rules live together because each leans on the others:
+
+- **Splits** (the local stage, ``perception.local_stage``): a track the tracker re-finds
+  farther off its vehicle's course than ``refound_off_course_m`` plus
+  ``refound_off_course_mps`` per second lost took another vehicle, and restarts as a new
+  track (``IdentityParams.changed_vehicle``).
+- **Young tracks** (the tracker): a track lost before it was seen for ``young_track_s`` has a
+  velocity from a box or two, often cut at the frame edge; it is never re-found, and a new
+  track takes its vehicle over (``IdentityParams.young_frames``).
+- **Continuation**: a new track continues a track of its zone lost at most
+  ``continuation_window_s`` ago whose prediction is still in view (or out of view by no more
+  than its last sighting was: drift), closer than ``continuation_lateral_m`` across the road
+  and ``continuation_along_m`` plus ``continuation_along_s`` seconds of its travel along it;
+  it takes that track's ID (or the ID it gets, if it still waits for one).
+  - Stubs: a track seen once has no speed; it may have driven on at up to
+    ``continuation_unknown_speed_mps`` in its zone's direction, so its distance along the road
+    is only a bound, and a track whose motion is known ranks before it.
+  - Edge standing: a box cut by the frame edge grows and shrinks with the vehicle's visible
+    part, so within ``continuation_edge_m`` of the edge a lost track may also stand where it
+    was seen (within ``continuation_edge_along_m``), except for a new track entering from an
+    upstream overlap, where the upstream's offers decide.
+- **Flicker**: a continued track seen again keeps its ID, and its successor gets a new one,
+  unless the latest track down its chain of successors was seen within the window, closer
+  than a lane: then one vehicle flickered between tracks, and every ID stays.
+- **Re-entry**: a vehicle standing where the tracker keeps losing it (a queue at the frame
+  edge) for longer than the window. A new track that would otherwise get a new ID takes the
+  ID of a track lost standing (at most ``reentry_max_speed_mps``) at most
+  ``reentry_window_s`` before it started, within ``reentry_along_m`` along the road and a
+  lane across, if no track seen since holds that ID (the vehicle drove on).
+
+``IdentityPolicy`` holds the engine's record of its local tracks and answers its questions
+(which ID a new track continues, what a track that came back costs its successor, which
+tracks wait for a leader's ID); the engine never changes a ``LocalTrack`` itself.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from types import MappingProxyType
+from typing import TYPE_CHECKING
+
+import numpy as np
+import shapely
+
+from handover.topology import Swarm
+
+if TYPE_CHECKING:
+    from handover.engine import Observation
+    from handover.params import HandoverParams
+
+
+@dataclass(frozen=True)
+class IdentityParams:
+    """The identity policy's thresholds; each is a key of a swarm file's ``[handover]``."""
+
+    continuation_window_s: float = 2.0  # a new track may continue one lost this recently ...
+    continuation_along_m: float = 6.0  # ... this close along the road to where it should be,
+    continuation_along_s: float = 0.3  # ... plus this many seconds of its travel (speed error),
+    continuation_lateral_m: float = 1.5  # ... and this close across it (less than a lane)
+    continuation_unknown_speed_mps: float = 30.0  # a lost track seen once may have driven on
+    continuation_edge_m: float = 6.0  # this close to the frame edge a cut box's motion is
+    continuation_edge_along_m: float = 2.0  # unreliable: it may stand still, this close
+    # Re-entry: a new track that would get a new ID takes the ID of a track lost standing
+    # this recently ...
+    reentry_window_s: float = 30.0
+    reentry_max_speed_mps: float = 2.0  # ... last seen at most this fast,
+    reentry_along_m: float = 5.0  # ... this close along the road (less than a car and its gap
+    # in a standing queue) and closer than a lane across, if no live track holds that ID.
+    # A track re-found this far off its vehicle's course, plus this much per second it was
+    # lost, took another vehicle: lanes are 3.5 m apart, and a lane change moves a car
+    # sideways at about 1 m/s.
+    refound_off_course_m: float = 1.5
+    refound_off_course_mps: float = 0.5
+    young_track_s: float = 1.0  # a track lost before it was seen this long is never re-found
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"handover {f.name} must be a number, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"handover {f.name} must be finite and >= 0, got {value!r}")
+
+    def changed_vehicle(self, off_course_m: np.ndarray, lost_s: np.ndarray) -> np.ndarray:
+        """Which re-found tracks, ``off_course_m`` from where their last sighting ``lost_s``
+        ago puts them, took another vehicle (False where either is NaN)."""
+        return off_course_m > self.refound_off_course_m + self.refound_off_course_mps * lost_s
+
+    def young_frames(self, frame_rate_hz: float) -> int:
+        """``young_track_s`` in frames, for the tracker (``ByteTrackParams.young_frames``)."""
+        return round(self.young_track_s * frame_rate_hz)
+
+
+@dataclass
+class LocalTrack:
+    """The record of one local track; only ``IdentityPolicy`` changes it."""
+
+    local_id: int
+    first_t: float
+    last_t: float
+    gid: str | None = None
+    observation: Observation | None = None
+    zone: str | None = None
+    successor: int | None = None  # the later local track that continues this one
+
+
+@dataclass(frozen=True)
+class Continued:
+    """A new track continues a lost one: it takes ``gid``, or, where that is None, the lost
+    track's ID once it gets one (``IdentityPolicy.took_id`` returns it then)."""
+
+    gid: str | None
+
+
+class IdentityPolicy:
+    """One engine's local tracks, continued, flickering and re-entered by the rules above."""
+
+    def __init__(self, swarm: Swarm, view: shapely.Geometry, params: HandoverParams) -> None:
+        self._swarm = swarm
+        self._view = view  # the drone's calibrated footprint
+        self._edge = shapely.boundary(view)
+        shapely.prepare(self._edge)
+        self._p = params.identity
+        self._continues = params.continues_tracks
+        self._reenters = params.reenters_tracks
+        self._forget_s = params.track_forget_s
+        # A new track waits for its entry decision at most max_gap_s + longest_wait_s (and
+        # its joint window) after it starts; the re-entry window counts from its start.
+        self._parked_s = (self._p.reentry_window_s + params.max_gap_s + params.longest_wait_s
+                          + params.joint_window_s)
+        self._tracks: dict[int, LocalTrack] = {}
+        self._parked: dict[int, LocalTrack] = {}  # forgotten tracks lost standing, by local ID
+        self._followers: dict[int, list[int]] = {}  # leader waiting for its ID -> its successors
+
+    @property
+    def tracks(self) -> Mapping[int, LocalTrack]:
+        """The tracks seen within ``track_forget_s``, by local ID (read only)."""
+        return MappingProxyType(self._tracks)
+
+    def start(self, local_id: int, s: float, d: float, zone: str | None, now: float,
+              entering: bool) -> Continued | None:
+        """Record a new track at ``(s, d)``; it continues the recently lost track it starts
+        where that one should be, if any. ``entering``: it starts in an upstream overlap."""
+        self._tracks[local_id] = LocalTrack(local_id, now, now)
+        leader = self._leader_for(s, d, zone, now, entering)
+        if leader is None:
+            return None
+        leader.successor = local_id
+        if leader.gid is None:
+            self._followers.setdefault(leader.local_id, []).append(local_id)
+        return Continued(leader.gid)
+
+    def seen(self, obs: Observation, zone: str | None, now: float) -> int | None:
+        """Record a sighting of a started track. A continued track seen again takes its ID
+        back: return its successor, which then needs a new one (None: none does)."""
+        track = self._tracks[obs.local_id]
+        successor = None
+        if track.successor is not None and track.last_t < now:
+            successor, track.successor = track.successor, None
+            if self._flickered(successor, obs, now):
+                successor = None
+            elif successor in self._followers.get(track.local_id, []):
+                self._followers[track.local_id].remove(successor)
+        track.last_t = now
+        track.observation = obs
+        track.zone = zone or track.zone
+        return successor
+
+    def took_id(self, local_id: int, gid: str) -> list[int]:
+        """Record that a track got ``gid``; return the tracks continuing it that waited for
+        it, which take it too."""
+        track = self._tracks.get(local_id)
+        if track is not None:
+            track.gid = gid
+        return self._followers.pop(local_id, [])
+
+    def reentered(self, local_id: int, t_start: float, s: float, d: float,
+                  zone: str | None) -> str | None:
+        """The ID of the track lost standing where new track ``local_id``, started at
+        ``t_start`` at ``(s, d)``, now stands (the nearest along the road), if any; the new
+        track continues it."""
+        stood = self._stood_at(local_id, t_start, s, d, zone)
+        if stood is None:
+            return None
+        stood.successor = local_id
+        return stood.gid
+
+    def forget(self, now: float) -> list[int]:
+        """Forget the tracks unseen for ``track_forget_s``, and return their IDs; remember
+        those lost standing with an ID for re-entry, as long as a new track may need them."""
+        gone = [i for i, t in self._tracks.items() if now - t.last_t > self._forget_s]
+        for local_id in gone:
+            track = self._tracks.pop(local_id)
+            last = track.observation
+            if (self._reenters and track.gid is not None and track.successor is None
+                    and last is not None and last.speed <= self._p.reentry_max_speed_mps):
+                self._parked[local_id] = track
+        for local_id in [i for i, t in self._parked.items() if now - t.last_t > self._parked_s]:
+            del self._parked[local_id]
+        return gone
+
+    # -- rules ------------------------------------------------------------------------------
+
+    def _leader_for(self, s: float, d: float, zone: str | None, now: float,
+                    entering: bool) -> LocalTrack | None:
+        p = self._p
+        if not self._continues or zone is None:
+            return None
+        best, best_key = None, (True, math.inf)
+        for track in self._tracks.values():
+            last = track.observation
+            age = now - track.last_t
+            if track.successor is not None or last is None or track.zone != zone:
+                continue
+            if not 0 < age <= p.continuation_window_s:
+                continue
+            # Drift can put a sighting at the frame edge just outside the calibrated view:
+            # a prediction may lie out of view by no more than the sighting did.
+            sighting_out_m = shapely.distance(self._view, shapely.Point(last.x, last.y))
+            for x, y, along_limit in self._predictions(last, age, entering):
+                if shapely.distance(self._view, shapely.Point(x, y)) > sighting_out_m:
+                    continue
+                (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
+                along, across = abs(s - s_pred), abs(d - d_pred)
+                if not last.heading_known:  # a stub: its along is a bound, forward only
+                    forward = self._swarm.zones.direction_of(zone) * (s - s_pred)
+                    along = max(0.0, -forward)
+                    if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
+                        continue
+                key = (not last.heading_known, along)  # known motion ranks before a stub
+                if across < p.continuation_lateral_m and along < along_limit and key < best_key:
+                    best, best_key = track, key
+        return best
+
+    def _predictions(self, last: Observation, age: float, entering: bool
+                     ) -> list[tuple[float, float, float]]:
+        """Where a track last seen at ``last`` may be ``age`` later, each with the distance
+        along the road it may be off by."""
+        p = self._p
+        moved = (last.x + last.speed * age * math.cos(last.heading),
+                 last.y + last.speed * age * math.sin(last.heading),
+                 p.continuation_along_m + p.continuation_along_s * last.speed)
+        # A cut box's motion is unreliable: away from upstream overlaps, it may stand still.
+        edge_m = shapely.distance(self._edge, shapely.Point(last.x, last.y))
+        if edge_m < p.continuation_edge_m and last.speed > 0 and not entering:
+            return [moved, (last.x, last.y, p.continuation_edge_along_m)]
+        return [moved]
+
+    def _flickered(self, successor: int, obs: Observation, now: float) -> bool:
+        latest = self._tracks.get(successor)
+        while latest is not None and latest.successor is not None:
+            latest = self._tracks.get(latest.successor)
+        if latest is None or latest.observation is None:
+            return False
+        last, p = latest.observation, self._p
+        return (now - latest.last_t <= p.continuation_window_s
+                and math.hypot(last.x - obs.x, last.y - obs.y) < p.continuation_lateral_m)
+
+    def _stood_at(self, local_id: int, t_start: float, s: float, d: float,
+                  zone: str | None) -> LocalTrack | None:
+        p = self._p
+        if not self._reenters or zone is None:
+            return None
+        # A track seen since the new one started holds its ID: that one is the vehicle.
+        live = {t.gid for t in self._tracks.values()
+                if t.last_t >= t_start and t.local_id != local_id}
+        best, best_along = None, p.reentry_along_m
+        for track in [*self._parked.values(), *self._tracks.values()]:
+            last = track.observation
+            if (last is None or track.gid is None or track.gid in live
+                    or track.successor is not None or track.zone != zone
+                    or not 0 < t_start - track.last_t <= p.reentry_window_s
+                    or last.speed > p.reentry_max_speed_mps):
+                continue
+            (s_last,), (d_last,) = self._swarm.road.to_road(np.array([[last.x, last.y]]))
+            along = abs(s - s_last)
+            if abs(d - d_last) < p.continuation_lateral_m and along < best_along:
+                best, best_along = track, along
+        return best
