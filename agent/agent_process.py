@@ -140,7 +140,8 @@ class AgentProcess:
         self._nominal = swarm.agents[agent_id].pose
         self._stage = LocalStage(swarm.agents[agent_id].camera,
                                  frame_rate_hz or frames.frame_rate_hz,
-                                 split_tracks=self.params.continues_tracks)
+                                 split_tracks=self.params.continues_tracks,
+                                 identity=self.params.identity)
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch)
         self._out = AgentOutputs(out_dir, self.journal.epoch)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from handover.identity import IdentityParams
 from perception.bytetrack import ByteTrack, ByteTrackParams
 from perception.kalman import KalmanXYAH
 
@@ -9,14 +10,13 @@ DRONE_VIDEO_LOST_S = 2.0  # how long a lost vehicle is kept, in seconds of video
 DRONE_ASPECT_STD = 0.1  # initial and per-frame noise of the box's aspect ratio (w / h)
 DRONE_HEIGHT_VELOCITY_WEIGHT = 1.0 / 160.0  # initial height velocity std, share of the height
 DRONE_COAST_S = 0.3  # how long a lost vehicle's predicted box is still shown
-DRONE_YOUNG_S = 1.0  # a track lost before it was seen this long is never re-found
 # New tracks have no velocity yet: a car at 90 km/h moves over half its length in a frame at
 # 10 Hz, and its second box overlaps its first at IoU 0.27; IoU >= 0.1 confirms it.
 DRONE_UNCONFIRMED_MATCH = 0.9
 
 
 def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None, *,
-                        refind_young: bool = False) -> ByteTrack:
+                        young_frames: int | None = None) -> ByteTrack:
     """ByteTrack set up for nadir drone video of vehicles at ``frame_rate_hz`` detections/s.
 
     At 4K and a low detection rate a vehicle moves a third of its length between frames, so
@@ -29,15 +29,17 @@ def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = N
     seen from above keeps, gets no wide velocity prior. A vehicle the detector misses for a
     frame or two (``DRONE_COAST_S``) is shown at its predicted box meanwhile (``coasted``).
     A fast vehicle's second box barely overlaps its first, so a looser IoU confirms a new
-    track (``DRONE_UNCONFIRMED_MATCH``); a track lost within its first second
-    (``DRONE_YOUNG_S``) has a velocity from a box or two and is never re-found, unless
-    ``refind_young`` (for a handover method that cannot continue the track it breaks).
+    track (``DRONE_UNCONFIRMED_MATCH``); a track lost within its first ``young_frames``
+    (default: the identity policy's ``IdentityParams.young_track_s``) has a velocity from a
+    box or two and is never re-found (0, for a handover method that cannot continue the track
+    this breaks: any is).
     """
     params = params or ByteTrackParams(
         frame_rate=frame_rate_hz, track_buffer=round(30 * DRONE_VIDEO_LOST_S),
         fuse_score=False, predict_unconfirmed=True,
         coast_frames=round(DRONE_COAST_S * frame_rate_hz),
-        young_frames=0 if refind_young else round(DRONE_YOUNG_S * frame_rate_hz),
+        young_frames=(IdentityParams().young_frames(frame_rate_hz) if young_frames is None
+                      else young_frames),
         unconfirmed_match_thresh=DRONE_UNCONFIRMED_MATCH,
     )
     return ByteTrack(params, KalmanXYAH(

@@ -17,6 +17,7 @@ import numpy as np
 
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.engine import Observation
+from handover.identity import IdentityParams
 from perception.bytetrack import ByteTrackParams, TrackSet
 from perception.drone_tracker import drone_video_tracker
 from perception.detections import Detections
@@ -26,13 +27,6 @@ from perception.kinematics import (
     KinematicState,
     box_ground_points,
 )
-
-
-# A track ByteTrack re-finds this far off its vehicle's course (``off_course``), plus this much
-# per second it was lost, took another vehicle: lanes are 3.5 m apart, and a lane change moves
-# a car sideways at about 1 m/s.
-REFOUND_OFF_COURSE_M = 1.5
-REFOUND_OFF_COURSE_MPS = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,14 +58,18 @@ def _observations(tracks: TrackSet, ground: np.ndarray, state: KinematicState
 class LocalStage:
     """``split_tracks``: split a track where it may have changed vehicles (one lost young,
     one re-found off course), for an engine that continues broken tracks; without it each
-    split would cost the vehicle its ID."""
+    split would cost the vehicle its ID. ``identity``: the rules of both splits
+    (``IdentityParams.young_frames``, ``IdentityParams.changed_vehicle``), the engine's."""
 
     def __init__(self, camera: CameraSpec, frame_rate_hz: float,
                  tracker: ByteTrackParams | None = None,
-                 kinematics: KinematicsParams | None = None, split_tracks: bool = True) -> None:
+                 kinematics: KinematicsParams | None = None, split_tracks: bool = True,
+                 identity: IdentityParams | None = None) -> None:
         self.camera = camera
         self.split_tracks = split_tracks
-        self._tracker = drone_video_tracker(frame_rate_hz, tracker, refind_young=not split_tracks)
+        self._identity = identity or IdentityParams()
+        young_frames = self._identity.young_frames(frame_rate_hz) if split_tracks else 0
+        self._tracker = drone_video_tracker(frame_rate_hz, tracker, young_frames=young_frames)
         self._motion = KinematicsEstimator(kinematics or KinematicsParams())
         self._before: tuple[NadirCamera, np.ndarray] | None = None  # last frame's camera, boxes
 
@@ -83,7 +81,7 @@ class LocalStage:
         if refound.size == 0 or not self.split_tracks:
             return tracks
         off, gap = self._motion.off_course(t, tracks.track_id[refound], ground[refound])
-        jumped = refound[off > REFOUND_OFF_COURSE_M + REFOUND_OFF_COURSE_MPS * gap]
+        jumped = refound[self._identity.changed_vehicle(off, gap)]
         if jumped.size == 0:
             return tracks
         ids = tracks.track_id.copy()

@@ -53,12 +53,14 @@ def splits_tracks(world: World, method: str) -> bool:
 def local_stage(world: World, detections: Mapping[str, MotTable] | None = None,
                 split_tracks: bool = True) -> LocalStage:
     """ByteTrack and kinematics on every drone, over the noise model's detections or over
-    ``detections`` per drone (frames mode: a detector's output on rendered frames)."""
+    ``detections`` per drone (frames mode: a detector's output on rendered frames); tracks
+    split by the swarm file's identity rules."""
+    identity = HandoverParams.from_mapping(world.swarm.handover_params).identity
     tracks, truth = {}, {}
     for agent, output in world.outputs.items():
         det = output.det if detections is None else detections[agent]
         tracks[agent] = track_drone(agent, output.camera, world.poses[agent], det,
-                                    FRAME_RATE_HZ, split_tracks=split_tracks)
+                                    FRAME_RATE_HZ, split_tracks=split_tracks, identity=identity)
         truth[agent] = match_tracks_to_truth(tracks[agent].seen(), output.gt, output.gt_to_vehicle,
                                              world.frame_times)
     return LocalStage(tracks, truth)

@@ -20,6 +20,7 @@ import numpy as np
 from perception.local_stage import LocalStage
 from handover.camera import CameraSpec
 from handover.engine import Observation
+from handover.identity import IdentityParams
 from perception.bytetrack import ByteTrackParams
 from perception.detections import Detections
 from perception.kinematics import KinematicsParams
@@ -87,9 +88,10 @@ def track_drone(
     tracker: ByteTrackParams | None = None,
     kinematics: KinematicsParams | None = None,
     split_tracks: bool = True,
+    identity: IdentityParams | None = None,
 ) -> DroneTracks:
     """Run the drone's local stage over its detections; ``poses.t[k]`` is frame ``k + 1``."""
-    stage = LocalStage(camera, frame_rate_hz, tracker, kinematics, split_tracks)
+    stage = LocalStage(camera, frame_rate_hz, tracker, kinematics, split_tracks, identity)
     order = np.argsort(det.frame, kind="stable")
     bounds = np.searchsorted(det.frame[order], np.arange(1, len(poses.t) + 2))
     columns: dict[str, list] = {k: [] for k in _COLUMNS}

@@ -24,6 +24,7 @@ from agent.agent_outputs import AgentOutputs
 from perception.local_stage import LocalStage
 from perception.detections import Detections
 from handover.camera import CameraSpec, NadirCamera, Pose
+from handover.identity import IdentityParams
 from handover.messages import Offer, ResyncFloor
 from handover.params import HandoverParams
 from sim_fleet import inprocess
@@ -331,3 +332,29 @@ def test_a_track_re_found_off_its_course_is_a_new_track(speed, shift_m, same_tra
     # ByteTrack re-finds track 1 each time (IoU > 0.2); the ground says whether its car could
     # have got there in 0.6 s (1.5 m + 0.5 m/s).
     assert ids[20] == ([1] if same_track else [2]) and ids[21] == ids[20]
+
+
+@pytest.mark.parametrize(("identity", "same_track"), [
+    (IdentityParams(), False),
+    (IdentityParams(refound_off_course_m=2.5), True),
+    (IdentityParams(refound_off_course_mps=2.0), True),  # 1.5 m + 2 m/s over the 0.6 s lost
+])
+def test_the_off_course_allowance_is_the_identity_policys(identity, same_track):
+    # A standing car re-found 2.2 m away: another car by default, the same under a wider rule.
+    spec, pose = CameraSpec(3840, 2160, 84.0), Pose(0.0, 0.0, 111.0)
+    stage = LocalStage(spec, FRAME_RATE_HZ, identity=identity)
+    ids = [[o.local_id for o in stage.step(t, d, pose).observations]
+           for t, d in _refound_frames(NadirCamera(spec, pose), 0.0, 2.2)]
+    assert ids[20] == ([1] if same_track else [2])
+
+
+def test_a_track_lost_before_the_young_track_time_is_never_re_found():
+    # Seen for 1.5 s, lost, then seen where it stood: re-found when young means under 1 s (the
+    # default), a new track (confirmed a frame later) when it means under 2 s.
+    spec, pose = CameraSpec(3840, 2160, 84.0), Pose(0.0, 0.0, 111.0)
+    for identity, after in ((IdentityParams(), [[1], [1]]),
+                            (IdentityParams(young_track_s=2.0), [[], [2]])):
+        stage = LocalStage(spec, FRAME_RATE_HZ, identity=identity)
+        ids = [[o.local_id for o in stage.step(t, d, pose).observations]
+               for t, d in _refound_frames(NadirCamera(spec, pose), 0.0, 0.0)]
+        assert ids[20:22] == after, identity
