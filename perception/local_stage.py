@@ -58,8 +58,9 @@ def _observations(tracks: TrackSet, ground: np.ndarray, state: KinematicState
 class LocalStage:
     """``split_tracks``: split a track where it may have changed vehicles (one lost young,
     one re-found off course), for an engine that continues broken tracks; without it each
-    split would cost the vehicle its ID. ``identity``: the rules of both splits
-    (``IdentityParams.young_frames``, ``IdentityParams.changed_vehicle``), the engine's."""
+    split would cost the vehicle its ID. Both rules are the identity policy's
+    (``IdentityParams.young_frames``, ``changed_vehicle``): ``identity``, an agent's from its
+    swarm file's ``[handover]``."""
 
     def __init__(self, camera: CameraSpec, frame_rate_hz: float,
                  tracker: ByteTrackParams | None = None,
