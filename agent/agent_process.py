@@ -49,7 +49,7 @@ from pathlib import Path
 from agent.agent_outputs import AgentOutputs
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
-from agent.local_stage import LocalStage
+from perception.local_stage import LocalStage
 from agent.telemetry import TelemetryReader
 from handover.camera import NadirCamera, Pose
 from handover.drain import drain_times
@@ -138,7 +138,8 @@ class AgentProcess:
         self._nominal = swarm.agents[agent_id].pose
         self._stage = LocalStage(swarm.agents[agent_id].camera,
                                  frame_rate_hz or frames.frame_rate_hz,
-                                 split_tracks=self.params.continues_tracks)
+                                 split_tracks=self.params.continues_tracks,
+                                 identity=self.params.identity)
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch,
                                      restored=self.journal.state)

@@ -112,12 +112,13 @@ def test_polygon_slightly_outside_footprint_is_tolerated():
 
 def test_the_handover_table_is_parsed_once_and_the_network_table_copied():
     m = base()
-    m["handover"] = {"time_gate_s": 2.0, "mode": "paper"}
+    m["handover"] = {"time_gate_s": 2.0, "mode": "paper", "reentry_window_s": 9.0}
     m["network"] = {"mode": "peer", "buffers": {"ttl_s": 30.0}}
     swarm = parse_swarm(m)
     m["network"]["buffers"]["ttl_s"] = 1.0
-    assert swarm.handover == HandoverParams(time_gate_s=2.0, mode="paper")
-    assert swarm.handover.to_mapping() == {"time_gate_s": 2.0, "mode": "paper"}
+    assert swarm.handover == HandoverParams.from_mapping(m["handover"])
+    assert swarm.handover.identity.reentry_window_s == 9.0
+    assert swarm.handover.to_mapping() == m["handover"]
     assert swarm.network == {"mode": "peer", "buffers": {"ttl_s": 30.0}}
     m["handover"] = {"dt_s": 2.0}
     with pytest.raises(TopologyError, match=r"\[handover\] unknown handover parameter\(s\): dt_s"):
