@@ -13,12 +13,12 @@ from protocol.codec import (
     decode,
     encode,
     from_wire,
-    is_valid_id,
     to_wire,
 )
 from protocol.errors import BusClosedError, DecodeError, EncodeError, ProtocolError
 from protocol.keys import KeyParts, Topic, key_for, parse_key
 from protocol.memory_bus import InMemoryBus, InMemoryNetwork, LinkConditions
+from protocol.wire_fields import is_valid_id
 
 __all__ = [
     "MAX_PAYLOAD_BYTES",

@@ -18,7 +18,8 @@ import math
 from collections import deque
 from dataclasses import replace
 
-from handover.messages import Claim, Offer, ResyncFloor, TrackUpdate, Watermark, WireMessage
+from handover.messages import ResyncFloor, WireMessage
+from protocol.registry import MESSAGES, MessageRegistry
 
 DEFAULT_WINDOW = 16  # probes kept: a minute of them at one probe every few seconds
 
@@ -58,12 +59,13 @@ class OffsetEstimator:
         return 0.5 * min(self._samples)[0] if self._samples else math.inf
 
 
-def to_local_time(msg: WireMessage | ResyncFloor, offset_s: float) -> WireMessage | ResyncFloor:
-    """``msg`` (stamped on a clock ``offset_s`` ahead of ours) with its times on our clock."""
+def to_local_time(msg: WireMessage | ResyncFloor, offset_s: float,
+                  registry: MessageRegistry = MESSAGES) -> WireMessage | ResyncFloor:
+    """``msg`` (stamped on a clock ``offset_s`` ahead of ours) with its data times (its row's
+    ``data_times``) on our clock."""
     if offset_s == 0.0:
         return msg
-    if isinstance(msg, Offer):
-        return replace(msg, t_first=msg.t_first - offset_s, t=msg.t - offset_s)
-    if isinstance(msg, Watermark | Claim | TrackUpdate | ResyncFloor):
-        return replace(msg, t=msg.t - offset_s)
-    raise ValueError(f"not a wire message: {msg!r}")
+    kind = registry.kind_of(msg)
+    if kind is None:
+        raise ValueError(f"not a wire message: {msg!r}")
+    return replace(msg, **{name: getattr(msg, name) - offset_s for name in kind.data_times})

@@ -21,40 +21,35 @@ from collections import deque
 from collections.abc import Callable, Sized
 from dataclasses import fields
 
-from handover.messages import Claim, InboxItem, Offer, PeerState, ResyncFloor, TrackUpdate
-from handover.messages import Watermark, WireMessage
+from handover.messages import InboxItem, PeerState, ResyncFloor, WireMessage
 from protocol import keys
 from protocol.bus import BusStats
 from protocol.codec import decode
 from protocol.errors import DecodeError
-from protocol.keys import Topic
 from protocol.network import NetworkParams
 from protocol.rate_limit import SenderLimits
+from protocol.registry import MESSAGES, MessageRegistry
 
 KEPT_ERRORS = 64  # decode errors kept for take_errors(); stats count all of them
 KEPT_LATENCIES = 100_000  # one-hop latencies kept (the newest); a run's worth at 10 Hz
-# The topics each type may arrive on: a resync's answer (offers, then its floor) comes on the
-# buffer key it asked.
-_TOPICS_OF = {Offer: (Topic.OFFERS, Topic.BUFFER), Claim: (Topic.CLAIMS,),
-              Watermark: (Topic.WATERMARK,), TrackUpdate: (Topic.TRACKS,),
-              ResyncFloor: (Topic.BUFFER,)}
 
 
-def checked_message(swarm: str, key: str, payload: bytes,
-                    receiver: str | None) -> WireMessage | ResyncFloor:
+def checked_message(swarm: str, key: str, payload: bytes, receiver: str | None,
+                    registry: MessageRegistry = MESSAGES) -> WireMessage | ResyncFloor:
     """The message in ``payload`` if its key agrees with it: same swarm, the sender's own key,
-    a topic of its type and, for offers, claims and floors, ``receiver`` (when given) as the
-    peer."""
-    msg = decode(payload)
+    a topic of its kind and, for a kind sent to its receiver alone, ``receiver`` (when given)
+    as the peer."""
+    msg = decode(payload, registry)
     try:
-        parts = keys.parse_key(key)
+        parts = keys.parse_key(key, registry)
     except ValueError as exc:
         raise DecodeError(str(exc)) from None
-    topics = _TOPICS_OF[type(msg)]
+    kind = registry.kind_of(msg)  # decode gives only registered kinds
+    topics = kind.topics
     if parts.swarm != swarm or parts.agent != msg.sender or parts.topic not in topics:
         raise DecodeError(f"{type(msg).__name__} from {msg.sender!r} on key {key!r}: the key "
                           f"must be {swarm}/{msg.sender}/{' or '.join(topics)}")
-    if isinstance(msg, Offer | Claim | ResyncFloor) and (
+    if kind.addressed and (
             parts.peer != msg.receiver or receiver is not None and msg.receiver != receiver):
         raise DecodeError(f"{type(msg).__name__} to {msg.receiver!r} on key {key!r}")
     return msg

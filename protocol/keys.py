@@ -20,39 +20,28 @@ special characters ('/', '*', '$', '?', '#') out. Agent names may not be a topic
 
 from __future__ import annotations
 
-from enum import StrEnum
+from collections.abc import Iterable
 from typing import NamedTuple
 
-from handover.messages import Claim, Offer, TrackUpdate, Watermark, WireMessage
-from protocol.codec import is_valid_id
+from handover.messages import WireMessage
+from protocol.registry import MESSAGES, MessageRegistry
+from protocol.topics import Topic
+from protocol.wire_fields import is_valid_id
 
 ROOT = "skyrelay"
 
-
-class Topic(StrEnum):
-    """The chunk that names what a key carries."""
-
-    OFFERS = "offers"
-    CLAIMS = "claims"
-    WATERMARK = "watermark"
-    TRACKS = "tracks"
-    TELEMETRY = "telemetry"
-    BUFFER = "buffer"
-    CLOCK = "clock"
-    ALIVE = "alive"
-
-
-# Keys <A>/<topic>/<B>; the other agent topics are <A>/<topic>.
-_PEER_TOPICS = frozenset({Topic.OFFERS, Topic.CLAIMS, Topic.BUFFER})
-_TOPIC_NAMES = frozenset(topic.value for topic in Topic)
+_BUILT_IN_TOPICS = frozenset(topic.value for topic in Topic)
+# No agent may be called like a topic (see the module docstring).
+_TOPIC_NAMES = _BUILT_IN_TOPICS | MESSAGES.topics
 
 
 class KeyParts(NamedTuple):
-    """A parsed key: ``agent`` publishes on it; ``peer`` is the other end, when there is one."""
+    """A parsed key: ``agent`` publishes on it; ``peer`` is the other end, when there is one.
+    ``topic`` is a ``Topic`` for the built-in topics."""
 
     swarm: str
     agent: str
-    topic: Topic
+    topic: str
     peer: str | None
 
 
@@ -142,30 +131,40 @@ def all_alive_key(swarm: str) -> str:
     return _key(swarm, Topic.ALIVE, "*")
 
 
-def key_for(swarm: str, msg: WireMessage) -> str:
+def key_for(swarm: str, msg: WireMessage, registry: MessageRegistry = MESSAGES) -> str:
     """The key a wire message is published on."""
-    if isinstance(msg, Offer):
-        return offers_key(swarm, msg.sender, msg.receiver)
-    if isinstance(msg, Claim):
-        return claims_key(swarm, msg.sender, msg.receiver)
-    if isinstance(msg, Watermark):
-        return watermark_key(swarm, msg.sender)
-    if isinstance(msg, TrackUpdate):
-        return tracks_key(swarm, msg.sender)
-    raise ValueError(f"not a wire message, it has no key: {msg!r}")
+    kind = registry.kind_of(msg)
+    if kind is None or kind.delivery is None:
+        raise ValueError(f"not a wire message, it has no key: {msg!r}")
+    if kind.addressed:
+        return _pair_key(swarm, msg.sender, kind.topic, msg.receiver)  # type: ignore[union-attr]
+    return _key(swarm, check_agent(msg.sender), kind.topic)
 
 
-def parse_key(key: str) -> KeyParts:
+def subscriptions(swarm: str, receiver: str, neighbours: Iterable[str],
+                  registry: MessageRegistry = MESSAGES) -> list[str]:
+    """What ``receiver`` subscribes to: the messages of each published kind addressed to it,
+    from anyone, and those its ``neighbours`` send to every neighbour."""
+    keys = []
+    for kind in registry.published():
+        if kind.addressed:
+            keys.append(_key(swarm, "*", kind.topic, check_agent(receiver)))
+        else:
+            keys += [_key(swarm, check_agent(peer), kind.topic) for peer in sorted(neighbours)]
+    return keys
+
+
+def parse_key(key: str, registry: MessageRegistry = MESSAGES) -> KeyParts:
     """The parts of a concrete key (no wildcards); ``ValueError`` naming the key otherwise."""
     if not isinstance(key, str):
         raise TypeError(f"a key is a str, got {key!r}")
     try:
-        return _parse(key)
+        return _parse(key, registry)
     except ValueError as exc:
         raise ValueError(f"malformed skyrelay key {key!r}: {exc}") from None
 
 
-def _parse(key: str) -> KeyParts:
+def _parse(key: str, registry: MessageRegistry) -> KeyParts:
     chunks = key.split("/")
     if len(chunks) < 4 or chunks[0] != ROOT:
         raise ValueError(f"expected {ROOT}/<swarm>/... with at least 4 chunks")
@@ -176,10 +175,10 @@ def _parse(key: str) -> KeyParts:
             raise ValueError("expected alive/<agent>")
         return KeyParts(swarm, check_agent(rest[1]), Topic.ALIVE, None)
     agent = check_agent(rest[0])
-    if rest[1] not in _TOPIC_NAMES or rest[1] == Topic.ALIVE:
+    if rest[1] not in _TOPIC_NAMES | registry.topics or rest[1] == Topic.ALIVE:
         raise ValueError(f"unknown topic {rest[1]!r}")
-    topic = Topic(rest[1])
-    if topic in _PEER_TOPICS:
+    topic = Topic(rest[1]) if rest[1] in _BUILT_IN_TOPICS else rest[1]
+    if topic in registry.peer_topics:
         if len(rest) != 3:
             raise ValueError(f"expected <agent>/{topic}/<peer>")
         peer = check_agent(rest[2])

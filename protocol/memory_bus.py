@@ -32,11 +32,12 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
-from handover.messages import Claim, InboxItem, Offer, PeerState, TrackUpdate, Watermark
+from handover.messages import InboxItem, PeerState
 from protocol.bus import BusStats
 from protocol.codec import decode, encode
-from protocol.errors import BusClosedError, DecodeError, EncodeError
+from protocol.errors import BusClosedError, DecodeError
 from protocol.keys import check_agent
+from protocol.registry import MESSAGES, MessageRegistry
 
 if TYPE_CHECKING:
     import numpy as np
@@ -97,6 +98,7 @@ class InMemoryNetwork:
 
     ``rng`` (a ``numpy.random.Generator``) is required when jitter, loss or duplication is on.
     ``through_codec=False`` passes message objects as they are: faster, but no wire checks.
+    ``registry``: the message kinds it carries (``protocol.registry``).
     """
 
     def __init__(
@@ -110,6 +112,7 @@ class InMemoryNetwork:
         rng: np.random.Generator | None = None,
         through_codec: bool = True,
         start_s: float = 0.0,
+        registry: MessageRegistry = MESSAGES,
     ) -> None:
         self.conditions = LinkConditions(delay_s, jitter_s, drop_prob, duplicate_prob, reorder)
         if rng is None and self.conditions.random:
@@ -118,6 +121,7 @@ class InMemoryNetwork:
         if not math.isfinite(start_s):
             raise ValueError(f"network start_s must be finite, got {start_s!r}")
         self.through_codec = through_codec
+        self.registry = registry
         self._rng = rng
         self._now = float(start_s)
         self._endpoints: dict[str, InMemoryBus] = {}
@@ -208,17 +212,16 @@ class InMemoryNetwork:
         return due_s
 
     def _publish(self, bus: InMemoryBus, msg: WireMessage) -> None:
-        if not isinstance(msg, Offer | Claim | Watermark | TrackUpdate):
-            raise EncodeError(f"not a wire message: {msg!r}")
+        kind = self.registry.published_kind(msg)
         if msg.sender != bus.agent:
             raise ValueError(f"endpoint of {bus.agent!r} cannot publish a message from "
                              f"{msg.sender!r}")
-        payload = encode(msg) if self.through_codec else msg
+        payload = encode(msg, self.registry) if self.through_codec else msg
         self._count(bus, "sent")
         if not bus._alive:
             self._count(bus, "undeliverable")
             return
-        if isinstance(msg, Offer | Claim):
+        if kind.addressed:
             target = self._endpoints.get(msg.receiver)
             if target is None or not target._alive:
                 self._count(bus, "undeliverable")
@@ -279,9 +282,9 @@ class InMemoryNetwork:
 class InMemoryBus:
     """One agent's endpoint on an ``InMemoryNetwork`` (a ``protocol.bus.Bus``).
 
-    Made by ``InMemoryNetwork.endpoint``. ``neighbours`` are the agents whose Watermark,
-    TrackUpdate and liveliness this endpoint receives; Offers and Claims addressed to it
-    arrive from anyone.
+    Made by ``InMemoryNetwork.endpoint``. ``neighbours`` are the agents whose messages to
+    every neighbour (watermarks, tracks) and liveliness this endpoint receives; messages
+    addressed to it (offers, claims) arrive from anyone.
     """
 
     def __init__(self, network: InMemoryNetwork, agent: str, neighbours: frozenset[str]) -> None:
@@ -319,7 +322,7 @@ class InMemoryBus:
             _, _, item = heapq.heappop(self._inbox)
             if isinstance(item, bytes):
                 try:
-                    item = decode(item)
+                    item = decode(item, self._network.registry)
                 except DecodeError as exc:
                     self._network._count(self, "decode_errors")
                     self._errors.append(exc)

@@ -68,16 +68,7 @@ from collections.abc import Callable, Iterable
 
 import zenoh
 
-from handover.messages import (
-    Claim,
-    InboxItem,
-    Offer,
-    PeerState,
-    ResyncFloor,
-    TrackUpdate,
-    Watermark,
-    WireMessage,
-)
+from handover.messages import InboxItem, Offer, PeerState, ResyncFloor, WireMessage
 from protocol import keys
 from protocol.bus import BusStats
 from protocol.codec import decode, encode
@@ -85,12 +76,15 @@ from protocol.errors import BusClosedError, DecodeError, EncodeError
 from protocol.keys import Topic
 from protocol.inbox import KEPT_ERRORS, ReceiveInbox
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
+from protocol.registry import MESSAGES, Delivery, MessageKind
 
 ZENOH_HEADROOM_BYTES = 4096  # key expression and headers around a payload in a Zenoh message
 BufferProvider = Callable[[str], list[Offer | ResyncFloor]]
 
 
 STAMP = struct.Struct("<d")  # the send-time attachment and the clock reply: one float64
+_CONGESTION = {Delivery.MUST_ARRIVE: zenoh.CongestionControl.BLOCK,
+               Delivery.LATEST_WINS: zenoh.CongestionControl.DROP}
 
 
 class ZenohOpenError(RuntimeError):
@@ -203,11 +197,8 @@ class ZenohBus:
         self._publishers: dict[str, zenoh.Publisher] = {}
         s, me, session = config.swarm, config.agent, self._core.session
         on_sample = self._core.on_sample
-        session.declare_subscriber(keys.offers_to_key(s, me), on_sample)
-        session.declare_subscriber(keys.claims_to_key(s, me), on_sample)
-        for peer in sorted(config.neighbours):
-            session.declare_subscriber(keys.watermark_key(s, peer), on_sample)
-            session.declare_subscriber(keys.tracks_key(s, peer), on_sample)
+        for key in keys.subscriptions(s, me, config.neighbours):
+            session.declare_subscriber(key, on_sample)
         session.declare_queryable(f"{keys.ROOT}/{s}/{me}/{Topic.BUFFER}/*", self._on_query)
         session.liveliness().declare_subscriber(
             keys.all_alive_key(s), self._core.liveliness_handler(config.neighbours, self._alive),
@@ -226,14 +217,13 @@ class ZenohBus:
 
     def publish(self, msg: WireMessage) -> None:
         self._core.check_open(self.agent)
-        if not isinstance(msg, Offer | Claim | Watermark | TrackUpdate):
-            raise EncodeError(f"not a wire message: {msg!r}")
+        kind = MESSAGES.published_kind(msg)
         if msg.sender != self.agent:
             raise ValueError(f"endpoint of {self.agent!r} cannot publish a message from "
                              f"{msg.sender!r}")
         payload = encode(msg)  # EncodeError before anything is sent
         key = keys.key_for(self.config.swarm, msg)
-        publisher = self._publishers.get(key) or self._declare_publisher(key, msg)
+        publisher = self._publishers.get(key) or self._declare_publisher(key, kind)
         self._core.inbox.count("sent")
         self._core.inbox.count("bytes_sent", len(payload))
         if not publisher.matching_status.matching:
@@ -352,11 +342,9 @@ class ZenohBus:
         finally:
             query.drop()
 
-    def _declare_publisher(self, key: str, msg: WireMessage) -> zenoh.Publisher:
-        must_arrive = isinstance(msg, Offer | Claim)
-        congestion = zenoh.CongestionControl.BLOCK if must_arrive else zenoh.CongestionControl.DROP
-        publisher = self._core.session.declare_publisher(key, congestion_control=congestion,
-                                                         express=True)
+    def _declare_publisher(self, key: str, kind: MessageKind) -> zenoh.Publisher:
+        publisher = self._core.session.declare_publisher(
+            key, congestion_control=_CONGESTION[kind.delivery], express=True)
         self._publishers[key] = publisher
         return publisher
 
