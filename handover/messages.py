@@ -1,7 +1,8 @@
 """The handover vocabulary: what agents tell each other, and what the engine consumes.
 
-These are plain frozen dataclasses with no I/O; ``protocol.codec`` maps them to and from
-the wire and validates everything that arrives. Times are the time the data refers to
+These are plain frozen dataclasses with no I/O; each wire message has a row in
+``protocol.registry`` (its wire fields, key and delivery), through which ``protocol.codec`` maps
+it to and from the wire and validates everything that arrives. Times are the time the data refers to
 (seconds, swarm clock), never the time a message arrived. Speeds are m/s, headings are
 radians (``atan2(dy, dx)`` in the ground frame), positions are ground metres.
 """

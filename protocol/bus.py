@@ -7,8 +7,9 @@ per-endpoint inbox as messages arrive, and the loop drains it once per step::
     for msg in engine.step(tracks, inbox, now):
         bus.publish(msg)
 
-Routing follows the message: an Offer or a Claim goes to its ``receiver`` only; a Watermark or a
-TrackUpdate goes to every endpoint that lists the sender as a neighbour. Liveliness changes of a
+Routing follows the message's row in ``protocol.registry``: an Offer or a Claim goes to its
+``receiver`` only; a Watermark or a TrackUpdate goes to every endpoint that lists the sender as a
+neighbour. Liveliness changes of a
 neighbour arrive as ``PeerState`` items in the same inbox. Bytes that do not decode are counted
 (``stats.decode_errors``), kept for the agent to log (``take_errors``) and never delivered.
 

@@ -11,6 +11,10 @@ Every key lives under ``skyrelay/<swarm>/``:
     <A>/clock           queryable: A's data clock now (offset probes)  (A answers)
     alive/<A>           liveliness token of A
 
+The message keys follow the rows of ``protocol.registry`` (``key_for``, ``subscriptions``):
+``<sender>/<topic>/<receiver>`` for a kind sent to its receiver alone, ``<sender>/<topic>`` for
+one sent to every neighbour.
+
 So the agent in a key's third chunk is always the one that publishes (or answers) on it. Swarm
 and agent names follow the codec's id rule (1..64 chars of [A-Za-z0-9_.-]), which keeps Zenoh's
 special characters ('/', '*', '$', '?', '#') out. Agent names may not be a topic word such as
@@ -145,13 +149,13 @@ def subscriptions(swarm: str, receiver: str, neighbours: Iterable[str],
                   registry: MessageRegistry = MESSAGES) -> list[str]:
     """What ``receiver`` subscribes to: the messages of each published kind addressed to it,
     from anyone, and those its ``neighbours`` send to every neighbour."""
-    keys = []
+    wanted = []
     for kind in registry.published():
         if kind.addressed:
-            keys.append(_key(swarm, "*", kind.topic, check_agent(receiver)))
+            wanted.append(_key(swarm, "*", kind.topic, check_agent(receiver)))
         else:
-            keys += [_key(swarm, check_agent(peer), kind.topic) for peer in sorted(neighbours)]
-    return keys
+            wanted += [_key(swarm, check_agent(peer), kind.topic) for peer in sorted(neighbours)]
+    return wanted
 
 
 def parse_key(key: str, registry: MessageRegistry = MESSAGES) -> KeyParts:
