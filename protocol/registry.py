@@ -5,7 +5,9 @@ A row (``MessageKind``) says everything the wire needs to know about one datacla
 it is sent to its receiver alone or to every neighbour (``protocol.keys``, the inbox's key
 check, both buses' routing and subscriptions), how its publisher behaves under congestion
 (``protocol.zenoh_bus``), and which of its fields are data times that a clock offset moves
-(``protocol.clock_offset``). Adding a message is its dataclass and its row.
+(``protocol.clock_offset``). Adding a message to the wire is its dataclass and its row (and its
+name in the ``WireMessage`` and ``InboxItem`` unions, which tests/protocol/test_registry.py
+checks); what the engine does with it is the engine's.
 
 Every message has ``sender`` (wire key ``from``, an id) and ``t`` (``t``, the time its data
 refers to); the rows list the fields after those two. The kinds on the wire:
@@ -57,7 +59,10 @@ HEADER_ATTRS = ("sender", "t")  # on the wire as "from" and "t", in every messag
 
 
 class Delivery(Enum):
-    """What a publisher does when a neighbour's send queue is full."""
+    """What a publisher does when a neighbour's send queue is full (its congestion control).
+
+    Reliability is the same for every kind, Zenoh's default reliable links, so no row says it.
+    """
 
     MUST_ARRIVE = "block"  # waits for room, up to the network's block_timeout_ms
     LATEST_WINS = "drop"  # dropped: the next one supersedes it
