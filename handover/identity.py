@@ -48,9 +48,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import shapely
 
-from handover.topology import Swarm
-
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the swarm's parameters hold IdentityParams: no import at run time
+    from handover.topology import Swarm
     from handover.engine import Observation
     from handover.params import HandoverParams
 

@@ -62,10 +62,19 @@ class OffsetEstimator:
 def to_local_time(msg: WireMessage | ResyncFloor, offset_s: float,
                   registry: MessageRegistry = MESSAGES) -> WireMessage | ResyncFloor:
     """``msg`` (stamped on a clock ``offset_s`` ahead of ours) with its data times (its row's
-    ``data_times``) on our clock."""
+    ``data_times``: a time, an optional one, or a time per receiver) on our clock."""
     if offset_s == 0.0:
         return msg
     kind = registry.kind_of(msg)
     if kind is None:
         raise ValueError(f"not a wire message: {msg!r}")
-    return replace(msg, **{name: getattr(msg, name) - offset_s for name in kind.data_times})
+    return replace(msg, **{name: _shifted(getattr(msg, name), offset_s)
+                           for name in kind.data_times})
+
+
+def _shifted(value: float | dict[str, float] | None, offset_s: float):
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        return {key: t - offset_s for key, t in value.items()}
+    return value - offset_s

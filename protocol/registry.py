@@ -159,7 +159,8 @@ MESSAGES = MessageRegistry((
         Field("heading", "hdg", Fields.heading),
         Field("published_after", "wm", Fields.time, optional=True),
     ), Topic.OFFERS, addressed=True, delivery=Delivery.MUST_ARRIVE,
-        data_times=("t_first", "t"), also_on=(Topic.BUFFER,)),  # a resync's answer: buffer key
+        data_times=("t_first", "t", "published_after"),
+        also_on=(Topic.BUFFER,)),  # a resync's answer: buffer key
     MessageKind(Claim, "claim", (
         Field("receiver", "to", Fields.receiver),
         Field("gid", "gid", Fields.ident),
@@ -168,7 +169,8 @@ MESSAGES = MessageRegistry((
     MessageKind(Watermark, "watermark", (
         id_map("last_seq", "seqs", Fields.count),
         id_map("target_t", "tt", Fields.time, optional=True),
-    ), Topic.WATERMARK, addressed=False, delivery=Delivery.LATEST_WINS),
+    ), Topic.WATERMARK, addressed=False, delivery=Delivery.LATEST_WINS,
+        data_times=("t", "target_t")),
     MessageKind(TrackUpdate, "tracks", (
         records("tracks", "tracks", TrackState, _TRACK, MAX_TRACKS),
     ), Topic.TRACKS, addressed=False, delivery=Delivery.LATEST_WINS),

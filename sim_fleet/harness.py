@@ -54,7 +54,7 @@ def local_stage(world: World, detections: Mapping[str, MotTable] | None = None,
     """ByteTrack and kinematics on every drone, over the noise model's detections or over
     ``detections`` per drone (frames mode: a detector's output on rendered frames); tracks
     split by the swarm file's identity rules."""
-    identity = HandoverParams.from_mapping(world.swarm.handover_params).identity
+    identity = world.swarm.handover.identity
     tracks, truth = {}, {}
     for agent, output in world.outputs.items():
         det = output.det if detections is None else detections[agent]

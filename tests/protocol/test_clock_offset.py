@@ -1,5 +1,7 @@
 import math
 
+from dataclasses import replace
+
 import pytest
 
 from handover.messages import Claim, Offer, PeerState, ResyncFloor, TrackUpdate, Watermark
@@ -37,8 +39,13 @@ def test_every_time_of_a_neighbours_message_moves_onto_our_clock():
     offer = Offer("uav1", "uav2", 3, "uav1-7", "eastbound", 10.0, 12.0, 150.0, -0.2, 12.0, 0.0)
     moved = to_local_time(offer, 0.3)
     assert (moved.t_first, moved.t) == (pytest.approx(9.7), pytest.approx(11.7))
-    assert moved.seq == 3 and moved.s == 150.0
-    assert to_local_time(Watermark("uav1", 5.0, {"uav2": 3}), -0.2).t == pytest.approx(5.2)
+    assert moved.seq == 3 and moved.s == 150.0 and moved.published_after is None
+    # The watermark a sample came after, and each receiver's own watermark, are times too.
+    assert to_local_time(replace(offer, published_after=11.0), 0.3).published_after == \
+        pytest.approx(10.7)
+    watermark = to_local_time(Watermark("uav1", 5.0, {"uav2": 3}, {"uav2": 5.5}), -0.2)
+    assert watermark.t == pytest.approx(5.2) and watermark.target_t == {"uav2": pytest.approx(5.7)}
+    assert to_local_time(Watermark("uav1", 5.0, {"uav2": 3}), -0.2).target_t is None
     assert to_local_time(Claim("uav2", "uav1", "g", 4.0, 1), 1.0).t == 3.0
     assert to_local_time(TrackUpdate("uav1", 2.0), 0.5).t == 1.5
     assert to_local_time(ResyncFloor("uav1", "uav2", 2.0, 9), 0.5) == ResyncFloor(
