@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from agent.cli import CliError
+from agent.command import CliError
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 COLOURS_BGR = {2: (0, 200, 255), 3: (255, 0, 200), 5: (0, 255, 0), 7: (255, 128, 0)}

@@ -3,8 +3,8 @@ replay of a MOTChallenge det file.
 
 Each source yields ``Frame(index, t, detections | image)`` in order; ``t`` is data time (s).
 - ``DetectionReplay(det_path, frame_times_path)``: one frame per row of ``frame_times.csv``
-  (``frame,t``, as ``sim_fleet.noise.write_drone_output`` writes it), with the det rows of that
-  frame in file order, so the local stage sees what the in-process run sees. A det line that
+  (``frame,t``, as ``sim_fleet.drones.noise.write_drone_output`` writes it), with the det rows
+  of that frame in file order, so the local stage sees what the in-process run sees. A det line that
   does not parse, or names a frame outside the times, is skipped and counted in ``bad_lines``.
 - ``VideoSource(src, frame_times=None)``: ``src`` is a file, an ``rtsp://`` (or other) URL, or
   a camera index (``"0"``). A file's frame ``k`` is at ``(k - 1) / fps``, or at row ``k`` of a

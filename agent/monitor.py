@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from agent.cli import CliError
+from agent.command import CliError
 from handover.geodesy import bearing_deg
 from handover.messages import Claim, InboxItem, PeerState, TrackState, TrackUpdate
 

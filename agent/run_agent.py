@@ -18,7 +18,7 @@ import signal
 import threading
 from pathlib import Path
 
-from agent.cli import CliError
+from agent.command import CliError
 from agent.config import ConfigError, detector_spec, load_swarm_file
 
 NAME = "agent"

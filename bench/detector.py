@@ -4,7 +4,7 @@ and at its own GSD, the detector's share of the agent's per-frame time (detector
 recall, precision and ms per frame on real tiles for the bundled model and ``--user-model``
 (a YOLO export) at the same threads.
 
-Frames are rendered by ``sim_fleet.training_set`` (a 4K camera at the sim's altitudes) at the
+Frames are rendered by ``sim_fleet.render.training_set`` (a 4K camera at the sim's altitudes) at the
 size each case runs on; ByteTrack and kinematics get the bundled model's own detections of a
 4K frame, moved along a constant velocity per frame (tracking cost depends on the count of
 boxes, not on where they come from; the busiest frame's are used). Run from the repository
@@ -28,7 +28,7 @@ from perception.detections import Detections
 from perception.factory import BUNDLED_MODEL
 from perception.kinematics import KinematicsEstimator, box_ground_points
 from perception.onnx_detector import DetectorParams, OnnxDetector, TileGrid
-from sim_fleet.training_set import TrainingSetConfig, sample_frame
+from sim_fleet.render.training_set import TrainingSetConfig, sample_frame
 
 SEED = 4242  # not a training seed
 CAMERA = CameraSpec(3840, 2160, 84.0)

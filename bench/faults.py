@@ -3,14 +3,14 @@
     nice -n 10 .venv/bin/python -m bench.faults --duration 120 --speed 4
 
 One fault-free run is the baseline; then each fault of ``faults()`` runs on the same input
-(``sim_fleet.faults``): kill -9 of each agent restarted after 2 s and after 20 s, a hung agent
+(``sim_fleet.fleet.faults``): kill -9 of each agent restarted after 2 s and after 20 s, a hung agent
 (SIGSTOP 5 s), the uav1-uav2 link cut for 10 s, delay and jitter on that link inside and beyond
 the watermark's bound (``max_wait_s`` of data time less a frame, 1.225 s of wall time at
 4x), duplicated and reordered messages, and data clocks off by +-200 ms without and with the
 clock offset estimate. The table: HOSR, IDF1, parity with the baseline, offers lost, messages
 rejected, agent restarts, and the transits the baseline handed over that were lost, inside
-and outside the fault's window (data time). Free-flow lane traffic (``sim_fleet.lane_traffic``)
-on 120 m footprints with 40 m overlaps, as in ``bench.fleet``.
+and outside the fault's window (data time). Free-flow lane traffic
+(``sim_fleet.traffic.lane_traffic``) on 120 m footprints with 40 m overlaps, as in ``bench.fleet``.
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from bench.markdown import markdown_table
-from sim_fleet.faults import Fault, bound_s, run_fault
-from sim_fleet.harness import local_stage, run_method
-from sim_fleet.lane_traffic import free_flow, road_length_for
-from sim_fleet.fleet_results import parity
-from sim_fleet.trajectories import write_trajectory_csv
+from sim_fleet.fleet.faults import Fault, bound_s, run_fault
+from sim_fleet.evaluation.harness import local_stage, run_method
+from sim_fleet.traffic.lane_traffic import free_flow, road_length_for
+from sim_fleet.fleet.fleet_results import parity
+from sim_fleet.traffic.trajectories import write_trajectory_csv
 from sim_fleet.world import WorldConfig, build_world
 
 FOOTPRINT_M, OVERLAP_M = 120.0, 40.0

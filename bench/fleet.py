@@ -2,10 +2,10 @@
 
     nice -n 10 .venv/bin/python -m bench.fleet --drones 3,10,30,50 --duration 20 --speed 1
 
-Per drone count, a chain of drones over free-flow lane traffic (``sim_fleet.lane_traffic``):
+Per drone count, a chain of drones over free-flow lane traffic (``sim_fleet.traffic.lane_traffic``):
 the road grows with the swarm so that every drone has the same 120 m footprint, 40 m of overlap
 with each neighbour and the same traffic, whatever the number of drones. Each drone runs
-``skyrelay agent`` in detections mode over Zenoh on loopback (``sim_fleet.launcher``), all on
+``skyrelay agent`` in detections mode over Zenoh on loopback (``sim_fleet.fleet.launcher``), all on
 this machine. The claim checked: each agent talks to its neighbours only, so per-agent figures
 stay flat as the swarm grows (until the machine's cores run out).
 
@@ -44,11 +44,11 @@ from pathlib import Path
 import numpy as np
 
 from bench.markdown import markdown_table
-from sim_fleet.harness import MethodResult, local_stage, run_method, score
-from sim_fleet.lane_traffic import free_flow, road_length_for
-from sim_fleet.fleet_results import fleet_stage, gather, parity
-from sim_fleet.launcher import Fleet, FleetConfig
-from sim_fleet.trajectories import write_trajectory_csv
+from sim_fleet.evaluation.harness import MethodResult, local_stage, run_method, score
+from sim_fleet.traffic.lane_traffic import free_flow, road_length_for
+from sim_fleet.fleet.fleet_results import fleet_stage, gather, parity
+from sim_fleet.fleet.launcher import Fleet, FleetConfig
+from sim_fleet.traffic.trajectories import write_trajectory_csv
 from sim_fleet.world import WorldConfig, build_world
 
 FOOTPRINT_M = 120.0  # along the road, each drone (67 m altitude with the default camera)

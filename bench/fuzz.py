@@ -9,9 +9,9 @@ Targets, each with the one error type it documents (anything else raised is a cr
     codec       protocol.codec.decode(bytes)                          DecodeError
     inbox       protocol.inbox.ReceiveInbox -> HandoverEngine.step     (counts; nothing raises)
     swarm-file  agent.config (mapping and TOML text)                   ConfigError
-    mot-det     sim_fleet.motformat.read_mot, agent.frames.DetectionReplay
+    mot-det     sim_fleet.evaluation.motformat.read_mot, agent.frames.DetectionReplay
                                                                   MotFormatError, FrameSourceError
-    trajectory  sim_fleet.trajectories.read_trajectory_csv            TrajectoryFormatError
+    trajectory  sim_fleet.traffic.trajectories.read_trajectory_csv            TrajectoryFormatError
     mavlink     agent.telemetry.TelemetryReader on a .tlog            (counts; nothing raises)
     mavlink-udp agent.telemetry.TelemetryReader on udpin: datagrams   (counts; nothing raises)
 

@@ -17,8 +17,8 @@ from agent.config import ConfigError, load_swarm_file, swarm_from_mapping
 from agent.frames import DetectionReplay, FrameSourceError
 from agent.telemetry import ReaderParams, TelemetryReader, mavlink2
 from bench.fuzz_mutate import Tally, classify, mutate_bytes, mutate_obj, mutate_text_lines
-from sim_fleet.motformat import MotFormatError, MotTable, read_mot, write_mot
-from sim_fleet.trajectories import (
+from sim_fleet.evaluation.motformat import MotFormatError, MotTable, read_mot, write_mot
+from sim_fleet.traffic.trajectories import (
     TrajectoryFormatError,
     TrajectoryTable,
     read_trajectory_csv,

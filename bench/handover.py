@@ -19,8 +19,8 @@ from handover.engine import HandoverEngine, Observation
 from handover.messages import Offer, Watermark
 from handover.params import HandoverParams
 from protocol.memory_bus import InMemoryNetwork
-from sim_fleet.inprocess import run_in_process
-from sim_fleet.scripted import cruise, ideal_trackers
+from sim_fleet.evaluation.inprocess import run_in_process
+from sim_fleet.traffic.scripted import cruise, ideal_trackers
 
 SWARM = load_swarm_file(Path(__file__).resolve().parents[1] / "deploy" / "swarm-3.toml")
 

@@ -1,10 +1,10 @@
 """INT8 against fp32: ONNX Runtime static quantization of the bundled model, timed in one run.
 
 The bundled model is quantized (QOperator and QDQ formats, per-channel weights, convolutions
-only) with calibration frames rendered by ``sim_fleet.training_set`` and, with ``--real DIR``,
-real frames; then both models run the same 1280x720 input at the same thread count, and on
-real tiles their recall is compared. Run from the repository root (needs the ``dev`` extra's
-onnx):
+only) with calibration frames rendered by ``sim_fleet.render.training_set`` and, with
+``--real DIR``, real frames; then both models run the same 1280x720 input at the same thread
+count, and on real tiles their recall is compared. Run from the repository root (needs the
+``dev`` extra's onnx):
 
     .venv/bin/python -m bench.quantize [--threads 2] [--real DIR --tiles 2,6]
 
@@ -23,7 +23,7 @@ import numpy as np
 
 from perception.factory import BUNDLED_MODEL
 from perception.yolo_decode import letterbox, to_input_tensor
-from sim_fleet.training_set import TrainingSetConfig, sample_frame
+from sim_fleet.render.training_set import TrainingSetConfig, sample_frame
 
 SEED = 5151  # not a training seed
 INPUT_HW = (736, 1280)

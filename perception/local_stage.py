@@ -4,9 +4,9 @@ ByteTrack matches boxes in pixels; on the ground the stage knows where each vehi
 driven, so a track re-found off its vehicle's course is split off as a new track (a swap onto
 the next car, in a jam or at the frame edge) before the engine sees it.
 
-``sim_fleet.local_tracking.track_drone`` runs it over a whole det file, so an agent replaying
-that file gives the engine the observations the in-process run gives it and writes the rows
-that run scores.
+``sim_fleet.evaluation.local_tracking.track_drone`` runs it over a whole det file, so an agent
+replaying that file gives the engine the observations the in-process run gives it and writes
+the rows that run scores.
 """
 
 from __future__ import annotations

@@ -15,13 +15,13 @@ import numpy as np
 from handover.road import RoadFrame
 from handover.topology import Swarm
 from handover.zones import Zone, ZoneSet
-from sim_fleet.drones import DroneMotion, PoseTrack, fleet_tracks
-from sim_fleet.noise import DetectionNoise, DroneOutput, simulate_drone
-from sim_fleet.real_roads import fit_road
-from sim_fleet.scene import Scene, generate_scene
+from sim_fleet.drones.poses import DroneMotion, PoseTrack, fleet_tracks
+from sim_fleet.drones.noise import DetectionNoise, DroneOutput, simulate_drone
+from sim_fleet.traffic.real_roads import fit_road
+from sim_fleet.render.scene import Scene, generate_scene
 from handover.swarm_file import parse_swarm
-from sim_fleet.swarm_layout import build_swarm_mapping, footprint_tolerance, layout_corridor
-from sim_fleet.trajectories import TrajectoryTable, read_trajectory_csv
+from sim_fleet.drones.swarm_layout import build_swarm_mapping, footprint_tolerance, layout_corridor
+from sim_fleet.traffic.trajectories import TrajectoryTable, read_trajectory_csv
 
 CORRIDOR_ROAD = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)
 # The side road of sim_fleet/network (junction x=370 to the north node), two 3.5 m lanes.
@@ -75,8 +75,8 @@ def load_traffic(config: WorldConfig, work_dir: Path) -> tuple[TrajectoryTable, 
         table = read_trajectory_csv(config.trajectories)
         road, zones = fit_road(table)
         return table, road, zones
-    from sim_fleet.scenarios import SCENARIOS
-    from sim_fleet.traffic import run_traffic  # libsumo only when SUMO is used
+    from sim_fleet.traffic.scenarios import SCENARIOS
+    from sim_fleet.traffic.sumo import run_traffic  # libsumo only when SUMO is used
 
     if config.scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {config.scenario!r}; choose from {sorted(SCENARIOS)}")

@@ -15,6 +15,10 @@ ALLOWED = {
     "protocol": {"numpy", "msgpack", "handover", "protocol"},
     "analysis": {"numpy", "shapely", "handover", "analysis"},
 }
+# The onboard agent may use every layer above, but never the simulator or its evaluation (a
+# drone's computer runs agent/ without sim_fleet/); only the command line (skyrelay/) sees all.
+ONBOARD = {"agent": {"handover", "perception", "protocol", "analysis", "agent"}}
+FIRST_PARTY = {*ALLOWED, "agent", "sim_fleet", "skyrelay", "bench"}
 ZENOH_ONLY_IN = {"protocol/zenoh_bus.py"}
 # Analysis draws in two modules only: the plots (matplotlib) and the dashboard (OpenCV).
 ANALYSIS_DRAWING = {"analysis/plots.py": {"matplotlib"}, "analysis/dashboard.py": {"cv2"}}
@@ -49,6 +53,34 @@ def test_packages_import_only_their_allowed_dependencies():
     assert not problems, "\n".join(problems)
 
 
+def test_the_onboard_agent_imports_neither_the_simulator_nor_its_evaluation():
+    problems = [
+        f"{path.relative_to(ROOT).as_posix()} imports {root}"
+        for package, allowed in ONBOARD.items()
+        for path in sorted((ROOT / package).rglob("*.py"))
+        for root in (imported_roots(path) & FIRST_PARTY) - allowed
+    ]
+    assert not problems, "\n".join(problems)
+
+
+def package_graph() -> dict[str, set[str]]:
+    """Which first-party packages each one imports (anywhere in its modules)."""
+    return {package: {root for path in (ROOT / package).rglob("*.py")
+                      for root in imported_roots(path) & FIRST_PARTY} - {package}
+            for package in sorted(FIRST_PARTY)}
+
+
+def test_no_package_imports_one_that_imports_it_back():
+    graph = package_graph()
+
+    def reaches(start: str, goal: str, seen: set[str]) -> bool:
+        return any(nxt == goal or (nxt not in seen and reaches(nxt, goal, seen | {nxt}))
+                   for nxt in graph[start])
+
+    cycles = [package for package in graph if reaches(package, package, {package})]
+    assert not cycles, f"package cycles through {cycles}: {graph}"
+
+
 def module_level_roots(path: Path) -> set[str]:
     """Imports that run when the module is imported (not those inside functions)."""
     tree = ast.parse(path.read_text(), filename=str(path))
@@ -65,7 +97,7 @@ def test_torch_is_never_imported_at_run_time():
     """Only training code imports torch, and the CLI only inside the training command."""
     problems = [
         path.relative_to(ROOT).as_posix()
-        for package in ("handover", "perception", "protocol", "analysis", "agent", "sim_fleet")
+        for package in sorted(FIRST_PARTY)
         for path in sorted((ROOT / package).rglob("*.py"))
         if "torch" in module_level_roots(path)
         and not path.relative_to(ROOT).as_posix().startswith(TRAINING_ONLY_UNDER)
@@ -84,8 +116,8 @@ def test_handover_and_analysis_have_no_io():
 
 
 def test_libsumo_and_pymavlink_stay_in_their_modules():
-    allowed = {"libsumo": {"sim_fleet/traffic.py"},
-               "pymavlink": {"sim_fleet/telemetry.py", "agent/telemetry.py"}}
+    allowed = {"libsumo": {"sim_fleet/traffic/sumo.py"},
+               "pymavlink": {"sim_fleet/drones/telemetry.py", "agent/telemetry.py"}}
     problems = []
     for path in sorted(ROOT.glob("*/**/*.py")):
         rel = path.relative_to(ROOT).as_posix()

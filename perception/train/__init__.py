@@ -5,5 +5,5 @@
 ``calibrate`` (the model's GSD and score power on held-out frames) and ``evaluate`` (AP50,
 recall). Only ``network``, ``loop`` and ``export`` need torch; runtime code never imports
 this package, tests and benchmarks read ``dataset`` and ``evaluate``; ``skyrelay
-train-detector`` (``agent/train_detector.py``) drives it.
+train-detector`` (``sim_fleet/render/train_detector.py``) drives it.
 """

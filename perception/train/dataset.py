@@ -98,7 +98,7 @@ class Sample:
 
 
 def read_split(root: Path, split: str) -> list[Sample]:
-    """The samples of a split of a training set ``sim_fleet.training_set`` wrote, with the
+    """The samples of a split of a training set ``sim_fleet.render.training_set`` wrote, with the
     per-image GSD of its manifest."""
     manifest = root / "dataset.json"
     gsd = json.loads(manifest.read_text()).get("gsd_m_per_px", {}) if manifest.is_file() else {}

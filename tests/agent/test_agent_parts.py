@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.cli import main as cli
+from skyrelay.cli import main as cli
 from agent.config import detector_spec, load_swarm_file
 from agent.frames import DetectionReplay, FrameSourceError, VideoSource, read_frame_times
 from agent.journal import JOURNAL_FILE, OutgoingJournal
@@ -27,11 +27,11 @@ from handover.identity import IdentityParams
 from handover.messages import Offer, ResyncFloor
 from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
-from sim_fleet.fleet_results import parity, read_tracks
-from sim_fleet.launcher import fleet_swarm_mapping, free_ports, toml_text
-from sim_fleet.local_tracking import detections_of_frame, track_drone
-from sim_fleet.motformat import MotTable, write_mot
-from sim_fleet.video import write_mp4
+from sim_fleet.fleet.fleet_results import parity, read_tracks
+from sim_fleet.fleet.launcher import fleet_swarm_mapping, free_ports, toml_text
+from sim_fleet.evaluation.local_tracking import detections_of_frame, track_drone
+from sim_fleet.evaluation.motformat import MotTable, write_mot
+from sim_fleet.render.video import write_mp4
 from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -249,7 +249,7 @@ def test_sigterm_stops_an_agent_with_a_flush_and_a_summary(world, tmp_path):
     (tmp_path / "swarm.toml").write_text(toml_text(mapping))
     det = write_det(tmp_path / "uav1", world.outputs["uav1"].det, world.frame_times)
     process = subprocess.Popen(
-        [sys.executable, "-m", "agent.cli", "agent", "--swarm", str(tmp_path / "swarm.toml"),
+        [sys.executable, "-m", "skyrelay.cli", "agent", "--swarm", str(tmp_path / "swarm.toml"),
          "--id", "uav1", "--detections", str(det), "--speed", "0.5", "--peer-wait", "0.2",
          "--out", str(tmp_path / "out")], stderr=subprocess.PIPE, text=True)
     try:

@@ -20,7 +20,7 @@ import pytest
 from agent.telemetry import PoseSample, ReaderParams, TelemetryError, TelemetryReader
 from handover.camera import Pose
 from handover.geodesy import enu_to_geodetic, geodetic_to_enu
-from sim_fleet.telemetry import MavlinkEmitter, TelemetryRates
+from sim_fleet.drones.telemetry import MavlinkEmitter, TelemetryRates
 
 ORIGIN = (35.1856, 33.3823, 160.0)
 EPOCH_UNIX_S = 1_700_000_000.0

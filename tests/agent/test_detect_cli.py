@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from agent.cli import main
+from skyrelay.cli import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "perception"))
 from onnx_graphs import columns, constant_model  # noqa: E402

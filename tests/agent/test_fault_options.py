@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from agent.cli import main
+from skyrelay.cli import main
 
 SWARM = Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml"
 

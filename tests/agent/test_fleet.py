@@ -18,15 +18,15 @@ import msgpack
 import pytest
 import zenoh
 
-from agent.fleet import run_fleet
+from sim_fleet.fleet.fleet_cmd import run_fleet
 from agent.monitor import Monitor, watch
 from handover.messages import Offer
 from protocol.codec import encode
 from protocol.zenoh_bus import NetworkParams, SwarmListener, zenoh_config
-from sim_fleet.harness import LocalStage, MethodResult, local_stage, run_method
-from sim_fleet.fleet_results import fleet_tracks, gather, parity
-from sim_fleet.launcher import EPOCH_TRACK_STRIDE, Fleet, FleetConfig
-from sim_fleet.truth_matching import match_tracks_to_truth
+from sim_fleet.evaluation.harness import LocalStage, MethodResult, local_stage, run_method
+from sim_fleet.fleet.fleet_results import fleet_tracks, gather, parity
+from sim_fleet.fleet.launcher import EPOCH_TRACK_STRIDE, Fleet, FleetConfig
+from sim_fleet.evaluation.truth_matching import match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, World, WorldConfig, build_world
 
 SPEED = 5.0  # 30 s of traffic in 6 s of wall time, far inside the watermark's wait bound

@@ -1,4 +1,4 @@
-"""Faults on three real agent processes over real Zenoh (``sim_fleet.faults``).
+"""Faults on three real agent processes over real Zenoh (``sim_fleet.fleet.faults``).
 
 Each run is bounded by the launcher (agents still running past the expected end plus a margin
 are stopped, and ``Fleet.close`` stops every process whatever happens); proxies are closed in
@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from sim_fleet.faults import Fault, bound_s, run_fault
-from sim_fleet.harness import LocalStage, MethodResult, local_stage, run_method, score
-from sim_fleet.lane_traffic import free_flow, road_length_for
-from sim_fleet.trajectories import write_trajectory_csv
+from sim_fleet.fleet.faults import Fault, bound_s, run_fault
+from sim_fleet.evaluation.harness import LocalStage, MethodResult, local_stage, run_method, score
+from sim_fleet.traffic.lane_traffic import free_flow, road_length_for
+from sim_fleet.traffic.trajectories import write_trajectory_csv
 from sim_fleet.world import World, WorldConfig, build_world
 
 SPEED = 5.0  # 30 s of traffic in 6 s of wall time; the watermark's bound is then 1 s of wall time

@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 import pytest
 import shapely.geometry
 
-from agent.cli import main as cli
+from skyrelay.cli import main as cli
 
 DURATION_S = 6.0
 LIVE_WAIT_S = 60.0  # for the fleet's swarm file to appear

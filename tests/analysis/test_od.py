@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agent.od_cmd import analyse
+from sim_fleet.evaluation.od_cmd import analyse
 from analysis.global_tracks import GlobalTrajectories, TrackRows, global_trajectories, lane_of
 from analysis.od import (
     OdParams,
@@ -17,7 +17,7 @@ from analysis.od import (
     od_summary,
     trips,
 )
-from sim_fleet.harness import local_stage, run_method
+from sim_fleet.evaluation.harness import local_stage, run_method
 from sim_fleet.world import WorldConfig, build_world
 
 

@@ -9,8 +9,8 @@ import numpy as np
 
 from agent.config import load_swarm_file
 from handover.params import HandoverParams
-from sim_fleet.inprocess import SwarmRun, run_in_process
-from sim_fleet.scripted import ScriptedVehicle, ideal_trackers
+from sim_fleet.evaluation.inprocess import SwarmRun, run_in_process
+from sim_fleet.traffic.scripted import ScriptedVehicle, ideal_trackers
 from protocol.memory_bus import InMemoryNetwork
 
 SWARM_FILE = Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml"

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol.memory_bus import InMemoryNetwork
-from sim_fleet.scripted import ScriptedVehicle, cruise
+from sim_fleet.traffic.scripted import ScriptedVehicle, cruise
 
 from corridor import EAST_LANES, WEST_LANES, run_script
 

@@ -13,7 +13,7 @@ from handover.engine import Assignment, HandoverEngine
 from handover.messages import Claim, Offer, PeerState, ResyncFloor, Watermark
 from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
-from sim_fleet.scripted import cruise, ideal_trackers
+from sim_fleet.traffic.scripted import cruise, ideal_trackers
 
 from corridor import EAST_LANES, FRAME_S, swarm
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from handover.params import HandoverParams
-from sim_fleet.scripted import ScriptedVehicle, cruise
+from sim_fleet.traffic.scripted import ScriptedVehicle, cruise
 
 from corridor import EAST_LANES, WEST_LANES, run_script
 

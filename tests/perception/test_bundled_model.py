@@ -12,7 +12,7 @@ from perception.factory import BUNDLED_MODEL
 from perception.onnx_detector import OnnxDetector
 from perception.train.evaluate import FrameTruth, evaluate
 from perception.class_map import VEHICLE_CLASS_IDS
-from sim_fleet.training_set import CLASS_NAMES, TrainingSetConfig, sample_frame
+from sim_fleet.render.training_set import CLASS_NAMES, TrainingSetConfig, sample_frame
 
 TEST_SEED = 90210  # training used seed 0 (see perception/model/vehicles.json)
 N_FRAMES = 10

@@ -8,9 +8,9 @@ import pytest
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.road import RoadFrame
 from perception.motion_detector import MotionDetector, MotionParams, pose_warp
-from sim_fleet.render import NadirRenderer, RenderStyle, vehicle_boxes
-from sim_fleet.scene import generate_scene
-from sim_fleet.trajectories import TrajectoryTable
+from sim_fleet.render.frames import NadirRenderer, RenderStyle, vehicle_boxes
+from sim_fleet.render.scene import generate_scene
+from sim_fleet.traffic.trajectories import TrajectoryTable
 
 SPEC = CameraSpec(3840, 2160, 84.0)
 SIZE = (960, 540)  # the detector's working width: no resampling noise in the test

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from handover.camera import Pose
-from sim_fleet.drones import DroneMotion, fleet_tracks, motion_rngs
+from sim_fleet.drones.poses import DroneMotion, fleet_tracks, motion_rngs
 
 NOMINAL = Pose(250.0, 0.0, 111.0, 0.3)
 TIMES = np.arange(0.0, 600.0, 0.1)

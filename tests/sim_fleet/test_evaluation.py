@@ -12,12 +12,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from agent.cli import main as cli
+from skyrelay.cli import main as cli
 from perception.drone_tracker import drone_video_tracker
-from sim_fleet.handover_metrics import transits
-from sim_fleet.harness import LocalStage, evaluate, local_stage, run_method, score, splits_tracks
-from sim_fleet.local_tracking import track_drone
-from sim_fleet.truth_matching import TrackTruth, match_tracks_to_truth
+from sim_fleet.evaluation.handover_metrics import transits
+from sim_fleet.evaluation.harness import (
+    LocalStage, evaluate, local_stage, run_method, score, splits_tracks)
+from sim_fleet.evaluation.local_tracking import track_drone
+from sim_fleet.evaluation.truth_matching import TrackTruth, match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
 from shared_data import shared_data
 

@@ -8,14 +8,14 @@ import pytest
 from handover.camera import CameraSpec
 from perception.detections import Detections
 from perception.factory import make_detector
-from sim_fleet.frame_detections import (
+from sim_fleet.render.frame_detections import (
     camera_gsds,
     detect_frames,
     rendered_detections,
     video_detections,
 )
-from sim_fleet.recording import drone_frames
-from sim_fleet.video import write_mp4
+from sim_fleet.drones.recording import drone_frames
+from sim_fleet.render.video import write_mp4
 from sim_fleet.world import WorldConfig, build_world
 
 RENDER = (960, 540)

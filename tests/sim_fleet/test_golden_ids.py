@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_fleet.harness import evaluate
+from sim_fleet.evaluation.harness import evaluate
 from sim_fleet.world import WorldConfig, build_world
 
 GOLDEN_DIR = Path(__file__).parent / "golden_ids"

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from sim_fleet.lane_traffic import LANES, free_flow, road_length_for
+from sim_fleet.traffic.lane_traffic import LANES, free_flow, road_length_for
 
 
 def test_the_road_is_as_long_as_n_footprints_overlapping():

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from sim_fleet.link_proxy import LinkProxy
+from sim_fleet.fleet.link_proxy import LinkProxy
 
 
 class Echo:

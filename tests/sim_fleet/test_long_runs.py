@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sim_fleet.harness import evaluate
+from sim_fleet.evaluation.harness import evaluate
 from sim_fleet.world import WorldConfig, build_world
 
 pytestmark = pytest.mark.slow

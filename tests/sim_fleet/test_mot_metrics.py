@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
-from sim_fleet.mot_metrics import (
+from sim_fleet.evaluation.mot_metrics import (
     MotAccumulator,
     accumulate,
     accumulate_boxes,
@@ -23,7 +23,7 @@ from sim_fleet.mot_metrics import (
     iou_distance,
     summarize,
 )
-from sim_fleet.motformat import read_mot
+from sim_fleet.evaluation.motformat import read_mot
 from shared_data import shared_data
 
 MOT_TUD = shared_data() / "mot_tud"

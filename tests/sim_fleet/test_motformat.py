@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_fleet.motformat import MotFormatError, MotTable, read_mot, write_mot
+from sim_fleet.evaluation.motformat import MotFormatError, MotTable, read_mot, write_mot
 from shared_data import shared_data
 
 MOT_TUD = shared_data() / "mot_tud"

@@ -10,10 +10,11 @@ import pytest
 
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.road import RoadFrame
-from sim_fleet.motformat import read_mot
-from sim_fleet.noise import COCO_CLASS_IDS, DetectionNoise, simulate_drone, write_drone_output
-from sim_fleet.scene import Scene
-from sim_fleet.trajectories import TrajectoryTable
+from sim_fleet.evaluation.motformat import read_mot
+from sim_fleet.drones.noise import (
+    COCO_CLASS_IDS, DetectionNoise, simulate_drone, write_drone_output)
+from sim_fleet.render.scene import Scene
+from sim_fleet.traffic.trajectories import TrajectoryTable
 
 CAMERA = CameraSpec(3840, 2160, 84.0)
 ALTITUDE_M = 100.0 / math.tan(math.radians(42.0))  # a 200 m x 112.5 m footprint

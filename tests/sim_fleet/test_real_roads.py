@@ -2,8 +2,8 @@ import math
 
 import numpy as np
 
-from sim_fleet.real_roads import fit_road
-from sim_fleet.trajectories import TrajectoryTable
+from sim_fleet.traffic.real_roads import fit_road
+from sim_fleet.traffic.trajectories import TrajectoryTable
 
 
 def two_way_table(samples_per_lane: dict[float, int]) -> TrajectoryTable:

@@ -10,16 +10,16 @@ import pytest
 
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.road import RoadFrame
-from sim_fleet.render import (
+from sim_fleet.render.frames import (
     NadirRenderer,
     RenderStyle,
     render_frame,
     vehicle_boxes,
     vehicle_visibility,
 )
-from sim_fleet.scene import Scene
-from sim_fleet.trajectories import DEFAULT_DIMENSIONS_M, TrajectoryTable
-from sim_fleet.video import VideoWriteError, write_mp4
+from sim_fleet.render.scene import Scene
+from sim_fleet.traffic.trajectories import DEFAULT_DIMENSIONS_M, TrajectoryTable
+from sim_fleet.render.video import VideoWriteError, write_mp4
 
 SPEC = CameraSpec(3840, 2160, 84.0)
 SIZE = (480, 270)

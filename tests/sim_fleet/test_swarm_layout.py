@@ -15,7 +15,7 @@ from handover.camera import CameraSpec, NadirCamera
 from handover.road import RoadFrame
 from handover.topology import TopologyError, parse_swarm
 from handover.zones import Zone, ZoneSet
-from sim_fleet.swarm_layout import build_swarm, build_swarm_mapping, layout_corridor
+from sim_fleet.drones.swarm_layout import build_swarm, build_swarm_mapping, layout_corridor
 
 SWARM_3 = Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml"
 STRAIGHT = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)

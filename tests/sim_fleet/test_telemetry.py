@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from handover.camera import Pose
 from handover.geodesy import geodetic_to_enu
-from sim_fleet.telemetry import MavlinkEmitter, TelemetryRates
+from sim_fleet.drones.telemetry import MavlinkEmitter, TelemetryRates
 
 ORIGIN = (35.1856, 33.3823, 160.0)
 EPOCH_UNIX_S = 1_700_000_000.0

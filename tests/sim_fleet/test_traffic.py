@@ -9,8 +9,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from sim_fleet.network import VTYPES_FILE, build_network
-from sim_fleet.scenarios import (
+from sim_fleet.traffic.network import VTYPES_FILE, build_network
+from sim_fleet.traffic.scenarios import (
     DEFAULT_COLOUR_MIX,
     SCENARIOS,
     ColourShare,
@@ -21,8 +21,8 @@ from sim_fleet.scenarios import (
     SignalPlan,
     plan_departures,
 )
-from sim_fleet.traffic import SIDE_ROAD_LANE, run_traffic
-from sim_fleet.trajectories import DEFAULT_DIMENSIONS_M, TrajectoryTable
+from sim_fleet.traffic.sumo import SIDE_ROAD_LANE, run_traffic
+from sim_fleet.traffic.trajectories import DEFAULT_DIMENSIONS_M, TrajectoryTable
 
 OVERLAPS_X = ((150.0, 200.0), (300.0, 350.0))
 COVERAGE_X = (0.0, 500.0)

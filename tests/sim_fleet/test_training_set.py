@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_fleet.training_set import CLASS_NAMES, TrainingSetConfig, sample_frame, write_training_set
+from sim_fleet.render.training_set import (
+    CLASS_NAMES, TrainingSetConfig, sample_frame, write_training_set)
 
 SIZE = (320, 180)
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shared_data import shared_data
-from sim_fleet.trajectories import (
+from sim_fleet.traffic.trajectories import (
     DEFAULT_COLOUR,
     DEFAULT_DIMENSIONS_M,
     MIN_SPEED_FOR_HEADING_MPS,

@@ -1,0 +1,87 @@
+"""A fleet run's folder, re-opened: its swarm, its world settings, what the agents wrote.
+
+    <run>/run.json          the world's settings (``sim_fleet.fleet.launcher.run_manifest``)
+    <run>/swarm.toml        the swarm file the agents had
+    <run>/agents/<id>/      tracks.csv, assignments.jsonl, summary.json (``agent_process``)
+
+``skyrelay fleet --work DIR`` leaves such a folder; ``export``, ``od`` and ``render-run``
+read it. The world (ground truth, scene, poses) is rebuilt from the settings: SUMO and every
+random draw are seeded, so it is the world the run had.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from agent.command import CliError
+from agent.config import ConfigError, load_swarm_file
+
+
+@dataclass
+class RunDir:
+    path: Path
+    manifest: dict
+    swarm: object  # handover.topology.Swarm
+    tracks: dict  # agent -> sim_fleet.evaluation.local_tracking.DroneTracks
+    output: object  # sim_fleet.fleet.launcher.FleetOutput
+
+    def rows(self):
+        """The agents' local tracks with their final global IDs (``TrackRows``)."""
+        from sim_fleet.evaluation.analysis_inputs import stage_rows
+
+        return stage_rows(self.tracks, self.output.all_gids())
+
+    def world_config(self):
+        from sim_fleet.drones.noise import DetectionNoise
+        from sim_fleet.world import WorldConfig
+
+        m = self.manifest
+        try:
+            noise = DetectionNoise(**{k: tuple(v) if isinstance(v, list) else v
+                                      for k, v in m.get("noise", {}).items()})
+            return WorldConfig(scenario=m["scenario"], duration_s=m["duration_s"],
+                               seed=m["seed"], drones=m["drones"], overlap_m=m["overlap_m"],
+                               misalign_m=m["misalign_m"], noise=noise,
+                               trajectories=Path(m["trajectories"]) if m.get("trajectories")
+                               else None)
+        except (KeyError, TypeError, ValueError) as e:
+            raise CliError(f"{self.path / 'run.json'}: bad run settings: {e}") from e
+
+    def build_world(self):
+        from sim_fleet.world import build_world
+
+        return build_world(self.world_config())
+
+
+def open_run(path: Path) -> RunDir:
+    """Read a run folder; ``CliError`` naming what is missing or unreadable."""
+    from sim_fleet.fleet.fleet_results import read_output, read_tracks
+
+    path = Path(path)
+    manifest_path = path / "run.json"
+    try:
+        manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise CliError(f"{path}: not a fleet run folder (cannot read run.json: "
+                       f"{e.strerror or e})") from e
+    except ValueError as e:
+        raise CliError(f"{manifest_path}: not JSON: {e}") from e
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("agents"), list):
+        raise CliError(f"{manifest_path}: no agents list")
+    tolerance = max(5.0, float(manifest.get("misalign_m", 0.0)) + 1.0)  # as the fleet's
+    try:
+        swarm = load_swarm_file(path / "swarm.toml", footprint_tolerance_m=tolerance)
+    except ConfigError as e:
+        raise CliError(str(e)) from e
+    dirs = {a: path / "agents" / a for a in manifest["agents"]}
+    tracks = {}
+    for agent, out_dir in dirs.items():
+        try:
+            tracks[agent] = read_tracks(out_dir / "tracks.csv", agent)
+        except OSError as e:
+            raise CliError(f"{out_dir / 'tracks.csv'}: cannot read: {e.strerror or e}") from e
+        except (KeyError, ValueError) as e:
+            raise CliError(f"{out_dir / 'tracks.csv'}: bad tracks file: {e}") from e
+    return RunDir(path, manifest, swarm, tracks, read_output(dirs))

@@ -1,0 +1,1 @@
+"""The ``skyrelay`` command line (``skyrelay.cli``)."""
