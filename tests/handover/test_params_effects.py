@@ -57,8 +57,8 @@ def _corridor(vehicles: list[ScriptedVehicle], duration_s: float, params: Handov
 
 def swerve(speed: float, t_swerve: float, along_m: float) -> list[ScriptedVehicle]:
     """A car in the first lane swerves into the next one at ``t_swerve``, over ``along_m``,
-    just after uav2 first sees it and uav1 last sampled it straight: the heading uav2 takes
-    for the entry is off from the one offered."""
+    just after uav2 first sees it and after uav1's sample nearest that moment: the heading
+    uav2 takes for the entry is off from the one offered."""
     x_swerve = 150.5 + speed * (t_swerve - 5.0)  # at x 150.5 at t 5, in uav2's view
     t_out = t_swerve + np.hypot(along_m, Y - NEXT_LANE) / speed
     x_out = x_swerve + along_m
@@ -122,7 +122,8 @@ def _uav2_with_offers(params: HandoverParams, offers: list[tuple[str, float, flo
                       tracks: list[tuple[int, float, float]], speed: float) -> dict[int, str]:
     """uav2 alone, fed uav1's offers ``(gid, t, x, y)`` at their time with a watermark every
     frame, and its tracks ``(local id, t first seen at x 150.5, y)``, all at ``speed``."""
-    engine = HandoverEngine("uav2", swarm(), params)
+    topology = swarm()
+    engine = HandoverEngine("uav2", topology, params)
     sent = 0
     for k in range(50):
         now = round(10.0 + FRAME_S * k, 6)
@@ -130,8 +131,8 @@ def _uav2_with_offers(params: HandoverParams, offers: list[tuple[str, float, flo
         for gid, t, x, y in offers:
             if t == now:
                 sent += 1
-                inbox.append(Offer("uav1", "uav2", sent, gid, "eastbound", t, t, x, y / 14.0,
-                                   speed, 0.0))
+                inbox.append(Offer("uav1", "uav2", sent, gid, "eastbound", t, t, x,
+                                   float(topology.road.y_rel(y)), speed, 0.0))
         inbox.append(Watermark("uav1", now, {"uav2": sent}))
         seen = [Observation(local_id, 150.5 + speed * (now - t), y, speed, 0.0)
                 for local_id, t, y in tracks if t <= now]
@@ -155,7 +156,7 @@ def track_update_times(params: HandoverParams) -> list[float]:
     times = []
     for k in range(30):
         now = round(FRAME_S * k, 6)
-        outbox = engine.step([Observation(1, 50.0 + now, Y, 10.0, 0.0)], [], now)
+        outbox = engine.step([Observation(1, 50.0 + 10.0 * now, Y, 10.0, 0.0)], [], now)
         times += [m.t for m in outbox if isinstance(m, TrackUpdate)]
     return times
 
@@ -224,6 +225,7 @@ CASES: dict[str, tuple[Case, float, object, object]] = {
     # windows track 1 is decided alone first and takes uav1-1, leaving track 2 a new ID.
     "joint_window_s": (crossed_pair, 0.1, {1: "uav1-2", 2: "uav1-1"},
                        {1: "uav1-1", 2: "uav2-2"}),
+    # Tracks are published from the first frame on, once per interval.
     "track_update_interval_s": (track_update_times, 0.5, [0.0, 1.0, 2.0],
                                 [0.0, 0.5, 1.0, 1.5, 2.0, 2.5]),
 }
