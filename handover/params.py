@@ -75,7 +75,7 @@ class HandoverParams:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"handover {f.name} must be a number, got {value!r}")
-            if not math.isfinite(value) or value < 0:
+            if not math.isfinite(value) or value < 0 and f.name != "cos_direction_min":
                 raise ValueError(f"handover {f.name} must be finite and >= 0, got {value!r}")
         if not -1.0 <= self.cos_direction_min <= 1.0:
             raise ValueError(

@@ -250,3 +250,9 @@ def test_every_parameter_no_other_test_names_has_a_case():
     unnamed = {name for name in names if not re.search(rf"\b{name}\b", others)}
     assert unnamed <= set(CASES), sorted(unnamed - set(CASES))
     assert set(CASES) <= names
+
+
+def test_a_negative_direction_gate_is_a_valid_cosine_and_one_past_minus_one_is_refused():
+    assert HandoverParams(cos_direction_min=-0.5).cos_direction_min == -0.5  # 120 deg apart
+    with pytest.raises(ValueError, match=r"cos_direction_min must be in \[-1, 1\], got -1.5"):
+        HandoverParams(cos_direction_min=-1.5)
