@@ -23,6 +23,12 @@ def frame_size(text: str) -> tuple[int, int]:
     return int(width), int(height)
 
 
+def _workers(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return int(text)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", choices=SCENARIOS, default="free-flow")
     parser.add_argument("--trajectories", type=Path, metavar="FILE.csv",
@@ -43,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="frames mode: rendered frame size, the camera's aspect ratio "
                         "(default 1280x720, the paper's detector input; boxes are scaled to "
                         "the camera's 4K pixels)")
+    parser.add_argument("--workers", type=_workers, default=None, metavar="N",
+                        help="processes for the local stages and the methods (default: every "
+                        "CPU this process may use; the results do not depend on it)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="write the results as JSON")
     parser.add_argument("--report", type=Path, metavar="DIR", help="markdown summary and plots")
     parser.add_argument("--out", type=Path, metavar="DIR",
@@ -51,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sim_fleet.evaluation.harness import METHODS, evaluate, nan_to_none, splits_tracks
+    from sim_fleet.evaluation.parallel import available_workers
     from sim_fleet.evaluation.report import results_table, write_report
     from sim_fleet.traffic.trajectories import TrajectoryFormatError
     from sim_fleet.world import WorldConfig, build_world
@@ -78,7 +88,9 @@ def run(args: argparse.Namespace) -> int:
     detections = None
     if detect is not None:
         detections = _detect_rendered(world, detect, args.render_size, progress)
-    results = evaluate(world, methods, progress=progress.step, detections=detections)
+    workers = args.workers or available_workers()
+    results = evaluate(world, methods, progress=progress.step, detections=detections,
+                       workers=workers)
     progress.done(time.perf_counter() - started)
     metrics = {m: r.metrics for m, r in results.items()}
     source = (f"frames {args.render_size[0]}x{args.render_size[1]} through {args.detector}"

@@ -14,11 +14,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 from handover.engine import Assignment
 from handover.params import HandoverParams
 from sim_fleet.evaluation.handover_metrics import global_mot, latency_summary, score_handovers
 from sim_fleet.evaluation.inprocess import run_in_process
+from sim_fleet.evaluation.parallel import run_jobs
 from sim_fleet.evaluation.local_tracking import DroneTracks, track_drone
 from sim_fleet.evaluation.motformat import MotTable
 from sim_fleet.evaluation.truth_matching import TrackTruth, match_tracks_to_truth
@@ -113,23 +115,33 @@ def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
 
 def evaluate(world: World, methods: tuple[str, ...] = METHODS,
              progress: Callable[[str], None] | None = None,
-             detections: Mapping[str, MotTable] | None = None) -> dict[str, MethodResult]:
-    """Each method on its local stage (``splits_tracks``), each stage computed once."""
-    stages: dict[bool, LocalStage] = {}
-    results = {}
-    for method in methods:
-        split = splits_tracks(world, method)
-        if split not in stages:
-            if progress:
-                progress(f"local tracking on every drone{'' if split else ', tracks whole'}")
-            stages[split] = local_stage(world, detections, split)
-        if progress:
+             detections: Mapping[str, MotTable] | None = None,
+             workers: int = 1) -> dict[str, MethodResult]:
+    """Each method on its local stage (``splits_tracks``), each stage computed once.
+
+    ``workers`` > 1: the stages, then the methods, run in that many forked processes (the
+    results do not depend on it)."""
+    splits = {method: splits_tracks(world, method) for method in methods}
+    needed = sorted(set(splits.values()), reverse=True)
+    if progress:
+        for split in needed:
+            progress(f"local tracking on every drone{'' if split else ', tracks whole'}")
+    stages = dict(zip(needed, run_jobs(
+        [partial(local_stage, world, detections, split) for split in needed], workers)))
+    if progress:
+        for method in methods:
             progress(f"method {method}")
-        result = run_method(world, stages[split], method)
-        result.metrics = score(world, stages[split], result)
-        result.stage = stages[split]
-        results[method] = result
-    return results
+    results = run_jobs([partial(_run_and_score, world, stages[splits[m]], m) for m in methods],
+                       workers)
+    for result in results:
+        result.stage = stages[splits[result.method]]
+    return {result.method: result for result in results}
+
+
+def _run_and_score(world: World, stage: LocalStage, method: str) -> MethodResult:
+    result = run_method(world, stage, method)
+    result.metrics = score(world, stage, result)
+    return result
 
 
 def nan_to_none(value):

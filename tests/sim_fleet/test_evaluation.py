@@ -16,7 +16,7 @@ from skyrelay.cli import main as cli
 from perception.drone_tracker import drone_video_tracker
 from sim_fleet.evaluation.handover_metrics import transits
 from sim_fleet.evaluation.harness import (
-    LocalStage, evaluate, local_stage, run_method, score, splits_tracks)
+    LocalStage, evaluate, local_stage, nan_to_none, run_method, score, splits_tracks)
 from sim_fleet.evaluation.local_tracking import track_drone
 from sim_fleet.evaluation.truth_matching import TrackTruth, match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
@@ -180,3 +180,14 @@ def test_only_skyrelay_gets_tracks_split_where_they_may_have_changed_vehicles():
     count = {name: sum(len(set(tr.track_id.tolist())) for tr in stage.tracks.values())
              for name, stage in (("whole", whole), ("split", split))}
     assert count["split"] > count["whole"]
+
+
+def test_evaluating_in_two_forked_workers_gives_what_one_process_gives():
+    world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, seed=2))
+    serial = evaluate(world, ("none", "fifo", "skyrelay"))
+    forked = evaluate(world, ("none", "fifo", "skyrelay"), workers=2)
+    assert list(forked) == list(serial)
+    for method, result in serial.items():
+        assert forked[method].gids == result.gids
+        assert nan_to_none(forked[method].metrics) == nan_to_none(result.metrics)  # nan != nan
+        assert forked[method].stage.tracks.keys() == result.stage.tracks.keys()
