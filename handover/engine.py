@@ -31,7 +31,7 @@ import numpy as np
 import shapely
 
 from handover.continuation import Continuation, LocalTrack
-from handover.matching import Candidate, Entry, Match, assign
+from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
     Claim,
     InboxItem,
@@ -343,7 +343,7 @@ class HandoverEngine:
         entries = [
             p.freeze(self._swarm.zones.direction_of(p.zone) if p.zone else 0) for p in pending
         ]
-        candidates = [Candidate(v.name, offer) for v in views for offer in v.offers.values()]
+        candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
         by_id = {p.local_id: p for p in pending}

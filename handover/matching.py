@@ -1,4 +1,5 @@
-"""Matching entries to offers: the gates, the cost, and the three assignment modes.
+"""Matching entries to offers: every entry costed against every candidate offer at once
+(the mode's gates and cost, ``handover/modes.py``), then the assignment.
 
 All decisions use data time only: an entry at ``t`` is decided against the offers whose
 samples are no later than its horizon, so the outcome does not depend on message timing.
@@ -7,12 +8,15 @@ samples are no later than its horizon, so the outcome does not depend on message
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from handover.offers import InboundOffer, OfferSample
+from handover.modes import EntryColumns
+from handover.offer_table import OfferTable
+from handover.offers import InboundOffer, UpstreamView
 from handover.params import HandoverParams
 
 _GATED = 1e9  # cost of a forbidden pair in the joint assignment
@@ -46,80 +50,110 @@ class Match:
     cost: float
 
 
+class CandidatePool:
+    """The candidate offers of a decision, as columns: every offer of the given upstream
+    tables in buffer order (the tables in order, then each table's arrival order)."""
+
+    def __init__(self, tables: list[tuple[str, OfferTable]],
+                 listed: Sequence[Candidate] | None = None) -> None:
+        self.tables = tables
+        self._listed = listed
+        self._sizes = [len(table) for _, table in tables]
+
+    @classmethod
+    def of_views(cls, views: Sequence[UpstreamView]) -> CandidatePool:
+        return cls([(view.name, view.table) for view in views])
+
+    @classmethod
+    def of(cls, candidates: Sequence[Candidate]) -> CandidatePool:
+        """Loose candidates (tests, benches), in their order; each comes back as given."""
+        tables: list[tuple[str, OfferTable]] = []
+        for c in candidates:
+            if not tables or tables[-1][0] != c.upstream or c.offer.gid in tables[-1][1]:
+                tables.append((c.upstream, OfferTable()))
+            table = tables[-1][1]
+            table.add_offer(c.offer)
+            for sample in c.offer.samples:
+                table.add_sample(c.offer.gid, sample)
+        return cls(tables, list(candidates))
+
+    def __len__(self) -> int:
+        return sum(self._sizes)
+
+    def __getitem__(self, column: int) -> Candidate:
+        if self._listed is not None:
+            return self._listed[column]
+        for (upstream, table), size in zip(self.tables, self._sizes):
+            if column < size:
+                return Candidate(upstream, table.offer(column))
+            column -= size
+        raise IndexError(column)
+
+
 def pair_cost(entry: Entry, candidate: Candidate, params: HandoverParams, horizon: float) -> float:
     """Cost of giving ``entry`` the candidate's ID, or ``math.inf`` when a gate rejects it."""
-    offer = candidate.offer
-    if offer.zone != entry.zone:
-        return math.inf
-    samples = offer.samples_until(horizon)
-    if not samples:
-        return math.inf
-    if params.mode == "skyrelay":
-        return _skyrelay_cost(entry, offer.t_first, samples, params)
-    first = samples[0]
-    if entry.t - offer.t_first > params.ttl_static_s:
-        return math.inf
-    if params.mode == "fifo":
-        return offer.t_first
-    if abs(offer.t_first - entry.t) >= params.time_gate_s:
-        return math.inf
-    return _lateral_cost(entry, first, params)
+    return float(pair_costs([entry], CandidatePool.of([candidate]), params, horizon)[0, 0])
 
 
-def _lateral_cost(entry: Entry, sample: OfferSample, params: HandoverParams) -> float:
-    heading = entry.heading
-    trusted = heading is not None and sample.speed >= params.heading_min_speed_mps
-    if trusted and math.cos(sample.heading - heading) <= params.cos_direction_min:
-        return math.inf
-    lateral = abs(sample.y_rel - entry.y_rel)
-    return lateral if lateral < params.lateral_gate else math.inf
+def pair_costs(
+    entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams, horizon: float
+) -> np.ndarray:
+    """``(E, C)``: the cost of each entry taking each candidate, ``inf`` where a gate (zone,
+    upstream, time, direction, lateral, longitudinal) rejects it. Only the offers that pass
+    the mode's offer-level pre-filter have their samples read."""
+    mode = params.strategy
+    columns = _entry_columns(entries, params)
+    zones = [e.zone for e in entries]
+    blocks = [np.empty((len(entries), 0))]
+    for upstream, table in pool.tables:
+        costs = np.full((len(entries), len(table)), math.inf)
+        if len(table):
+            allowed = table.zone_columns(zones)
+            allowed &= np.array([[upstream in e.upstreams] for e in entries], dtype=bool)
+            allowed &= mode.may_pass(columns, table.bounds(), params)
+            samples = table.samples(horizon, np.flatnonzero(allowed.any(axis=0)))
+            if len(samples):
+                costs[:, samples.column] = np.where(
+                    allowed[:, samples.column], mode.costs(columns, samples, params), math.inf)
+        blocks.append(costs)
+    return np.hstack(blocks)
 
 
-def _skyrelay_cost(
-    entry: Entry, t_first: float, samples: list[OfferSample], params: HandoverParams
-) -> float:
-    last = samples[-1]
-    # The vehicle was in the upstream overlap from t_first to last.t: no gap inside that span.
-    gap = max(0.0, t_first - entry.t, entry.t - last.t)
-    if gap >= params.time_gate_for(entry.speed) or entry.t - last.t > params.ttl_s(last.speed):
-        return math.inf
-    nearest = min(samples, key=lambda item: abs(item.t - entry.t))
-    lateral = _lateral_cost(entry, nearest, params)
-    if math.isinf(lateral):
-        return math.inf
-    predicted_s = nearest.s + entry.direction * nearest.speed * (entry.t - nearest.t)
-    longitudinal_m = abs(entry.s - predicted_s)
-    if longitudinal_m >= params.longitudinal_gate_m:
-        return math.inf
-    return lateral + params.longitudinal_weight_per_m * longitudinal_m
+def _entry_columns(entries: Sequence[Entry], params: HandoverParams) -> EntryColumns:
+    def column(values: list) -> np.ndarray:
+        return np.array(values, dtype=float)
+
+    return EntryColumns(
+        t=column([e.t for e in entries]),
+        s=column([e.s for e in entries]),
+        y_rel=column([e.y_rel for e in entries]),
+        heading=column([math.nan if e.heading is None else e.heading for e in entries]),
+        heading_known=np.array([e.heading is not None for e in entries], dtype=bool),
+        direction=column([e.direction for e in entries]),
+        time_gate=column([params.time_gate_for(e.speed) for e in entries]),
+    )
 
 
 def assign(
     entries: list[Entry],
-    candidates: list[Candidate],
+    candidates: CandidatePool | Sequence[Candidate],
     params: HandoverParams,
     horizon: float,
 ) -> list[Match]:
     """Decide a batch of entries: jointly in ``skyrelay`` mode, else one by one in time order."""
+    if not isinstance(candidates, CandidatePool):
+        candidates = CandidatePool.of(candidates)
     entries = sorted(entries, key=lambda e: (e.t, e.local_id))
-    costs = np.array(
-        [[_allowed_cost(e, c, params, horizon) for c in candidates] for e in entries], dtype=float
-    ).reshape(len(entries), len(candidates))
-    if params.mode == "skyrelay":
+    if not entries:
+        return []
+    costs = pair_costs(entries, candidates, params, horizon)
+    if params.strategy.joint:
         return _joint(entries, candidates, costs, params.new_id_cost)
     return _sequential(entries, candidates, costs)
 
 
-def _allowed_cost(
-    entry: Entry, candidate: Candidate, params: HandoverParams, horizon: float
-) -> float:
-    if candidate.upstream not in entry.upstreams:
-        return math.inf
-    return pair_cost(entry, candidate, params, horizon)
-
-
 def _joint(
-    entries: list[Entry], candidates: list[Candidate], costs: np.ndarray, new_id_cost: float
+    entries: list[Entry], candidates: CandidatePool, costs: np.ndarray, new_id_cost: float
 ) -> list[Match]:
     """Minimum total cost, where each entry may also take a new ID at ``new_id_cost``.
 
@@ -142,18 +176,17 @@ def _joint(
 
 
 def _sequential(
-    entries: list[Entry], candidates: list[Candidate], costs: np.ndarray
+    entries: list[Entry], candidates: CandidatePool, costs: np.ndarray
 ) -> list[Match]:
-    taken: set[int] = set()
+    taken = np.zeros(costs.shape[1], dtype=bool)
     matches = []
-    for i, entry in enumerate(entries):
-        best, best_cost = None, math.inf
-        for j in range(len(candidates)):  # first in buffer order wins ties, as a FIFO would
-            if j not in taken and costs[i, j] < best_cost:
-                best, best_cost = j, costs[i, j]
-        if best is None:
-            matches.append(Match(entry, None, math.inf))
+    for entry, row in zip(entries, costs):
+        free = np.where(taken, math.inf, row)
+        # argmin: the first in buffer order wins ties, as a FIFO would
+        best = int(np.argmin(free)) if len(free) else 0
+        if len(free) and free[best] < math.inf:
+            taken[best] = True
+            matches.append(Match(entry, candidates[best], float(free[best])))
         else:
-            taken.add(best)
-            matches.append(Match(entry, candidates[best], float(best_cost)))
+            matches.append(Match(entry, None, math.inf))
     return matches

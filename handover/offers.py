@@ -13,6 +13,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from handover.messages import Offer, Watermark
+from handover.offer_table import OfferTable
 
 
 @dataclass(frozen=True)
@@ -58,12 +59,17 @@ class InboundOffer:
     t_first: float
     samples: list[OfferSample] = field(default_factory=list)
 
-    def add(self, sample: OfferSample, max_samples: int) -> None:
+    def add(self, sample: OfferSample, max_samples: int) -> tuple[bool, int]:
+        """Keep ``sample`` unless it is a duplicate; the oldest beyond ``max_samples`` go.
+        Returns whether ``sample`` stayed, and how many of the samples held before went."""
         if any(existing.t == sample.t for existing in self.samples):
-            return  # a duplicate delivery
+            return False, 0  # a duplicate delivery
         self.samples.append(sample)
         self.samples.sort(key=lambda item: item.t)
-        del self.samples[: max(0, len(self.samples) - max_samples)]
+        excess = max(0, len(self.samples) - max_samples)
+        kept = sample.t >= self.samples[excess].t
+        del self.samples[:excess]
+        return kept, excess - (not kept)
 
     def samples_until(self, horizon: float) -> list[OfferSample]:
         return [item for item in self.samples
@@ -86,6 +92,9 @@ class UpstreamView:
         self._max_offers = max_offers
         self._max_samples = max_samples
         self.offers: dict[str, InboundOffer] = {}  # insertion order is arrival of first sample
+        self.table = OfferTable()  # the same offers as columns
+        self._oldest_last_t = math.inf  # a lower bound on the offers' last sample times
+        self._oldest_claim = math.inf  # a lower bound on the times in _claimed
         self._claimed: dict[str, float] = {}  # gids this agent took, with the time it took them
         self._contiguous_seq = 0
         self._seen_above: set[int] = set()
@@ -105,11 +114,21 @@ class UpstreamView:
         entry = self.offers.get(offer.gid)
         if entry is None:
             if len(self.offers) >= self._max_offers:
-                self.offers.pop(next(iter(self.offers)))  # bounded: the oldest goes
+                self._drop(next(iter(self.offers)))  # bounded: the oldest goes
             entry = self.offers[offer.gid] = InboundOffer(offer.gid, offer.zone, offer.t_first)
+            self.table.add_offer(entry)
         after = -math.inf if offer.published_after is None else offer.published_after
         sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading, after)
-        entry.add(sample, self._max_samples)
+        kept, dropped = entry.add(sample, self._max_samples)
+        if dropped:
+            self.table.drop_samples_before(offer.gid, entry.samples[0].t, dropped)
+        if kept:
+            self.table.add_sample(offer.gid, sample)
+            self._oldest_last_t = min(self._oldest_last_t, entry.samples[-1].t)
+
+    def _drop(self, gid: str) -> None:
+        del self.offers[gid]
+        self.table.remove(gid)
 
     def ingest_watermark(self, watermark: Watermark) -> None:
         t = watermark.t_for(self._me)
@@ -146,12 +165,20 @@ class UpstreamView:
             self._contiguous_seq = self._watermark_seq
 
     def take(self, gid: str, now: float) -> None:
-        self.offers.pop(gid, None)
+        if gid in self.offers:
+            self._drop(gid)
         self._claimed[gid] = now
+        self._oldest_claim = min(self._oldest_claim, now)
 
     def prune(self, now: float, keep_s: float) -> None:
-        """Forget offers and claims no entry can use any more (bounded state)."""
-        for gid in [g for g, o in self.offers.items() if now - o.samples[-1].t > keep_s]:
-            del self.offers[gid]
-        for gid in [g for g, t in self._claimed.items() if now - t > keep_s]:
-            del self._claimed[gid]
+        """Forget offers and claims no entry can use any more (bounded state). The lower
+        bounds spare the scans while nothing can be that old: most steps prune nothing."""
+        if now - self._oldest_last_t > keep_s:
+            for gid in [g for g, o in self.offers.items() if now - o.samples[-1].t > keep_s]:
+                self._drop(gid)
+            self._oldest_last_t = min((o.samples[-1].t for o in self.offers.values()),
+                                      default=math.inf)
+        if now - self._oldest_claim > keep_s:
+            for gid in [g for g, t in self._claimed.items() if now - t > keep_s]:
+                del self._claimed[gid]
+            self._oldest_claim = min(self._claimed.values(), default=math.inf)

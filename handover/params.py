@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from functools import cached_property
 from typing import Any, Literal
 
+from handover.modes import MODES, HandoverMode
+
 Mode = Literal["fifo", "paper", "skyrelay"]
-MODES: tuple[str, ...] = ("fifo", "paper", "skyrelay")
 
 
 @dataclass(frozen=True)
@@ -74,8 +76,8 @@ class HandoverParams:
     track_update_interval_s: float = 1.0  # period of TrackUpdate messages; 0 disables them
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"handover mode must be one of {MODES}, got {self.mode!r}")
+        if self.mode not in tuple(MODES):  # a tuple: an unhashable mode is just not one
+            raise ValueError(f"handover mode must be one of {tuple(MODES)}, got {self.mode!r}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name == "mode":
@@ -120,14 +122,19 @@ class HandoverParams:
         """Data s past an entry's horizon after which it is decided whatever has arrived."""
         return self.max_hold_s + self.max_wait_s
 
+    @cached_property
+    def strategy(self) -> HandoverMode:
+        """The mode's gates, costs, TTL and time gate (``handover/modes.py``)."""
+        return MODES[self.mode]
+
     @property
     def refreshes(self) -> bool:
-        return self.mode == "skyrelay"
+        return self.strategy.refreshes
 
     @property
     def continues_tracks(self) -> bool:
         """Local track continuation: a broken local track passes its ID to its successor."""
-        return self.mode == "skyrelay" and self.continuation_window_s > 0
+        return self.strategy.continues_tracks and self.continuation_window_s > 0
 
     @property
     def reenters_tracks(self) -> bool:
@@ -135,25 +142,10 @@ class HandoverParams:
         return self.continues_tracks and self.reentry_window_s > 0
 
     def time_gate_for(self, speed_mps: float | None) -> float:
-        """Largest allowed gap between the upstream sighting and the entry.
-
-        In ``skyrelay`` mode a slow vehicle may need long to cover the calibration error of
-        the overlap polygon, so the gate widens with ``calibration_slack_m / speed``; a
-        vehicle whose speed is unknown gets the plain gate.
-        """
-        if self.mode != "skyrelay" or speed_mps is None:
-            return self.time_gate_s
-        slack_s = self.calibration_slack_m / max(speed_mps, self.slow_reference_mps)
-        return min(self.max_gap_s, self.time_gate_s + slack_s)
+        """Largest allowed gap between the upstream sighting and the entry (the mode's)."""
+        return self.strategy.time_gate_for(self, speed_mps)
 
     def ttl_s(self, speed_mps: float) -> float:
-        """How long an offer stays valid after its vehicle was last seen in the overlap.
-
-        Static in ``fifo`` and ``paper`` mode. In ``skyrelay`` mode a slow vehicle keeps its
-        offer alive for about the time it needs to clear the overlap, so a stopped queue keeps
-        its IDs (the paper's congestion failure and its future work).
-        """
-        if self.mode != "skyrelay":
-            return self.ttl_static_s
-        time_to_clear = self.ttl_clear_distance_m / max(speed_mps, self.slow_reference_mps)
-        return min(self.ttl_max_s, max(self.ttl_static_s, time_to_clear))
+        """How long an offer stays valid after its vehicle was last seen in the overlap
+        (static in ``fifo`` and ``paper`` mode, growing while slow in ``skyrelay`` mode)."""
+        return self.strategy.ttl_s(self, speed_mps)
