@@ -102,36 +102,24 @@ def pair_costs(
     upstream, time, direction, lateral, longitudinal) rejects it. Only the offers that pass
     the mode's offer-level pre-filter have their samples read."""
     mode = params.strategy
-    columns = _entry_columns(entries, params)
+    columns = EntryColumns.of(entries, params)
     zones = [e.zone for e in entries]
-    blocks = [np.empty((len(entries), 0))]
+    blocks = []
     for upstream, table in pool.tables:
-        costs = np.full((len(entries), len(table)), math.inf)
-        if len(table):
-            allowed = table.zone_columns(zones)
-            allowed &= np.array([[upstream in e.upstreams] for e in entries], dtype=bool)
+        costs = np.empty((len(entries), len(table)))
+        costs.fill(math.inf)
+        from_here = np.array([[upstream in e.upstreams] for e in entries])
+        if len(table) and from_here.any():
+            allowed = table.zone_columns(zones) & from_here
             allowed &= mode.may_pass(columns, table.bounds(), params)
-            samples = table.samples(horizon, np.flatnonzero(allowed.any(axis=0)))
+            samples = table.samples(horizon, allowed.any(axis=0))
             if len(samples):
-                costs[:, samples.column] = np.where(
-                    allowed[:, samples.column], mode.costs(columns, samples, params), math.inf)
+                costs[:, samples.column] = mode.costs(columns, samples, params)
+                costs[~allowed] = math.inf
         blocks.append(costs)
-    return np.hstack(blocks)
-
-
-def _entry_columns(entries: Sequence[Entry], params: HandoverParams) -> EntryColumns:
-    def column(values: list) -> np.ndarray:
-        return np.array(values, dtype=float)
-
-    return EntryColumns(
-        t=column([e.t for e in entries]),
-        s=column([e.s for e in entries]),
-        y_rel=column([e.y_rel for e in entries]),
-        heading=column([math.nan if e.heading is None else e.heading for e in entries]),
-        heading_known=np.array([e.heading is not None for e in entries], dtype=bool),
-        direction=column([e.direction for e in entries]),
-        time_gate=column([params.time_gate_for(e.speed) for e in entries]),
-    )
+    if len(blocks) == 1:
+        return blocks[0]
+    return np.hstack([np.empty((len(entries), 0)), *blocks])
 
 
 def assign(

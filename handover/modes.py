@@ -10,14 +10,16 @@ is the offer-level pre-filter (time gates, and in ``skyrelay`` mode a window in 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from handover.offer_table import OfferBounds, SampleGroups
+from handover.offer_table import SPEED, T, OfferBounds, SampleGroups
 
 if TYPE_CHECKING:
+    from handover.matching import Entry
     from handover.params import HandoverParams
 
 # The window in s is only a short cut: this slack keeps rounding from ever closing it on an
@@ -27,15 +29,24 @@ _WINDOW_SLACK_M = 1.0
 
 @dataclass(frozen=True)
 class EntryColumns:
-    """A decision's entries as columns (``(E,)`` each)."""
+    """A decision's entries as columns, each ``(E, 1)`` so that it broadcasts against the
+    candidates' ``(K,)``."""
 
     t: np.ndarray
     s: np.ndarray
     y_rel: np.ndarray
     heading: np.ndarray  # NaN where never estimated
-    heading_known: np.ndarray
     direction: np.ndarray  # +1 / -1 as floats
     time_gate: np.ndarray  # the mode's largest gap between upstream sighting and entry, s
+
+    @classmethod
+    def of(cls, entries: Sequence[Entry], params: HandoverParams) -> EntryColumns:
+        table = np.array([
+            (e.t, e.s, e.y_rel, math.nan if e.heading is None else e.heading, e.direction,
+             params.time_gate_for(e.speed))
+            for e in entries
+        ], dtype=float).reshape(len(entries), 6)
+        return cls(*(table[:, i : i + 1] for i in range(6)))
 
 
 class HandoverMode:
@@ -58,7 +69,7 @@ class HandoverMode:
         self, entries: EntryColumns, offers: OfferBounds, params: HandoverParams
     ) -> np.ndarray:
         """``(E, C)``: False where no sample of the offer can pass the entry's gates."""
-        return ~(entries.t[:, None] - offers.t_first[None, :] > params.ttl_static_s)
+        return ~(entries.t - offers.t_first > params.ttl_static_s)
 
     def costs(
         self, entries: EntryColumns, samples: SampleGroups, params: HandoverParams
@@ -74,7 +85,7 @@ class FifoMode(HandoverMode):
     name = "fifo"
 
     def costs(self, entries, samples, params):
-        return np.broadcast_to(samples.t_first, (len(entries.t), len(samples))).copy()
+        return np.broadcast_to(samples.t_first, (len(entries.t), len(samples)))
 
 
 class PaperMode(HandoverMode):
@@ -84,13 +95,13 @@ class PaperMode(HandoverMode):
     name = "paper"
 
     def may_pass(self, entries, offers, params):
-        in_time = np.abs(offers.t_first[None, :] - entries.t[:, None]) < params.time_gate_s
+        in_time = np.abs(offers.t_first - entries.t) < params.time_gate_s
         return super().may_pass(entries, offers, params) & in_time
 
     def costs(self, entries, samples, params):
-        first = samples.start
-        return _lateral_costs(entries, samples.y_rel[first], samples.speed[first],
-                              samples.heading[first], params)
+        lateral, passed = _lateral(entries, samples.fields.take(samples.start, axis=1), params)
+        lateral[~passed] = math.inf
+        return lateral
 
 
 class SkyrelayMode(HandoverMode):
@@ -127,53 +138,61 @@ class SkyrelayMode(HandoverMode):
     def may_pass(self, entries, offers, params):
         # The vehicle was in the upstream overlap from t_first to its last sample: no gap
         # inside that span, and every sample lies within [t_min, t_max].
-        t, gate = entries.t[:, None], entries.time_gate[:, None]
-        in_time = (offers.t_first[None, :] - t < gate) & (t - offers.t_max[None, :] < gate)
+        t, gate = entries.t, entries.time_gate
+        in_time = (offers.t_first - t < gate) & (t - offers.t_max < gate)
         # The nearest sample predicts the entry's s from within [s_min, s_max], by at most
         # v_max times the farthest any sample lies in time from the entry.
-        reach = offers.v_max[None, :] * np.maximum(np.abs(t - offers.t_min[None, :]),
-                                                   np.abs(t - offers.t_max[None, :]))
-        slack = params.longitudinal_gate_m + _WINDOW_SLACK_M
-        s = entries.s[:, None]
-        in_window = (s > offers.s_min[None, :] - reach - slack) & (
-            s < offers.s_max[None, :] + reach + slack)
+        reach = offers.v_max * np.maximum(t - offers.t_min, offers.t_max - t)
+        half_span = 0.5 * (offers.s_max - offers.s_min)
+        off_centre = np.abs(entries.s - 0.5 * (offers.s_max + offers.s_min))
+        in_window = off_centre < half_span + reach + (params.longitudinal_gate_m
+                                                      + _WINDOW_SLACK_M)
         return in_time & in_window
 
     def costs(self, entries, samples, params):
-        t = entries.t[:, None]
+        t = entries.t
         last = samples.end - 1
-        gap = np.maximum(np.maximum(0.0, samples.t_first[None, :] - t), t - samples.t[last])
-        gated = (gap >= entries.time_gate[:, None]) | (
-            t - samples.t[last] > self._ttl_many(params, samples.speed[last]))
-        nearest = _nearest(entries.t, samples)
-        lateral = _lateral_costs(entries, samples.y_rel[nearest], samples.speed[nearest],
-                                 samples.heading[nearest], params)
-        predicted = samples.s[nearest] + (entries.direction[:, None] * samples.speed[nearest]) \
-            * (t - samples.t[nearest])
-        longitudinal = np.abs(entries.s[:, None] - predicted)
+        t_last, speed_last = samples.fields[T].take(last), samples.fields[SPEED].take(last)
+        since_last = t - t_last
+        gap = np.maximum(np.maximum(0.0, samples.t_first - t), since_last)
+        gated = (gap >= entries.time_gate) | (since_last > self._ttl_many(params, speed_last))
+        nearest = samples.fields.take(_nearest(t, samples), axis=1)
+        lateral, passed = _lateral(entries, nearest, params)
+        t_n, s_n, _, speed_n, _ = nearest
+        predicted = s_n + (entries.direction * speed_n) * (t - t_n)
+        longitudinal = np.abs(entries.s - predicted)
         cost = lateral + params.longitudinal_weight_per_m * longitudinal
-        return np.where(gated | ~(longitudinal < params.longitudinal_gate_m), math.inf, cost)
+        passed &= longitudinal < params.longitudinal_gate_m
+        cost[gated | ~passed] = math.inf
+        return cost
 
 
-def _lateral_costs(entries: EntryColumns, y_rel: np.ndarray, speed: np.ndarray,
-                   heading: np.ndarray, params: HandoverParams) -> np.ndarray:
-    """The paper's direction and lateral gates and its lateral cost, ``(E, K)``."""
-    trusted = entries.heading_known[:, None] & (speed >= params.heading_min_speed_mps)
-    wrong_way = trusted & (np.cos(heading - entries.heading[:, None]) <= params.cos_direction_min)
-    lateral = np.abs(y_rel - entries.y_rel[:, None])
-    return np.where(wrong_way | ~(lateral < params.lateral_gate), math.inf, lateral)
+def _lateral(entries: EntryColumns, sample: np.ndarray, params: HandoverParams
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's lateral cost ``(E, K)`` of each entry against a sample of each group
+    (``sample``: its fields, ``(5, K)`` or ``(5, E, K)``), and where its direction and
+    lateral gates pass."""
+    _, _, y_rel, speed, heading = sample
+    lateral = np.abs(y_rel - entries.y_rel)
+    # NaN (no heading estimate) is never trusted: the direction gate is left to the zone.
+    trusted = speed >= params.heading_min_speed_mps
+    wrong_way = trusted & (np.cos(heading - entries.heading) <= params.cos_direction_min)
+    return lateral, ~wrong_way & (lateral < params.lateral_gate)
 
 
 def _nearest(t_entry: np.ndarray, samples: SampleGroups) -> np.ndarray:
-    """``(E, K)``: the row of each group's sample nearest each entry in time, the earliest of
-    equally near ones (as ``min`` over time-sorted samples)."""
-    diff = np.abs(samples.t[None, :] - t_entry[:, None])
+    """``(K,)`` or ``(E, K)``: the row of each group's sample nearest each entry in time, the
+    earliest of equally near ones (as ``min`` over time-sorted samples)."""
+    if samples.fields.shape[1] == len(samples):  # one sample per offer (a first sighting)
+        return samples.start
+    t = samples.fields[T]
+    diff = np.abs(t - t_entry)
     closest = np.minimum.reduceat(diff, samples.start, axis=1)
+    group = np.arange(len(samples)).repeat(samples.end - samples.start)
     # Along a time-sorted group diff falls, then rises: the rows before the first nearest
     # one are exactly those earlier than the entry and farther than the nearest.
-    before = (diff > closest[:, samples.group]) & (samples.t[None, :] < t_entry[:, None])
-    return samples.start[None, :] + np.add.reduceat(before, samples.start, axis=1,
-                                                    dtype=np.int64)
+    before = (diff > closest[:, group]) & (t < t_entry)
+    return samples.start + np.add.reduceat(before, samples.start, axis=1, dtype=np.int64)
 
 
 MODES: dict[str, HandoverMode] = {m.name: m for m in (FifoMode(), PaperMode(), SkyrelayMode())}
