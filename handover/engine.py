@@ -201,8 +201,11 @@ class HandoverEngine:
         s_all, d_all = road.to_road(xy)
         zones = self._zones_of(s_all, d_all, heading, observations)
         inside = self._outgoing.inside(xy)
-        for i, obs in enumerate(observations):
-            s, d, zone = float(s_all[i]), float(d_all[i]), zones[i]
+        # Python floats and lists up front: indexing numpy arrays per vehicle is slow.
+        in_areas = np.stack(inside, axis=1).tolist() if inside else [[]] * len(observations)
+        y_rel = road.y_rel(d_all).tolist()
+        for i, (obs, s, d) in enumerate(zip(observations, s_all.tolist(), d_all.tolist())):
+            zone = zones[i]
             track = self._tracks.get(obs.local_id)
             if track is None:
                 track = self._tracks[obs.local_id] = LocalTrack(obs.local_id, now, now)
@@ -214,9 +217,9 @@ class HandoverEngine:
             track.zone = zone or track.zone
             self._settle_entry(obs, zone, now)
             if obs.heading_known:  # an offer needs the vehicle's motion
-                sample = OfferSample(now, s, float(road.y_rel(d)), obs.speed, obs.heading)
-                self._outgoing.sample(track.local_id, track.gid, zone, sample,
-                                      [bool(m[i]) for m in inside], track.first_t)
+                sample = OfferSample(now, s, y_rel[i], obs.speed, obs.heading)
+                self._outgoing.sample(track.local_id, track.gid, zone, sample, in_areas[i],
+                                      track.first_t)
 
     def _came_back(self, track: LocalTrack, obs: Observation, now: float) -> None:
         """A continued track was seen again: it keeps its ID and its successor gets a new

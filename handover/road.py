@@ -93,10 +93,10 @@ class RoadFrame:
     def _project(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         rel = p[:, None, :] - self._start[None, :, :]  # (M, K, 2)
         along = np.einsum("mkj,kj->mk", rel, self._unit)  # signed distance along each segment
-        clamped = np.clip(along, 0.0, self._seg_len)
+        clamped = np.minimum(np.maximum(along, 0.0), self._seg_len)  # np.clip, less overhead
         cross = rel[:, :, 1] * self._unit[:, 0] - rel[:, :, 0] * self._unit[:, 1]  # left > 0
         dist2 = (along - clamped) ** 2 + cross**2
-        k = np.argmin(dist2, axis=1)
+        k = dist2.argmin(axis=1)
         m = np.arange(len(p))
         s = self._cum[k] + clamped[m, k]
         d = np.where(cross[m, k] >= 0.0, 1.0, -1.0) * np.sqrt(dist2[m, k])
@@ -113,8 +113,8 @@ class RoadFrame:
 
     def _segment(self, s: np.ndarray) -> np.ndarray:
         """Index of the segment holding arc length ``s`` (ends extend the end segments)."""
-        k = np.searchsorted(self._cum, s, side="right") - 1
-        return np.clip(k, 0, len(self._seg_len) - 1)
+        k = self._cum.searchsorted(s, side="right") - 1
+        return np.minimum(np.maximum(k, 0), len(self._seg_len) - 1)  # np.clip, less overhead
 
     def tangent_heading(self, s: np.ndarray | float) -> np.ndarray | float:
         """Heading (rad, ``atan2`` in ENU) of increasing ``s`` at arc length ``s`` (m).
