@@ -20,6 +20,8 @@ from handover.offers import InboundOffer, UpstreamView
 from handover.params import HandoverParams
 
 _GATED = 1e9  # cost of a forbidden pair in the joint assignment
+# Fewer offers than this are costed without the pre-filter: it would cost more than it saves.
+PREFILTER_MIN_OFFERS = 32
 
 
 @dataclass(frozen=True)
@@ -99,8 +101,8 @@ def pair_costs(
     entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams, horizon: float
 ) -> np.ndarray:
     """``(E, C)``: the cost of each entry taking each candidate, ``inf`` where a gate (zone,
-    upstream, time, direction, lateral, longitudinal) rejects it. Only the offers that pass
-    the mode's offer-level pre-filter have their samples read."""
+    upstream, time, direction, lateral, longitudinal) rejects it. Of many offers, only those
+    that pass the mode's offer-level pre-filter have their samples read."""
     mode = params.strategy
     columns = EntryColumns.of(entries, params)
     zones = [e.zone for e in entries]
@@ -111,7 +113,8 @@ def pair_costs(
         from_here = np.array([[upstream in e.upstreams] for e in entries])
         if len(table) and from_here.any():
             allowed = table.zone_columns(zones) & from_here
-            allowed &= mode.may_pass(columns, table.bounds(), params)
+            if len(table) >= PREFILTER_MIN_OFFERS:
+                allowed &= mode.may_pass(columns, table.bounds(), params)
             samples = table.samples(horizon, allowed.any(axis=0))
             if len(samples):
                 costs[:, samples.column] = mode.costs(columns, samples, params)

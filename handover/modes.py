@@ -2,9 +2,10 @@
 
 A mode says which offers an entry may take and at what cost, whether a batch of entries is
 assigned jointly, how long an offer lives, and whether offers are refreshed. Costs are
-computed for all entries of a decision against all candidate offers at once: ``may_pass``
-is the offer-level pre-filter (time gates, and in ``skyrelay`` mode a window in ``s``), so
-``costs`` reads the samples of the offers that can still pass only.
+computed for all entries of a decision against all candidate offers at once. ``may_pass``
+is an offer-level pre-filter (time gates, and in ``skyrelay`` mode a window in ``s``) that
+spares ``costs`` the samples of offers that cannot pass; ``costs`` applies every gate
+itself, so the pre-filter changes no cost, only how many are computed.
 """
 
 from __future__ import annotations
@@ -69,13 +70,18 @@ class HandoverMode:
         self, entries: EntryColumns, offers: OfferBounds, params: HandoverParams
     ) -> np.ndarray:
         """``(E, C)``: False where no sample of the offer can pass the entry's gates."""
-        return ~(entries.t - offers.t_first > params.ttl_static_s)
+        return self._in_time(entries, offers.t_first, params)
+
+    def _in_time(self, entries: EntryColumns, t_first: np.ndarray, params: HandoverParams
+                 ) -> np.ndarray:
+        """The static TTL, counted from the first sighting."""
+        return ~(entries.t - t_first > params.ttl_static_s)
 
     def costs(
         self, entries: EntryColumns, samples: SampleGroups, params: HandoverParams
     ) -> np.ndarray:
         """``(E, K)``: the cost of each entry taking each group's offer, ``inf`` when a
-        sample-level gate rejects it (the offer-level ones were ``may_pass``'s)."""
+        gate rejects it."""
         raise NotImplementedError
 
 
@@ -85,7 +91,9 @@ class FifoMode(HandoverMode):
     name = "fifo"
 
     def costs(self, entries, samples, params):
-        return np.broadcast_to(samples.t_first, (len(entries.t), len(samples)))
+        cost = np.broadcast_to(samples.t_first, (len(entries.t), len(samples))).copy()
+        cost[~self._in_time(entries, samples.t_first, params)] = math.inf
+        return cost
 
 
 class PaperMode(HandoverMode):
@@ -94,13 +102,14 @@ class PaperMode(HandoverMode):
 
     name = "paper"
 
-    def may_pass(self, entries, offers, params):
-        in_time = np.abs(offers.t_first - entries.t) < params.time_gate_s
-        return super().may_pass(entries, offers, params) & in_time
+    def _in_time(self, entries, t_first, params):
+        """The static TTL, and the paper's time gate on the first sighting."""
+        in_time = np.abs(t_first - entries.t) < params.time_gate_s
+        return super()._in_time(entries, t_first, params) & in_time
 
     def costs(self, entries, samples, params):
         lateral, passed = _lateral(entries, samples.fields.take(samples.start, axis=1), params)
-        lateral[~passed] = math.inf
+        lateral[~(passed & self._in_time(entries, samples.t_first, params))] = math.inf
         return lateral
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from bench.reference_costs import reference_costs
+from handover import matching
 from handover.matching import Candidate, CandidatePool, Entry, pair_costs
 from handover.messages import Offer
 from handover.offers import InboundOffer, OfferSample, UpstreamView
@@ -43,8 +44,11 @@ def random_entry(rng: np.random.Generator, i: int) -> Entry:
                  1 if zone == "eastbound" else -1, upstreams)
 
 
+@pytest.mark.parametrize("prefilter_min_offers", [0, 10**9], ids=["prefiltered", "all"])
 @pytest.mark.parametrize("mode", MODES)
-def test_vectorised_costs_equal_the_scalar_reference(mode):
+def test_vectorised_costs_equal_the_scalar_reference(mode, prefilter_min_offers, monkeypatch):
+    # The pre-filter only spares work: with it on every table or on none, the same costs.
+    monkeypatch.setattr(matching, "PREFILTER_MIN_OFFERS", prefilter_min_offers)
     # Wide gates, so that many pairs pass and their costs are compared, not only the infs.
     params = HandoverParams(mode=mode, lateral_gate=0.6, cos_direction_min=0.0,
                             longitudinal_gate_m=80.0, time_gate_s=6.0)
