@@ -172,7 +172,10 @@ class OfferTable:
         return live_zone[None, :] == codes[:, None]
 
     def bounds(self) -> OfferBounds:
-        return OfferBounds(*self._bounds.take(self._live_columns()[0], axis=1))
+        live_slots = self._live_columns()[0]
+        if len(live_slots) == self._n_slots:  # no offer went since the last compaction
+            return OfferBounds(*self._bounds[:, : self._n_slots])
+        return OfferBounds(*self._bounds.take(live_slots, axis=1))
 
     def samples(self, horizon: float, columns: np.ndarray) -> SampleGroups:
         """The samples of the candidate ``columns`` (a mask) usable at ``horizon``, as
@@ -189,7 +192,9 @@ class OfferTable:
         usable = wanted[column] & self._row_live[:n] & (t <= horizon) & (after < horizon)
         picked = usable.nonzero()[0]
         column = column[picked]
-        cols = self._cols[:_PUBLISHED_AFTER, :n].take(picked, axis=1)
+        fields = self._cols[:_PUBLISHED_AFTER, :n]
+        if len(picked) < n:
+            fields = fields.take(picked, axis=1)
         new_group = np.empty(len(picked), dtype=bool)
         new_group[:1] = True
         np.not_equal(column[1:], column[:-1], out=new_group[1:])
@@ -197,7 +202,7 @@ class OfferTable:
         end = np.empty_like(start)
         end[:-1], end[-1:] = start[1:], len(picked)
         t_first = self._bounds[_T_FIRST, live_slots[column[start]]]
-        return SampleGroups(column[start], t_first, start, end, cols)
+        return SampleGroups(column[start], t_first, start, end, fields)
 
     def _order_rows(self) -> None:
         n = self._n_rows
