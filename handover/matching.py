@@ -151,14 +151,15 @@ def _joint(
     Without that option the solver would force every entry onto some candidate, and one
     entry with only bad candidates would push its neighbours onto the wrong vehicles.
     """
-    n = len(entries)
-    new_ids = np.full((n, n), _GATED)
-    np.fill_diagonal(new_ids, new_id_cost)
-    augmented = np.hstack([np.where(np.isfinite(costs), costs, _GATED), new_ids])
+    n, n_candidates = costs.shape
+    finite = np.isfinite(costs)
+    augmented = np.empty((n, n_candidates + n))  # [costs, gated where inf | new IDs]
+    augmented.fill(_GATED)
+    augmented[:, :n_candidates][finite] = costs[finite]
+    augmented[:, n_candidates:].flat[:: n + 1] = new_id_cost  # row i's own new ID
     rows, cols = linear_sum_assignment(augmented)
-    chosen = {
-        r: c for r, c in zip(rows, cols) if c < len(candidates) and np.isfinite(costs[r, c])
-    }
+    chosen = {r: c for r, c in zip(rows.tolist(), cols.tolist())
+              if c < n_candidates and finite[r, c]}
     return [
         Match(e, candidates[chosen[i]], float(costs[i, chosen[i]])) if i in chosen
         else Match(e, None, math.inf)

@@ -1,9 +1,10 @@
 """One upstream's offers as numpy columns, so that an entry is costed against all at once.
 
 The table mirrors ``UpstreamView.offers``: a slot per offer, numbered in arrival order (the
-buffer order that breaks ties between equal costs), and a row per sample, in arrival order.
-Nothing is moved when an offer goes or a sample is dropped: they are marked dead, and the
-table is compacted once the dead rows outnumber the live ones.
+buffer order that breaks ties between equal costs), and a row per sample, appended as it
+arrives and sorted by (slot, time) when a decision next reads the table. Nothing is moved
+when an offer goes or a sample is dropped: they are marked dead, and the table is compacted
+once the dead rows outnumber the live ones.
 """
 
 from __future__ import annotations
@@ -52,6 +53,8 @@ class SampleGroups:
 
 
 class OfferTable:
+    """The columns of one upstream's offers; ``UpstreamView`` keeps them in step."""
+
     def __init__(self) -> None:
         self._cols = np.empty((6, 64))  # sample columns, one row per sample
         self._row_slot = np.empty(64, dtype=np.int64)
