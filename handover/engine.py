@@ -32,7 +32,7 @@ import numpy as np
 import shapely
 
 from handover.identity import IdentityPolicy
-from handover.matching import Candidate, Entry, Match, assign
+from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
     Claim,
     InboxItem,
@@ -200,8 +200,11 @@ class HandoverEngine:
         s_all, d_all = road.to_road(xy)
         zones = self._zones_of(s_all, d_all, heading, observations)
         inside = self._outgoing.inside(xy)
-        for i, obs in enumerate(observations):
-            s, d, zone = float(s_all[i]), float(d_all[i]), zones[i]
+        # Python floats and lists up front: indexing numpy arrays per vehicle is slow.
+        in_areas = np.stack(inside, axis=1).tolist() if inside else [[]] * len(observations)
+        y_rel = road.y_rel(d_all).tolist()
+        for i, (obs, s, d) in enumerate(zip(observations, s_all.tolist(), d_all.tolist())):
+            zone = zones[i]
             if obs.local_id not in self._identity.tracks:
                 self._start_track(obs, s, d, zone, now)
             # A continued track seen again takes its ID back from its successor.
@@ -211,9 +214,9 @@ class HandoverEngine:
             self._settle_entry(obs, zone, now)
             if obs.heading_known:  # an offer needs the vehicle's motion
                 track = self._identity.tracks[obs.local_id]
-                sample = OfferSample(now, s, float(road.y_rel(d)), obs.speed, obs.heading)
-                self._outgoing.sample(track.local_id, track.gid, zone, sample,
-                                      [bool(m[i]) for m in inside], track.first_t)
+                sample = OfferSample(now, s, y_rel[i], obs.speed, obs.heading)
+                self._outgoing.sample(track.local_id, track.gid, zone, sample, in_areas[i],
+                                      track.first_t)
 
     def _zones_of(
         self, s: np.ndarray, d: np.ndarray, heading: np.ndarray, observations: list[Observation]
@@ -323,7 +326,7 @@ class HandoverEngine:
         entries = [
             p.freeze(self._swarm.zones.direction_of(p.zone) if p.zone else 0) for p in pending
         ]
-        candidates = [Candidate(v.name, offer) for v in views for offer in v.offers.values()]
+        candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
         by_id = {p.local_id: p for p in pending}
