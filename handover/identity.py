@@ -211,42 +211,49 @@ class IdentityPolicy:
         p = self._p
         if not self._continues or zone is None:
             return None
+        lost = [t for t in self._tracks.values()
+                if t.successor is None and t.observation is not None and t.zone == zone
+                and 0 < now - t.last_t <= p.continuation_window_s]
+        if not lost:
+            return None
+        # Every distance to the view and road projection at once, in the order ranked below.
+        seen = [t.observation for t in lost]
+        seen_points = shapely.points([(o.x, o.y) for o in seen])
+        # Drift can put a sighting at the frame edge just outside the calibrated view:
+        # a prediction may lie out of view by no more than the sighting did.
+        sighting_out_m = shapely.distance(self._view, seen_points).tolist()
+        edge_m = shapely.distance(self._edge, seen_points).tolist()
+        predictions = [(i, *prediction) for i, (track, last) in enumerate(zip(lost, seen))
+                       for prediction in self._predictions(last, now - track.last_t, entering,
+                                                           edge_m[i])]
+        xy = np.array([(x, y) for _, x, y, _ in predictions])
+        out_m = shapely.distance(self._view, shapely.points(xy)).tolist()
+        s_pred, d_pred = (v.tolist() for v in self._swarm.road.to_road(xy))
         best, best_key = None, (True, math.inf)
-        for track in self._tracks.values():
-            last = track.observation
-            age = now - track.last_t
-            if track.successor is not None or last is None or track.zone != zone:
+        for k, (i, _, _, along_limit) in enumerate(predictions):
+            if out_m[k] > sighting_out_m[i]:
                 continue
-            if not 0 < age <= p.continuation_window_s:
-                continue
-            # Drift can put a sighting at the frame edge just outside the calibrated view:
-            # a prediction may lie out of view by no more than the sighting did.
-            sighting_out_m = shapely.distance(self._view, shapely.Point(last.x, last.y))
-            for x, y, along_limit in self._predictions(last, age, entering):
-                if shapely.distance(self._view, shapely.Point(x, y)) > sighting_out_m:
+            last, age = seen[i], now - lost[i].last_t
+            along, across = abs(s - s_pred[k]), abs(d - d_pred[k])
+            if not last.heading_known:  # a stub: its along is a bound, forward only
+                forward = self._swarm.zones.direction_of(zone) * (s - s_pred[k])
+                along = max(0.0, -forward)
+                if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
                     continue
-                (s_pred,), (d_pred,) = self._swarm.road.to_road(np.array([[x, y]]))
-                along, across = abs(s - s_pred), abs(d - d_pred)
-                if not last.heading_known:  # a stub: its along is a bound, forward only
-                    forward = self._swarm.zones.direction_of(zone) * (s - s_pred)
-                    along = max(0.0, -forward)
-                    if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
-                        continue
-                key = (not last.heading_known, along)  # known motion ranks before a stub
-                if across < p.continuation_lateral_m and along < along_limit and key < best_key:
-                    best, best_key = track, key
+            key = (not last.heading_known, along)  # known motion ranks before a stub
+            if across < p.continuation_lateral_m and along < along_limit and key < best_key:
+                best, best_key = lost[i], key
         return best
 
-    def _predictions(self, last: Observation, age: float, entering: bool
+    def _predictions(self, last: Observation, age: float, entering: bool, edge_m: float
                      ) -> list[tuple[float, float, float]]:
-        """Where a track last seen at ``last`` may be ``age`` later, each with the distance
-        along the road it may be off by."""
+        """Where a track last seen at ``last`` (``edge_m`` from the frame edge) may be ``age``
+        later, each with the distance along the road it may be off by."""
         p = self._p
         moved = (last.x + last.speed * age * math.cos(last.heading),
                  last.y + last.speed * age * math.sin(last.heading),
                  p.continuation_along_m + p.continuation_along_s * last.speed)
         # A cut box's motion is unreliable: away from upstream overlaps, it may stand still.
-        edge_m = shapely.distance(self._edge, shapely.Point(last.x, last.y))
         if edge_m < p.continuation_edge_m and last.speed > 0 and not entering:
             return [moved, (last.x, last.y, p.continuation_edge_along_m)]
         return [moved]
