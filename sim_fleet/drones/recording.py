@@ -24,7 +24,7 @@ def drone_frames(world: World, agent: str, out_size: tuple[int, int]):
                              extra_roads=world.extra_roads)
     spec = world.outputs[agent].camera
     for k, t in enumerate(world.frame_times):
-        rows = world.truth[np.abs(world.truth.t - t) < 1e-6]
+        rows = world.truth.at(t)
         yield renderer.render(NadirCamera(spec, world.poses[agent].pose(k)), rows, float(t),
                               out_size)
 

@@ -39,9 +39,16 @@ class _Cropper:
     def __init__(self, world: World) -> None:
         self._world = world
         self._renderer = NadirRenderer(world.scene, RenderStyle(), rng_seed=world.config.seed)
+        self._embedded: dict[tuple[str, int], np.ndarray] = {}  # a track row is often asked again
 
     def embedding(self, agent: str, tracks: DroneTracks, row: int) -> np.ndarray:
         """Render what drone ``agent`` saw around track row ``row`` and embed it."""
+        key = (agent, row)
+        if key not in self._embedded:
+            self._embedded[key] = self._embed(agent, tracks, row)
+        return self._embedded[key]
+
+    def _embed(self, agent: str, tracks: DroneTracks, row: int) -> np.ndarray:
         world = self._world
         frame = int(tracks.frame[row])
         pose = world.poses[agent].pose(frame - 1)
@@ -51,7 +58,7 @@ class _Cropper:
         crop_pose = type(pose)(float(tracks.x[row]), float(tracks.y[row]), pose.altitude_m,
                                pose.yaw_rad)
         t = float(world.frame_times[frame - 1])
-        vehicles = world.truth[np.abs(world.truth.t - t) < 1e-6]
+        vehicles = world.truth.at(t)
         camera = NadirCamera(CameraSpec(CROP_PX, CROP_PX, hfov), crop_pose)
         return colour_embedding(self._renderer.render(camera, vehicles, t))
 

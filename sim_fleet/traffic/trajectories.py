@@ -178,6 +178,13 @@ class TrajectoryTable:
         for start, end in zip(starts.tolist(), ends.tolist()):
             yield float(self.t[start]), self[start:end]
 
+    def at(self, t: float, tolerance_s: float = 1e-6) -> TrajectoryTable:
+        """The rows less than ``tolerance_s`` from time ``t`` (a binary search: rows are
+        sorted by time)."""
+        start = int(np.searchsorted(self.t, t - tolerance_s, side="right"))
+        end = int(np.searchsorted(self.t, t + tolerance_s, side="left"))
+        return self[start:max(start, end)]
+
     def for_vehicle(self, vehicle_id: int) -> TrajectoryTable:
         """The rows of one vehicle, in time order (empty if it is absent)."""
         return self[self.vehicle_id == vehicle_id]

@@ -61,6 +61,8 @@ def test_table_groups_by_time_and_vehicle():
     assert len(table.for_vehicle(99)) == 0
     assert list(table.vehicle_ids()) == [10, 11, 12]
     assert len(table[table.x > 115.0]) == (table.x > 115.0).sum()
+    for t in (0.0, 0.1 + 1e-9, 0.3, 0.05, 9.0):  # a frame, one off by rounding, none, past
+        assert table.at(t) == table[np.abs(table.t - t) < 1e-6]
 
 
 def test_table_is_read_only_and_does_not_freeze_the_callers_arrays():
