@@ -42,6 +42,7 @@ def match_tracks_to_truth(
     gt_frames = gt.frame[gt_order]
     tr_order = np.argsort(tracks.frame, kind="stable")
     tr_frames = tracks.frame[tr_order]
+    gt_xywh = gt.xywh()  # once: the table is large, a frame's rows few
     for tid, t in zip(tracks.track_id, tracks.t):
         first, last = truth.span.get(int(tid), (float(t), float(t)))
         truth.span[int(tid)] = (min(first, float(t)), max(last, float(t)))
@@ -55,7 +56,7 @@ def match_tracks_to_truth(
             continue
         pred_xywh = tracks.xyxy[p].copy()
         pred_xywh[:, 2:] -= pred_xywh[:, :2]
-        dist = iou_distance(gt.xywh()[g], pred_xywh, MATCH_MAX_DISTANCE)
+        dist = iou_distance(gt_xywh[g], pred_xywh, MATCH_MAX_DISTANCE)
         rows, cols = linear_sum_assignment(np.where(np.isfinite(dist), dist, 1e6))
         for r, c in zip(rows, cols):
             if np.isfinite(dist[r, c]):
