@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sim_fleet.evaluation.harness import evaluate
+from sim_fleet.evaluation.parallel import available_workers
 from sim_fleet.world import WorldConfig, build_world
 
 pytestmark = pytest.mark.slow
@@ -16,7 +17,7 @@ FLOORS = {"free-flow": 0.99, "overtaking": 0.995}
 @pytest.mark.parametrize("scenario", sorted(FLOORS))
 def test_ten_minutes_skyrelay_beats_every_baseline(scenario):
     world = build_world(WorldConfig(scenario=scenario, duration_s=600.0, seed=0))
-    results = {m: r.metrics for m, r in evaluate(world).items()}
+    results = {m: r.metrics for m, r in evaluate(world, workers=available_workers()).items()}
     sky = results.pop("skyrelay")
     assert sky["hosr"] >= FLOORS[scenario] and sky["idf1"] >= 0.975, sky
     assert all(sky["hosr"] > m["hosr"] and sky["idf1"] > m["idf1"] for m in results.values())
