@@ -84,7 +84,9 @@ class _PendingEntry:
     local_id: int
     t: float
     s: float
+    d: float
     y_rel: float
+    segment: int  # the road s, d and y_rel are measured on (its zone's, once settled)
     upstreams: tuple[str, ...]
     zone: str | None = None
     heading: float | None = None  # None while no motion estimate exists
@@ -127,7 +129,8 @@ class HandoverEngine:
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
-        self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored)
+        self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored,
+                                         swarm.map)
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self.claims_unknown = 0  # claims for gids this agent never offered
@@ -196,17 +199,18 @@ class HandoverEngine:
             return
         xy = np.array([[o.x, o.y] for o in observations], dtype=float)
         heading = np.array([o.heading for o in observations], dtype=float)
-        road = self._swarm.road
-        s_all, d_all = road.to_road(xy)
-        zones = self._zones_of(s_all, d_all, heading, observations)
+        trusted = np.array([self._heading_trusted(o) for o in observations], dtype=bool)
+        where = self._swarm.map.locate(xy, heading, trusted)
+        ids = self._swarm.zones.ids
+        zones = [ids[z] if z >= 0 else None for z in where.zone.tolist()]
         inside = self._outgoing.inside(xy)
         # Python floats and lists up front: indexing numpy arrays per vehicle is slow.
         in_areas = np.stack(inside, axis=1).tolist() if inside else [[]] * len(observations)
-        y_rel = road.y_rel(d_all).tolist()
-        for i, (obs, s, d) in enumerate(zip(observations, s_all.tolist(), d_all.tolist())):
+        y_rel, segments = where.y_rel.tolist(), where.segment.tolist()
+        for i, (obs, s, d) in enumerate(zip(observations, where.s.tolist(), where.d.tolist())):
             zone = zones[i]
             if obs.local_id not in self._identity.tracks:
-                self._start_track(obs, s, d, zone, now)
+                self._start_track(obs, s, d, y_rel[i], segments[i], zone, now)
             # A continued track seen again takes its ID back from its successor.
             successor = self._identity.seen(obs, zone, now)
             if successor is not None:
@@ -216,29 +220,13 @@ class HandoverEngine:
                 track = self._identity.tracks[obs.local_id]
                 sample = OfferSample(now, s, y_rel[i], obs.speed, obs.heading)
                 self._outgoing.sample(track.local_id, track.gid, zone, sample, in_areas[i],
-                                      track.first_t)
-
-    def _zones_of(
-        self, s: np.ndarray, d: np.ndarray, heading: np.ndarray, observations: list[Observation]
-    ) -> list[str | None]:
-        zones = self._swarm.zones
-        by_motion = zones.classify_many(s, d, heading, self._swarm.road)
-        # No heading yet: the side of the road decides, where only one zone lies on it.
-        by_side = {}
-        for side in (-1, 1):
-            on_side = [z for z in zones.ids if zones.side_of(z) == side]
-            by_side[side] = on_side[0] if len(on_side) == 1 else None
-        return [
-            zone if self._heading_trusted(obs) else by_side[1 if di > 0 else -1]
-            for zone, obs, di in zip(by_motion, observations, d)
-        ]
+                                      track.first_t, segments[i])
 
     def _heading_trusted(self, obs: Observation) -> bool:
         return obs.heading_known and obs.speed >= self.params.heading_min_speed_mps
 
-    def _start_track(
-        self, obs: Observation, s: float, d: float, zone: str | None, now: float
-    ) -> None:
+    def _start_track(self, obs: Observation, s: float, d: float, y_rel: float, segment: int,
+                     zone: str | None, now: float) -> None:
         upstreams = tuple(
             edge.source
             for edge, area in zip(self._upstream_edges, self._entry_areas)
@@ -253,8 +241,7 @@ class HandoverEngine:
             gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
             return
-        y_rel = float(self._swarm.road.y_rel(d))
-        entry = _PendingEntry(obs.local_id, now, s, y_rel, upstreams)
+        entry = _PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams)
         self._settling[obs.local_id] = entry
         window = math.floor(now / self.params.joint_window_s)
         horizon = (window + 1) * self.params.joint_window_s + self.params.time_gate_s
@@ -323,26 +310,37 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        entries = [
-            p.freeze(self._swarm.zones.direction_of(p.zone) if p.zone else 0) for p in pending
-        ]
+        entries = [self._frozen(p) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
         by_id = {p.local_id: p for p in pending}
-        for match in assign(entries, candidates, self.params, horizon):
+        for match in assign(entries, candidates, self.params, horizon, self._swarm.map):
             entry = by_id[match.entry.local_id]
             later = window_end + self.params.time_gate_for(entry.speed)
             if match.candidate is None and stage == 1 and later > horizon and not force:
                 self._pending.setdefault((later, window, 2), []).append(entry)
             else:
-                claims += self._apply(match, now)
+                claims += self._apply(match, entry.d, now)
         return claims
 
-    def _apply(self, match: Match, now: float) -> list[WireMessage]:
+    def _frozen(self, entry: _PendingEntry) -> Entry:
+        """The entry as matching sees it, measured in its zone's road: before its zone
+        settled it was measured on the nearest one."""
+        if entry.zone is None:
+            return entry.freeze(0)
+        roads = self._swarm.map
+        segment = roads.segment_index(entry.zone)
+        if segment != entry.segment:
+            (s,), (y_rel,) = roads.reframe([entry.segment], [entry.s], [entry.y_rel], segment)
+            entry.s, entry.y_rel, entry.segment = float(s), float(y_rel), segment
+            entry.d = entry.y_rel * roads.frame_of(entry.zone).width_m
+        return entry.freeze(self._swarm.zones.direction_of(entry.zone))
+
+    def _apply(self, match: Match, d: float, now: float) -> list[WireMessage]:
+        """Give the entry its candidate's ID, or a new one (``d``: its lateral offset, m)."""
         entry = match.entry
         if match.candidate is None:
-            d = entry.y_rel * self._swarm.road.width_m
             gid = self._reentry_or_mint(entry.local_id, entry.t, entry.s, d, entry.zone)
             self._set_gid(entry.local_id, gid, entry.t, now, None, 0.0)
             return []

@@ -228,7 +228,7 @@ class IdentityPolicy:
                                                            edge_m[i])]
         xy = np.array([(x, y) for _, x, y, _ in predictions])
         out_m = shapely.distance(self._view, shapely.points(xy)).tolist()
-        s_pred, d_pred = (v.tolist() for v in self._swarm.road.to_road(xy))
+        s_pred, d_pred = (v.tolist() for v in self._swarm.map.frame_of(zone).to_road(xy))
         best, best_key = None, (True, math.inf)
         for k, (i, _, _, along_limit) in enumerate(predictions):
             if out_m[k] > sighting_out_m[i]:
@@ -284,7 +284,8 @@ class IdentityPolicy:
                     or not 0 < t_start - track.last_t <= p.reentry_window_s
                     or last.speed > p.reentry_max_speed_mps):
                 continue
-            (s_last,), (d_last,) = self._swarm.road.to_road(np.array([[last.x, last.y]]))
+            frame = self._swarm.map.frame_of(zone)
+            (s_last,), (d_last,) = frame.to_road(np.array([[last.x, last.y]]))
             along = abs(s - s_last)
             if abs(d - d_last) < p.continuation_lateral_m and along < best_along:
                 best, best_along = track, along

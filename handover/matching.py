@@ -15,9 +15,10 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from handover.modes import EntryColumns
-from handover.offer_table import OfferTable
+from handover.offer_table import S, Y_REL, OfferTable, SampleGroups
 from handover.offers import InboundOffer, UpstreamView
 from handover.params import HandoverParams
+from handover.road_network import RoadMap
 
 _GATED = 1e9  # cost of a forbidden pair in the joint assignment
 # Fewer offers than this are costed without the pre-filter: it would cost more than it saves.
@@ -98,25 +99,71 @@ def pair_cost(entry: Entry, candidate: Candidate, params: HandoverParams, horizo
 
 
 def pair_costs(
-    entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams, horizon: float
+    entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams, horizon: float,
+    roads: RoadMap | None = None,
 ) -> np.ndarray:
     """``(E, C)``: the cost of each entry taking each candidate, ``inf`` where a gate (zone,
     upstream, time, direction, lateral, longitudinal) rejects it. Of many offers, only those
-    that pass the mode's offer-level pre-filter have their samples read."""
+    that pass the mode's offer-level pre-filter have their samples read.
+
+    Without ``roads`` an entry takes offers of its own zone only; with them, also of the
+    zones with a movement into its zone (``RoadMap.accepts``), their samples carried into
+    its zone's road frame."""
+    if roads is not None and any(len(roads.accepts(e.zone or None)) > 1 for e in entries):
+        return _across_zones(entries, pool, params, horizon, roads)
+    return _costs(entries, pool, params, horizon, lambda table: table.zone_columns(
+        [e.zone for e in entries]))
+
+
+def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams,
+                  horizon: float, roads: RoadMap) -> np.ndarray:
+    """``pair_costs`` where some entry may take offers of other zones: the entries of each
+    zone costed apart, in their zone's frame."""
+    costs = np.empty((len(entries), len(pool)))
+    by_zone: dict[str, list[int]] = {}
+    for i, e in enumerate(entries):
+        by_zone.setdefault(e.zone, []).append(i)
+    for zone, rows in by_zone.items():
+        accepted = roads.accepts(zone or None)
+        target = roads.segment_index(zone) if zone else None
+
+        def allowed(table: OfferTable, n: int = len(rows)) -> np.ndarray:
+            return np.tile(np.array([z in accepted for z in table.column_zones()]), (n, 1))
+
+        def reframe(table: OfferTable, samples: SampleGroups) -> SampleGroups:
+            column_segment = np.array([roads.segment_index(z) for z in table.column_zones()])
+            row_segment = np.repeat(column_segment[samples.column], samples.end - samples.start)
+            to = target if target is not None else int(row_segment[0]) if len(row_segment) else 0
+            if not (row_segment != to).any():
+                return samples
+            fields = samples.fields.copy()
+            fields[S], fields[Y_REL] = roads.reframe(row_segment, fields[S], fields[Y_REL], to)
+            return SampleGroups(samples.column, samples.t_first, samples.start, samples.end,
+                                fields)
+
+        costs[rows] = _costs([entries[i] for i in rows], pool, params, horizon, allowed,
+                             reframe, prefilter=False)
+    return costs
+
+
+def _costs(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams,
+           horizon: float, zone_columns, reframe=None, prefilter: bool = True) -> np.ndarray:
     mode = params.strategy
     columns = EntryColumns.of(entries, params)
-    zones = [e.zone for e in entries]
     blocks = []
     for upstream, table in pool.tables:
         costs = np.empty((len(entries), len(table)))
         costs.fill(math.inf)
         from_here = np.array([[upstream in e.upstreams] for e in entries])
         if len(table) and from_here.any():
-            allowed = table.zone_columns(zones) & from_here
-            if len(table) >= PREFILTER_MIN_OFFERS:
+            allowed = zone_columns(table) & from_here
+            # The pre-filter's window in s holds in the offers' own frame only.
+            if prefilter and len(table) >= PREFILTER_MIN_OFFERS:
                 allowed &= mode.may_pass(columns, table.bounds(), params)
             samples = table.samples(horizon, allowed.any(axis=0))
             if len(samples):
+                if reframe is not None:
+                    samples = reframe(table, samples)
                 costs[:, samples.column] = mode.costs(columns, samples, params)
                 costs[~allowed] = math.inf
         blocks.append(costs)
@@ -130,14 +177,16 @@ def assign(
     candidates: CandidatePool | Sequence[Candidate],
     params: HandoverParams,
     horizon: float,
+    roads: RoadMap | None = None,
 ) -> list[Match]:
-    """Decide a batch of entries: jointly in ``skyrelay`` mode, else one by one in time order."""
+    """Decide a batch of entries: jointly in ``skyrelay`` mode, else one by one in time order
+    (``roads``: which other zones' offers an entry may take, ``pair_costs``)."""
     if not isinstance(candidates, CandidatePool):
         candidates = CandidatePool.of(candidates)
     entries = sorted(entries, key=lambda e: (e.t, e.local_id))
     if not entries:
         return []
-    costs = pair_costs(entries, candidates, params, horizon)
+    costs = pair_costs(entries, candidates, params, horizon, roads)
     if params.strategy.joint:
         return _joint(entries, candidates, costs, params.new_id_cost)
     return _sequential(entries, candidates, costs)

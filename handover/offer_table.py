@@ -174,6 +174,11 @@ class OfferTable:
         live_zone = self._slot_zone[self._live_columns()[0]]
         return live_zone[None, :] == codes[:, None]
 
+    def column_zones(self) -> list[str]:
+        """The zone of each live offer (candidate column)."""
+        names = list(self._zone_codes)
+        return [names[code] for code in self._slot_zone[self._live_columns()[0]].tolist()]
+
     def bounds(self) -> OfferBounds:
         live_slots = self._live_columns()[0]
         if len(live_slots) == self._n_slots:  # no offer went since the last compaction

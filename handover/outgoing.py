@@ -13,6 +13,7 @@ import shapely
 from handover.messages import Offer, Watermark, WireMessage
 from handover.offers import OfferSample, OutgoingOffer
 from handover.params import HandoverParams
+from handover.road_network import RoadMap
 from handover.topology import Edge
 
 
@@ -35,8 +36,11 @@ class OutgoingBuffers:
     ``take_retired``, which is all the agent's journal needs to know."""
 
     def __init__(self, agent_id: str, edges: tuple[Edge, ...], params: HandoverParams,
-                 restored: OutgoingState | None = None) -> None:
+                 restored: OutgoingState | None = None, roads: RoadMap | None = None) -> None:
+        """``roads``: to carry a sample taken on another road into its offer's zone's frame
+        (a vehicle that turned in the overlap); without them every sample is taken as is."""
         self._agent = agent_id
+        self._roads = roads
         self._edges = edges
         self._params = params
         # Calibrated overlaps are approximate: offer a little before the polygon.
@@ -74,11 +78,12 @@ class OutgoingBuffers:
         return [shapely.contains_xy(area, xy[:, 0], xy[:, 1]) for area in self._areas]
 
     def sample(self, local_id: int, gid: str | None, zone: str | None, sample: OfferSample,
-               inside: list[bool], first_seen: float) -> None:
+               inside: list[bool], first_seen: float, segment: int = 0) -> None:
         """Record the track's state for each downstream overlap it is in (``inside``, per edge):
         the first sighting, then one sample per ``refresh_interval_s`` (``skyrelay`` mode).
         ``first_seen``: when this agent first saw the track (data s), which bounds how long
-        it may hold the watermark back without its ID."""
+        it may hold the watermark back without its ID; ``segment``: the road the sample's
+        ``s`` and ``y_rel`` are measured on."""
         p = self._params
         for edge, in_area in zip(self._edges, inside):
             key = (local_id, edge.target)
@@ -93,7 +98,15 @@ class OutgoingBuffers:
                 continue
             due = sample.t - offer.last_t >= p.refresh_interval_s
             if p.refreshes and due and in_area and not offer.claimed:
-                offer.samples.append(sample)
+                offer.samples.append(self._in_frame_of(offer.zone, sample, segment))
+
+    def _in_frame_of(self, zone: str, sample: OfferSample, segment: int) -> OfferSample:
+        """``sample`` (measured on road ``segment``) in the frame of ``zone``'s road."""
+        if self._roads is None or self._roads.segment_index(zone) == segment:
+            return sample
+        (s,), (y_rel,) = self._roads.reframe([segment], [sample.s], [sample.y_rel],
+                                             self._roads.segment_index(zone))
+        return OfferSample(sample.t, float(s), float(y_rel), sample.speed, sample.heading)
 
     def set_gid(self, local_id: int, gid: str) -> None:
         for edge in self._edges:

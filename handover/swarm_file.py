@@ -21,14 +21,25 @@ the file). Every problem raises ``TopologyError`` naming the bad thing by its pa
     centreline = [[0.0, 0.0], [500.0, 0.0]]
     width_m = 14.0
 
+    # Or a road network instead of [road]: segments by id, and junctions whose movements
+    # say which zone a vehicle may turn into (zones then name their road):
+    # [[roads]]
+    # id = "main"
+    # centreline = [[0.0, 0.0], [200.0, 0.0]]
+    # width_m = 14.0
+    # [[junctions]]
+    # id = "j1"
+    # movements = [["main_east", "side_north"], ["side_south", "main_east"]]
+
     [zoning]                           # optional, classification parameters
     lateral_deadband_m = 1.0           # near the centreline, side is decided by heading
     cos_min = 0.0                      # cos(heading - road tangent) * direction > cos_min
 
     [[zones]]
     id = "eastbound"
-    side = -1                          # right of the centreline (d < 0)
+    side = -1                          # right of the centreline (d < 0); 0: either side
     direction = 1                      # towards increasing s
+    # road = "main"                    # its road in a network (default: the one [road])
 
     [[zones]]
     id = "westbound"
@@ -73,8 +84,9 @@ from shapely.geometry import Polygon
 from handover.params import HandoverParams
 from handover.camera import CameraSpec, Pose
 from handover.road import RoadFrame
+from handover.road_network import Junction, RoadNetwork
 from handover.topology import AgentSpec, Edge, Swarm, TopologyError, check_origin
-from handover.zones import Zone, ZoneSet
+from handover.zones import DEFAULT_SEGMENT, Zone, ZoneSet
 
 
 def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.0) -> Swarm:
@@ -82,16 +94,14 @@ def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.
     top = _table(
         mapping,
         "the swarm file",
-        required={"swarm", "road", "zones", "agents"},
-        optional={"defaults", "zoning", "edges", "handover", "network"},
+        required={"swarm", "zones", "agents"},
+        optional={"road", "roads", "junctions", "defaults", "zoning", "edges", "handover",
+                  "network"},
     )
     head = _table(top["swarm"], "swarm", required={"name"}, optional={"origin"})
     name = _string(head, "name", "swarm")
     origin = _origin(head["origin"]) if "origin" in head else None
-
-    road_t = _table(top["road"], "road", required={"centreline", "width_m"})
-    centreline = _points(road_t["centreline"], "road.centreline", 2)
-    road = _build("road", RoadFrame, centreline, _number(road_t, "width_m", "road"))
+    roads = _roads(top)
 
     zoning = _table(top.get("zoning", {}), "zoning", optional={"lateral_deadband_m", "cos_min"})
     zone_list = [_zone(t, f"zones[{i}]") for i, t in enumerate(_array(top["zones"], "zones"))]
@@ -114,7 +124,7 @@ def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.
     )
     handover = _handover(_table(top.get("handover", {}), "handover", passthrough=True))
     network = copy.deepcopy(dict(_table(top.get("network", {}), "network", passthrough=True)))
-    args = (name, origin, road, zones, agents, edges, handover, network, footprint_tolerance_m)
+    args = (name, origin, roads, zones, agents, edges, handover, network, footprint_tolerance_m)
     return Swarm(*args)
 
 
@@ -230,10 +240,48 @@ def _origin(value: object) -> tuple[float, float, float]:
     )
 
 
+def _roads(top: Mapping[str, Any]) -> RoadNetwork:
+    """``[road]`` (a corridor) or ``[[roads]]`` with optional ``[[junctions]]``."""
+    if "road" in top and "roads" in top:
+        raise TopologyError("the swarm file has both [road] and [[roads]]: keep one (one road, "
+                            "or a road network)")
+    if "road" not in top and "roads" not in top:
+        raise TopologyError("missing field road: the swarm file needs [road] (one road) or "
+                            "[[roads]] (a road network)")
+    if "road" in top:
+        if "junctions" in top:
+            raise TopologyError("[[junctions]] needs a road network ([[roads]]), not [road]")
+        return RoadNetwork.corridor(_road(top["road"], "road", with_id=False)[1])
+    segments: dict[str, RoadFrame] = {}
+    for i, value in enumerate(_array(top["roads"], "roads")):
+        road_id, frame = _road(value, f"roads[{i}]", with_id=True)
+        if road_id in segments:
+            raise TopologyError(f"roads[{i}].id {road_id!r} is already a road")
+        segments[road_id] = frame
+    junctions = []
+    for i, value in enumerate(_array(top.get("junctions", []), "junctions", allow_empty=True)):
+        path = f"junctions[{i}]"
+        t = _table(value, path, required={"id", "movements"})
+        movements = t["movements"]
+        if not isinstance(movements, list):
+            raise TopologyError(f"{path}.movements must be an array of [from zone, to zone] "
+                                f"pairs, got {_type_name(movements)}")
+        junctions.append(_build(path, Junction, _string(t, "id", path), tuple(movements)))
+    return _build("roads", RoadNetwork, segments, tuple(junctions))
+
+
+def _road(value: object, path: str, with_id: bool) -> tuple[str, RoadFrame]:
+    t = _table(value, path, required={"centreline", "width_m"} | ({"id"} if with_id else set()))
+    road_id = _string(t, "id", path) if with_id else DEFAULT_SEGMENT
+    centreline = _points(t["centreline"], f"{path}.centreline", 2)
+    return road_id, _build(path, RoadFrame, centreline, _number(t, "width_m", path))
+
+
 def _zone(value: object, path: str) -> Zone:
-    t = _table(value, path, required={"id", "side", "direction"})
+    t = _table(value, path, required={"id", "side", "direction"}, optional={"road"})
     fields = (_string(t, "id", path), _integer(t, "side", path), _integer(t, "direction", path))
-    return _build(path, Zone, *fields)
+    road = _string(t, "road", path) if "road" in t else DEFAULT_SEGMENT
+    return _build(path, Zone, *fields, road)
 
 
 def _agent(value: object, path: str, default_camera: Mapping[str, Any],

@@ -1,4 +1,4 @@
-"""The swarm topology: road, zones, agents and directed handover edges.
+"""The swarm topology: roads, zones, agents and directed handover edges.
 
 ``Swarm`` is the validated whole; ``handover.swarm_file.parse_swarm`` builds one from the
 tomllib mapping of a swarm file (its docstring gives the file's layout) and is re-exported
@@ -17,6 +17,7 @@ from shapely.validation import explain_validity
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.params import HandoverParams
 from handover.road import RoadFrame
+from handover.road_network import RoadMap, RoadNetwork
 from handover.zones import ID_PATTERN, ZoneSet, shown
 
 
@@ -129,13 +130,14 @@ class Swarm:
 
     name: str
     origin: tuple[float, float, float] | None
-    road: RoadFrame
+    roads: RoadNetwork
     zones: ZoneSet
     agents: dict[str, AgentSpec]
     edges: tuple[Edge, ...]
     handover: HandoverParams = field(default_factory=HandoverParams)
     network: dict[str, Any] = field(default_factory=dict)
     footprint_tolerance_m: float = 5.0
+    map: RoadMap = field(init=False, repr=False)  # the roads with their zones, checked
     _footprints: dict[str, Polygon] = field(init=False, repr=False)
     _edges_by_pair: dict[tuple[str, str], Edge] = field(init=False, repr=False)
 
@@ -143,10 +145,16 @@ class Swarm:
         _check_id(self.name, "swarm name")
         if self.origin is not None:
             object.__setattr__(self, "origin", check_origin(self.origin))
-        if not isinstance(self.road, RoadFrame):
-            raise TopologyError("swarm road must be a RoadFrame")
+        if isinstance(self.roads, RoadFrame):  # a corridor's one road
+            object.__setattr__(self, "roads", RoadNetwork.corridor(self.roads))
+        if not isinstance(self.roads, RoadNetwork):
+            raise TopologyError("swarm roads must be a RoadNetwork or a RoadFrame")
         if not isinstance(self.zones, ZoneSet):
             raise TopologyError("swarm zones must be a ZoneSet")
+        try:
+            object.__setattr__(self, "map", RoadMap(self.roads, self.zones))
+        except ValueError as e:
+            raise TopologyError(str(e)) from e
         if not isinstance(self.handover, HandoverParams):
             raise TopologyError("swarm handover must be HandoverParams")
         if not self.agents:
@@ -204,6 +212,15 @@ class Swarm:
                     f"({_amount(outside_m2)} m^2 outside; "
                     f"footprint_tolerance_m = {self.footprint_tolerance_m})"
                 )
+
+    @property
+    def road(self) -> RoadFrame:
+        """The one road of a corridor swarm (for the analyses made for one road)."""
+        single = self.roads.single
+        if single is None:
+            raise TopologyError(f"swarm {self.name!r} has {len(self.roads.segments)} roads "
+                                f"({', '.join(self.roads.segments)}); this needs one road")
+        return single
 
     def footprint(self, agent_id: str) -> Polygon:
         """Ground footprint of ``agent_id`` at its nominal pose."""

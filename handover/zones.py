@@ -1,8 +1,10 @@
 """Directional zones: which traffic stream a vehicle belongs to.
 
 This generalises the paper's ``y < Y_split`` split of opposing traffic. A zone is one side
-of the centreline (``side``: +1 left, -1 right, the sign of ``d``) travelled in one
-direction (``direction``: +1 towards increasing ``s``, -1 towards decreasing ``s``).
+of a road segment's centreline (``side``: +1 left, -1 right, the sign of ``d``; 0 either
+side) travelled in one direction (``direction``: +1 towards increasing ``s``, -1 towards
+decreasing ``s``). The rule below is per segment (``handover.road_network.RoadMap`` chooses
+among segments).
 
 A vehicle at ``(s, d)`` with heading ``h`` belongs to the zone whose side is ``sign(d)``
 and whose direction agrees with its heading: ``cos(h - tangent_heading(s)) * direction >
@@ -38,19 +40,25 @@ ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 _COS_SLACK = 1e-9
 
 
-def _check_unit_sign(name: str, value: object, what: str) -> None:
-    if isinstance(value, bool) or value not in (-1, 1):
-        raise ValueError(f"zone {what} must be +1 or -1, got {name}={value!r}")
+DEFAULT_SEGMENT = "road"  # the road segment of a corridor (the swarm file's one [road])
+
+
+def _check_sign(name: str, value: object, what: str, allowed: tuple[int, ...]) -> None:
+    if isinstance(value, bool) or value not in allowed:
+        words = " or ".join(f"{v:+d}" if v else "0" for v in allowed)
+        raise ValueError(f"zone {what} must be {words}, got {name}={value!r}")
 
 
 @dataclass(frozen=True)
 class Zone:
-    """One traffic stream: a side of the centreline (+1 left / -1 right) and a direction
-    (+1 towards increasing ``s`` / -1 towards decreasing ``s``)."""
+    """One traffic stream on road segment ``segment``: a side of its centreline (+1 left /
+    -1 right / 0 either) and a direction (+1 towards increasing ``s`` / -1 towards
+    decreasing ``s``)."""
 
     id: str
     side: int
     direction: int
+    segment: str = DEFAULT_SEGMENT
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not ID_PATTERN.fullmatch(self.id):
@@ -58,8 +66,11 @@ class Zone:
                 f"zone id must match {ID_PATTERN.pattern} (letters, digits, '_', '.', '-'), "
                 f"got {shown(self.id)}"
             )
-        _check_unit_sign("side", self.side, f"{self.id!r} side")
-        _check_unit_sign("direction", self.direction, f"{self.id!r} direction")
+        _check_sign("side", self.side, f"{self.id!r} side", (-1, 0, 1))
+        _check_sign("direction", self.direction, f"{self.id!r} direction", (-1, 1))
+        if not isinstance(self.segment, str) or not ID_PATTERN.fullmatch(self.segment):
+            raise ValueError(f"zone {self.id!r} road must match {ID_PATTERN.pattern}, "
+                             f"got {shown(self.segment)}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,20 +95,24 @@ class ZoneSet:
         if not zones:
             raise ValueError("a zone set needs at least one zone")
         index: dict[str, int] = {}
-        streams: dict[tuple[int, int], str] = {}
+        streams: dict[tuple[str, int, int], str] = {}
         for i, zone in enumerate(zones):
             if not isinstance(zone, Zone):
                 raise TypeError(f"zones[{i}] must be a Zone, got {type(zone).__name__}")
             if zone.id in index:
                 raise ValueError(f"duplicate zone id {zone.id!r}")
-            key = (zone.side, zone.direction)
-            if key in streams:
-                raise ValueError(
-                    f"zones {streams[key]!r} and {zone.id!r} are the same stream "
-                    f"(side={zone.side}, direction={zone.direction})"
-                )
+            # A zone of either side (0) is the same stream as one of a side, same direction.
+            sides = (-1, 0, 1) if zone.side == 0 else (zone.side, 0)
+            for side in sides:
+                other = streams.get((zone.segment, side, zone.direction))
+                if other is not None:
+                    raise ValueError(
+                        f"zones {other!r} and {zone.id!r} are the same stream (road "
+                        f"{zone.segment!r}, direction={zone.direction}, sides "
+                        f"{side} and {zone.side})"
+                    )
             index[zone.id] = i
-            streams[key] = zone.id
+            streams[(zone.segment, zone.side, zone.direction)] = zone.id
         if not _is_number(self.lateral_deadband_m) or self.lateral_deadband_m < 0.0:
             raise ValueError(
                 f"lateral_deadband_m must be a finite number >= 0, got {self.lateral_deadband_m!r}"
@@ -137,7 +152,7 @@ class ZoneSet:
         return self.zone(zone_id).direction
 
     def side_of(self, zone_id: str) -> int:
-        """+1 if the zone lies left of the centreline (``d > 0``), -1 if right."""
+        """+1 if the zone lies left of the centreline (``d > 0``), -1 if right, 0 either."""
         return self.zone(zone_id).side
 
     def classify(self, s: float, d: float, heading: float, road: RoadFrame) -> str | None:
@@ -153,7 +168,7 @@ class ZoneSet:
         if abs(d) <= self.lateral_deadband_m and len(matches) == 1:
             return matches[0].id
         side = 1 if d > 0.0 else -1 if d < 0.0 else 0
-        return next((z.id for z in matches if z.side == side), None)
+        return next((z.id for z in matches if z.side in (side, 0) and side), None)
 
     def classify_many(
         self,
@@ -185,12 +200,13 @@ class ZoneSet:
         along = np.cos(h_arr - tangent)  # > 0: towards increasing s
         gate = self.cos_min + _COS_SLACK
         direction_ok = along[:, None] * self._direction[None, :] > gate  # (M, Z)
-        side_ok = np.sign(d_arr)[:, None] == self._side[None, :]
+        sign = np.sign(d_arr)[:, None]
+        side_ok = (sign == self._side[None, :]) | ((self._side[None, :] == 0) & (sign != 0))
         in_band = np.abs(d_arr) <= self.lateral_deadband_m
         by_heading = direction_ok.sum(axis=1) == 1
         ok = np.where((in_band & by_heading)[:, None], direction_ok, direction_ok & side_ok)
         ok &= finite[:, None]
-        # (side, direction) pairs are unique, so at most one zone is left per vehicle.
+        # Streams are unique per (side, direction), so at most one zone is left per vehicle.
         return np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
 
 

@@ -222,7 +222,7 @@ INVALID = [
     (_set(["defaults", "detector"], True), "defaults.detector must be a string"),
     (_set(["agents", 0, "pose", "altitude_m"], 0.0), "agents[0].pose: pose altitude_m"),
     (_set(["defaults", "camera", "hfov_deg"], 190.0), "agents[0].camera: camera hfov_deg"),
-    (_set(["zones", 0, "side"], 0), "zones[0]: zone 'eastbound' side must be +1 or -1"),
+    (_set(["zones", 0, "side"], 2), "zones[0]: zone 'eastbound' side must be -1 or 0 or +1"),
     (_set(["zones", 1, "id"], "eastbound"), "zones: duplicate zone id 'eastbound'"),
     (_set(["zones"], []), "zones is empty"),
     (_set(["zoning"], {"cos_min": 2.0}), "zones: cos_min must be in [0, 1)"),

@@ -121,7 +121,9 @@ def test_lookups():
     ("build", "message"),
     [
         (lambda: Zone("a b", 1, 1), "zone id"),
-        (lambda: Zone("z", 0, 1), "side=0"),
+        (lambda: Zone("z", 2, 1), "side=2"),
+        (lambda: Zone("z", 1, 0), "direction must be -1 or +1, got direction=0"),
+        (lambda: ZoneSet((Zone("a", 0, 1), Zone("b", 1, 1))), "same stream"),
         (lambda: Zone("z", True, 1), "side=True"),
         (lambda: Zone("z", 1, 2), "direction=2"),
         (lambda: ZoneSet(()), "at least one zone"),
