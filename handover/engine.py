@@ -92,10 +92,11 @@ class _PendingEntry:
     heading: float | None = None  # None while no motion estimate exists
     speed: float | None = None
 
-    def freeze(self, direction: int) -> Entry:
+    def freeze(self, direction: int, frame_heading: float = math.nan,
+               frame_width_m: float = 1.0) -> Entry:
         return Entry(
             self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
-            self.speed, direction, self.upstreams,
+            self.speed, direction, self.upstreams, self.segment, frame_heading, frame_width_m,
         )
 
 
@@ -129,6 +130,7 @@ class HandoverEngine:
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
+        self._entered_from: dict[int, tuple[str, ...]] = {}  # entries: the upstreams asked
         self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored,
                                          swarm.map)
         self._next_track_update = -math.inf
@@ -220,7 +222,8 @@ class HandoverEngine:
                 track = self._identity.tracks[obs.local_id]
                 sample = OfferSample(now, s, y_rel[i], obs.speed, obs.heading)
                 self._outgoing.sample(track.local_id, track.gid, zone, sample, in_areas[i],
-                                      track.first_t, segments[i])
+                                      track.first_t, segments[i],
+                                      self._entered_from.get(obs.local_id, ()))
 
     def _heading_trusted(self, obs: Observation) -> bool:
         return obs.heading_known and obs.speed >= self.params.heading_min_speed_mps
@@ -242,6 +245,7 @@ class HandoverEngine:
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
             return
         entry = _PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams)
+        self._entered_from[obs.local_id] = upstreams
         self._settling[obs.local_id] = entry
         window = math.floor(now / self.params.joint_window_s)
         horizon = (window + 1) * self.params.joint_window_s + self.params.time_gate_s
@@ -327,15 +331,19 @@ class HandoverEngine:
     def _frozen(self, entry: _PendingEntry) -> Entry:
         """The entry as matching sees it, measured in its zone's road: before its zone
         settled it was measured on the nearest one."""
-        if entry.zone is None:
-            return entry.freeze(0)
         roads = self._swarm.map
-        segment = roads.segment_index(entry.zone)
-        if segment != entry.segment:
-            (s,), (y_rel,) = roads.reframe([entry.segment], [entry.s], [entry.y_rel], segment)
-            entry.s, entry.y_rel, entry.segment = float(s), float(y_rel), segment
-            entry.d = entry.y_rel * roads.frame_of(entry.zone).width_m
-        return entry.freeze(self._swarm.zones.direction_of(entry.zone))
+        if entry.zone is not None:
+            segment = roads.segment_index(entry.zone)
+            if segment != entry.segment:
+                (s,), (y_rel,) = roads.reframe([entry.segment], [entry.s], [entry.y_rel],
+                                               segment)
+                entry.s, entry.y_rel, entry.segment = float(s), float(y_rel), segment
+                entry.d = entry.y_rel * roads.frame_of(entry.zone).width_m
+        direction = self._swarm.zones.direction_of(entry.zone) if entry.zone else 0
+        if not roads.is_motion_frame(entry.segment):
+            return entry.freeze(direction)
+        frame = roads.frame(entry.segment)
+        return entry.freeze(direction, float(frame.tangent_heading(entry.s)), frame.width_m)
 
     def _apply(self, match: Match, d: float, now: float) -> list[WireMessage]:
         """Give the entry its candidate's ID, or a new one (``d``: its lateral offset, m)."""
@@ -388,6 +396,7 @@ class HandoverEngine:
     def _prune(self, now: float) -> None:
         for local_id in self._identity.forget(now):
             self._settling.pop(local_id, None)
+            self._entered_from.pop(local_id, None)
         self._outgoing.prune(now, self._identity.tracks)
         keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.longest_wait_s
         for view in self.upstreams.values():

@@ -38,6 +38,11 @@ class Entry:
     speed: float | None  # None: never estimated
     direction: int  # +1 travelling towards increasing s, -1 towards decreasing s
     upstreams: tuple[str, ...]
+    segment: int = 0  # the road (RoadMap index) its s and y_rel are measured on
+    # On a motion frame (an unbounded road, ``handover.road_network``), its heading (rad)
+    # and width (m): a sample is carried forward along its own heading there, not along s.
+    frame_heading: float = math.nan
+    frame_width_m: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -118,14 +123,13 @@ def pair_costs(
 def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams,
                   horizon: float, roads: RoadMap) -> np.ndarray:
     """``pair_costs`` where some entry may take offers of other zones: the entries of each
-    zone costed apart, in their zone's frame."""
+    zone and road costed apart, in that road's frame."""
     costs = np.empty((len(entries), len(pool)))
-    by_zone: dict[str, list[int]] = {}
+    groups: dict[tuple[str, int], list[int]] = {}
     for i, e in enumerate(entries):
-        by_zone.setdefault(e.zone, []).append(i)
-    for zone, rows in by_zone.items():
+        groups.setdefault((e.zone, e.segment), []).append(i)
+    for (zone, target), rows in groups.items():
         accepted = roads.accepts(zone or None)
-        target = roads.segment_index(zone) if zone else None
 
         def allowed(table: OfferTable, n: int = len(rows)) -> np.ndarray:
             return np.tile(np.array([z in accepted for z in table.column_zones()]), (n, 1))
@@ -133,11 +137,11 @@ def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: Handove
         def reframe(table: OfferTable, samples: SampleGroups) -> SampleGroups:
             column_segment = np.array([roads.segment_index(z) for z in table.column_zones()])
             row_segment = np.repeat(column_segment[samples.column], samples.end - samples.start)
-            to = target if target is not None else int(row_segment[0]) if len(row_segment) else 0
-            if not (row_segment != to).any():
+            if not (row_segment != target).any():
                 return samples
             fields = samples.fields.copy()
-            fields[S], fields[Y_REL] = roads.reframe(row_segment, fields[S], fields[Y_REL], to)
+            fields[S], fields[Y_REL] = roads.reframe(row_segment, fields[S], fields[Y_REL],
+                                                     target)
             return SampleGroups(samples.column, samples.t_first, samples.start, samples.end,
                                 fields)
 

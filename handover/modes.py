@@ -39,15 +39,17 @@ class EntryColumns:
     heading: np.ndarray  # NaN where never estimated
     direction: np.ndarray  # +1 / -1 as floats
     time_gate: np.ndarray  # the mode's largest gap between upstream sighting and entry, s
+    frame_heading: np.ndarray  # NaN on a road; a motion frame's heading, rad
+    frame_width_m: np.ndarray
 
     @classmethod
     def of(cls, entries: Sequence[Entry], params: HandoverParams) -> EntryColumns:
         table = np.array([
             (e.t, e.s, e.y_rel, math.nan if e.heading is None else e.heading, e.direction,
-             params.time_gate_for(e.speed))
+             params.time_gate_for(e.speed), e.frame_heading, e.frame_width_m)
             for e in entries
-        ], dtype=float).reshape(len(entries), 6)
-        return cls(*(table[:, i : i + 1] for i in range(6)))
+        ], dtype=float).reshape(len(entries), 8)
+        return cls(*(table[:, i : i + 1] for i in range(8)))
 
 
 class HandoverMode:
@@ -166,9 +168,17 @@ class SkyrelayMode(HandoverMode):
         gap = np.maximum(np.maximum(0.0, samples.t_first - t), since_last)
         gated = (gap >= entries.time_gate) | (since_last > self._ttl_many(params, speed_last))
         nearest = samples.fields.take(_nearest(t, samples), axis=1)
+        t_n, s_n, y_n, speed_n, heading_n = nearest
+        step = speed_n * (t - t_n)
+        predicted = s_n + entries.direction * step  # along the road
+        on_motion_frame = np.isfinite(entries.frame_heading)
+        if on_motion_frame.any():  # along the sample's own heading, wherever that points
+            off_axis = heading_n - np.where(on_motion_frame, entries.frame_heading, 0.0)
+            predicted = np.where(on_motion_frame, s_n + step * np.cos(off_axis), predicted)
+            y_n = np.where(on_motion_frame,
+                           y_n + step * np.sin(off_axis) / entries.frame_width_m, y_n)
+            nearest = np.stack(np.broadcast_arrays(t_n, s_n, y_n, speed_n, heading_n))
         lateral, passed = _lateral(entries, nearest, params)
-        t_n, s_n, _, speed_n, _ = nearest
-        predicted = s_n + (entries.direction * speed_n) * (t - t_n)
         longitudinal = np.abs(entries.s - predicted)
         cost = lateral + params.longitudinal_weight_per_m * longitudinal
         passed &= longitudinal < params.longitudinal_gate_m

@@ -78,12 +78,17 @@ class OutgoingBuffers:
         return [shapely.contains_xy(area, xy[:, 0], xy[:, 1]) for area in self._areas]
 
     def sample(self, local_id: int, gid: str | None, zone: str | None, sample: OfferSample,
-               inside: list[bool], first_seen: float, segment: int = 0) -> None:
+               inside: list[bool], first_seen: float, segment: int = 0,
+               entered_from: tuple[str, ...] = ()) -> None:
         """Record the track's state for each downstream overlap it is in (``inside``, per edge):
         the first sighting, then one sample per ``refresh_interval_s`` (``skyrelay`` mode).
         ``first_seen``: when this agent first saw the track (data s), which bounds how long
         it may hold the watermark back without its ID; ``segment``: the road the sample's
-        ``s`` and ``y_rel`` are measured on."""
+        ``s`` and ``y_rel`` are measured on; ``entered_from``: the upstreams the track's ID
+        may come from. Towards those it never holds the watermark: each would otherwise wait
+        for the other's ID of a vehicle both first saw at once (a grid, where neighbours feed
+        each other in different zones); the upstream decides without it, and this agent then
+        takes the upstream's ID."""
         p = self._params
         for edge, in_area in zip(self._edges, inside):
             key = (local_id, edge.target)
@@ -91,8 +96,9 @@ class OutgoingBuffers:
             if offer is None:
                 if zone in edge.zones and in_area:
                     samples = deque([sample], maxlen=p.max_samples_per_offer)
+                    hold = -math.inf if edge.target in entered_from else first_seen + p.max_hold_s
                     self._offers[key] = OutgoingOffer(edge.target, zone, sample.t, samples, gid,
-                                                      hold_until=first_seen + p.max_hold_s)
+                                                      hold_until=hold)
                     if gid is not None:
                         self._by_gid[edge.target, gid] = key
                 continue

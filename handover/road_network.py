@@ -1,6 +1,8 @@
 """The road network: named road segments, the zones on them, and the movements that join them.
 
-A segment is a ``RoadFrame`` (a centreline polyline and a width). A zone lies on one segment
+A segment is a ``RoadFrame`` (a centreline polyline and a width); an unbounded one is a frame
+that holds everywhere, not a carriageway (the motion frames fitted to traffic of no known
+road, ``sim_fleet.traffic.real_roads``). A zone lies on one segment
 (``Zone.segment``); a corridor is a network of one segment, ``road``. A junction lists its
 turn movements as ``(from zone, to zone)``: a vehicle offered in the first may be taken in
 the second, its state carried across frames through the ground plane (``RoadMap.reframe``).
@@ -57,10 +59,12 @@ class Junction:
 
 @dataclass(frozen=True, eq=False)
 class RoadNetwork:
-    """Road segments by id, and the junctions between their zones."""
+    """Road segments by id, the junctions between their zones, and the segments that are
+    frames without edges (``unbounded``: every point lies on them)."""
 
     segments: Mapping[str, RoadFrame]
     junctions: tuple[Junction, ...] = ()
+    unbounded: frozenset[str] = frozenset()
 
     def __post_init__(self) -> None:
         segments = dict(self.segments)
@@ -78,6 +82,10 @@ class RoadNetwork:
             if junction.id in seen:
                 raise ValueError(f"duplicate junction id {junction.id!r}")
             seen.add(junction.id)
+        unknown = sorted(set(self.unbounded) - set(segments))
+        if unknown:
+            raise ValueError(f"unbounded road(s) {', '.join(map(repr, unknown))} are not roads")
+        object.__setattr__(self, "unbounded", frozenset(self.unbounded))
         object.__setattr__(self, "segments", segments)
         object.__setattr__(self, "junctions", junctions)
 
@@ -123,6 +131,7 @@ class RoadMap:
     _zone_segment: np.ndarray = field(init=False, repr=False)
     _by_side: tuple[dict[int, int], ...] = field(init=False, repr=False)
     _accepts: dict[str, frozenset[str]] = field(init=False, repr=False)
+    _unbounded: frozenset[int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         segment_ids = tuple(self.network.segments)
@@ -162,6 +171,7 @@ class RoadMap:
         set_(self, "_zone_segment", np.array([index[z.segment] for z in self.zones]))
         set_(self, "_by_side", tuple(by_side))
         set_(self, "_accepts", {k: frozenset(v) for k, v in accepts.items()})
+        set_(self, "_unbounded", frozenset(index[s] for s in self.network.unbounded))
 
     def frame_of(self, zone_id: str) -> RoadFrame:
         """The road frame a zone's ``s`` and ``d`` are measured in."""
@@ -195,7 +205,8 @@ class RoadMap:
         if k == 1:
             nearest = np.zeros(n, dtype=np.int64)
         else:
-            off = np.stack([_off_road(f, s[g], d[g]) for g, f in enumerate(self._frames)])
+            off = np.stack([np.zeros(n) if g in self._unbounded else _off_road(f, s[g], d[g])
+                            for g, f in enumerate(self._frames)])
             nearest = np.lexsort((np.abs(d), off), axis=0)[0]
             alignment = np.stack([np.cos(heading - f.tangent_heading(np.nan_to_num(s[g])))
                                   for g, f in enumerate(self._frames)])
@@ -218,6 +229,14 @@ class RoadMap:
         s_out, d_out = s[segment, columns], d[segment, columns]
         widths = np.array([f.width_m for f in self._frames])
         return Location(chosen, segment, s_out, d_out, d_out / widths[segment])
+
+    def frame(self, segment: int) -> RoadFrame:
+        """The road frame of segment index ``segment`` (``Location.segment``)."""
+        return self._frames[segment]
+
+    def is_motion_frame(self, segment: int) -> bool:
+        """Whether segment index ``segment`` is unbounded: a frame, not a carriageway."""
+        return segment in self._unbounded
 
     def segment_index(self, zone_id: str) -> int:
         return int(self._zone_segment[self.zones._index[zone_id]])

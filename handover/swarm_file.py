@@ -27,6 +27,7 @@ the file). Every problem raises ``TopologyError`` naming the bad thing by its pa
     # id = "main"
     # centreline = [[0.0, 0.0], [200.0, 0.0]]
     # width_m = 14.0
+    # bounded = false                  # optional: a frame that holds everywhere, no edges
     # [[junctions]]
     # id = "j1"
     # movements = [["main_east", "side_north"], ["side_south", "main_east"]]
@@ -253,11 +254,18 @@ def _roads(top: Mapping[str, Any]) -> RoadNetwork:
             raise TopologyError("[[junctions]] needs a road network ([[roads]]), not [road]")
         return RoadNetwork.corridor(_road(top["road"], "road", with_id=False)[1])
     segments: dict[str, RoadFrame] = {}
+    unbounded = set()
     for i, value in enumerate(_array(top["roads"], "roads")):
         road_id, frame = _road(value, f"roads[{i}]", with_id=True)
         if road_id in segments:
             raise TopologyError(f"roads[{i}].id {road_id!r} is already a road")
         segments[road_id] = frame
+        bounded = value.get("bounded", True)
+        if not isinstance(bounded, bool):
+            raise TopologyError(f"roads[{i}].bounded must be true or false, got "
+                                f"{_type_name(bounded)}")
+        if not bounded:
+            unbounded.add(road_id)
     junctions = []
     for i, value in enumerate(_array(top.get("junctions", []), "junctions", allow_empty=True)):
         path = f"junctions[{i}]"
@@ -267,11 +275,12 @@ def _roads(top: Mapping[str, Any]) -> RoadNetwork:
             raise TopologyError(f"{path}.movements must be an array of [from zone, to zone] "
                                 f"pairs, got {_type_name(movements)}")
         junctions.append(_build(path, Junction, _string(t, "id", path), tuple(movements)))
-    return _build("roads", RoadNetwork, segments, tuple(junctions))
+    return _build("roads", RoadNetwork, segments, tuple(junctions), frozenset(unbounded))
 
 
 def _road(value: object, path: str, with_id: bool) -> tuple[str, RoadFrame]:
-    t = _table(value, path, required={"centreline", "width_m"} | ({"id"} if with_id else set()))
+    t = _table(value, path, required={"centreline", "width_m"} | ({"id"} if with_id else set()),
+               optional={"bounded"} if with_id else set())
     road_id = _string(t, "id", path) if with_id else DEFAULT_SEGMENT
     centreline = _points(t["centreline"], f"{path}.centreline", 2)
     return road_id, _build(path, RoadFrame, centreline, _number(t, "width_m", path))

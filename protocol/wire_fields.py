@@ -27,7 +27,8 @@ MAX_TRACKS = 2048
 MAX_WATERMARK_PEERS = 256
 TIME_LIMIT_S = 1e10
 COORD_LIMIT_M = 1e7
-Y_REL_LIMIT = 2.0
+# In road widths: a motion frame (an unbounded road) measures it across the whole area.
+Y_REL_LIMIT = 1e4
 SPEED_MAX_MPS = 150.0
 HEADING_LIMIT_RAD = 2.0 * math.pi
 INT_LIMIT = 2**63  # seq and local_id fit a signed 64-bit integer

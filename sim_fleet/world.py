@@ -13,14 +13,23 @@ from pathlib import Path
 import numpy as np
 
 from handover.road import RoadFrame
+from handover.road_network import RoadNetwork
 from handover.topology import Swarm
 from handover.zones import Zone, ZoneSet
 from sim_fleet.drones.poses import DroneMotion, PoseTrack, fleet_tracks
 from sim_fleet.drones.noise import DetectionNoise, DroneOutput, simulate_drone
-from sim_fleet.traffic.real_roads import fit_road
+from sim_fleet.traffic.real_roads import fit_road, fit_roads, principal_axis
 from sim_fleet.render.scene import Scene, generate_scene
 from handover.swarm_file import parse_swarm
-from sim_fleet.drones.swarm_layout import build_swarm_mapping, footprint_tolerance, layout_corridor
+from sim_fleet.drones.swarm_layout import (
+    CorridorLayout,
+    GridLayout,
+    build_grid_swarm_mapping,
+    build_swarm_mapping,
+    footprint_tolerance,
+    layout_corridor,
+    layout_grid,
+)
 from sim_fleet.traffic.trajectories import TrajectoryTable, read_trajectory_csv
 
 CORRIDOR_ROAD = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)
@@ -28,15 +37,20 @@ CORRIDOR_ROAD = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)
 CORRIDOR_SIDE_ROAD = RoadFrame(np.array([[370.0, 0.0], [370.0, 200.0]]), 7.0)
 CORRIDOR_ZONES = ZoneSet((Zone("eastbound", -1, 1), Zone("westbound", 1, -1)))
 FRAME_RATE_HZ = 10.0
+CORRIDOR_DRONES, CORRIDOR_OVERLAP_M = 3, 50.0  # the defaults along a corridor
+GRID_DRONES, GRID_OVERLAP_M = 4, 30.0  # over traffic of any other shape (a 2x2 grid)
 
 
 @dataclass(frozen=True)
 class WorldConfig:
+    """``drones``, ``overlap_m``: None lays them as fits the traffic (``CORRIDOR_*`` along a
+    corridor, ``GRID_*`` over anything else)."""
+
     scenario: str = "free-flow"
     duration_s: float = 120.0
     seed: int = 0
-    drones: int = 3
-    overlap_m: float = 50.0
+    drones: int | None = None
+    overlap_m: float | None = None
     misalign_m: float = 0.0
     trajectories: Path | None = None
     noise: DetectionNoise = field(default_factory=DetectionNoise)
@@ -44,9 +58,9 @@ class WorldConfig:
     def __post_init__(self) -> None:
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s!r}")
-        if not 1 <= self.drones <= 100:
+        if self.drones is not None and not 1 <= self.drones <= 100:
             raise ValueError(f"drones must be in 1..100, got {self.drones!r}")
-        if not 0 < self.overlap_m < 500:
+        if self.overlap_m is not None and not 0 < self.overlap_m < 500:
             raise ValueError(f"overlap must be in (0, 500) m, got {self.overlap_m!r}")
         if not 0 <= self.misalign_m <= 50:
             raise ValueError(f"misalign must be in [0, 50] m, got {self.misalign_m!r}")
@@ -62,6 +76,16 @@ class World:
     frame_times: np.ndarray
     poses: dict[str, PoseTrack]
     outputs: dict[str, DroneOutput]
+    layout: CorridorLayout | GridLayout
+    roads_fit: str  # how the roads were found: "corridor" (SUMO's, or fitted), "motion frames"
+
+    def describe_layout(self) -> str:
+        """One line: the drones, their overlap and the roads."""
+        layout = self.layout
+        where = (f"along the corridor at {layout.altitude_m:.0f} m, overlap "
+                 f"{layout.overlap_m:g} m" if isinstance(layout, CorridorLayout)
+                 else layout.describe())
+        return f"{len(layout)} drones {where}, roads: {self.roads_fit}"
 
     @property
     def extra_roads(self) -> tuple[RoadFrame, ...]:
@@ -70,11 +94,12 @@ class World:
         return () if self.config.trajectories is not None else (CORRIDOR_SIDE_ROAD,)
 
 
-def load_traffic(config: WorldConfig, work_dir: Path) -> tuple[TrajectoryTable, RoadFrame, ZoneSet]:
+def load_traffic(config: WorldConfig, work_dir: Path
+                 ) -> tuple[TrajectoryTable, RoadNetwork, ZoneSet, str]:
+    """The traffic, its roads and zones, and how the roads were found."""
     if config.trajectories is not None:
         table = read_trajectory_csv(config.trajectories)
-        road, zones = fit_road(table)
-        return table, road, zones
+        return (table, *fit_roads(table))
     from sim_fleet.traffic.scenarios import SCENARIOS
     from sim_fleet.traffic.sumo import run_traffic  # libsumo only when SUMO is used
 
@@ -82,19 +107,34 @@ def load_traffic(config: WorldConfig, work_dir: Path) -> tuple[TrajectoryTable, 
         raise ValueError(f"unknown scenario {config.scenario!r}; choose from {sorted(SCENARIOS)}")
     table = run_traffic(SCENARIOS[config.scenario], config.duration_s, config.seed,
                         work_dir=work_dir, record_step_s=1.0 / FRAME_RATE_HZ)
-    return table, CORRIDOR_ROAD, CORRIDOR_ZONES
+    return table, RoadNetwork.corridor(CORRIDOR_ROAD), CORRIDOR_ZONES, "corridor"
 
 
 def build_world(config: WorldConfig, work_dir: Path | None = None) -> World:
+    """The world of ``config``; a ``ValueError`` naming what does not fit (a layout that
+    cannot cover the road) stops it before any detection is simulated."""
     with tempfile.TemporaryDirectory(prefix="skyrelay-world-") as tmp:
-        truth, road, zones = load_traffic(config, Path(work_dir or tmp))
+        truth, roads, zones, roads_fit = load_traffic(config, Path(work_dir or tmp))
     frame_times = np.unique(truth.t)
     if config.trajectories is not None:
         frame_times = frame_times[frame_times < frame_times[0] + config.duration_s]
     seeds = np.random.SeedSequence(config.seed).spawn(3)
-    layout = layout_corridor(road, config.drones, config.overlap_m)
-    swarm_mapping = build_swarm_mapping(zones, layout, config.misalign_m,
-                                        np.random.default_rng(seeds[0]), name="sim", base_port=None)
+    rng = np.random.default_rng(seeds[0])
+    if roads.single is not None:
+        road = roads.single
+        layout = layout_corridor(road, config.drones or CORRIDOR_DRONES,
+                                 config.overlap_m or CORRIDOR_OVERLAP_M)
+        swarm_mapping = build_swarm_mapping(zones, layout, config.misalign_m, rng, name="sim",
+                                            base_port=None)
+    else:
+        # The scene (trees, false positives, the rendered ground) wants one road: the
+        # traffic's principal axis stands in for the roads no map gave.
+        road, _ = fit_road(truth)
+        _, axis = principal_axis(truth)
+        layout = layout_grid(np.column_stack([truth.x, truth.y]), axis,
+                             config.drones or GRID_DRONES, config.overlap_m or GRID_OVERLAP_M)
+        swarm_mapping = build_grid_swarm_mapping(roads, zones, layout, config.misalign_m, rng,
+                                                 name="sim", base_port=None)
     swarm = parse_swarm(swarm_mapping, footprint_tolerance_m=footprint_tolerance(config.misalign_m))
     scene = generate_scene(road, np.random.default_rng(seeds[1]))
     motions = [DroneMotion(agent.pose) for agent in layout.agents]
@@ -108,4 +148,5 @@ def build_world(config: WorldConfig, work_dir: Path | None = None) -> World:
         )
         for agent, rng in zip(layout.agents, noise_rngs)
     }
-    return World(config, truth, swarm, swarm_mapping, scene, frame_times, poses, outputs)
+    return World(config, truth, swarm, swarm_mapping, scene, frame_times, poses, outputs,
+                 layout, roads_fit)

@@ -35,8 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="real trajectories (skyrelay trajectory CSV) instead of SUMO")
     parser.add_argument("--duration", type=float, default=600.0, help="seconds (default 600)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--drones", type=int, default=3)
-    parser.add_argument("--overlap", type=float, default=50.0, help="footprint overlap, m")
+    parser.add_argument("--drones", type=int, default=None,
+                        help="default: 3 along a corridor, 4 (a 2x2 grid) over traffic of "
+                        "any other shape")
+    parser.add_argument("--overlap", type=float, default=None,
+                        help="footprint overlap, m (default: 50 along a corridor, 30 in a grid)")
     parser.add_argument("--misalign", type=float, default=0.0,
                         help="shift the calibrated overlap polygons by this many metres")
     parser.add_argument("--method", choices=METHOD_CHOICES, default="all")
@@ -62,7 +65,6 @@ def run(args: argparse.Namespace) -> int:
     from sim_fleet.evaluation.harness import METHODS, evaluate, nan_to_none, splits_tracks
     from sim_fleet.evaluation.parallel import available_workers
     from sim_fleet.evaluation.report import results_table, write_report
-    from sim_fleet.traffic.trajectories import TrajectoryFormatError
     from sim_fleet.world import WorldConfig, build_world
 
     if args.trajectories is not None and not args.trajectories.is_file():
@@ -77,14 +79,15 @@ def run(args: argparse.Namespace) -> int:
     methods = METHODS if args.method == "all" else (args.method,)
     name = str(args.trajectories) if args.trajectories else args.scenario
     detect = _frames_detector(args) if args.mode == "frames" else None
-    progress = _Progress(len(methods) + 1 + (config.drones if detect else 0))
+    progress = _Progress(len(methods) + 1)
     progress.step(f"building {name}: traffic, drones, detections")
     started = time.perf_counter()
     try:
         world = build_world(config)
-    except TrajectoryFormatError as error:
-        raise CliError(str(error)) from None
-    progress.add(len({splits_tracks(world, m) for m in methods}))  # local stages to run
+    except ValueError as error:  # a bad trajectory file, or a layout that cannot cover it
+        raise CliError(f"{name}: {error}") from None
+    progress.add(len({splits_tracks(world, m) for m in methods})  # local stages to run
+                 + (len(world.outputs) if detect else 0))
     detections = None
     if detect is not None:
         detections = _detect_rendered(world, detect, args.render_size, progress)
@@ -95,13 +98,12 @@ def run(args: argparse.Namespace) -> int:
     metrics = {m: r.metrics for m, r in results.items()}
     source = (f"frames {args.render_size[0]}x{args.render_size[1]} through {args.detector}"
               if detect else "detections of the noise model")
-    print(f"\n{name}: {config.duration_s:g} s, {config.drones} drones, overlap "
-          f"{config.overlap_m:g} m, misalign {config.misalign_m:g} m, seed {config.seed}, "
-          f"{source}")
+    print(f"\n{name}: {config.duration_s:g} s, {world.describe_layout()}, misalign "
+          f"{config.misalign_m:g} m, seed {config.seed}, {source}")
     print("\n".join(results_table(metrics)))
-    settings = {"duration_s": config.duration_s, "seed": config.seed, "drones": config.drones,
-                "overlap_m": config.overlap_m, "misalign_m": config.misalign_m,
-                "mode": args.mode}
+    settings = {"duration_s": config.duration_s, "seed": config.seed,
+                "drones": len(world.swarm.agents), "overlap_m": world.layout.overlap_m,
+                "roads": world.roads_fit, "misalign_m": config.misalign_m, "mode": args.mode}
     if detect is not None:
         settings |= {"detector": args.detector, "render_size": list(args.render_size)}
     if args.json:

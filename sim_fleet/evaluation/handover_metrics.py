@@ -65,16 +65,36 @@ class HandoverReport:
 
 
 def _vehicles_crossing(swarm: Swarm, table: TrajectoryTable) -> dict[tuple[str, str], set[int]]:
-    """Per edge, the vehicles the ground truth shows inside the drones' true overlap (their
-    nominal footprints' intersection, not the calibrated polygon) in one of the edge's zones."""
-    s, d = swarm.road.to_road(np.column_stack([table.x, table.y]))
-    zones = np.array(swarm.zones.classify_many(s, d, table.heading, swarm.road), dtype=object)
+    """Per edge, the vehicles the ground truth shows driving from the source's view into the
+    target's: inside the source's nominal footprint and not the target's before they were
+    first inside the target's, then inside both (their true overlap, not the calibrated
+    polygon) in one of the edge's zones. A vehicle already in both views when the recording
+    begins, or first appearing there, crossed nothing."""
+    where = swarm.map.locate(np.column_stack([table.x, table.y]), table.heading,
+                             np.ones(len(table), dtype=bool))  # the truth's heading is exact
+    ids = np.array([*swarm.zones.ids, None], dtype=object)
+    zones = ids[where.zone]  # -1 (no zone) picks the None at the end
+    inside = {a: shapely.contains_xy(swarm.footprint(a), table.x, table.y) for a in swarm.agents}
     crossing = {}
     for edge in swarm.edges:
-        overlap = swarm.footprint(edge.source).intersection(swarm.footprint(edge.target))
-        rows = shapely.contains_xy(overlap, table.x, table.y) & np.isin(zones, edge.zones)
-        crossing[edge.source, edge.target] = set(np.unique(table.vehicle_id[rows]).tolist())
+        in_source, in_target = inside[edge.source], inside[edge.target]
+        rows = in_source & in_target & np.isin(zones, edge.zones)
+        first_in_target = _first_time(table.vehicle_id, table.t, in_target)
+        before = table.t < np.array([first_in_target.get(v, -math.inf)
+                                     for v in table.vehicle_id.tolist()])
+        came_from_source = set(table.vehicle_id[in_source & ~in_target & before].tolist())
+        crossing[edge.source, edge.target] = (set(np.unique(table.vehicle_id[rows]).tolist())
+                                              & came_from_source)
     return crossing
+
+
+def _first_time(vehicle: np.ndarray, t: np.ndarray, mask: np.ndarray) -> dict[int, float]:
+    """Per vehicle, the first time of its rows where ``mask`` holds."""
+    first: dict[int, float] = {}
+    for v, tv in zip(vehicle[mask].tolist(), t[mask].tolist()):
+        if tv < first.get(v, math.inf):
+            first[v] = tv
+    return first
 
 
 @dataclass(frozen=True)

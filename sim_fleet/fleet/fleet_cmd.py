@@ -86,8 +86,9 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
     return {
         "skyrelay": nan_to_none(metrics),
         "scenario": str(c.trajectories) if c.trajectories else c.scenario,
-        "settings": {"duration_s": c.duration_s, "seed": c.seed, "drones": c.drones,
-                     "overlap_m": c.overlap_m, "misalign_m": c.misalign_m,
+        "settings": {"duration_s": c.duration_s, "seed": c.seed,
+                     "drones": len(world.swarm.agents), "overlap_m": world.layout.overlap_m,
+                     "roads": world.roads_fit, "misalign_m": c.misalign_m,
                      "mode": fleet_config.mode,
                      **({"detector": fleet_config.detector,
                          "render_size": list(fleet_config.render_size)} if frames else {})},
@@ -145,14 +146,16 @@ def write_report(report: dict, directory: Path) -> Path:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--drones", type=int, default=3)
+    parser.add_argument("--drones", type=int, default=None,
+                        help="default: 3 along a corridor, 4 (a 2x2 grid) over other traffic")
     parser.add_argument("--scenario", default="free-flow")
     parser.add_argument("--duration", type=float, default=60.0, metavar="S",
                         help="seconds of traffic (default 60)")
     parser.add_argument("--trajectories", type=Path, metavar="CSV",
                         help="real trajectories (skyrelay's trajectory CSV) instead of SUMO")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--overlap", type=float, default=50.0, metavar="M")
+    parser.add_argument("--overlap", type=float, default=None, metavar="M",
+                        help="default: 50 along a corridor, 30 in a grid")
     parser.add_argument("--misalign", type=float, default=0.0, metavar="M")
     parser.add_argument("--mode", choices=MODES, default="detections",
                         help="what the agents get: detections (MOT det files of the noise "

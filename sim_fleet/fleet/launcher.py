@@ -25,6 +25,7 @@ in-process one; at much higher speeds the wait bound may be passed on a loaded m
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -44,14 +45,10 @@ import numpy as np
 from handover.drain import drain_duration_s
 from handover.topology import Swarm, parse_swarm
 from sim_fleet.drones.noise import write_drone_output
-from sim_fleet.drones.swarm_layout import (
-    DEFAULT_FOOTPRINT_TOLERANCE_M,
-    build_swarm_mapping,
-    layout_corridor,
-)
+from sim_fleet.drones.swarm_layout import DEFAULT_FOOTPRINT_TOLERANCE_M
 from sim_fleet.drones.recording import EPOCH_UNIX_S, drone_frames, telemetry_emitter
 from sim_fleet.render.video import write_mp4
-from sim_fleet.world import CORRIDOR_ROAD, CORRIDOR_ZONES, FRAME_RATE_HZ, World
+from sim_fleet.world import FRAME_RATE_HZ, World
 
 TELEMETRY_MODES = ("udp", "tlog")
 SOURCE_MODES = ("detections", "frames")
@@ -155,19 +152,11 @@ def toml_text(mapping: Mapping[str, Any]) -> str:
 
 def fleet_swarm_mapping(world: World, endpoints: list[str]) -> dict[str, Any]:
     """The world's swarm as a file mapping, agent ``i`` listening on ``endpoints[i]``."""
-    config = world.config
-    if config.trajectories is not None:
-        from sim_fleet.traffic.real_roads import fit_road
-
-        road, zones = fit_road(world.truth)
-    else:
-        road, zones = CORRIDOR_ROAD, CORRIDOR_ZONES
-    layout = layout_corridor(road, config.drones, config.overlap_m)
-    rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(3)[0])
-    mapping = build_swarm_mapping(zones, layout, config.misalign_m, rng, name=world.swarm.name,
-                                  base_port=None,
-                                  handover=world.swarm.handover.to_mapping() or None,
-                                  network=world.swarm.network or None)
+    mapping = copy.deepcopy(world.swarm_mapping)
+    if handover := world.swarm.handover.to_mapping():
+        mapping["handover"] = handover
+    if world.swarm.network:
+        mapping["network"] = copy.deepcopy(world.swarm.network)
     for agent, endpoint in zip(mapping["agents"], endpoints):
         agent["endpoint"] = endpoint
     return mapping

@@ -141,7 +141,7 @@ def test_every_missing_field_is_named(msg: object) -> None:
 @pytest.mark.parametrize(
     ("msg", "key", "value", "shown"),
     [
-        (OFFER, "yrel", 2.5, "2.5"), (OFFER, "yrel", math.nan, "nan"),
+        (OFFER, "yrel", 2.5e4, "25000.0"), (OFFER, "yrel", math.nan, "nan"),
         (OFFER, "spd", -0.1, "-0.1"), (OFFER, "spd", 151, "151"), (OFFER, "hdg", 7.0, "7.0"),
         (OFFER, "seq", -1, "-1"), (OFFER, "seq", True, "True"), (OFFER, "s", 1e7, "10000000.0"),
         (OFFER, "t", math.inf, "inf"), (OFFER, "t", 2e10, "20000000000.0"),

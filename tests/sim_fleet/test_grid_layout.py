@@ -1,0 +1,131 @@
+"""Drones over traffic of any shape: the grid layout, its edges, the roads fitted to the traffic,
+and eval on real intersection trajectories (UAVDT)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+import shapely.affinity
+
+from handover.road import RoadFrame
+from handover.road_network import RoadNetwork
+from handover.swarm_file import parse_swarm
+from handover.zones import Zone, ZoneSet
+from shared_data import shared_data
+from sim_fleet.drones.swarm_layout import build_grid_swarm_mapping, layout_grid
+from sim_fleet.evaluation.harness import evaluate
+from sim_fleet.traffic.real_roads import fit_roads
+from sim_fleet.traffic.trajectories import TrajectoryTable
+from sim_fleet.world import WorldConfig, build_world
+from skyrelay.cli import main as cli
+
+UAVDT = shared_data() / "uavdt_trajectories" / "uavdt_M0201.csv"
+AREA = np.random.default_rng(0).uniform((0.0, 0.0), (400.0, 225.0), (500, 2))  # 16:9
+
+
+def test_four_drones_cover_an_area_with_the_overlap_asked_for():
+    layout = layout_grid(AREA, np.array([1.0, 0.0]), 4, 30.0)
+    assert layout.rows * layout.columns == 4 and len(layout) == 4
+    footprints = [a.footprint() for a in layout]
+    assert shapely.contains_xy(shapely.union_all(footprints), AREA[:, 0], AREA[:, 1]).all()
+    assert layout.overlap_m >= 30.0 - 1e-6
+    # About the lowest altitude: a fifth lower and the footprints no longer cover the area.
+    shrunk = shapely.union_all([shapely.affinity.scale(f, 0.8, 0.8) for f in footprints])
+    assert not shapely.contains_xy(shrunk, AREA[:, 0], AREA[:, 1]).all()
+
+
+def test_a_narrow_area_gets_a_row_of_drones():
+    strip = np.column_stack([np.linspace(0.0, 600.0, 100), np.zeros(100)])
+    layout = layout_grid(strip, np.array([1.0, 0.0]), 3, 50.0)
+    assert (layout.rows, layout.columns) == (1, 3)
+
+
+def _table(t, vehicle, x, y, heading) -> TrajectoryTable:
+    n = len(t)
+    return TrajectoryTable.from_unsorted(
+        t=t, vehicle_id=np.asarray(vehicle, dtype=int), x=x, y=y, heading=heading,
+        speed=np.full(n, 10.0), length=np.full(n, 4.5), width=np.full(n, 1.8),
+        vehicle_class=np.full(n, "car"), lane=np.zeros(n, dtype=int),
+        colour=np.zeros((n, 3), dtype=np.uint8))
+
+
+def _crossing_traffic() -> TrajectoryTable:
+    """An eastbound and a northbound stream crossing at (100, 100)."""
+    t = np.arange(0.0, 20.0, 0.1)
+    east = np.column_stack([t, np.full_like(t, 1), 10 * t, np.full_like(t, 98.0)])
+    north = np.column_stack([t, np.full_like(t, 2), np.full_like(t, 102.0), 10 * t])
+    rows = np.vstack([east, north])
+    heading = np.where(rows[:, 1] == 1, 0.0, math.pi / 2)
+    return _table(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], heading)
+
+
+def test_crossing_streams_get_motion_frames_and_a_one_way_road_stays_a_corridor():
+    network, zones, kind = fit_roads(_crossing_traffic())
+    assert kind == "motion frames" and len(zones) == 8
+    assert network.unbounded == frozenset(network.segments)
+    assert len(network.junctions[0].movements) == 8 * 7  # every sector into every other
+    t = np.arange(0.0, 30.0, 0.1)
+    one_way = _table(t, np.ones(len(t)), 10 * t, np.zeros(len(t)), np.zeros(len(t)))
+    network, zones, kind = fit_roads(one_way)
+    assert kind == "corridor" and network.single is not None and zones.ids == ("forward",)
+
+
+def test_motion_frame_zones_go_both_ways_and_a_road_s_zones_only_ahead():
+    traffic = _crossing_traffic()
+    network, zones, _ = fit_roads(traffic)
+    layout = layout_grid(np.column_stack([traffic.x, traffic.y]), np.array([1.0, 0.0]), 2, 30.0)
+    edges = build_grid_swarm_mapping(network, zones, layout)["edges"]
+    assert {(e["from"], e["to"]) for e in edges} == {("uav1", "uav2"), ("uav2", "uav1")}
+    assert all(e["zones"] == list(zones.ids) for e in edges)
+
+    road = RoadNetwork({"main": RoadFrame(np.array([[0.0, 0.0], [600.0, 0.0]]), 14.0),
+                        "cross": RoadFrame(np.array([[300.0, -50.0], [300.0, 50.0]]), 7.0)})
+    road_zones = ZoneSet((Zone("east", -1, 1, "main"), Zone("west", 1, -1, "main"),
+                          Zone("north", -1, 1, "cross")))
+    points = np.column_stack([np.linspace(0.0, 600.0, 50), np.zeros(50)])
+    line = layout_grid(points, np.array([1.0, 0.0]), 3, 50.0)
+    mapping = build_grid_swarm_mapping(road, road_zones, line, base_port=None)
+    carried = {(e["from"], e["to"]): e["zones"] for e in mapping["edges"]}
+    assert carried[("uav1", "uav2")] == ["east", "north"]  # north: abreast, the lower drone
+    assert carried[("uav2", "uav1")] == ["west"]
+    parse_swarm(mapping)  # a valid swarm file, [[roads]] and all
+
+
+@pytest.fixture(scope="module")
+def uavdt():
+    if not UAVDT.is_file():
+        pytest.skip(f"shared data not found at {UAVDT}")
+    return UAVDT
+
+
+def test_real_intersection_trajectories_run_in_a_grid_and_skyrelay_beats_the_paper(uavdt):
+    world = build_world(WorldConfig(trajectories=uavdt, duration_s=60.0))
+    assert world.roads_fit == "motion frames" and len(world.swarm.agents) == 4
+    results = evaluate(world, ("paper", "skyrelay"), workers=1)
+    sky, paper = results["skyrelay"].metrics, results["paper"].metrics
+    assert sky["transits"] >= 20
+    # Measured 65.5 % against 24.1 % (README); far from the 99 % goal, and said so there.
+    assert sky["hosr"] >= 0.55 and sky["hosr"] > paper["hosr"] + 0.2
+    assert sky["idf1"] > paper["idf1"]
+
+
+def test_eval_on_a_real_intersection_with_the_corridor_flags_runs(uavdt, capsys):
+    # Before road networks this stopped with a traceback: the corridor could not hold it.
+    assert cli(["eval", "--trajectories", str(uavdt), "--drones", "3", "--overlap", "30",
+                "--duration", "20", "--method", "skyrelay", "--workers", "1"]) == 0
+    assert "grid" in capsys.readouterr().out
+
+
+def test_a_layout_that_cannot_cover_the_road_is_one_line_and_exit_2(tmp_path, capsys):
+    t = np.arange(0.0, 30.0, 0.1)
+    rows = [f"{ti:.1f},{v},{10 * ti:.2f},{y:.2f}" for ti in t
+            for v, y in ((1, -2.0), (2, 40.0))]
+    csv = tmp_path / "wide.csv"
+    csv.write_text("t,vehicle_id,x,y\n" + "\n".join(rows) + "\n")
+    assert cli(["eval", "--trajectories", str(csv), "--drones", "30", "--overlap", "5",
+                "--duration", "20", "--method", "skyrelay"]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress line
+    assert "cannot hold" in last and "Traceback" not in last, last
