@@ -34,6 +34,7 @@ import shapely
 from handover.identity import IdentityPolicy
 from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
+    MAX_SPEED_MPS,
     Claim,
     InboxItem,
     Offer,
@@ -88,6 +89,9 @@ class _PendingEntry:
     y_rel: float
     segment: int  # the road s, d and y_rel are measured on (its zone's, once settled)
     upstreams: tuple[str, ...]
+    x: float = 0.0  # where it started, ground m
+    y: float = 0.0
+    narrowed: bool = False  # its upstreams cut to where it came from (``_narrow``)
     zone: str | None = None
     heading: float | None = None  # None while no motion estimate exists
     speed: float | None = None
@@ -130,7 +134,12 @@ class HandoverEngine:
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
-        self._entered_from: dict[int, tuple[str, ...]] = {}  # entries: the upstreams asked
+        # Entries: the upstreams asked. Towards those its watermark never waits for the
+        # entry's ID (``OutgoingBuffers.sample``).
+        self._entered_from: dict[int, tuple[str, ...]] = {}
+        self._upstream_views = {e.source: swarm.footprint(e.source) for e in self._upstream_edges}
+        for view in self._upstream_views.values():
+            shapely.prepare(view)
         self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored,
                                          swarm.map)
         self._next_track_update = -math.inf
@@ -218,7 +227,8 @@ class HandoverEngine:
             if successor is not None:
                 self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
             self._settle_entry(obs, zone, now)
-            if obs.heading_known:  # an offer needs the vehicle's motion
+            # An offer needs the vehicle's motion, and one no vehicle could have is a glitch.
+            if obs.heading_known and obs.speed <= MAX_SPEED_MPS:
                 track = self._identity.tracks[obs.local_id]
                 sample = OfferSample(now, s, y_rel[i], obs.speed, obs.heading)
                 self._outgoing.sample(track.local_id, track.gid, zone, sample, in_areas[i],
@@ -226,7 +236,8 @@ class HandoverEngine:
                                       self._entered_from.get(obs.local_id, ()))
 
     def _heading_trusted(self, obs: Observation) -> bool:
-        return obs.heading_known and obs.speed >= self.params.heading_min_speed_mps
+        return (obs.heading_known
+                and self.params.heading_min_speed_mps <= obs.speed <= MAX_SPEED_MPS)
 
     def _start_track(self, obs: Observation, s: float, d: float, y_rel: float, segment: int,
                      zone: str | None, now: float) -> None:
@@ -244,7 +255,8 @@ class HandoverEngine:
             gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
             return
-        entry = _PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams)
+        entry = _PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
+                              y=obs.y)
         self._entered_from[obs.local_id] = upstreams
         self._settling[obs.local_id] = entry
         window = math.floor(now / self.params.joint_window_s)
@@ -263,6 +275,23 @@ class HandoverEngine:
         if obs.heading_known:
             entry.speed = obs.speed
             entry.heading = obs.heading if self._heading_trusted(obs) else None
+        if entry.heading is not None and not entry.narrowed:
+            self._narrow(entry)
+
+    def _narrow(self, entry: _PendingEntry) -> None:
+        """On a motion frame, an entry waits only for the upstreams whose view held the spot
+        ``entry_backtrack_m`` behind where it started, along its heading: where it came
+        from. A road's zones say as much through its edges; a heading sector does not, and
+        two drones that first see a vehicle at once would each wait for the other."""
+        entry.narrowed = True
+        if not self._swarm.map.is_motion_frame(entry.segment):
+            return
+        back = self.params.entry_backtrack_m
+        x = entry.x - back * math.cos(entry.heading)
+        y = entry.y - back * math.sin(entry.heading)
+        entry.upstreams = tuple(u for u in entry.upstreams
+                                if shapely.contains_xy(self._upstream_views[u], x, y))
+        self._entered_from[entry.local_id] = entry.upstreams
 
     # -- decisions --------------------------------------------------------------------------
 
@@ -385,7 +414,8 @@ class HandoverEngine:
             return []
         self._next_track_update = now + interval
         tracks = tuple(
-            TrackState(t.local_id, t.gid, o.x, o.y, o.speed, o.heading, o.moving)
+            TrackState(t.local_id, t.gid, o.x, o.y, min(o.speed, MAX_SPEED_MPS), o.heading,
+                       o.moving)
             for t in self._identity.tracks.values()
             if t.last_t == now and (o := t.observation) is not None
         )

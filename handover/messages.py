@@ -11,6 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+# No road vehicle is faster: a faster estimate comes from a broken track, and is never sent.
+MAX_SPEED_MPS = 150.0
+
 
 @dataclass(frozen=True)
 class Offer:

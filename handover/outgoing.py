@@ -85,10 +85,9 @@ class OutgoingBuffers:
         ``first_seen``: when this agent first saw the track (data s), which bounds how long
         it may hold the watermark back without its ID; ``segment``: the road the sample's
         ``s`` and ``y_rel`` are measured on; ``entered_from``: the upstreams the track's ID
-        may come from. Towards those it never holds the watermark: each would otherwise wait
-        for the other's ID of a vehicle both first saw at once (a grid, where neighbours feed
-        each other in different zones); the upstream decides without it, and this agent then
-        takes the upstream's ID."""
+        may come from. Towards those it never holds the watermark: where two neighbours feed
+        each other (a grid), each would otherwise wait for the other's ID of a vehicle both
+        first saw at once."""
         p = self._params
         for edge, in_area in zip(self._edges, inside):
             key = (local_id, edge.target)

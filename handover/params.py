@@ -49,6 +49,9 @@ class HandoverParams:
     calibration_slack_m: float = 20.0  # how far a calibrated overlap may be off (skyrelay only)
     max_gap_s: float = 30.0  # bound on the time gate that the calibration slack widens
     entry_settle_s: float = 0.5  # entry attributes are taken from this first stretch of track
+    # On a motion frame (no road known), an entry waits only for the upstreams whose view
+    # held the spot this far behind where it started, along its heading: where it came from.
+    entry_backtrack_m: float = 10.0
     # Local track identity (continuation, re-entry, splits; ``handover/identity.py``): its keys
     # sit flat in the config table beside these (``from_mapping``).
     identity: IdentityParams = IdentityParams()

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from handover.messages import MAX_SPEED_MPS
 from protocol.errors import DecodeError, EncodeError
 
 MAX_ID_CHARS = 64
@@ -29,7 +30,7 @@ TIME_LIMIT_S = 1e10
 COORD_LIMIT_M = 1e7
 # In road widths: a motion frame (an unbounded road) measures it across the whole area.
 Y_REL_LIMIT = 1e4
-SPEED_MAX_MPS = 150.0
+SPEED_MAX_MPS = MAX_SPEED_MPS
 HEADING_LIMIT_RAD = 2.0 * math.pi
 INT_LIMIT = 2**63  # seq and local_id fit a signed 64-bit integer
 

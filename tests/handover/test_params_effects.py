@@ -21,6 +21,7 @@ from handover.messages import Offer, TrackUpdate, Watermark
 from handover.params import HandoverParams
 from sim_fleet.evaluation.inprocess import run_in_process
 from sim_fleet.traffic.scripted import ScriptedVehicle, cruise, ideal_trackers
+from sim_fleet.traffic.trajectories import TrajectoryTable
 
 from corridor import EAST_LANES, FRAME_S, swarm, vehicle_gids
 
@@ -150,6 +151,35 @@ def crossed_pair(params: HandoverParams) -> dict[int, str]:
                              speed=2.0)
 
 
+def born_in_a_grid_overlap(params: HandoverParams) -> tuple[list[str], float]:
+    """Two drones side by side over traffic of no known road (motion frames, edges both
+    ways); a car appears in their overlap (x 110) driving west, towards uav1, seen by both at once.
+    Its IDs, and how long uav2 took to decide its own: 10 m behind the car lies only in
+    uav2's view, so uav2 waits for no one (uav1 waits for uav2 and takes its ID); without
+    looking back, uav2 also waits for uav1's watermark to pass the entry's horizon."""
+    from handover.swarm_file import parse_swarm
+    from sim_fleet.drones.swarm_layout import build_grid_swarm_mapping, layout_grid
+    from sim_fleet.traffic.real_roads import fit_motion_frames
+
+    points = np.column_stack([np.linspace(0.0, 200.0, 50), np.zeros(50)])
+    crossing = TrajectoryTable.from_unsorted(
+        t=np.zeros(4), vehicle_id=np.arange(4), x=np.array([0.0, 200.0, 100.0, 100.0]),
+        y=np.array([0.0, 0.0, -50.0, 50.0]), heading=np.array([0.0, np.pi, np.pi / 2, 0.0]),
+        speed=np.full(4, 10.0), length=np.full(4, 4.5), width=np.full(4, 1.8),
+        vehicle_class=np.full(4, "car"), lane=np.zeros(4, dtype=int),
+        colour=np.zeros((4, 3), dtype=np.uint8))
+    roads, zones = fit_motion_frames(crossing)
+    layout = layout_grid(points, np.array([1.0, 0.0]), 2, 30.0)
+    grid = parse_swarm(build_grid_swarm_mapping(roads, zones, layout, base_port=None))
+    car = ScriptedVehicle(1, ((0.0, 110.0, 0.0), (11.0, 0.0, 0.0)))
+    trackers = ideal_trackers(grid)
+    times = np.round(np.arange(0.0, 15.0, FRAME_S), 6)
+    run = run_in_process(grid, params, times, lambda agent, t: trackers[agent].observe([car], t))
+    (own,) = run.assignments["uav2"]
+    gids = vehicle_gids(run, {agent: tracker.truth for agent, tracker in trackers.items()})
+    return gids[1], round(own.t_decided - own.t_entry, 1)
+
+
 def track_update_times(params: HandoverParams) -> list[float]:
     """When uav1 publishes its tracks while it follows one car for 3 s."""
     engine = HandoverEngine("uav1", swarm(), params)
@@ -221,6 +251,8 @@ CASES: dict[str, tuple[Case, float, object, object]] = {
         lambda p: _corridor(first_seen_at(141.0, 151.0, 2.0, 120.5, 170.0), 30.0, p,
                             first_frame_unknown=True),
         0.05, KEPT, NEW_AT_UAV2),
+    "entry_backtrack_m": (born_in_a_grid_overlap, 0.0, (["uav2-1"], 1.1),
+                          (["uav2-1"], 5.5)),
     # Within one 0.5 s window the pair is assigned jointly, each to its own ID; in 0.1 s
     # windows track 1 is decided alone first and takes uav1-1, leaving track 2 a new ID.
     "joint_window_s": (crossed_pair, 0.1, {1: "uav1-2", 2: "uav1-1"},
