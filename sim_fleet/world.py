@@ -79,6 +79,13 @@ class World:
     layout: CorridorLayout | GridLayout
     roads_fit: str  # how the roads were found: "corridor" (SUMO's, or fitted), "motion frames"
 
+    @property
+    def frame_rate_hz(self) -> float:
+        """The frames' rate, as an agent replaying them reads it (the median step, rounded
+        to whole frames per second): 10 Hz for SUMO, the recording's for real trajectories."""
+        steps = np.diff(self.frame_times)
+        return float(round(1.0 / float(np.median(steps)))) if len(steps) else FRAME_RATE_HZ
+
     def describe_layout(self) -> str:
         """One line: the drones, their overlap and the roads."""
         layout = self.layout

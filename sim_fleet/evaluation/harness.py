@@ -24,7 +24,7 @@ from sim_fleet.evaluation.parallel import run_jobs
 from sim_fleet.evaluation.local_tracking import DroneTracks, track_drone
 from sim_fleet.evaluation.motformat import MotTable
 from sim_fleet.evaluation.truth_matching import TrackTruth, match_tracks_to_truth
-from sim_fleet.world import FRAME_RATE_HZ, World
+from sim_fleet.world import World
 
 ENGINE_MODES = ("fifo", "paper", "skyrelay")
 METHODS = ("none", "fifo", "paper", "reid", "skyrelay")
@@ -61,7 +61,8 @@ def local_stage(world: World, detections: Mapping[str, MotTable] | None = None,
     for agent, output in world.outputs.items():
         det = output.det if detections is None else detections[agent]
         tracks[agent] = track_drone(agent, output.camera, world.poses[agent], det,
-                                    FRAME_RATE_HZ, split_tracks=split_tracks, identity=identity)
+                                    world.frame_rate_hz, split_tracks=split_tracks,
+                                    identity=identity)
         truth[agent] = match_tracks_to_truth(tracks[agent].seen(), output.gt, output.gt_to_vehicle,
                                              world.frame_times)
     return LocalStage(tracks, truth)

@@ -48,7 +48,7 @@ from sim_fleet.drones.noise import write_drone_output
 from sim_fleet.drones.swarm_layout import DEFAULT_FOOTPRINT_TOLERANCE_M
 from sim_fleet.drones.recording import EPOCH_UNIX_S, drone_frames, telemetry_emitter
 from sim_fleet.render.video import write_mp4
-from sim_fleet.world import FRAME_RATE_HZ, World
+from sim_fleet.world import World
 
 TELEMETRY_MODES = ("udp", "tlog")
 SOURCE_MODES = ("detections", "frames")
@@ -169,7 +169,7 @@ def run_manifest(world: World, config: FleetConfig) -> dict[str, Any]:
     return {"scenario": c.scenario, "duration_s": c.duration_s, "seed": c.seed,
             "drones": c.drones, "overlap_m": c.overlap_m, "misalign_m": c.misalign_m,
             "trajectories": None if c.trajectories is None else str(Path(c.trajectories).resolve()),
-            "noise": asdict(c.noise), "frame_rate_hz": FRAME_RATE_HZ,
+            "noise": asdict(c.noise), "frame_rate_hz": world.frame_rate_hz,
             "agents": sorted(world.swarm.agents), "speed": config.speed,
             "telemetry": config.telemetry, "mode": config.mode,
             **({"detector": config.detector, "render_size": list(config.render_size)}
@@ -248,7 +248,7 @@ class Fleet:
             return ("--detections", str(drone_dir / "det" / "det.txt"))
         video = drone_dir / "video.mp4"
         write_mp4(drone_frames(self.world, agent, self.config.render_size), video,
-                  FRAME_RATE_HZ)
+                  self.world.frame_rate_hz)
         c = self.config
         # Every frame, however late: a detector that falls behind for a moment (a loaded
         # machine) then costs lag, which the watermarks absorb, not frames, which they cannot.

@@ -92,7 +92,6 @@ def render_dashboard(run, world, video: Path | None, snapshot: Path | None, *,
     from handover.camera import NadirCamera
     from sim_fleet.render.frames import NadirRenderer, RenderStyle
     from sim_fleet.render.video import write_mp4
-    from sim_fleet.world import FRAME_RATE_HZ
 
     style = style or DashboardStyle()
     times = world.frame_times
@@ -151,7 +150,7 @@ def render_dashboard(run, world, video: Path | None, snapshot: Path | None, *,
 
     if video is not None:
         video.parent.mkdir(parents=True, exist_ok=True)
-        out["frames"] = write_mp4(frames(), video, FRAME_RATE_HZ / stride)
+        out["frames"] = write_mp4(frames(), video, world.frame_rate_hz / stride)
     if snapshot is not None:
         image = snap.get("image")
         if image is None:
