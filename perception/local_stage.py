@@ -55,6 +55,12 @@ def _observations(tracks: TrackSet, ground: np.ndarray, state: KinematicState
     ]
 
 
+# The paper's k = 10 observations at its 10 Hz: one second of track at any frame rate (at
+# 30 fps ten observations span a third of it, and the speed and heading are three times
+# noisier).
+KINEMATICS_WINDOW_S = 1.0
+
+
 class LocalStage:
     """``split_tracks``: split a track where it may have changed vehicles (one lost young,
     one re-found off course), for an engine that continues broken tracks; without it each
@@ -71,7 +77,8 @@ class LocalStage:
         self._identity = identity or IdentityParams()
         young_frames = self._identity.young_frames(frame_rate_hz) if split_tracks else 0
         self._tracker = drone_video_tracker(frame_rate_hz, tracker, young_frames=young_frames)
-        self._motion = KinematicsEstimator(kinematics or KinematicsParams())
+        self._motion = KinematicsEstimator(kinematics or KinematicsParams(
+            window=max(1, round(KINEMATICS_WINDOW_S * frame_rate_hz))))
         self._before: tuple[NadirCamera, np.ndarray] | None = None  # last frame's camera, boxes
 
     def _restart_jumps(self, t: float, tracks: TrackSet, ground: np.ndarray) -> TrackSet:

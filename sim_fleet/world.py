@@ -125,6 +125,11 @@ def build_world(config: WorldConfig, work_dir: Path | None = None) -> World:
     frame_times = np.unique(truth.t)
     if config.trajectories is not None:
         frame_times = frame_times[frame_times < frame_times[0] + config.duration_s]
+        # The drones run at the simulator's rate (a 30 fps recording: every third frame), as
+        # an onboard detector of 35-80 ms a frame would.
+        if len(frame_times) > 1:
+            step = max(1, round(1.0 / (FRAME_RATE_HZ * float(np.median(np.diff(frame_times))))))
+            frame_times = frame_times[::step]
     seeds = np.random.SeedSequence(config.seed).spawn(3)
     rng = np.random.default_rng(seeds[0])
     if roads.single is not None:

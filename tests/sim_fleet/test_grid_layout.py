@@ -107,7 +107,7 @@ def test_real_intersection_trajectories_run_in_a_grid_and_skyrelay_beats_the_pap
     results = evaluate(world, ("paper", "skyrelay"), workers=1)
     sky, paper = results["skyrelay"].metrics, results["paper"].metrics
     assert sky["transits"] >= 20
-    # Measured 82.8 % against 24.1 % (docs/roads.md); far from the 99 % goal, said so there.
+    # Measured 85.7 % against 35.7 % (docs/roads.md); far from the 99 % goal, said so there.
     assert sky["hosr"] >= 0.55 and sky["hosr"] > paper["hosr"] + 0.2
     assert sky["idf1"] > paper["idf1"]
 
