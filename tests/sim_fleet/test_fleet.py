@@ -28,6 +28,7 @@ from sim_fleet.fleet.fleet_results import fleet_tracks, gather, parity
 from sim_fleet.fleet.launcher import EPOCH_TRACK_STRIDE, Fleet, FleetConfig
 from sim_fleet.evaluation.truth_matching import match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, World, WorldConfig, build_world
+from shared_data import shared_data
 
 SPEED = 5.0  # 30 s of traffic in 6 s of wall time, far inside the watermark's wait bound
 KILL_SPEED = 3.0  # slower: a restarted process takes 1-3 s of wall time to be back
@@ -202,3 +203,20 @@ def test_kill_9_of_the_middle_agent_loses_no_pending_offer(reference, tmp_path):
           f"time in uav2's view): {[(e, v, in_view.get(v)) for e, v in lost]}")
     assert resynced  # a vehicle offered while uav2 was down kept its ID
     assert {v for _, v in lost} <= outage  # only vehicles in transit during the outage
+
+
+@pytest.mark.slow
+def test_four_agents_in_a_grid_over_a_real_intersection(tmp_path):
+    # A swarm file of [[roads]] and [[junctions]] (motion frames), four agent processes with
+    # a neighbour each way on every overlap: they run, hand over, and give nearly the IDs of
+    # the in-process run (not all: on a grid a decision may race a neighbour's offer).
+    uavdt = shared_data() / "uavdt_trajectories" / "uavdt_M0201.csv"
+    if not uavdt.is_file():
+        pytest.skip(f"shared data not found at {uavdt}")
+    world_config = WorldConfig(trajectories=uavdt, duration_s=15.0)
+    report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5))
+    assert report["settings"]["roads"] == "motion frames" and report["settings"]["drones"] == 4
+    assert "[[roads]]" in (tmp_path / "swarm.toml").read_text()
+    assert report["skyrelay"]["handovers"] >= 10
+    assert report["skyrelay"]["hosr"] >= 0.8  # measured 100 % (docs/roads.md)
+    assert report["parity"] >= 0.9  # measured 98.1 %
