@@ -41,9 +41,28 @@ DEFAULT_FOOTPRINT_TOLERANCE_M = 5.0  # parse_swarm's own default
 COORD_DECIMALS = 6
 
 
+class _Drones:
+    """A layout iterates and indexes like its tuple of ``AgentSpec`` (no endpoints)."""
+
+    agents: tuple[AgentSpec, ...]
+
+    def __iter__(self) -> Iterator[AgentSpec]:
+        return iter(self.agents)
+
+    def __len__(self) -> int:
+        return len(self.agents)
+
+    def __getitem__(self, index: int) -> AgentSpec:
+        return self.agents[index]
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(a.id for a in self.agents)
+
+
 @dataclass(frozen=True, eq=False)
-class CorridorLayout:
-    """Drones along a road; iterates and indexes like its tuple of ``AgentSpec`` (no endpoints).
+class CorridorLayout(_Drones):
+    """Drones along a road.
 
     ``s_m``: arc length (m) of each drone's nominal position; ``footprint_along_m``: the
     footprint's length along the road (m); ``altitude_m``: the common altitude (m).
@@ -59,18 +78,6 @@ class CorridorLayout:
     start_s: float
     end_s: float
 
-    def __iter__(self) -> Iterator[AgentSpec]:
-        return iter(self.agents)
-
-    def __len__(self) -> int:
-        return len(self.agents)
-
-    def __getitem__(self, index: int) -> AgentSpec:
-        return self.agents[index]
-
-    @property
-    def ids(self) -> tuple[str, ...]:
-        return tuple(a.id for a in self.agents)
 
 
 def layout_corridor(
@@ -294,8 +301,8 @@ def _coords(polygon: Polygon) -> list[list[float]]:
 
 
 @dataclass(frozen=True, eq=False)
-class GridLayout:
-    """Drones in ``rows`` x ``columns`` over an area; iterates like its ``AgentSpec`` tuple."""
+class GridLayout(_Drones):
+    """Drones in ``rows`` x ``columns`` over an area."""
 
     camera: CameraSpec
     agents: tuple[AgentSpec, ...]
@@ -304,18 +311,6 @@ class GridLayout:
     altitude_m: float
     overlap_m: float  # the least overlap between neighbours, m (at least the one asked for)
 
-    def __iter__(self) -> Iterator[AgentSpec]:
-        return iter(self.agents)
-
-    def __len__(self) -> int:
-        return len(self.agents)
-
-    def __getitem__(self, index: int) -> AgentSpec:
-        return self.agents[index]
-
-    @property
-    def ids(self) -> tuple[str, ...]:
-        return tuple(a.id for a in self.agents)
 
     def describe(self) -> str:
         return (f"{self.rows}x{self.columns} grid at {self.altitude_m:.0f} m, overlap "
