@@ -18,6 +18,7 @@ import numpy as np
 
 from analysis.global_tracks import GlobalTrajectories
 from analysis.od import covered_span
+from handover.zones import Zone
 from handover.geodesy import enu_to_geodetic
 from handover.topology import Swarm
 
@@ -50,14 +51,16 @@ def _feature(geometry: dict, **properties) -> dict:
     return {"type": "Feature", "geometry": geometry, "properties": properties}
 
 
-def zone_outline(swarm: Swarm, side: int) -> np.ndarray:
-    """The road half on ``side`` (+1 left) over the covered span, as a polygon ``(N, 2)``."""
-    s0, s1 = covered_span(swarm)
+def zone_outline(swarm: Swarm, zone: Zone) -> np.ndarray:
+    """The zone's half of its road (both halves for a zone of either side), as a polygon
+    ``(N, 2)``: over the drones' covered span on a corridor, the whole road in a network."""
+    road = swarm.roads.frame(zone.segment)
+    s0, s1 = covered_span(swarm) if swarm.roads.single is not None else (0.0, road.length_m)
     s = np.linspace(s0, s1, max(2, int(np.ceil((s1 - s0) / ZONE_STEP_M)) + 1))
-    road = swarm.road
-    edge = road.to_ground(s, side * road.width_m / 2.0)
-    centre = road.to_ground(s, 0.0)
-    return np.vstack([centre, edge[::-1]])
+    half = road.width_m / 2.0
+    inner = road.to_ground(s, 0.0 if zone.side else -half)
+    outer = road.to_ground(s, (zone.side or 1) * half)
+    return np.vstack([inner, outer[::-1]])
 
 
 def swarm_geojson(swarm: Swarm, trajectories: GlobalTrajectories | None = None) -> dict:
@@ -71,7 +74,9 @@ def swarm_geojson(swarm: Swarm, trajectories: GlobalTrajectories | None = None) 
         features.append(_feature({"type": "Polygon", "coordinates": [_ring(outline, swarm)]},
                                  kind="overlap", edge=edge.name, zones=list(edge.zones)))
     for zone in swarm.zones:
-        outline = zone_outline(swarm, zone.side)
+        if zone.segment in swarm.roads.unbounded:
+            continue  # a motion frame's zone is a heading, not a stretch of road
+        outline = zone_outline(swarm, zone)
         features.append(_feature({"type": "Polygon", "coordinates": [_ring(outline, swarm)]},
                                  kind="zone", zone=zone.id, direction=zone.direction))
     if trajectories is not None:

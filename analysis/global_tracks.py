@@ -123,6 +123,21 @@ def lane_of(d: np.ndarray, road_width_m: float,
     return np.where(from_edge < -OFF_ROAD_MARGIN_M, OFF_ROAD_LANE, lane)
 
 
+def _on_roads(swarm: Swarm, x: np.ndarray, y: np.ndarray, heading: np.ndarray,
+              speed: np.ndarray, lane_width_m: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``s``, ``d`` (m) on the road each sighting lies on, and its lane there (-1 off the road,
+    or on a motion frame, which has no lanes)."""
+    where = swarm.map.locate(np.column_stack([x, y]), heading,
+                             speed >= swarm.handover.heading_min_speed_mps)
+    lane = np.full(len(x), OFF_ROAD_LANE, dtype=np.int64)
+    for g, (road_id, frame) in enumerate(swarm.roads.segments.items()):
+        on = where.segment == g
+        if on.any() and road_id not in swarm.roads.unbounded:
+            lane[on] = lane_of(where.d[on], frame.width_m, lane_width_m)
+    return where.s, where.d, lane
+
+
 def global_trajectories(rows: TrackRows, swarm: Swarm,
                         lane_width_m: float = DEFAULT_LANE_WIDTH_M) -> GlobalTrajectories:
     """Join ``rows`` by global ID (rows without one are dropped), one sighting per time."""
@@ -142,8 +157,8 @@ def global_trajectories(rows: TrackRows, swarm: Swarm,
         0, bool)
     sel = order[first]
     x, y = rows.x[sel], rows.y[sel]
-    s, d = swarm.road.to_road(np.column_stack([x, y])) if len(sel) else (np.zeros(0),
-                                                                         np.zeros(0))
+    s, d, lane = _on_roads(swarm, x, y, rows.heading_rad[sel], rows.speed_mps[sel],
+                           lane_width_m)
     lat = lon = None
     if swarm.origin is not None:
         lat, lon, _ = enu_to_geodetic(x, y, np.zeros(len(sel)), swarm.origin)
@@ -151,5 +166,5 @@ def global_trajectories(rows: TrackRows, swarm: Swarm,
         gid=rows.gid[sel], t=rows.t[sel], x=x, y=y, s=s, d=d,
         speed_kmh=rows.speed_mps[sel] * MPS_TO_KMH,
         heading_deg=np.asarray(bearing_deg(rows.heading_rad[sel]), dtype=float),
-        lane=lane_of(d, swarm.road.width_m, lane_width_m), moving=rows.moving[sel],
+        lane=lane, moving=rows.moving[sel],
         drone=rows.drone[sel], lat=lat, lon=lon)
