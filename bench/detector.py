@@ -11,7 +11,11 @@ boxes, not on where they come from; the busiest frame's are used). Run from the 
 root:
 
     .venv/bin/python -m bench.detector [--threads 2] [--repeats 5] [--real DIR --tiles 2,6]
-        [--user-model yolo11n.onnx]
+        [--user-model yolo11n.onnx] [--compare-model OLD.onnx]
+
+``--compare-model`` times another model of skyrelay's layout (an earlier bundled one) in each
+speed case beside the bundled one, the two alternating repeat by repeat, and scores it on the
+real tiles too: figures of one process, under the same load.
 """
 
 from __future__ import annotations
@@ -89,7 +93,7 @@ def real_scores(model: Path, samples, threads: int, use_gsd: bool) -> str:
 
 
 def main(threads: int, repeats: int, n_frames: int, real: Path | None, tiles: set[str],
-         user_model: Path | None) -> None:
+         user_model: Path | None, compare_model: Path | None = None) -> None:
     config = TrainingSetConfig(altitude_m=(100.0, 120.0))
     rngs = [np.random.default_rng([SEED, i]) for i in range(n_frames)]
     hd_rendered = [sample_frame(np.random.default_rng([SEED, i]), config, (1280, 720))
@@ -109,10 +113,20 @@ def main(threads: int, repeats: int, n_frames: int, real: Path | None, tiles: se
     figures = {}
     for name, params, frames, gsds in cases:
         detector = OnnxDetector(BUNDLED_MODEL, params, threads=threads)
-        ms, count = time_detector(detector, frames, repeats, gsds)
+        if compare_model is None:
+            ms, count = time_detector(detector, frames, repeats, gsds)
+        else:
+            other = OnnxDetector(compare_model, params, threads=threads)
+            ms, other_ms = float("inf"), float("inf")
+            for _ in range(repeats):  # alternating, so load from elsewhere falls on both
+                one, count = time_detector(detector, frames, 1, gsds)
+                ms = min(ms, one)
+                other_ms = min(other_ms, time_detector(other, frames, 1, gsds)[0])
         figures[name] = ms
         print(f"  {name:40s} {ms:7.1f} ms/frame  ({count} vehicles on the last frame, "
               f"providers {','.join(detector.providers)})")
+        if compare_model is not None:
+            print(f"    compare model {str(compare_model):25s} {other_ms:7.1f} ms/frame")
     detector = OnnxDetector(BUNDLED_MODEL, fixed, threads=threads)
     detections = max((detector.detect(frame) for frame in uhd), key=len)  # the busiest frame
     track_ms = time_tracking(detections, 300)
@@ -129,7 +143,8 @@ def main(threads: int, repeats: int, n_frames: int, real: Path | None, tiles: se
     samples = read_real_set(real, tiles)
     print(f"real frames: {real.name} tiles {sorted(tiles)}, {len(samples)} frames, GSD "
           f"{samples[0].gsd_m_per_px:.3f} m/px (from the boxes)")
-    models = [("bundled", BUNDLED_MODEL)] + ([("user", user_model)] if user_model else [])
+    models = [("bundled", BUNDLED_MODEL)] + ([("user", user_model)] if user_model else []) \
+        + ([("compare", compare_model)] if compare_model else [])
     for name, model in models:
         for use_gsd in (True, False):
             how = "GSD given" if use_gsd else "GSD unknown"
@@ -144,6 +159,8 @@ if __name__ == "__main__":
     parser.add_argument("--real", type=Path, help="real labelled frames (YOLO, by tile)")
     parser.add_argument("--tiles", default="2,6", help="tiles of --real to score")
     parser.add_argument("--user-model", type=Path, help="a YOLO ONNX export to score beside")
+    parser.add_argument("--compare-model", type=Path,
+                        help="a model of skyrelay's layout to time and score beside")
     args = parser.parse_args()
     main(args.threads, args.repeats, args.frames, args.real,
-         {t.strip() for t in args.tiles.split(",")}, args.user_model)
+         {t.strip() for t in args.tiles.split(",")}, args.user_model, args.compare_model)

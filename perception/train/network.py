@@ -23,6 +23,12 @@ from torch import nn
 STRIDE_PX = 8
 HEATMAP_PRIOR = 0.01  # initial probability of a vehicle centre in a cell (CenterNet's bias)
 PEAK_WINDOW = 3  # cells, of the max-pool that picks peaks
+# CenterNet's keyword arguments by architecture name. "plain48" is the model of 2026-12-16
+# (plain 3x3 convolutions, 48 channels at stride 8); "sep32" has 32 channels at stride 8 in
+# depthwise-separable residual blocks and head and 24 at stride 4, where the profile of
+# plain48 (ONNX Runtime, 1280x736, 2 threads) put 60 % of the time.
+ARCHITECTURES = {"plain48": {}, "sep32": {"width": 32, "separable": True, "stem": (16, 24)}}
+DEFAULT_ARCHITECTURE = "sep32"
 
 
 def _conv(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
@@ -30,12 +36,23 @@ def _conv(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
                          nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
 
 
+def _separable(c_in: int, c_out: int, relu: bool = True) -> nn.Sequential:
+    """A depthwise 3x3 and a pointwise 1x1 convolution (MobileNet's), each with batch norm."""
+    layers = [nn.Conv2d(c_in, c_in, 3, 1, 1, groups=c_in, bias=False), nn.BatchNorm2d(c_in),
+              nn.Conv2d(c_in, c_out, 1, bias=False), nn.BatchNorm2d(c_out)]
+    return nn.Sequential(*layers, *([nn.ReLU(inplace=True)] if relu else []))
+
+
 class _Residual(nn.Module):
-    def __init__(self, channels: int) -> None:
+    def __init__(self, channels: int, separable: bool = False) -> None:
         super().__init__()
-        self.body = nn.Sequential(_conv(channels, channels),
-                                  nn.Conv2d(channels, channels, 3, 1, 1, bias=False),
-                                  nn.BatchNorm2d(channels))
+        if separable:
+            self.body = nn.Sequential(_separable(channels, channels),
+                                      _separable(channels, channels, relu=False))
+        else:
+            self.body = nn.Sequential(_conv(channels, channels),
+                                      nn.Conv2d(channels, channels, 3, 1, 1, bias=False),
+                                      nn.BatchNorm2d(channels))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.relu(x + self.body(x))
@@ -45,17 +62,20 @@ class CenterNet(nn.Module):
     """``forward(images (B, 3, H, W) in [0, 1])`` -> ``(B, nc + 4, H/8, W/8)``: heatmap
     logits, log size (w, h) in stride units, centre offset (x, y) in cells."""
 
-    def __init__(self, num_classes: int, width: int = 48, context_width: int = 96) -> None:
+    def __init__(self, num_classes: int, width: int = 48, context_width: int = 96,
+                 stem: tuple[int, int] = (16, 32), separable: bool = False) -> None:
         super().__init__()
         self.num_classes = num_classes
-        self.stem = nn.Sequential(_conv(3, 16, 2), _conv(16, 32, 2),
-                                  _conv(32, width, 2), _Residual(width), _Residual(width))
+        self.stem = nn.Sequential(_conv(3, stem[0], 2), _conv(stem[0], stem[1], 2),
+                                  _conv(stem[1], width, 2), _Residual(width, separable),
+                                  _Residual(width, separable))
         self.context16 = nn.Sequential(_conv(width, context_width, 2),
                                        _conv(context_width, context_width))
         self.context32 = nn.Sequential(_conv(context_width, context_width, 2),
                                        _conv(context_width, context_width))
         self.lateral16 = nn.Conv2d(context_width, width, 1)
-        self.head = nn.Sequential(_conv(width, width), nn.Conv2d(width, num_classes + 4, 1))
+        self.head = nn.Sequential(_separable(width, width) if separable else _conv(width, width),
+                                  nn.Conv2d(width, num_classes + 4, 1))
         with torch.no_grad():
             bias = self.head[-1].bias
             bias.zero_()

@@ -35,6 +35,7 @@ VAL_FRACTION = 0.1
 CHECKPOINT = "checkpoint.pt"
 DEFAULT_REAL_VAL_TILES = "2"  # calibration (GSD, scores)
 DEFAULT_REAL_TEST_TILES = "6"  # reported only, never used for a choice
+ARCHITECTURE_NAMES = ("plain48", "sep32")  # perception.train.network.ARCHITECTURES (no torch here)
 CALIBRATION_RENDERS = 25  # held-out renders used for calibration (each costs up to ~1 s)
 
 
@@ -51,6 +52,9 @@ def add_arguments(parser) -> None:
                         help=f"go on from <data>/{CHECKPOINT} of an earlier run")
     parser.add_argument("--learning-rate", type=float, default=3e-3,
                         help="peak learning rate (lower to fine-tune a resumed model)")
+    parser.add_argument("--architecture", choices=sorted(ARCHITECTURE_NAMES),
+                        default="sep32", help="network (perception.train.network."
+                        "ARCHITECTURES); --resume keeps the checkpoint's")
     parser.add_argument("--real", type=Path, metavar="DIR",
                         help="real labelled frames (images/<tile>_<frame>.jpg, labels/...txt)")
     parser.add_argument("--real-val-tiles", default=DEFAULT_REAL_VAL_TILES, metavar="T,T",
@@ -93,7 +97,7 @@ def run(args) -> int:
         manifest = _training_set(args.data, args.frames, args.seed)
         facts = train_and_export(args.data, args.out, args.minutes * 60.0, args.seed,
                                  args.threads, args.resume, command, real, args.real_share,
-                                 args.learning_rate)
+                                 args.learning_rate, args.architecture)
         facts["calibration"] = calibrate_and_export(args.out, args.data, real, args.threads,
                                                     facts.pop("net"),
                                                     tuple(facts["gsd_range_m_per_px"]))
@@ -174,24 +178,26 @@ def _training_set(data: Path, frames: int, seed: int) -> dict:
 
 def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads: int,
                      resume: bool, command: str, real, real_share: float,
-                     learning_rate: float) -> dict:
+                     learning_rate: float, architecture: str = "sep32") -> dict:
     import torch
 
     from perception.train.dataset import read_split
     from perception.train.export import OPSET, export_onnx
     from perception.train.loop import TrainParams, train
-    from perception.train.network import CenterNet
+    from perception.train.network import ARCHITECTURES, CenterNet
     from sim_fleet.render.training_set import CLASS_NAMES
 
     samples = read_split(data, "train")
     if not samples:
         raise CliError(f"{data}: no training images under images/train")
     pools = [(samples, 1.0 - real_share)] + ([(real[0], real_share)] if real else [])
-    net = CenterNet(len(CLASS_NAMES))
+    path = data / CHECKPOINT
+    if resume and path.is_file():  # the checkpoint's network, whatever --architecture says
+        architecture = torch.load(path, weights_only=True).get("architecture", "plain48")
+    net = CenterNet(len(CLASS_NAMES), **ARCHITECTURES[architecture])
     totals = {"seconds": 0.0, "steps": 0, "crops": 0, "runs": []}
     params = TrainParams(budget_s=budget_s, threads=threads, learning_rate=learning_rate)
     optimizer_state = None
-    path = data / CHECKPOINT
     if resume:
         if not path.is_file():
             raise CliError(f"--resume: no {path} from an earlier run")
@@ -203,8 +209,9 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
                                  threads=threads, learning_rate=learning_rate)
             optimizer_state = saved["optimizer"]
     n_params = sum(p.numel() for p in net.parameters())
-    print(f"training {n_params} parameters on {sum(len(p) for p, _ in pools)} frames, "
-          f"{(params.budget_s - params.start_s) / 60:.1f} min", flush=True)
+    minutes = (params.budget_s - params.start_s) / 60
+    print(f"training {architecture}, {n_params} parameters on "
+          f"{sum(len(p) for p, _ in pools)} frames, {minutes:.1f} min", flush=True)
     before = dict(totals)
 
     def checkpoint(stats, optimizer: dict) -> None:
@@ -213,7 +220,8 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
                       runs=[*before["runs"], {"command": command,
                                               "seconds": round(stats.seconds, 1)}])
         torch.save({"state_dict": net.state_dict(), "optimizer": optimizer, "totals": totals,
-                    "schedule_s": stats.schedule_s, "budget_s": params.budget_s}, path)
+                    "schedule_s": stats.schedule_s, "budget_s": params.budget_s,
+                    "architecture": architecture}, path)
 
     stats = train(net, pools, params, np.random.default_rng([seed, 1, len(totals["runs"])]),
                   time.monotonic, checkpoint, optimizer_state)
@@ -223,7 +231,8 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
     export_onnx(net, out, CLASS_NAMES, model_metadata(math.sqrt(lo * hi), (lo, hi), real))
     return {
         "net": net, "model": out.name, "opset": OPSET,
-        "architecture": "CenterNet, stride 8, peak picking in the graph, ultralytics layout",
+        "architecture": f"CenterNet ({architecture}), stride 8, peak picking in the graph, "
+                        "ultralytics layout",
         "parameters": n_params, "class_names": list(CLASS_NAMES),
         "gsd_range_m_per_px": [lo, hi],
         "training": {**totals, "crop_px": params.augment.crop_px,
