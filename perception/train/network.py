@@ -23,12 +23,14 @@ from torch import nn
 STRIDE_PX = 8
 HEATMAP_PRIOR = 0.01  # initial probability of a vehicle centre in a cell (CenterNet's bias)
 PEAK_WINDOW = 3  # cells, of the max-pool that picks peaks
-# CenterNet's keyword arguments by architecture name. "plain48" is the model of 2026-12-16
-# (plain 3x3 convolutions, 48 channels at stride 8); "sep32" has 32 channels at stride 8 in
-# depthwise-separable residual blocks and head and 24 at stride 4, where the profile of
-# plain48 (ONNX Runtime, 1280x736, 2 threads) put 60 % of the time.
+# CenterNet's keyword arguments by architecture name. "plain48" is the bundled model's
+# network (plain 3x3 convolutions, 48 channels at stride 8); "sep32" has 32 channels at
+# stride 8 in depthwise-separable residual blocks and head and 24 at stride 4, where the
+# profile of plain48 (ONNX Runtime, 1280x736, 2 threads) put two thirds of the time: about
+# 0.6x its time a frame, but one run of it trained worse (docs/perception.md, "What was
+# tried and dropped"), so plain48 stays the default.
 ARCHITECTURES = {"plain48": {}, "sep32": {"width": 32, "separable": True, "stem": (16, 24)}}
-DEFAULT_ARCHITECTURE = "sep32"
+DEFAULT_ARCHITECTURE = "plain48"
 
 
 def _conv(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:

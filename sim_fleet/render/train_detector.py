@@ -53,7 +53,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--learning-rate", type=float, default=3e-3,
                         help="peak learning rate (lower to fine-tune a resumed model)")
     parser.add_argument("--architecture", choices=sorted(ARCHITECTURE_NAMES),
-                        default="sep32", help="network (perception.train.network."
+                        default="plain48", help="network (perception.train.network."
                         "ARCHITECTURES); --resume keeps the checkpoint's")
     parser.add_argument("--real", type=Path, metavar="DIR",
                         help="real labelled frames (images/<tile>_<frame>.jpg, labels/...txt)")
@@ -178,7 +178,7 @@ def _training_set(data: Path, frames: int, seed: int) -> dict:
 
 def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads: int,
                      resume: bool, command: str, real, real_share: float,
-                     learning_rate: float, architecture: str = "sep32") -> dict:
+                     learning_rate: float, architecture: str = "plain48") -> dict:
     import torch
 
     from perception.train.dataset import read_split
