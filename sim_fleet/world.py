@@ -18,18 +18,11 @@ from handover.topology import Swarm
 from handover.zones import Zone, ZoneSet
 from sim_fleet.drones.poses import DroneMotion, PoseTrack, fleet_tracks
 from sim_fleet.drones.noise import DetectionNoise, DroneOutput, simulate_drone
-from sim_fleet.traffic.real_roads import fit_road, fit_roads, principal_axis
+from sim_fleet.traffic.real_roads import fit_roads
 from sim_fleet.render.scene import Scene, generate_scene
 from handover.swarm_file import parse_swarm
-from sim_fleet.drones.swarm_layout import (
-    CorridorLayout,
-    GridLayout,
-    build_grid_swarm_mapping,
-    build_swarm_mapping,
-    footprint_tolerance,
-    layout_corridor,
-    layout_grid,
-)
+from sim_fleet.drones.swarm_layout import CorridorLayout, GridLayout, footprint_tolerance
+from sim_fleet.planning import plan_swarm
 from sim_fleet.traffic.trajectories import TrajectoryTable, read_trajectory_csv
 
 CORRIDOR_ROAD = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)
@@ -37,14 +30,12 @@ CORRIDOR_ROAD = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)
 CORRIDOR_SIDE_ROAD = RoadFrame(np.array([[370.0, 0.0], [370.0, 200.0]]), 7.0)
 CORRIDOR_ZONES = ZoneSet((Zone("eastbound", -1, 1), Zone("westbound", 1, -1)))
 FRAME_RATE_HZ = 10.0
-CORRIDOR_DRONES, CORRIDOR_OVERLAP_M = 3, 50.0  # the defaults along a corridor
-GRID_DRONES, GRID_OVERLAP_M = 4, 30.0  # over traffic of any other shape (a 2x2 grid)
 
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """``drones``, ``overlap_m``: None lays them as fits the traffic (``CORRIDOR_*`` along a
-    corridor, ``GRID_*`` over anything else)."""
+    """``drones``, ``overlap_m``: None lays them as fits the traffic
+    (``sim_fleet.planning``)."""
 
     scenario: str = "free-flow"
     duration_s: float = 120.0
@@ -131,22 +122,9 @@ def build_world(config: WorldConfig, work_dir: Path | None = None) -> World:
             step = max(1, round(1.0 / (FRAME_RATE_HZ * float(np.median(np.diff(frame_times))))))
             frame_times = frame_times[::step]
     seeds = np.random.SeedSequence(config.seed).spawn(3)
-    rng = np.random.default_rng(seeds[0])
-    if roads.single is not None:
-        road = roads.single
-        layout = layout_corridor(road, config.drones or CORRIDOR_DRONES,
-                                 config.overlap_m or CORRIDOR_OVERLAP_M)
-        swarm_mapping = build_swarm_mapping(zones, layout, config.misalign_m, rng, name="sim",
-                                            base_port=None)
-    else:
-        # The scene (trees, false positives, the rendered ground) wants one road: the
-        # traffic's principal axis stands in for the roads no map gave.
-        road, _ = fit_road(truth)
-        _, axis = principal_axis(truth)
-        layout = layout_grid(np.column_stack([truth.x, truth.y]), axis,
-                             config.drones or GRID_DRONES, config.overlap_m or GRID_OVERLAP_M)
-        swarm_mapping = build_grid_swarm_mapping(roads, zones, layout, config.misalign_m, rng,
-                                                 name="sim", base_port=None)
+    plan = plan_swarm(truth, roads, zones, config.drones, config.overlap_m, config.misalign_m,
+                      np.random.default_rng(seeds[0]), name="sim", base_port=None)
+    layout, swarm_mapping, road = plan.layout, plan.mapping, plan.main_road
     swarm = parse_swarm(swarm_mapping, footprint_tolerance_m=footprint_tolerance(config.misalign_m))
     scene = generate_scene(road, np.random.default_rng(seeds[1]))
     motions = [DroneMotion(agent.pose) for agent in layout.agents]

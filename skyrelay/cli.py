@@ -21,6 +21,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("detect", "agent.detect", "draw a detector's boxes on an image or video"),
     ("monitor", "agent.monitor", "show the global IDs of a swarm live"),
     ("export", "skyrelay.export_cmd", "write global trajectories as CSV, Parquet and GeoJSON"),
+    ("plan", "skyrelay.plan_cmd", "lay drones over recorded traffic and write their swarm file"),
     # simulation and evaluation
     ("demo", "sim_fleet.demo", "scripted three-drone handover, printing each handover"),
     ("eval", "sim_fleet.evaluation.eval_cmd",

@@ -77,7 +77,8 @@ def export(trajectories, swarm, prefix: Path) -> list[Path]:
     return paths
 
 
-def _origin(text: str) -> tuple[float, float, float]:
+def origin_arg(text: str) -> tuple[float, float, float]:
+    """``--origin LAT,LON[,ALT]`` as a checked origin (``CliError`` naming the bad value)."""
     from handover.topology import check_origin
 
     try:
@@ -148,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
         run_dir = open_run(args.run_dir)
         rows, swarm = run_dir.rows(), run_dir.swarm
     if args.origin:
-        swarm = replace(swarm, origin=_origin(args.origin))
+        swarm = replace(swarm, origin=origin_arg(args.origin))
     try:
         trajectories = global_trajectories(rows, swarm)
     except ValueError as e:

@@ -18,6 +18,7 @@ towards the other.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -450,3 +451,31 @@ def _zone_heading(roadmap: RoadMap, zone_id: str, point: np.ndarray) -> float:
     (s,), _ = frame.to_road(point)
     reverse = roadmap.zones.direction_of(zone_id) < 0
     return float(frame.tangent_heading(float(s))) + (math.pi if reverse else 0.0)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        if not math.isfinite(value):
+            raise ValueError(f"TOML has no {value!r} here")
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+
+
+def toml_text(mapping: Mapping[str, Any]) -> str:
+    """TOML of a swarm-file-shaped mapping: top-level tables and arrays of tables."""
+    lines: list[str] = []
+    for key, value in mapping.items():
+        if isinstance(value, Mapping):
+            lines += ["", f"[{key}]", *(f"{k} = {_toml_value(v)}" for k, v in value.items())]
+        elif isinstance(value, list) and value and all(isinstance(v, Mapping) for v in value):
+            for item in value:
+                lines += ["", f"[[{key}]]", *(f"{k} = {_toml_value(v)}" for k, v in item.items())]
+        else:
+            lines.insert(0, f"{key} = {_toml_value(value)}")
+    return "\n".join(lines).lstrip("\n") + "\n"

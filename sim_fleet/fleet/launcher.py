@@ -40,12 +40,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Self
 
-import numpy as np
-
 from handover.drain import drain_duration_s
 from handover.topology import Swarm, parse_swarm
 from sim_fleet.drones.noise import write_drone_output
-from sim_fleet.drones.swarm_layout import DEFAULT_FOOTPRINT_TOLERANCE_M
+from sim_fleet.drones.swarm_layout import DEFAULT_FOOTPRINT_TOLERANCE_M, toml_text
 from sim_fleet.drones.recording import EPOCH_UNIX_S, drone_frames, telemetry_emitter
 from sim_fleet.render.video import write_mp4
 from sim_fleet.world import World
@@ -120,34 +118,6 @@ def free_ports(n: int, kind: int = socket.SOCK_STREAM) -> list[int]:
     finally:
         for s in sockets:
             s.close()
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        if not math.isfinite(value):
-            raise ValueError(f"TOML has no {value!r} here")
-        return repr(float(value)) if isinstance(value, float) else str(value)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, Mapping):
-        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
-    return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-
-
-def toml_text(mapping: Mapping[str, Any]) -> str:
-    """TOML of a swarm-file-shaped mapping: top-level tables and arrays of tables."""
-    lines: list[str] = []
-    for key, value in mapping.items():
-        if isinstance(value, Mapping):
-            lines += ["", f"[{key}]", *(f"{k} = {_toml_value(v)}" for k, v in value.items())]
-        elif isinstance(value, list) and value and all(isinstance(v, Mapping) for v in value):
-            for item in value:
-                lines += ["", f"[[{key}]]", *(f"{k} = {_toml_value(v)}" for k, v in item.items())]
-        else:
-            lines.insert(0, f"{key} = {_toml_value(value)}")
-    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 def fleet_swarm_mapping(world: World, endpoints: list[str]) -> dict[str, Any]:

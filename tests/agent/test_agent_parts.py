@@ -28,7 +28,8 @@ from handover.messages import Offer, ResyncFloor
 from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
 from sim_fleet.fleet.fleet_results import parity, read_tracks
-from sim_fleet.fleet.launcher import fleet_swarm_mapping, free_ports, toml_text
+from sim_fleet.drones.swarm_layout import toml_text
+from sim_fleet.fleet.launcher import fleet_swarm_mapping, free_ports
 from sim_fleet.evaluation.local_tracking import detections_of_frame, track_drone
 from sim_fleet.evaluation.motformat import MotTable, write_mot
 from sim_fleet.render.video import write_mp4

@@ -129,3 +129,25 @@ def test_a_layout_that_cannot_cover_the_road_is_one_line_and_exit_2(tmp_path, ca
                 "--duration", "20", "--method", "skyrelay"]) == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress line
     assert "cannot hold" in last and "Traceback" not in last, last
+
+
+def test_plan_writes_a_swarm_file_the_agents_load_and_its_picture(uavdt, tmp_path, capsys):
+    from agent.config import load_swarm_file
+
+    out, picture = tmp_path / "swarm.toml", tmp_path / "plan.png"
+    assert cli(["plan", "--trajectories", str(uavdt), "--out", str(out), "--picture",
+                str(picture), "--origin", "35.18,33.38"]) == 0
+    swarm = load_swarm_file(out)
+    assert len(swarm.agents) == 4 and len(swarm.roads.segments) == 8
+    assert swarm.agents["uav4"].endpoint == "tcp/127.0.0.1:7450"
+    assert swarm.origin == (35.18, 33.38, 0.0)
+    assert picture.stat().st_size > 20_000
+    assert "4 drones" in capsys.readouterr().out
+
+
+def test_plan_refuses_a_bad_camera_in_one_line(uavdt, tmp_path, capsys):
+    assert cli(["plan", "--trajectories", str(uavdt), "--out", str(tmp_path / "s.toml"),
+                "--hfov", "190"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "hfov" in err[0], err
+    assert not (tmp_path / "s.toml").exists()

@@ -1,0 +1,61 @@
+"""Drones over recorded traffic: the roads fitted to it, the layout that covers it, the swarm.
+
+``plan_swarm`` is what ``build_world`` lays over the traffic it simulates and what ``skyrelay
+plan`` writes as a swarm file for real drones: a corridor gets drones along its fitted road
+(``CORRIDOR_*`` by default), any other traffic motion frames and a grid (``GRID_*``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from handover.camera import CameraSpec
+from handover.road import RoadFrame
+from handover.road_network import RoadNetwork
+from handover.zones import ZoneSet
+from sim_fleet.drones.swarm_layout import (
+    DEFAULT_CAMERA,
+    CorridorLayout,
+    GridLayout,
+    build_grid_swarm_mapping,
+    build_swarm_mapping,
+    layout_corridor,
+    layout_grid,
+)
+from sim_fleet.traffic.real_roads import fit_road, principal_axis
+from sim_fleet.traffic.trajectories import TrajectoryTable
+
+CORRIDOR_DRONES, CORRIDOR_OVERLAP_M = 3, 50.0  # the defaults along a corridor
+GRID_DRONES, GRID_OVERLAP_M = 4, 30.0  # over traffic of any other shape (a 2x2 grid)
+
+
+@dataclass(frozen=True, eq=False)
+class SwarmPlan:
+    """The layout, its swarm-file mapping, and the one road the traffic runs along (a
+    network's principal axis stands in where no road is known: the simulator's scene)."""
+
+    layout: CorridorLayout | GridLayout
+    mapping: dict[str, Any]
+    main_road: RoadFrame
+
+
+def plan_swarm(traffic: TrajectoryTable, roads: RoadNetwork, zones: ZoneSet,
+               drones: int | None = None, overlap_m: float | None = None,
+               misalign_m: float = 0.0, rng: np.random.Generator | None = None,
+               camera: CameraSpec = DEFAULT_CAMERA, **mapping_kwargs: Any) -> SwarmPlan:
+    """Drones over ``traffic`` on ``roads``; a ``ValueError`` names what does not fit.
+    ``mapping_kwargs`` go to the mapping builder (``name``, ``base_port``, ``origin``, ...)."""
+    if roads.single is not None:
+        road = roads.single
+        layout = layout_corridor(road, drones or CORRIDOR_DRONES,
+                                 overlap_m or CORRIDOR_OVERLAP_M, camera)
+        mapping = build_swarm_mapping(zones, layout, misalign_m, rng, **mapping_kwargs)
+        return SwarmPlan(layout, mapping, road)
+    _, axis = principal_axis(traffic)
+    layout = layout_grid(np.column_stack([traffic.x, traffic.y]), axis,
+                         drones or GRID_DRONES, overlap_m or GRID_OVERLAP_M, camera)
+    mapping = build_grid_swarm_mapping(roads, zones, layout, misalign_m, rng, **mapping_kwargs)
+    return SwarmPlan(layout, mapping, fit_road(traffic)[0])
