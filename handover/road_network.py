@@ -129,7 +129,9 @@ class RoadMap:
     _frames: tuple[RoadFrame, ...] = field(init=False, repr=False)
     _per_segment: tuple[tuple[np.ndarray, ZoneSet], ...] = field(init=False, repr=False)
     _zone_segment: np.ndarray = field(init=False, repr=False)
-    _by_side: tuple[dict[int, int], ...] = field(init=False, repr=False)
+    _by_side: np.ndarray = field(init=False, repr=False)  # (roads, 2): zone right, left; -1
+    _direction: np.ndarray = field(init=False, repr=False)  # per zone, with -1 (none) last
+    _widths: np.ndarray = field(init=False, repr=False)
     _accepts: dict[str, frozenset[str]] = field(init=False, repr=False)
     _unbounded: frozenset[int] = field(init=False, repr=False)
 
@@ -150,11 +152,10 @@ class RoadMap:
                           self.zones.lateral_deadband_m, self.zones.cos_min)
             per_segment.append((np.array(members), sub))
             # No heading yet: the side of the road decides, where one zone lies on that side.
-            sides = {}
-            for side in (-1, 1):
+            sides = []
+            for side in (-1, 1):  # columns: right, left
                 on_side = [i for i in members if self.zones.zones[i].side == side]
-                if len(on_side) == 1:
-                    sides[side] = on_side[0]
+                sides.append(on_side[0] if len(on_side) == 1 else -1)
             by_side.append(sides)
         accepts = {z.id: {z.id} for z in self.zones}
         for junction in self.network.junctions:
@@ -169,7 +170,10 @@ class RoadMap:
         set_(self, "_frames", tuple(self.network.segments.values()))
         set_(self, "_per_segment", tuple(per_segment))
         set_(self, "_zone_segment", np.array([index[z.segment] for z in self.zones]))
-        set_(self, "_by_side", tuple(by_side))
+        set_(self, "_by_side", np.array(by_side, dtype=np.int64).reshape(-1, 2))
+        # Indexed by zone, -1 (no zone) picking the 0 at the end.
+        set_(self, "_direction", np.array([z.direction for z in self.zones] + [0]))
+        set_(self, "_widths", np.array([f.width_m for f in self.network.segments.values()]))
         set_(self, "_accepts", {k: frozenset(v) for k, v in accepts.items()})
         set_(self, "_unbounded", frozenset(index[s] for s in self.network.unbounded))
 
@@ -203,32 +207,22 @@ class RoadMap:
             local = sub.classify_indices(s[g], d[g], heading, frame)
             zone[g] = np.where(local >= 0, members[np.maximum(local, 0)], -1)
         if k == 1:
-            nearest = np.zeros(n, dtype=np.int64)
+            nearest = best = np.zeros(n, dtype=np.int64)
         else:
             off = np.stack([np.zeros(n) if g in self._unbounded else _off_road(f, s[g], d[g])
                             for g, f in enumerate(self._frames)])
             nearest = np.lexsort((np.abs(d), off), axis=0)[0]
             alignment = np.stack([np.cos(heading - f.tangent_heading(np.nan_to_num(s[g])))
                                   for g, f in enumerate(self._frames)])
-            direction = np.array([self.zones.zones[z].direction for z in range(len(self.zones))])
-            alignment = np.where(zone >= 0, alignment * direction[np.maximum(zone, 0)], -np.inf)
-            off_zoned = np.where(zone >= 0, off, np.inf)
-            best = np.lexsort((-alignment, off_zoned), axis=0)[0]
+            alignment = np.where(zone >= 0, alignment * self._direction[zone], -np.inf)
+            best = np.lexsort((-alignment, np.where(zone >= 0, off, np.inf)), axis=0)[0]
         columns = np.arange(n)
-        if k == 1:
-            best = nearest
         chosen = zone[best, columns]
-        segment = np.where(chosen >= 0, best, nearest)
-        d_near = d[nearest, columns]
-        side = np.where(d_near > 0.0, 1, -1)
-        by_side = np.array([self._by_side[g].get(int(sd), -1)
-                            for g, sd in zip(nearest.tolist(), side.tolist())], dtype=np.int64)
-        untrusted = ~trusted
-        chosen = np.where(untrusted, by_side, chosen)
-        segment = np.where(untrusted, nearest, segment)
+        by_side = self._by_side[nearest, (d[nearest, columns] > 0.0).astype(np.int64)]
+        chosen = np.where(trusted, chosen, by_side)
+        segment = np.where(trusted & (chosen >= 0), best, nearest)
         s_out, d_out = s[segment, columns], d[segment, columns]
-        widths = np.array([f.width_m for f in self._frames])
-        return Location(chosen, segment, s_out, d_out, d_out / widths[segment])
+        return Location(chosen, segment, s_out, d_out, d_out / self._widths[segment])
 
     def frame(self, segment: int) -> RoadFrame:
         """The road frame of segment index ``segment`` (``Location.segment``)."""
