@@ -16,14 +16,12 @@ from handover.camera import CameraSpec
 from handover.road import RoadFrame
 from handover.road_network import RoadNetwork
 from handover.zones import ZoneSet
+from sim_fleet.drones.grid_layout import GridLayout, build_grid_swarm_mapping, layout_grid
 from sim_fleet.drones.swarm_layout import (
     DEFAULT_CAMERA,
     CorridorLayout,
-    GridLayout,
-    build_grid_swarm_mapping,
     build_swarm_mapping,
     layout_corridor,
-    layout_grid,
 )
 from sim_fleet.traffic.real_roads import fit_road, principal_axis
 from sim_fleet.traffic.trajectories import TrajectoryTable

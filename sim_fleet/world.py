@@ -21,7 +21,8 @@ from sim_fleet.drones.noise import DetectionNoise, DroneOutput, simulate_drone
 from sim_fleet.traffic.real_roads import fit_roads
 from sim_fleet.render.scene import Scene, generate_scene
 from handover.swarm_file import parse_swarm
-from sim_fleet.drones.swarm_layout import CorridorLayout, GridLayout, footprint_tolerance
+from sim_fleet.drones.grid_layout import GridLayout
+from sim_fleet.drones.swarm_layout import CorridorLayout, footprint_tolerance
 from sim_fleet.planning import plan_swarm
 from sim_fleet.traffic.trajectories import TrajectoryTable, read_trajectory_csv
 

@@ -1,4 +1,4 @@
-"""Generated swarms: drones along a corridor or in a grid, and the topology mapping that links them.
+"""Generated swarms: drones along a corridor, and the topology mapping that links them.
 
 ``layout_corridor`` places drones ``uav1..uavN`` on the road's centreline, each camera yawed so
 the image's long side (its ``u`` axis) runs along the road, at the one altitude at which the
@@ -9,11 +9,8 @@ one directed edge (upstream to downstream) whose polygon is the two nominal foot
 intersected with the half of the road that direction's zones drive on. ``misalign_m`` shifts
 each polygon along the road by that distance, with a random sign, to emulate a bad calibration.
 
-``layout_grid`` places drones in a rows x columns grid over an area of traffic of any shape
-(an intersection, a city block), at the lowest altitude that covers it with at least
-``overlap_m`` between neighbours; ``build_grid_swarm_mapping`` links every two drones whose
-footprints overlap, both ways, each edge carrying the zones whose traffic heads from the one
-towards the other.
+Drones in a grid over traffic of any shape: ``sim_fleet.drones.grid_layout``, which shares
+the mapping builder here; ``toml_text`` writes any of these mappings as a swarm file.
 """
 
 from __future__ import annotations
@@ -30,7 +27,7 @@ from shapely.geometry.base import BaseGeometry
 
 from handover.camera import CameraSpec, Pose
 from handover.road import RoadFrame
-from handover.road_network import RoadMap, RoadNetwork
+from handover.road_network import RoadNetwork
 from handover.swarm_file import parse_swarm
 from handover.topology import AgentSpec, Swarm
 from handover.zones import DEFAULT_SEGMENT, ZoneSet
@@ -42,7 +39,7 @@ DEFAULT_FOOTPRINT_TOLERANCE_M = 5.0  # parse_swarm's own default
 COORD_DECIMALS = 6
 
 
-class _Drones:
+class DroneLayout:
     """A layout iterates and indexes like its tuple of ``AgentSpec`` (no endpoints)."""
 
     agents: tuple[AgentSpec, ...]
@@ -62,7 +59,7 @@ class _Drones:
 
 
 @dataclass(frozen=True, eq=False)
-class CorridorLayout(_Drones):
+class CorridorLayout(DroneLayout):
     """Drones along a road.
 
     ``s_m``: arc length (m) of each drone's nominal position; ``footprint_along_m``: the
@@ -121,14 +118,14 @@ def layout_corridor(
         dx, dy = ends[1] - ends[0]
         centre = road.to_ground(s, 0.0)[0]
         # Image right is (cos yaw, -sin yaw) in ENU: along heading h when yaw = -h.
-        yaw = _wrap(-math.atan2(dy, dx)) + 0.0  # + 0.0: no negative zero in files
+        yaw = wrap_angle(-math.atan2(dy, dx)) + 0.0  # + 0.0: no negative zero in files
         pose = Pose(float(centre[0]), float(centre[1]), altitude, yaw)
         agents.append(AgentSpec(f"uav{i + 1}", camera, pose))
     return CorridorLayout(road, camera, tuple(agents), tuple(s_centres.tolist()), altitude,
                           along, float(overlap_m), float(start_s), float(end))
 
 
-def _wrap(angle: float) -> float:
+def wrap_angle(angle: float) -> float:
     """Angle in (-pi, pi]."""
     wrapped = math.remainder(angle, 2.0 * math.pi)
     return math.pi if wrapped == -math.pi else wrapped
@@ -176,21 +173,23 @@ def build_swarm_mapping(
         if direction < 0:
             pairs = [(j, i) for i, j in reversed(pairs)]
         for a, b in pairs:
-            polygon = _single_polygon(footprints[a].intersection(footprints[b]).intersection(half),
+            polygon = single_polygon(footprints[a].intersection(footprints[b]).intersection(half),
                                       f"{layout[a].id}->{layout[b].id}")
             if misalign_m > 0.0:
                 polygon = _shift_along(road, polygon, misalign_m * float(rng.choice([-1.0, 1.0])))
             edges.append({"from": layout[a].id, "to": layout[b].id,
-                          "zones": [z.id for z in stream], "polygon": _coords(polygon)})
-    return _mapping(RoadNetwork.corridor(road), zones, layout.camera, layout.agents, edges,
+                          "zones": [z.id for z in stream], "polygon": polygon_coords(polygon)})
+    return swarm_mapping(RoadNetwork.corridor(road), zones, layout.camera, layout.agents, edges,
                     name, base_port, origin, handover, network)
 
 
-def _mapping(roads: RoadNetwork, zones: ZoneSet, camera: CameraSpec,
+def swarm_mapping(roads: RoadNetwork, zones: ZoneSet, camera: CameraSpec,
              agents: tuple[AgentSpec, ...], edges: list[dict[str, Any]], name: str,
              base_port: int | None, origin: tuple[float, float, float] | None,
              handover: Mapping[str, Any] | None, network: Mapping[str, Any] | None
              ) -> dict[str, Any]:
+    """The swarm-file mapping of any layout: its roads, zones, agents (agent ``i`` at
+    ``base_port + i``, none without a port) and the edges given."""
     mapping: dict[str, Any] = {
         "swarm": {"name": name},
         "defaults": {"camera": {"width_px": camera.width_px, "height_px": camera.height_px,
@@ -280,7 +279,7 @@ def _union(parts: list[BaseGeometry]) -> BaseGeometry:
     return out
 
 
-def _single_polygon(geometry: BaseGeometry, edge: str) -> Polygon:
+def single_polygon(geometry: BaseGeometry, edge: str) -> Polygon:
     if not isinstance(geometry, Polygon) or geometry.is_empty or geometry.area <= 0.0:
         raise ValueError(f"edge {edge}: the footprints and road half do not overlap in one "
                          f"polygon (got {geometry.geom_type}); increase overlap_m")
@@ -296,161 +295,9 @@ def _shift_along(road: RoadFrame, polygon: Polygon, shift_m: float) -> Polygon:
     return Polygon(np.array(polygon.exterior.coords) + np.array([dx, dy]))
 
 
-def _coords(polygon: Polygon) -> list[list[float]]:
+def polygon_coords(polygon: Polygon) -> list[list[float]]:
     """Exterior ring without the closing point, rounded."""
     return np.round(np.array(polygon.exterior.coords[:-1]), COORD_DECIMALS).tolist()
-
-
-@dataclass(frozen=True, eq=False)
-class GridLayout(_Drones):
-    """Drones in ``rows`` x ``columns`` over an area."""
-
-    camera: CameraSpec
-    agents: tuple[AgentSpec, ...]
-    rows: int
-    columns: int
-    altitude_m: float
-    overlap_m: float  # the least overlap between neighbours, m (at least the one asked for)
-
-
-    def describe(self) -> str:
-        return (f"{self.rows}x{self.columns} grid at {self.altitude_m:.0f} m, overlap "
-                f"{self.overlap_m:.0f} m or more")
-
-
-LAYOUT_ALTITUDE_SLACK = 0.1  # a grid this much higher than the lowest may overlap less
-
-
-def layout_grid(points: np.ndarray, axis: np.ndarray, n_drones: int, overlap_m: float,
-                camera: CameraSpec = DEFAULT_CAMERA, margin_m: float = 5.0) -> GridLayout:
-    """Drones ``uav1..uavN`` in the grid (of every rows x columns = ``n_drones``, either
-    camera orientation) that covers ``points`` ``(M, 2)`` at about the lowest altitude. The grid
-    runs along ``axis`` (a unit vector); ``margin_m`` pads the extent; neighbours overlap by
-    ``overlap_m`` or more (more where the other direction sets the altitude)."""
-    if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
-        raise ValueError(f"n_drones must be an integer >= 1, got {n_drones!r}")
-    if not (math.isfinite(overlap_m) and overlap_m >= 0.0):
-        raise ValueError(f"overlap_m must be a finite number >= 0, got {overlap_m!r}")
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    if len(pts) == 0:
-        raise ValueError("no points to lay drones over")
-    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    left = np.array([-axis[1], axis[0]])
-    u, v = pts @ axis, pts @ left
-    (u0, u1), (v0, v1) = (np.percentile(c, (0.5, 99.5)) + (-margin_m, margin_m) for c in (u, v))
-    aspect = camera.width_px / camera.height_px
-    half_fov = math.tan(math.radians(camera.hfov_deg) / 2.0)
-    options = []
-    for rows in (r for r in range(1, n_drones + 1) if n_drones % r == 0):
-        columns = n_drones // rows
-        need_u = (u1 - u0 + (columns - 1) * overlap_m) / columns
-        need_v = (v1 - v0 + (rows - 1) * overlap_m) / rows
-        for turned in (False, True):  # the image's long side along the axis, or across
-            long_side = max(need_v, need_u * aspect) if turned else max(need_u, need_v * aspect)
-            size_u, size_v = (long_side / aspect, long_side) if turned else (long_side,
-                                                                             long_side / aspect)
-            centres_u = _centres(u0, u1, size_u, columns)
-            centres_v = _centres(v0, v1, size_v, rows)
-            overlaps = [o for o in (_overlap(centres_u, size_u), _overlap(centres_v, size_v))
-                        if math.isfinite(o)]
-            options.append((long_side, max(overlaps, default=0.0), min(overlaps, default=0.0),
-                            rows, columns, turned, centres_u, centres_v))
-    # The lowest altitude, give or take LAYOUT_ALTITUDE_SLACK: of those, the least overlap
-    # (a vehicle seen by fewer drones at once has fewer IDs to agree on).
-    lowest = min(o[0] for o in options)
-    long_side, _, least, rows, columns, turned, centres_u, centres_v = min(
-        (o for o in options if o[0] <= lowest * (1.0 + LAYOUT_ALTITUDE_SLACK)),
-        key=lambda o: (o[1], o[0]))
-    heading = math.atan2(axis[1], axis[0]) + (math.pi / 2.0 if turned else 0.0)
-    yaw = _wrap(-heading) + 0.0
-    altitude = long_side / 2.0 / half_fov
-    agents = []
-    for r, cv in enumerate(centres_v):
-        for c, cu in enumerate(centres_u):
-            x, y = cu * axis + cv * left
-            pose = Pose(float(x), float(y), altitude, yaw)
-            agents.append(AgentSpec(f"uav{r * columns + c + 1}", camera, pose))
-    return GridLayout(camera, tuple(agents), rows, columns, altitude, least)
-
-
-def _centres(lo: float, hi: float, size: float, count: int) -> list[float]:
-    if count == 1:
-        return [0.5 * (lo + hi)]
-    step = max(0.0, (hi - lo - size) / (count - 1))
-    first = 0.5 * (lo + hi) - 0.5 * step * (count - 1)
-    return [first + i * step for i in range(count)]
-
-
-def _overlap(centres: list[float], size: float) -> float:
-    return math.inf if len(centres) < 2 else size - (centres[1] - centres[0])
-
-
-# An edge carries a zone when its traffic heads from source to target: the target's centre
-# lies ahead along the zone's heading. Where it lies abreast (within this), the edge from the
-# lower-numbered drone carries it, so that a vehicle first seen by both at once is never
-# waited for by each on the other.
-ABREAST_TOLERANCE_M = 1.0
-MIN_OVERLAP_M2 = 1.0  # footprints touching at a corner are not neighbours
-
-
-def build_grid_swarm_mapping(
-    roads: RoadNetwork, zones: ZoneSet, layout: GridLayout, misalign_m: float = 0.0,
-    rng: np.random.Generator | None = None, name: str = "grid",
-    base_port: int | None = DEFAULT_BASE_PORT,
-    origin: tuple[float, float, float] | None = None,
-    handover: Mapping[str, Any] | None = None, network: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """The swarm mapping of ``layout``: an edge each way between every two drones whose
-    footprints overlap, its polygon their intersection, carrying the zones whose traffic in
-    the overlap heads from source towards target (``ABREAST_TOLERANCE_M``): along every
-    zone of a road the edges run one way, so no two drones wait for each other. A motion
-    frame's zone (a heading sector, too coarse to tell which way a vehicle crosses an
-    overlap it drives along) goes both ways: the engine never waits on a neighbour for a
-    vehicle that came from it (``OutgoingBuffers.sample``). ``misalign_m`` shifts
-    each polygon along the bearing by that distance, with a random sign."""
-    if not (math.isfinite(misalign_m) and misalign_m >= 0.0):
-        raise ValueError(f"misalign_m must be a finite number >= 0, got {misalign_m!r}")
-    if misalign_m > 0.0 and rng is None:
-        raise ValueError("misalign_m > 0 needs an rng to draw the shift signs")
-    roadmap = RoadMap(roads, zones)
-    footprints = [a.footprint() for a in layout]
-    edges = []
-    for a, b in ((a, b) for a in range(len(layout)) for b in range(len(layout)) if a != b):
-        overlap = footprints[a].intersection(footprints[b])
-        if overlap.area < MIN_OVERLAP_M2:
-            continue
-        towards = np.array(footprints[b].centroid.coords[0]) - footprints[a].centroid.coords[0]
-        bearing = math.atan2(towards[1], towards[0])
-        centroid = np.array(overlap.centroid.coords[0])
-        carried = []
-        for z in zones:
-            if z.segment in roads.unbounded:
-                carried.append(z.id)
-                continue
-            heading = _zone_heading(roadmap, z.id, centroid)
-            ahead = float(towards @ np.array([math.cos(heading), math.sin(heading)]))
-            if ahead > ABREAST_TOLERANCE_M or (abs(ahead) <= ABREAST_TOLERANCE_M and a < b):
-                carried.append(z.id)
-        if not carried:
-            continue
-        polygon = _single_polygon(overlap, f"{layout[a].id}->{layout[b].id}")
-        if misalign_m > 0.0:
-            shift = misalign_m * float(rng.choice([-1.0, 1.0]))
-            polygon = Polygon(np.array(polygon.exterior.coords)
-                              + shift * np.array([math.cos(bearing), math.sin(bearing)]))
-        edges.append({"from": layout[a].id, "to": layout[b].id, "zones": carried,
-                      "polygon": _coords(polygon)})
-    return _mapping(roads, zones, layout.camera, layout.agents, edges, name, base_port,
-                    origin, handover, network)
-
-
-def _zone_heading(roadmap: RoadMap, zone_id: str, point: np.ndarray) -> float:
-    """The heading (rad) of a zone's traffic at ``point``: its road's tangent, reversed for
-    a zone travelling towards decreasing ``s``."""
-    frame = roadmap.frame_of(zone_id)
-    (s,), _ = frame.to_road(point)
-    reverse = roadmap.zones.direction_of(zone_id) < 0
-    return float(frame.tangent_heading(float(s))) + (math.pi if reverse else 0.0)
 
 
 def _toml_value(value: Any) -> str:

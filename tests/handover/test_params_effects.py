@@ -158,7 +158,7 @@ def born_in_a_grid_overlap(params: HandoverParams) -> tuple[list[str], float]:
     uav2's view, so uav2 waits for no one (uav1 waits for uav2 and takes its ID); without
     looking back, uav2 also waits for uav1's watermark to pass the entry's horizon."""
     from handover.swarm_file import parse_swarm
-    from sim_fleet.drones.swarm_layout import build_grid_swarm_mapping, layout_grid
+    from sim_fleet.drones.grid_layout import build_grid_swarm_mapping, layout_grid
     from sim_fleet.traffic.real_roads import fit_motion_frames
 
     points = np.column_stack([np.linspace(0.0, 200.0, 50), np.zeros(50)])

@@ -15,7 +15,7 @@ from handover.road_network import RoadNetwork
 from handover.swarm_file import parse_swarm
 from handover.zones import Zone, ZoneSet
 from shared_data import shared_data
-from sim_fleet.drones.swarm_layout import build_grid_swarm_mapping, layout_grid
+from sim_fleet.drones.grid_layout import build_grid_swarm_mapping, layout_grid
 from sim_fleet.evaluation.harness import evaluate
 from sim_fleet.traffic.real_roads import fit_roads
 from sim_fleet.traffic.trajectories import TrajectoryTable
