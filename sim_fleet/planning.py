@@ -40,20 +40,41 @@ class SwarmPlan:
     main_road: RoadFrame
 
 
-def plan_swarm(traffic: TrajectoryTable, roads: RoadNetwork, zones: ZoneSet,
+def plan_swarm(traffic: TrajectoryTable | None, roads: RoadNetwork, zones: ZoneSet,
                drones: int | None = None, overlap_m: float | None = None,
                misalign_m: float = 0.0, rng: np.random.Generator | None = None,
                camera: CameraSpec = DEFAULT_CAMERA, **mapping_kwargs: Any) -> SwarmPlan:
-    """Drones over ``traffic`` on ``roads``; a ``ValueError`` names what does not fit.
-    ``mapping_kwargs`` go to the mapping builder (``name``, ``base_port``, ``origin``, ...)."""
+    """Drones over ``traffic`` on ``roads`` (``traffic`` None: over the roads themselves); a
+    ``ValueError`` names what does not fit. ``mapping_kwargs`` go to the mapping builder
+    (``name``, ``base_port``, ``origin``, ...)."""
     if roads.single is not None:
         road = roads.single
         layout = layout_corridor(road, drones or CORRIDOR_DRONES,
                                  overlap_m or CORRIDOR_OVERLAP_M, camera)
         mapping = build_swarm_mapping(zones, layout, misalign_m, rng, **mapping_kwargs)
         return SwarmPlan(layout, mapping, road)
-    _, axis = principal_axis(traffic)
-    layout = layout_grid(np.column_stack([traffic.x, traffic.y]), axis,
-                         drones or GRID_DRONES, overlap_m or GRID_OVERLAP_M, camera)
+    if traffic is None:
+        points = road_points(roads)
+        axis = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][0]
+        main_road = max(roads.segments.values(), key=lambda frame: frame.length_m)
+    else:
+        points = np.column_stack([traffic.x, traffic.y])
+        axis = principal_axis(traffic)[1]
+        main_road = fit_road(traffic)[0]
+    layout = layout_grid(points, axis, drones or GRID_DRONES, overlap_m or GRID_OVERLAP_M,
+                         camera)
     mapping = build_grid_swarm_mapping(roads, zones, layout, misalign_m, rng, **mapping_kwargs)
-    return SwarmPlan(layout, mapping, fit_road(traffic)[0])
+    return SwarmPlan(layout, mapping, main_road)
+
+
+def road_points(roads: RoadNetwork, spacing_m: float = 5.0) -> np.ndarray:
+    """Points about ``spacing_m`` apart along every carriageway: the area a map's drones
+    cover (an unbounded frame has no extent of its own)."""
+    chunks = []
+    for road_id, frame in roads.segments.items():
+        if road_id not in roads.unbounded:
+            s = np.linspace(0.0, frame.length_m, max(2, int(frame.length_m / spacing_m) + 1))
+            chunks.append(frame.to_ground(s, 0.0))
+    if not chunks:
+        raise ValueError("the roads have no carriageway to lay drones over")
+    return np.concatenate(chunks)

@@ -18,6 +18,7 @@ from handover.topology import Swarm
 from handover.zones import Zone, ZoneSet
 from sim_fleet.drones.poses import DroneMotion, PoseTrack, fleet_tracks
 from sim_fleet.drones.noise import DetectionNoise, DroneOutput, simulate_drone
+from sim_fleet.traffic.net_import import import_roads
 from sim_fleet.traffic.real_roads import fit_roads
 from sim_fleet.render.scene import Scene, generate_scene
 from handover.swarm_file import parse_swarm
@@ -45,6 +46,7 @@ class WorldConfig:
     overlap_m: float | None = None
     misalign_m: float = 0.0
     trajectories: Path | None = None
+    roads: Path | None = None  # a road map (.net.xml, .osm) for the trajectories
     noise: DetectionNoise = field(default_factory=DetectionNoise)
 
     def __post_init__(self) -> None:
@@ -56,6 +58,9 @@ class WorldConfig:
             raise ValueError(f"overlap must be in (0, 500) m, got {self.overlap_m!r}")
         if not 0 <= self.misalign_m <= 50:
             raise ValueError(f"misalign must be in [0, 50] m, got {self.misalign_m!r}")
+        if self.roads is not None and self.trajectories is None:
+            raise ValueError("a road map (--roads) goes with recorded trajectories "
+                             "(--trajectories): the SUMO scenarios bring their own roads")
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,7 +74,8 @@ class World:
     poses: dict[str, PoseTrack]
     outputs: dict[str, DroneOutput]
     layout: CorridorLayout | GridLayout
-    roads_fit: str  # how the roads were found: "corridor" (SUMO's, or fitted), "motion frames"
+    roads_fit: str  # how the roads were found: "corridor" (SUMO's, or fitted), "motion
+    # frames", "map <file>"
 
     @property
     def frame_rate_hz(self) -> float:
@@ -98,7 +104,11 @@ def load_traffic(config: WorldConfig, work_dir: Path
     """The traffic, its roads and zones, and how the roads were found."""
     if config.trajectories is not None:
         table = read_trajectory_csv(config.trajectories)
-        return (table, *fit_roads(table))
+        if config.roads is None:
+            return (table, *fit_roads(table))
+        roads = import_roads(config.roads)
+        return table, roads.network, roads.zones, f"map {config.roads.name}"
+
     from sim_fleet.traffic.scenarios import SCENARIOS
     from sim_fleet.traffic.sumo import run_traffic  # libsumo only when SUMO is used
 

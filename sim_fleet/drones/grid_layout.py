@@ -14,9 +14,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from shapely.geometry import Polygon
+from shapely.geometry import LineString, Polygon
 
 from handover.camera import CameraSpec, Pose
+from handover.road import RoadFrame
 from handover.road_network import RoadMap, RoadNetwork
 from handover.topology import AgentSpec
 from handover.zones import ZoneSet
@@ -157,6 +158,8 @@ def build_grid_swarm_mapping(
             if z.segment in roads.unbounded:
                 carried.append(z.id)
                 continue
+            if not _crosses(roads.frame(z.segment), overlap):
+                continue
             heading = _zone_heading(roadmap, z.id, centroid)
             ahead = float(towards @ np.array([math.cos(heading), math.sin(heading)]))
             if ahead > ABREAST_TOLERANCE_M or (abs(ahead) <= ABREAST_TOLERANCE_M and a < b):
@@ -172,6 +175,12 @@ def build_grid_swarm_mapping(
                       "polygon": polygon_coords(polygon)})
     return swarm_mapping(roads, zones, layout.camera, layout.agents, edges, name, base_port,
                     origin, handover, network)
+
+
+def _crosses(frame: RoadFrame, overlap: Polygon) -> bool:
+    """Whether a road's carriageway reaches into an overlap (only those zones ride its
+    edge: a map's roads mostly run elsewhere)."""
+    return LineString(frame.centreline).buffer(frame.width_m).intersects(overlap)
 
 
 def _zone_heading(roadmap: RoadMap, zone_id: str, point: np.ndarray) -> float:

@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", choices=SCENARIOS, default="free-flow")
     parser.add_argument("--trajectories", type=Path, metavar="FILE.csv",
                         help="real trajectories (skyrelay trajectory CSV) instead of SUMO")
+    parser.add_argument("--roads", type=Path, metavar="MAP",
+                        help="with --trajectories: their road map (SUMO .net.xml or "
+                        "OpenStreetMap .osm) instead of roads fitted to the traffic")
     parser.add_argument("--duration", type=float, default=600.0, help="seconds (default 600)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--drones", type=int, default=None,
@@ -73,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         config = WorldConfig(
             scenario=args.scenario, duration_s=args.duration, seed=args.seed, drones=args.drones,
             overlap_m=args.overlap, misalign_m=args.misalign, trajectories=args.trajectories,
+            roads=args.roads,
         )
     except ValueError as error:
         raise CliError(str(error)) from None

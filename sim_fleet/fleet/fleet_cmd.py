@@ -153,6 +153,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds of traffic (default 60)")
     parser.add_argument("--trajectories", type=Path, metavar="CSV",
                         help="real trajectories (skyrelay's trajectory CSV) instead of SUMO")
+    parser.add_argument("--roads", type=Path, metavar="MAP",
+                        help="with --trajectories: their road map (SUMO .net.xml or "
+                        "OpenStreetMap .osm) instead of roads fitted to the traffic")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overlap", type=float, default=None, metavar="M",
                         help="default: 50 along a corridor, 30 in a grid")
@@ -199,7 +202,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         world_config = WorldConfig(scenario=args.scenario, duration_s=args.duration,
                                    seed=args.seed, drones=args.drones, overlap_m=args.overlap,
-                                   misalign_m=args.misalign, trajectories=args.trajectories)
+                                   misalign_m=args.misalign, trajectories=args.trajectories,
+                                   roads=args.roads)
     except ValueError as e:
         raise CliError(str(e)) from e
     if args.mode == "frames":

@@ -89,8 +89,10 @@ def test_motion_frame_zones_go_both_ways_and_a_road_s_zones_only_ahead():
     line = layout_grid(points, np.array([1.0, 0.0]), 3, 50.0)
     mapping = build_grid_swarm_mapping(road, road_zones, line, base_port=None)
     carried = {(e["from"], e["to"]): e["zones"] for e in mapping["edges"]}
-    assert carried[("uav1", "uav2")] == ["east", "north"]  # north: abreast, the lower drone
+    assert carried[("uav1", "uav2")] == ["east"]
     assert carried[("uav2", "uav1")] == ["west"]
+    # The cross road at x = 300 m lies inside uav2's view, in no overlap: it rides no edge.
+    assert all("north" not in zones for zones in carried.values())
     parse_swarm(mapping)  # a valid swarm file, [[roads]] and all
 
 
