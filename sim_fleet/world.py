@@ -94,9 +94,12 @@ class World:
 
     @property
     def extra_roads(self) -> tuple[RoadFrame, ...]:
-        """Roads the renderer draws beside the main one: the SUMO corridor's side road
-        (real trajectories come without a map of side roads)."""
-        return () if self.config.trajectories is not None else (CORRIDOR_SIDE_ROAD,)
+        """Roads the renderer draws beside the main one: the SUMO corridor's side road, every
+        road of a map (fitted roads of recorded trajectories: none)."""
+        if self.roads_fit == "corridor":
+            return () if self.config.trajectories is not None else (CORRIDOR_SIDE_ROAD,)
+        network = self.swarm.roads
+        return tuple(f for k, f in network.segments.items() if k not in network.unbounded)
 
 
 def load_traffic(config: WorldConfig, work_dir: Path
@@ -109,11 +112,19 @@ def load_traffic(config: WorldConfig, work_dir: Path
         roads = import_roads(config.roads)
         return table, roads.network, roads.zones, f"map {config.roads.name}"
 
+    from sim_fleet.traffic.map_scenarios import MAP_SCENARIOS
     from sim_fleet.traffic.scenarios import SCENARIOS
-    from sim_fleet.traffic.sumo import run_traffic  # libsumo only when SUMO is used
+    from sim_fleet.traffic.sumo import run_map_traffic, run_traffic  # libsumo only for SUMO
 
+    if config.scenario in MAP_SCENARIOS:
+        table, net = run_map_traffic(MAP_SCENARIOS[config.scenario], config.duration_s,
+                                     config.seed, work_dir=work_dir,
+                                     record_step_s=1.0 / FRAME_RATE_HZ)
+        roads = import_roads(net)
+        return table, roads.network, roads.zones, f"map of {config.scenario}"
     if config.scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {config.scenario!r}; choose from {sorted(SCENARIOS)}")
+        raise ValueError(f"unknown scenario {config.scenario!r}; choose from "
+                         f"{sorted(SCENARIOS) + sorted(MAP_SCENARIOS)}")
     table = run_traffic(SCENARIOS[config.scenario], config.duration_s, config.seed,
                         work_dir=work_dir, record_step_s=1.0 / FRAME_RATE_HZ)
     return table, RoadNetwork.corridor(CORRIDOR_ROAD), CORRIDOR_ZONES, "corridor"

@@ -10,7 +10,8 @@ from pathlib import Path
 
 from agent.command import CliError
 
-SCENARIOS = ("free-flow", "congestion", "overtaking", "merge")
+SCENARIOS = ("free-flow", "congestion", "overtaking", "merge", "intersection", "roundabout",
+             "arterial")
 METHOD_CHOICES = ("none", "fifo", "paper", "reid", "skyrelay", "all")
 MODES = ("detections", "frames")
 

@@ -26,7 +26,8 @@ from agent.command import CliError
 
 NAME = "od"
 HELP = "origin-destination matrix and travel times, against ground truth and baselines"
-SCENARIOS = ("free-flow", "congestion", "overtaking", "merge")
+SCENARIOS = ("free-flow", "congestion", "overtaking", "merge", "intersection", "roundabout",
+             "arterial")
 DEFAULT_METHODS = "none,paper,skyrelay"
 
 

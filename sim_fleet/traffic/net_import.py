@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import re
-import shutil
 import subprocess
 import tempfile
 import xml.etree.ElementTree as ET
@@ -32,6 +31,7 @@ from handover.geodesy import geodetic_to_enu
 from handover.road import RoadFrame
 from handover.road_network import Junction, RoadNetwork
 from handover.zones import ID_PATTERN, Zone, ZoneSet
+from sim_fleet.traffic.network import NETCONVERT_TIMEOUT_S, netconvert_binary
 
 DEFAULT_LANE_WIDTH_M = 3.2  # SUMO's default where a lane names no width
 CHAIN_M = 60.0  # movements may chain through edges this short in all
@@ -76,21 +76,16 @@ def import_roads(path: Path, origin: tuple[float, float, float] | None = None,
 
 
 def run_netconvert(arguments: list[str]) -> None:
-    """Run SUMO's netconvert; its own message where it fails."""
-    binary = shutil.which("netconvert") or _sumo_binary("netconvert")
-    done = subprocess.run([binary, *arguments], capture_output=True, text=True)
+    """Run the netconvert of the eclipse-sumo wheel; its own last line where it fails."""
+    try:
+        binary = netconvert_binary()
+    except RuntimeError as error:
+        raise ValueError(f"{error} (the project's sim extra)") from None
+    done = subprocess.run([str(binary), *arguments], capture_output=True, text=True,
+                          timeout=NETCONVERT_TIMEOUT_S)
     if done.returncode != 0:
         last = (done.stderr.strip() or done.stdout.strip()).splitlines()
         raise ValueError(f"netconvert failed: {last[-1] if last else f'exit {done.returncode}'}")
-
-
-def _sumo_binary(name: str) -> str:
-    try:
-        import sumo
-    except ImportError:
-        raise ValueError(f"{name} not found: install SUMO (the project's sim extra, "
-                         f"eclipse-sumo)") from None
-    return str(Path(sumo.SUMO_HOME) / "bin" / name)
 
 
 def read_sumo_net(path: Path, origin: tuple[float, float, float] | None = None,

@@ -259,13 +259,20 @@ def plan_departures(
         count = rng.poisson(rate_veh_h / SECONDS_PER_HOUR * horizon_s)
         departures += [(float(t), route) for t in rng.uniform(0.0, horizon_s, count)]
     departures.sort()
+    return plan_classes(departures, scenario.drivers, scenario.vehicle_mix,
+                        scenario.colour_mix, rng)
+
+
+def plan_classes(departures: list[tuple[float, str]], drivers: Drivers,
+                 vehicle_mix: tuple[tuple[str, float], ...],
+                 colour_mix: tuple[ColourShare, ...], rng: np.random.Generator
+                 ) -> tuple[PlannedVehicle, ...]:
+    """The vehicles of ``(depart_s, route)`` departures in order, IDs 0, 1, 2, ...: class,
+    colour and desired-speed factor drawn from the mixes and the drivers."""
     n = len(departures)
-    classes = [c for c, _ in scenario.vehicle_mix]
-    class_idx = rng.choice(len(classes), size=n, p=[s for _, s in scenario.vehicle_mix])
-    colour_idx = rng.choice(
-        len(scenario.colour_mix), size=n, p=[c.share for c in scenario.colour_mix]
-    )
-    drivers = scenario.drivers
+    classes = [c for c, _ in vehicle_mix]
+    class_idx = rng.choice(len(classes), size=n, p=[s for _, s in vehicle_mix])
+    colour_idx = rng.choice(len(colour_mix), size=n, p=[c.share for c in colour_mix])
     noise = rng.standard_normal(n) * drivers.speed_factor_std
     plan = []
     for i, (depart_s, route) in enumerate(departures):
@@ -279,7 +286,7 @@ def plan_departures(
                 depart_s=depart_s,
                 route=route,
                 vehicle_class=cls,
-                colour=scenario.colour_mix[colour_idx[i]].rgb,
+                colour=colour_mix[colour_idx[i]].rgb,
                 speed_factor=float(np.clip(mean + noise[i], *SPEED_FACTOR_BOUNDS)),
             )
         )

@@ -20,6 +20,7 @@ import math
 import tempfile
 import time
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from pathlib import Path
 
 import libsumo
@@ -35,8 +36,10 @@ from sim_fleet.traffic.network import (
     WESTBOUND_EDGES,
     build_network,
 )
+from sim_fleet.traffic.map_scenarios import MapScenario, build_map_network, plan_trips
 from sim_fleet.traffic.scenarios import (
     SCENARIOS,
+    Drivers,
     JunctionSignalPlan,
     PlannedVehicle,
     Scenario,
@@ -75,6 +78,55 @@ def run_traffic(
     draws the departures and seeds SUMO: equal arguments give an identical table. The network
     and the route file are written to ``work_dir``; SUMO writes no other output.
     """
+    every = _record_every(duration_s, seed, step_s, record_step_s)
+    work_dir = Path(work_dir)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    net = build_network(work_dir)
+    horizon_s = scenario.warmup_s + duration_s
+    plan = plan_departures(scenario, horizon_s, np.random.default_rng(seed))
+    routes = work_dir / "routes.rou.xml"
+    write_routes(scenario, plan, routes)
+    _start_sumo(net, routes, seed, step_s, scenario.drivers.lane_change_duration_s)
+    try:
+        _set_main_speed_limit(scenario.speed_limit_mps)
+        signals = _Signals(scenario.bottleneck, scenario.junction)
+        recorder = _Recorder(_MAIN_EDGES)
+        _step(scenario.warmup_s, duration_s, step_s, every, recorder, signals.update)
+        dims = _dimensions(plan)
+    finally:
+        libsumo.close()
+    return recorder.table(plan, dims)
+
+
+def run_map_traffic(
+    scenario: MapScenario,
+    duration_s: float,
+    seed: int,
+    *,
+    work_dir: Path,
+    step_s: float = 0.1,
+    record_step_s: float = 0.1,
+) -> tuple[TrajectoryTable, Path]:
+    """Simulate a road-network scenario as ``run_traffic`` does the corridor's; the table
+    and the ``.net.xml`` built in ``work_dir`` (its coordinates are the table's). ``lane``
+    is SUMO's lane index on the vehicle's road (kept through a junction)."""
+    every = _record_every(duration_s, seed, step_s, record_step_s)
+    net = build_map_network(scenario, work_dir)
+    plan = plan_trips(scenario, scenario.warmup_s + duration_s, np.random.default_rng(seed))
+    routes = Path(work_dir) / f"{scenario.name}.rou.xml"
+    write_trips(scenario.drivers, plan, routes)
+    _start_sumo(net, routes, seed, step_s, scenario.drivers.lane_change_duration_s)
+    try:
+        recorder = _Recorder(None)
+        _step(scenario.warmup_s, duration_s, step_s, every, recorder, lambda t_s: None)
+        dims = _dimensions(plan)
+    finally:
+        libsumo.close()
+    return recorder.table(plan, dims), net
+
+
+def _record_every(duration_s: float, seed: int, step_s: float, record_step_s: float) -> int:
+    """Record steps per SUMO step, the arguments checked."""
     if not (math.isfinite(duration_s) and duration_s > 0.0):
         raise ValueError(f"duration_s must be finite and > 0, got {duration_s!r}")
     if not (isinstance(seed, int) and 0 <= seed <= MAX_SEED):
@@ -88,13 +140,73 @@ def run_traffic(
         )
     if libsumo.simulation.isLoaded():
         raise RuntimeError("a libsumo simulation is already running in this process")
-    work_dir = Path(work_dir)
-    work_dir.mkdir(parents=True, exist_ok=True)
-    net = build_network(work_dir)
-    horizon_s = scenario.warmup_s + duration_s
-    plan = plan_departures(scenario, horizon_s, np.random.default_rng(seed))
-    routes = work_dir / "routes.rou.xml"
-    write_routes(scenario, plan, routes)
+    return every
+
+
+def _step(warmup_s: float, duration_s: float, step_s: float, every: int,
+          recorder: _Recorder, update: Callable[[float], None]) -> None:
+    """Warm up, then record every ``every`` steps for ``duration_s``."""
+    warm_steps = round(warmup_s / step_s)
+    record_steps = math.floor(duration_s / step_s + 1e-9)
+    for k in range(warm_steps + record_steps):
+        if k >= warm_steps and (k - warm_steps) % every == 0:
+            recorder.record(round((k - warm_steps) * step_s, 9))
+        update(k * step_s)
+        libsumo.simulation.step()
+        for sumo_id in libsumo.simulation.getDepartedIDList():
+            libsumo.vehicle.subscribe(sumo_id, _VARS)
+
+
+def _dimensions(plan: tuple[PlannedVehicle, ...]) -> dict[str, tuple[float, float]]:
+    return {cls: (libsumo.vehicletype.getLength(cls), libsumo.vehicletype.getWidth(cls))
+            for cls in {p.vehicle_class for p in plan}}
+
+
+def write_routes(scenario: Scenario, plan: tuple[PlannedVehicle, ...], path: Path) -> None:
+    """A SUMO route file: the vehicle types with the scenario's drivers, routes, vehicles."""
+    root = _routes_root(scenario.drivers)
+    for name, edges in ROUTES.items():
+        ET.SubElement(root, "route", id=name, edges=" ".join(edges))
+    for p in plan:
+        ET.SubElement(root, "vehicle", {**_vehicle_attributes(p), "route": p.route})
+    _write(root, path)
+
+
+def write_trips(drivers: Drivers, plan: tuple[PlannedVehicle, ...], path: Path) -> None:
+    """A SUMO route file of trips, ``route`` being ``"<from edge> <to edge>"``: SUMO routes
+    each vehicle as it departs."""
+    root = _routes_root(drivers)
+    for p in plan:
+        origin, destination = p.route.split()
+        ET.SubElement(root, "trip", {**_vehicle_attributes(p), "from": origin,
+                                     "to": destination})
+    _write(root, path)
+
+
+def _routes_root(drivers: Drivers) -> ET.Element:
+    root = ET.Element("routes")
+    for vtype in ET.parse(VTYPES_FILE).getroot().iter("vType"):
+        vtype.set("sigma", repr(drivers.sigma))
+        vtype.set("lcSpeedGain", repr(drivers.lc_speed_gain))
+        vtype.set("lcKeepRight", repr(drivers.lc_keep_right))
+        vtype.set("speedDev", "0")  # each vehicle's speedFactor is drawn in the plan
+        root.append(vtype)
+    return root
+
+
+def _vehicle_attributes(p: PlannedVehicle) -> dict[str, str]:
+    return {"id": str(p.vehicle_id), "type": p.vehicle_class, "depart": f"{p.depart_s:.2f}",
+            "departLane": "best", "departSpeed": "max",
+            "speedFactor": f"{p.speed_factor:.4f}", "color": ",".join(map(str, p.colour))}
+
+
+def _write(root: ET.Element, path: Path) -> None:
+    ET.indent(root)
+    ET.ElementTree(root).write(path, encoding="UTF-8", xml_declaration=True)
+
+
+def _start_sumo(net: Path, routes: Path, seed: int, step_s: float,
+                lane_change_s: float) -> None:
     libsumo.start(
         [
             "sumo",
@@ -121,60 +233,9 @@ def run_traffic(
             "--collision.action",
             "none",
             "--lanechange.duration",
-            repr(scenario.drivers.lane_change_duration_s),
+            repr(lane_change_s),
         ]
     )
-    try:
-        _set_main_speed_limit(scenario.speed_limit_mps)
-        signals = _Signals(scenario.bottleneck, scenario.junction)
-        recorder = _Recorder()
-        warm_steps = round(scenario.warmup_s / step_s)
-        record_steps = math.floor(duration_s / step_s + 1e-9)
-        for k in range(warm_steps + record_steps):
-            if k >= warm_steps and (k - warm_steps) % every == 0:
-                recorder.record(round((k - warm_steps) * step_s, 9))
-            signals.update(k * step_s)
-            libsumo.simulation.step()
-            for sumo_id in libsumo.simulation.getDepartedIDList():
-                libsumo.vehicle.subscribe(sumo_id, _VARS)
-        dims = {
-            cls: (libsumo.vehicletype.getLength(cls), libsumo.vehicletype.getWidth(cls))
-            for cls in {p.vehicle_class for p in plan}
-        }
-    finally:
-        libsumo.close()
-    return recorder.table(plan, dims)
-
-
-def write_routes(scenario: Scenario, plan: tuple[PlannedVehicle, ...], path: Path) -> None:
-    """A SUMO route file: the vehicle types with the scenario's drivers, routes, vehicles."""
-    drivers = scenario.drivers
-    root = ET.Element("routes")
-    for vtype in ET.parse(VTYPES_FILE).getroot().iter("vType"):
-        vtype.set("sigma", repr(drivers.sigma))
-        vtype.set("lcSpeedGain", repr(drivers.lc_speed_gain))
-        vtype.set("lcKeepRight", repr(drivers.lc_keep_right))
-        vtype.set("speedDev", "0")  # each vehicle's speedFactor is drawn in the plan
-        root.append(vtype)
-    for name, edges in ROUTES.items():
-        ET.SubElement(root, "route", id=name, edges=" ".join(edges))
-    for p in plan:
-        ET.SubElement(
-            root,
-            "vehicle",
-            {
-                "id": str(p.vehicle_id),
-                "type": p.vehicle_class,
-                "route": p.route,
-                "depart": f"{p.depart_s:.2f}",
-                "departLane": "best",
-                "departSpeed": "max",
-                "speedFactor": f"{p.speed_factor:.4f}",
-                "color": ",".join(map(str, p.colour)),
-            },
-        )
-    ET.indent(root)
-    ET.ElementTree(root).write(path, encoding="UTF-8", xml_declaration=True)
 
 
 def _set_main_speed_limit(speed_mps: float) -> None:
@@ -232,23 +293,26 @@ def _link_approach(link: tuple[str, str, str]) -> tuple[str, str]:
 
 
 class _Recorder:
-    """Collects the subscribed vehicle states, one record step at a time."""
+    """Collects the subscribed vehicle states, one record step at a time. ``lane``: the lane
+    index on ``main_edges`` (on every road where None), ``SIDE_ROAD_LANE`` elsewhere."""
 
-    def __init__(self) -> None:
+    def __init__(self, main_edges: frozenset[str] | None) -> None:
+        self._main_edges = main_edges
         # One (n, 7) array per record step: t, vehicle_id, front x, front y, angle, speed, lane.
         self._chunks: list[np.ndarray] = []
         self._last_lane: dict[int, int] = {}
 
     def record(self, t: float) -> None:
         position_var, angle_var, speed_var, road_var, lane_var = _VARS
-        last_lane = self._last_lane
+        last_lane, main_edges = self._last_lane, self._main_edges
         rows = []
         for sumo_id, r in libsumo.vehicle.getAllSubscriptionResults().items():
             vehicle_id = int(sumo_id)
             road = r[road_var]
-            if road in _MAIN_EDGES:
+            on_road = (road in main_edges) if main_edges is not None else road[:1] != ":"
+            if on_road:
                 lane = r[lane_var]
-            elif road in SIDE_EDGES:
+            elif main_edges is not None and road in SIDE_EDGES:
                 lane = SIDE_ROAD_LANE
             else:  # an internal junction lane
                 lane = last_lane.get(vehicle_id, SIDE_ROAD_LANE)
