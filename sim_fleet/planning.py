@@ -1,8 +1,10 @@
-"""Drones over recorded traffic: the roads fitted to it, the layout that covers it, the swarm.
+"""Drones over roads or traffic: the layout that covers them, and the swarm.
 
 ``plan_swarm`` is what ``build_world`` lays over the traffic it simulates and what ``skyrelay
-plan`` writes as a swarm file for real drones: a corridor gets drones along its fitted road
-(``CORRIDOR_*`` by default), any other traffic motion frames and a grid (``GRID_*``).
+plan`` writes as a swarm file for real drones: a corridor gets drones along its road
+(``CORRIDOR_*`` by default); a road map (a network of several roads) a view over each
+stretch of its roads (``sim_fleet.drones.road_cover``); traffic fitted with motion frames, a
+grid over it (both ``GRID_*``).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from handover.road import RoadFrame
 from handover.road_network import RoadNetwork
 from handover.zones import ZoneSet
 from sim_fleet.drones.grid_layout import GridLayout, build_grid_swarm_mapping, layout_grid
+from sim_fleet.drones.road_cover import RoadCoverLayout, layout_over_roads
 from sim_fleet.drones.swarm_layout import (
     DEFAULT_CAMERA,
     CorridorLayout,
@@ -35,7 +38,7 @@ class SwarmPlan:
     """The layout, its swarm-file mapping, and the one road the traffic runs along (a
     network's principal axis stands in where no road is known: the simulator's scene)."""
 
-    layout: CorridorLayout | GridLayout
+    layout: CorridorLayout | GridLayout | RoadCoverLayout
     mapping: dict[str, Any]
     main_road: RoadFrame
 
@@ -55,14 +58,15 @@ def plan_swarm(traffic: TrajectoryTable | None, roads: RoadNetwork, zones: ZoneS
         return SwarmPlan(layout, mapping, road)
     if traffic is None:
         points = road_points(roads)
-        axis = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][0]
         main_road = max(roads.segments.values(), key=lambda frame: frame.length_m)
     else:
         points = np.column_stack([traffic.x, traffic.y])
-        axis = principal_axis(traffic)[1]
         main_road = fit_road(traffic)[0]
-    layout = layout_grid(points, axis, drones or GRID_DRONES, overlap_m or GRID_OVERLAP_M,
-                         camera)
+    drones, overlap_m = drones or GRID_DRONES, overlap_m or GRID_OVERLAP_M
+    if roads.unbounded:  # motion frames: no road to follow, a grid over the traffic
+        layout = layout_grid(points, principal_axis(traffic)[1], drones, overlap_m, camera)
+    else:
+        layout = layout_over_roads(points, drones, overlap_m, camera)
     mapping = build_grid_swarm_mapping(roads, zones, layout, misalign_m, rng, **mapping_kwargs)
     return SwarmPlan(layout, mapping, main_road)
 

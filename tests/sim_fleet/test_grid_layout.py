@@ -16,6 +16,7 @@ from handover.swarm_file import parse_swarm
 from handover.zones import Zone, ZoneSet
 from shared_data import shared_data
 from sim_fleet.drones.grid_layout import build_grid_swarm_mapping, layout_grid
+from sim_fleet.drones.road_cover import layout_over_roads
 from sim_fleet.evaluation.harness import evaluate
 from sim_fleet.traffic.real_roads import fit_roads
 from sim_fleet.traffic.trajectories import TrajectoryTable
@@ -153,3 +154,38 @@ def test_plan_refuses_a_bad_camera_in_one_line(uavdt, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "hfov" in err[0], err
     assert not (tmp_path / "s.toml").exists()
+
+
+def _plus(arm_m: float = 250.0) -> np.ndarray:
+    """Road points of a crossroads: four arms of ``arm_m`` from (0, 0)."""
+    r = np.linspace(0.0, arm_m, 101)
+    return np.concatenate([np.column_stack([r, 0 * r]), np.column_stack([-r, 0 * r]),
+                           np.column_stack([0 * r, r]), np.column_stack([0 * r, -r])])
+
+
+def test_drones_over_a_crossroads_each_watch_an_arm_lower_than_a_grid():
+    points = _plus()
+    layout = layout_over_roads(points, 4, 30.0)
+    footprints = [a.footprint() for a in layout]
+    assert shapely.contains_xy(shapely.union_all(footprints), points[:, 0], points[:, 1]).all()
+    tips = np.array([[250.0, 0.0], [-250.0, 0.0], [0.0, 250.0], [0.0, -250.0]])
+    holders = [[i for i, f in enumerate(footprints) if f.contains(shapely.Point(t))]
+               for t in tips]
+    assert sorted(h[0] for h in holders) == [0, 1, 2, 3] and all(len(h) == 1 for h in holders)
+    # Along the road from any arm to any other, the two arms' views share 30 m or more.
+    r = np.linspace(0.0, 250.0, 2501)
+    for a, b in ((a, b) for a in range(4) for b in range(4) if a != b):
+        (ia,), (ib,) = holders[a], holders[b]
+        path = np.concatenate([r[::-1, None] * tips[a] / 250.0, r[:, None] * tips[b] / 250.0])
+        along = np.concatenate([-r[::-1], r])
+        both = shapely.contains_xy(footprints[ia].intersection(footprints[ib]), *path.T)
+        assert np.ptp(along[both]) >= 30.0
+    grid = layout_grid(points, np.array([1.0, 0.0]), 4, 30.0)
+    assert layout.altitude_m < 0.7 * grid.altitude_m
+    again = layout_over_roads(points[::-1], 4, 30.0)
+    assert [a.pose for a in again] == [a.pose for a in layout]  # the points alone decide
+
+
+def test_a_road_cover_refuses_more_drones_than_road():
+    with pytest.raises(ValueError, match="cannot be split among 5 drones"):
+        layout_over_roads(np.array([[0.0, 0.0], [1.0, 1.0]]), 5, 30.0)
