@@ -4,7 +4,10 @@
     skyrelay export --live --swarm deploy/swarm-3.toml --duration 60 --out traj
 
 writes ``traj.csv``, ``traj.parquet`` (the same rows) and ``traj.geojson`` (footprints,
-overlap polygons, zones, one LineString per global ID; ``analysis.geojson``). Columns, one
+overlap polygons, zones, one LineString per global ID; ``analysis.geojson``). ``--mcap
+OUT.mcap`` (with or without ``--out``) writes the run for Foxglove: the vehicles with their IDs
+as a 3D scene, drones and vehicles as location fixes, footprints and overlaps as lines and as
+a map layer (``analysis.foxglove``, ``skyrelay.mcap_export``). Columns, one
 row per global ID and time (``analysis.global_tracks``): ``gid``, ``t`` (s, data time),
 ``x``, ``y`` (m, the swarm's ENU frame), ``lat``, ``lon`` (deg, only when the swarm file has
 an origin, or with ``--origin``), ``s``, ``d`` (m, road frame), ``speed_kmh``,
@@ -45,8 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, metavar="S", help="--live: wall seconds")
     parser.add_argument("--origin", metavar="LAT,LON[,ALT]",
                         help="ENU origin for lat/lon when the swarm file has none")
-    parser.add_argument("--out", required=True, type=Path, metavar="PREFIX",
+    parser.add_argument("--out", type=Path, metavar="PREFIX",
                         help="writes PREFIX.csv, PREFIX.parquet and PREFIX.geojson")
+    parser.add_argument("--mcap", type=Path, metavar="OUT.mcap",
+                        help="writes the run as MCAP for Foxglove (scene, fixes, map)")
 
 
 def write_csv(columns: dict[str, np.ndarray], path: Path) -> None:
@@ -141,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.live == (args.run_dir is not None):
         raise CliError("give a run folder or --live, one of the two")
+    if args.out is None and args.mcap is None:
+        raise CliError("nothing to write: give --out PREFIX, --mcap OUT.mcap or both")
     if args.live:
         rows, swarm = _live(args)
     else:
@@ -154,7 +161,27 @@ def run(args: argparse.Namespace) -> int:
         trajectories = global_trajectories(rows, swarm)
     except ValueError as e:
         raise CliError(str(e)) from e
-    paths = export(trajectories, swarm, args.out)
+    paths = export(trajectories, swarm, args.out) if args.out is not None else []
+    if args.mcap is not None:
+        paths.append(_export_mcap(swarm, trajectories, args.mcap, live=args.live))
     print(f"{len(trajectories)} rows, {len(trajectories.gids())} global IDs: "
           + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _export_mcap(swarm, trajectories, path: Path, live: bool) -> Path:
+    """A live export's times are the agents' data clock, taken as unix seconds; a run
+    folder's are the simulated flight's, whose data time 0 is its telemetry's epoch."""
+    from analysis.foxglove import run_messages
+    from skyrelay.mcap_export import write_mcap
+
+    if live:
+        epoch = 0.0
+    else:
+        from sim_fleet.drones.recording import EPOCH_UNIX_S as epoch
+    try:
+        messages = run_messages(swarm, trajectories, epoch)
+    except ValueError as e:
+        raise CliError(f"--mcap {path}: {e}") from e
+    write_mcap(messages, path)
+    return path

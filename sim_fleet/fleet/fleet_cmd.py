@@ -45,17 +45,25 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
     from sim_fleet.fleet.launcher import Fleet
     from sim_fleet.world import build_world
 
+    from sim_fleet.fleet.progress import FrameProgress
+
     say = progress or (lambda line: None)
-    say("building the world")
+    say("building the world (traffic, drones, detections, telemetry)")
     world = build_world(world_config)
     frames = fleet_config.mode == "frames"
     monitor, stop, thread = Monitor(), threading.Event(), None
     if frames:
         say(f"rendering {len(world.frame_times)} frames per drone")
-    with Fleet(world, fleet_config) as fleet:
+    with Fleet(world, fleet_config, progress=say) as fleet:
+        counter = None
         if frames:
-            say(f"the in-process reference: {fleet_config.detector} on every drone's video")
-        stage = local_stage(world, frames_detections(fleet))
+            what = f"the in-process reference ({fleet_config.detector} on every drone's video)"
+            counter = FrameProgress(say, what, len(fleet.agents) * len(world.frame_times))
+        stage = local_stage(world, frames_detections(
+            fleet, on_frame=None if counter is None else lambda _: counter.add()))
+        if counter is not None:
+            counter.done()
+        say("the in-process reference: handing over")
         reference = run_method(world, stage, "skyrelay")
         say(f"starting {len(fleet.agents)} agents in {fleet_config.work_dir}")
         wall0 = time.time()
@@ -72,6 +80,7 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
             if thread is not None:
                 thread.join(timeout=5.0)
         wall_s = time.time() - wall0
+    say(f"the agents are done after {wall_s:.0f} s; scoring")
     failed = {a: c for a, c in codes.items() if c != 0}
     if failed:
         agent = min(failed)
@@ -171,7 +180,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="MAVLink live over UDP (default) or a .tlog per drone")
     parser.add_argument("--startup-timeout", type=float, default=60.0, metavar="S",
                         help="wall seconds the agents may take to start (default 60)")
-    parser.add_argument("--work", help="folder for the run's files (default: a temporary one)")
+    parser.add_argument("--work", type=Path, metavar="DIR",
+                        help="folder for the run's files, kept (default: a temporary one, "
+                        "deleted at exit)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="--work DIR may hold an earlier run: its files are removed first")
     parser.add_argument("--no-monitor", action="store_true", help="do not show the monitor")
     parser.add_argument("--json", metavar="OUT", help="write the report as JSON")
     parser.add_argument("--report", metavar="DIR", help="write a markdown summary")
@@ -204,8 +217,13 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(e)) from e
     if args.mode == "frames":
         _check_detector(args)
+    if args.work is not None:
+        _claim_work_dir(args.work, args.overwrite)
+    say = _say
     with tempfile.TemporaryDirectory(prefix="skyrelay-fleet-") as tmp:
-        work = Path(args.work) if args.work else Path(tmp)
+        work = args.work if args.work else Path(tmp)
+        say(f"run folder {work}" + ("" if args.work else
+                                    " (temporary, deleted at exit: --work DIR keeps it)"))
         try:
             fleet_config = FleetConfig(work, speed=args.speed,
                                        startup_timeout_s=args.startup_timeout,
@@ -215,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
                 world_config, fleet_config,
                 monitor_out=None if args.no_monitor else sys.stdout,
                 live_table=sys.stdout.isatty(),
-                progress=lambda line: print(f"fleet: {line}", file=sys.stderr, flush=True))
+                progress=say)
         except ValueError as e:
             raise CliError(str(e)) from e
         except (FleetError, RuntimeError) as e:  # an agent failed to start or to finish
@@ -224,10 +242,31 @@ def run(args: argparse.Namespace) -> int:
         if args.video:  # before a temporary work folder goes
             from sim_fleet.fleet.render_run import render_run_dir
 
-            render_run_dir(work, args.video, args.video.with_suffix(".png"))
+            render_run_dir(work, args.video, args.video.with_suffix(".png"), progress=say)
     print(table(report))
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     if args.report:
         write_report(report, Path(args.report))
+    say(f"run folder {work}" if args.work else
+        "the temporary run folder is deleted: --work DIR keeps the next one")
     return 0
+
+
+def _say(line: str) -> None:
+    print(f"fleet: {line}", file=sys.stderr, flush=True)
+
+
+def _claim_work_dir(work: Path, overwrite: bool) -> None:
+    """A --work folder that holds an earlier run is refused (its agents would restart on
+    their old journals and the old tracks would be scored with the new), or with
+    ``--overwrite`` emptied of that run's files."""
+    from sim_fleet.fleet.run_dir import clear_run, holds_run
+
+    if work.exists() and not work.is_dir():
+        raise CliError(f"--work {work}: not a folder")
+    if holds_run(work):
+        if not overwrite:
+            raise CliError(f"--work {work} already holds a run (run.json, agents/); give "
+                           f"--overwrite to replace it, or another folder")
+        clear_run(work)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -57,9 +57,11 @@ class FleetOutput:
                 for agent, items in self.all_assignments().items()}
 
 
-def frames_detections(fleet: Fleet) -> dict[str, MotTable] | None:
+def frames_detections(fleet: Fleet, on_frame: Callable[[int], None] | None = None
+                      ) -> dict[str, MotTable] | None:
     """Frames mode: what the agents' detector finds in their MP4s, found here in process
-    with the same settings (the reference run's input); None in detections mode."""
+    with the same settings (the reference run's input); None in detections mode.
+    ``on_frame`` is called (from worker threads) after each frame of any drone."""
     c = fleet.config
     if c.mode != "frames":
         return None
@@ -67,7 +69,8 @@ def frames_detections(fleet: Fleet) -> dict[str, MotTable] | None:
     from sim_fleet.render.frame_detections import camera_gsds
 
     jobs = [(fleet.video(a), fleet.world.outputs[a].camera, camera_gsds(fleet.world, a),
-             c.detector, max(c.render_size), c.detector_threads) for a in fleet.agents]
+             c.detector, max(c.render_size), c.detector_threads, on_frame)
+            for a in fleet.agents]
     # A thread per core: each drone's video is independent, ONNX Runtime and OpenCV release
     # the GIL, and each session has the agents' thread count, so the numbers are theirs.
     workers = max(1, min(len(jobs), (os.cpu_count() or 1) // c.detector_threads))
@@ -76,12 +79,13 @@ def frames_detections(fleet: Fleet) -> dict[str, MotTable] | None:
 
 
 def _video_detections(video: Path, camera: CameraSpec, gsds: list[float], spec: str,
-                      input_px: int, threads: int) -> MotTable:
+                      input_px: int, threads: int,
+                      on_frame: Callable[[int], None] | None) -> MotTable:
     from perception.factory import make_detector
     from sim_fleet.render.frame_detections import video_detections
 
     detector = make_detector(spec, input_size_px=input_px, threads=threads)
-    return video_detections(video, detector.detect, camera, gsds)
+    return video_detections(video, detector.detect, camera, gsds, on_frame)
 
 
 def gather(fleet: Fleet) -> FleetOutput:

@@ -35,7 +35,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Self
@@ -45,6 +45,7 @@ from handover.topology import Swarm, parse_swarm
 from sim_fleet.drones.noise import write_drone_output
 from sim_fleet.drones.swarm_layout import DEFAULT_FOOTPRINT_TOLERANCE_M, toml_text
 from sim_fleet.drones.recording import EPOCH_UNIX_S, drone_frames, telemetry_emitter
+from sim_fleet.fleet.progress import FrameProgress
 from sim_fleet.render.video import write_mp4
 from sim_fleet.world import World
 
@@ -171,9 +172,11 @@ class AgentRun:
 class Fleet:
     """The files and processes of one fleet run; ``close()`` stops everything it started."""
 
-    def __init__(self, world: World, config: FleetConfig) -> None:
+    def __init__(self, world: World, config: FleetConfig,
+                 progress: Callable[[str], None] | None = None) -> None:
         self.world = world
         self.config = config
+        self._say = progress or (lambda line: None)
         self.agents = sorted(world.swarm.agents)
         root = Path(config.work_dir)
         root.mkdir(parents=True, exist_ok=True)
@@ -217,8 +220,16 @@ class Fleet:
         if self.config.mode == "detections":
             return ("--detections", str(drone_dir / "det" / "det.txt"))
         video = drone_dir / "video.mp4"
-        write_mp4(drone_frames(self.world, agent, self.config.render_size), video,
-                  self.world.frame_rate_hz)
+        counter = FrameProgress(self._say, f"rendering {agent}'s video",
+                                len(self.world.frame_times))
+
+        def frames():
+            for image in drone_frames(self.world, agent, self.config.render_size):
+                counter.add()
+                yield image
+
+        write_mp4(frames(), video, self.world.frame_rate_hz)
+        counter.done()
         c = self.config
         # Every frame, however late: a detector that falls behind for a moment (a loaded
         # machine) then costs lag, which the watermarks absorb, not frames, which they cannot.

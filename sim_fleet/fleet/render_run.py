@@ -7,8 +7,10 @@ The drones' frames are rendered again from the run's world (``run.json``; the re
 ``sim_fleet.render.frames`` without its sensor noise, which is for detectors, not for people) and
 annotated with what the agents wrote (``analysis.dashboard``): their boxes and final global
 IDs, speed, heading and status, the overlap polygons, and the trails of the global
-trajectories. Defaults: ``RUN_DIR/dashboard.mp4`` and ``RUN_DIR/dashboard.png``, the whole
-run at the frame rate, the snapshot at the frame with the most vehicles in view.
+trajectories. It writes what it is asked for: ``--video``, ``--snapshot`` or both; with
+neither, both, as ``RUN_DIR/dashboard.mp4`` and ``RUN_DIR/dashboard.png``. The video is H.264
+(``sim_fleet.render.video.write_h264``, plays in browsers), the whole run at the frame rate;
+the snapshot is the frame with the most vehicles in view, or ``--at``.
 ``skyrelay fleet --video OUT.mp4`` calls the same at the end of the run.
 """
 
@@ -28,9 +30,10 @@ HELP = "the dashboard video and snapshot of a fleet run"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", type=Path, help="a fleet run folder (skyrelay fleet --work)")
     parser.add_argument("--video", type=Path, metavar="OUT.mp4",
-                        help="default RUN_DIR/dashboard.mp4")
+                        help="write the video (H.264) here")
     parser.add_argument("--snapshot", type=Path, metavar="OUT.png",
-                        help="default RUN_DIR/dashboard.png")
+                        help="write the snapshot here (with neither option: both, as "
+                        "RUN_DIR/dashboard.mp4 and RUN_DIR/dashboard.png)")
     parser.add_argument("--at", type=float, metavar="T", help="snapshot time (data s)")
     parser.add_argument("--start", type=float, default=0.0, metavar="S",
                         help="first data second of the video (default 0)")
@@ -85,13 +88,15 @@ class _Overlay:
 
 def render_dashboard(run, world, video: Path | None, snapshot: Path | None, *,
                      start_s: float = 0.0, duration_s: float | None = None, stride: int = 1,
-                     at_s: float | None = None, style=None) -> dict:
+                     at_s: float | None = None, style=None, progress=None) -> dict:
     """Write the dashboard video and/or snapshot; returns ``{"frames", "size", ...}``."""
+    from sim_fleet.fleet.progress import FrameProgress
+
     from analysis.dashboard import DashboardStyle, crop_to_road, draw_tile, mosaic
     from analysis.global_tracks import global_trajectories
     from handover.camera import NadirCamera
     from sim_fleet.render.frames import NadirRenderer, RenderStyle
-    from sim_fleet.render.video import write_mp4
+    from sim_fleet.render.video import write_h264
 
     style = style or DashboardStyle()
     times = world.frame_times
@@ -141,16 +146,21 @@ def render_dashboard(run, world, video: Path | None, snapshot: Path | None, *,
     out = {"frames": 0, "snapshot_t": float(times[snap_k])}
     snap = {}
 
+    counter = FrameProgress(progress or (lambda line: None), "drawing the dashboard video",
+                            len(picked))
+
     def frames():
         for k in picked.tolist():
             image = frame(k)
+            counter.add()
             if k == snap_k:
                 snap["image"] = image
             yield image
 
     if video is not None:
         video.parent.mkdir(parents=True, exist_ok=True)
-        out["frames"] = write_mp4(frames(), video, world.frame_rate_hz / stride)
+        out["frames"] = write_h264(frames(), video, world.frame_rate_hz / stride)
+        counter.done()
     if snapshot is not None:
         image = snap.get("image")
         if image is None:
@@ -193,18 +203,27 @@ def run(args: argparse.Namespace) -> int:
         style = DashboardStyle(tile_size=_tile(args.tile), columns=args.columns)
     except ValueError as e:
         raise CliError(str(e)) from e
-    render_run_dir(args.run_dir, args.video or args.run_dir / "dashboard.mp4",
-                   args.snapshot or args.run_dir / "dashboard.png", start_s=args.start,
+    video, snapshot = args.video, args.snapshot
+    if video is None and snapshot is None:
+        video, snapshot = args.run_dir / "dashboard.mp4", args.run_dir / "dashboard.png"
+    render_run_dir(args.run_dir, video, snapshot, start_s=args.start,
                    duration_s=args.duration, stride=args.stride, at_s=args.at, style=style)
     return 0
 
 
-def render_run_dir(path: Path, video: Path | None, snapshot: Path | None, **options) -> dict:
-    """Open a run folder, rebuild its world and write its dashboard (``render_dashboard``)."""
+def render_run_dir(path: Path, video: Path | None, snapshot: Path | None,
+                   progress=None, **options) -> dict:
+    """Open a run folder, rebuild its world and write its dashboard (``render_dashboard``);
+    ``progress(line)`` hears how the drawing goes."""
     from sim_fleet.fleet.run_dir import open_run
 
     run_dir = open_run(path)
-    done = render_dashboard(run_dir, run_dir.build_world(), video, snapshot, **options)
-    print(f"dashboard: {video}: {done['frames']} frames; {snapshot}: t = "
-          f"{done['snapshot_t']:.1f} s")
+    done = render_dashboard(run_dir, run_dir.build_world(), video, snapshot,
+                            progress=progress, **options)
+    wrote = []
+    if video is not None:
+        wrote.append(f"{video}: {done['frames']} frames")
+    if snapshot is not None:
+        wrote.append(f"{snapshot}: t = {done['snapshot_t']:.1f} s")
+    print("dashboard: " + "; ".join(wrote))
     return done

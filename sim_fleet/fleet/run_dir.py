@@ -12,11 +12,37 @@ random draw are seeded, so it is the world the run had.
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 from agent.command import CliError
 from agent.config import ConfigError, load_swarm_file
+
+
+# What a fleet run writes in its folder (``sim_fleet.fleet.launcher.Fleet``, ``render-run``):
+# ``--overwrite`` removes these and nothing else, so a folder given by mistake loses no more.
+RUN_FILES = ("run.json", "swarm.toml", "start", "dashboard.mp4", "dashboard.png")
+RUN_FOLDERS = ("agents", "drones")
+RUN_GLOBS = ("swarm.*.toml",)
+
+
+def holds_run(path: Path) -> bool:
+    """Whether ``path`` already has a fleet run's files (its settings or its agents')."""
+    path = Path(path)
+    return (path / "run.json").exists() or (path / "agents").is_dir()
+
+
+def clear_run(path: Path) -> None:
+    """Remove a previous run's files from ``path`` (``RUN_FILES``, ``RUN_FOLDERS``)."""
+    path = Path(path)
+    for name in RUN_FOLDERS:
+        shutil.rmtree(path / name, ignore_errors=True)
+    for name in RUN_FILES:
+        (path / name).unlink(missing_ok=True)
+    for pattern in RUN_GLOBS:
+        for old in path.glob(pattern):
+            old.unlink()
 
 
 @dataclass

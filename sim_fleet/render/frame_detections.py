@@ -66,8 +66,8 @@ def rendered_detections(world: World, agent: str, detect: Detect, render_size: t
                          world.outputs[agent].camera, camera_gsds(world, agent), on_frame)
 
 
-def video_detections(path: Path, detect: Detect, camera: CameraSpec,
-                     gsds: list[float]) -> MotTable:
+def video_detections(path: Path, detect: Detect, camera: CameraSpec, gsds: list[float],
+                     on_frame: Callable[[int], None] | None = None) -> MotTable:
     """Detections of every frame of a video file (the fleet's per-drone MP4s)."""
     import cv2  # decoding only
 
@@ -85,7 +85,7 @@ def video_detections(path: Path, detect: Detect, camera: CameraSpec,
         finally:
             capture.release()
 
-    return detect_frames(frames(), detect, camera, gsds)
+    return detect_frames(frames(), detect, camera, gsds, on_frame)
 
 
 def _joined(parts: list[np.ndarray]) -> np.ndarray:
