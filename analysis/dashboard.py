@@ -6,8 +6,13 @@ in yellow, projected from the ground through the frame's pose, since that is whe
 handovers happen; a trail of each vehicle's last ``trail_s`` of global trajectory, projected
 the same way, so a vehicle handed over arrives with its trail from the previous drone. A
 box whose global ID was handed over in the last ``flash_s`` is drawn thicker. Each tile is the
-band of the frame around the road (``crop_to_road``). A header strip carries the time and
-the counters.
+band of the frame around the road (``road_band``, ``crop_to_road``). A header strip carries
+the time and the counters.
+
+Labels are for people at 1:1: text ``label_px`` high (12 px at least), in the ID's colour on a
+dark halo (a translucent black block behind the text, which asphalt and fields do not
+swallow), placed above the box, or below it when there is no room above, and moved inside the
+tile's band and width so that none is cut at an edge (``place_label``).
 
 Images are RGB ``uint8``; ground points go to tile pixels through ``NadirCamera`` scaled to
 the tile. The tiles are laid out ``columns`` per row in drone order.
@@ -22,9 +27,17 @@ import cv2
 import numpy as np
 
 from analysis.colours import gid_colour
+from analysis.status import is_stopped
 from handover.camera import NadirCamera
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
+FONT_PX_PER_SCALE = 21.0  # ink height of digits and capitals at font scale 1 (measured)
+MIN_LABEL_PX = 12
+HALO_RGB = (0, 0, 0)
+HALO_ALPHA = 0.7
+LABEL_PAD_PX = 3
+LINE_GAP_PX = 4
+LABEL_STACK_TRIES = 3  # spots tried above and below a box for a label that overlaps no other
 COMPASS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
 UNASSIGNED_RGB = (200, 200, 200)
 HEADER_RGB = (20, 24, 32)
@@ -39,7 +52,8 @@ class DashboardStyle:
     flash_s: float = 1.0
     overlap_rgb: tuple[int, int, int] = (255, 215, 0)
     overlap_alpha: float = 0.22
-    font_scale: float = 0.34
+    label_px: int = 13  # ink height of a label's digits and capitals
+    title_px: int = 14  # the header's and each tile's name
 
     def __post_init__(self) -> None:
         w, h = self.tile_size
@@ -53,7 +67,16 @@ class DashboardStyle:
                 and self.header_px % 2 == 0):
             raise ValueError(f"dashboard header_px must be an even int >= 0, "
                              f"got {self.header_px!r}")
-        for name in ("trail_s", "flash_s", "overlap_alpha", "font_scale"):
+        for name in ("label_px", "title_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int)
+                                               and value >= MIN_LABEL_PX):
+                raise ValueError(f"dashboard {name} must be an int >= {MIN_LABEL_PX} px (legible "
+                                 f"at 1:1), got {value!r}")
+        if self.header_px and self.header_px < self.title_px + 2 * LABEL_PAD_PX:
+            raise ValueError(f"dashboard header_px ({self.header_px}) must fit title_px "
+                             f"({self.title_px}) and its padding, or be 0")
+        for name in ("trail_s", "flash_s", "overlap_alpha"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"dashboard {name} must be finite and >= 0, got {value!r}")
@@ -78,17 +101,66 @@ def _rgb255(gid: str | None) -> tuple[int, int, int]:
     return tuple(int(round(255 * c)) for c in gid_colour(gid))
 
 
-def _text(image, text, org, scale, colour, thickness=1) -> None:
-    cv2.putText(image, text, org, FONT, scale, (0, 0, 0), thickness + 2, cv2.LINE_AA)
-    cv2.putText(image, text, org, FONT, scale, colour, thickness, cv2.LINE_AA)
+def _scale(px: int) -> float:
+    return px / FONT_PX_PER_SCALE
+
+
+def label_size(lines: list[str], px: int) -> tuple[int, int]:
+    """Width and height (px) of a label block: its lines of ``px`` text and the halo's pad."""
+    width = max(cv2.getTextSize(line, FONT, _scale(px), 1)[0][0] for line in lines)
+    return (width + 2 * LABEL_PAD_PX,
+            len(lines) * px + (len(lines) - 1) * LINE_GAP_PX + 2 * LABEL_PAD_PX)
+
+
+def place_label(size: tuple[int, int], box: tuple[int, int, int, int], width: int,
+                rows: tuple[int, int], taken: list[tuple[int, int, int, int]] | None = None
+                ) -> tuple[int, int]:
+    """Top-left corner of a label block of ``size`` for ``box`` (x1, y1, x2, y2), inside
+    ``[0, width)`` and the ``rows`` band: right above the box, else right below it, else
+    stacked further above or below, the first spot that overlaps no block in ``taken``
+    (``(x, y, w, h)``, the labels placed so far; the new one is added); the first spot if
+    every one does."""
+    w, h = size
+    x1, y1, _, y2 = box
+    top, bottom = rows
+    x = int(np.clip(x1, 0, max(0, width - w)))
+    taken = [] if taken is None else taken
+    spots = []
+    for k in range(LABEL_STACK_TRIES):
+        spots += [y1 - 2 - h - k * h, y2 + 2 + k * h]
+    inside = [int(np.clip(y, top, max(top, bottom - h))) for y in spots
+              if top <= y <= bottom - h] or [int(np.clip(spots[0], top, max(top, bottom - h)))]
+    free = [y for y in inside if not any(
+        x < tx + tw and tx < x + w and y < ty + th and ty < y + h for tx, ty, tw, th in taken)]
+    y = (free or inside)[0]
+    taken.append((x, y, w, h))
+    return x, y
+
+
+def draw_label(image: np.ndarray, lines: list[str], corner: tuple[int, int], px: int,
+               colour) -> None:
+    """``lines`` of ``px`` text in ``colour`` on a dark halo block whose top-left is ``corner``
+    (the block is clipped to the image, which ``place_label`` avoids)."""
+    w, h = label_size(lines, px)
+    x, y = corner
+    ih, iw = image.shape[:2]
+    x0, y0, x1, y1 = max(0, x), max(0, y), min(iw, x + w), min(ih, y + h)
+    if x1 > x0 and y1 > y0:
+        block = image[y0:y1, x0:x1]
+        block[:] = (block * (1.0 - HALO_ALPHA) + np.array(HALO_RGB) * HALO_ALPHA).astype(np.uint8)
+    for i, line in enumerate(lines):
+        baseline = y + LABEL_PAD_PX + px + i * (px + LINE_GAP_PX)
+        cv2.putText(image, line, (x + LABEL_PAD_PX, baseline), FONT, _scale(px), colour, 1,
+                    cv2.LINE_AA)
 
 
 def draw_tile(image: np.ndarray, camera: NadirCamera, title: str, boxes: list[VehicleBox],
               polygons: list[np.ndarray], trails: list[tuple[str, np.ndarray]],
-              style: DashboardStyle) -> np.ndarray:
+              style: DashboardStyle, rows: tuple[int, int] | None = None) -> np.ndarray:
     """Annotate one drone's whole frame (``image``, any size of the camera's aspect) in place
     and return it. ``polygons``: ground rings ``(N, 2)``; ``trails``: ``(gid, ground points
-    (N, 2))``."""
+    (N, 2))``; ``rows``: the band the tile will keep (``road_band``), where labels must fit
+    (default the whole frame)."""
     h, w = image.shape[:2]
     scale = np.array([w / camera.spec.width_px, h / camera.spec.height_px])
 
@@ -103,18 +175,32 @@ def draw_tile(image: np.ndarray, camera: NadirCamera, title: str, boxes: list[Ve
     for gid, ground in trails:
         if len(ground) >= 2:
             cv2.polylines(image, [to_px(ground)], False, _rgb255(gid), 1, cv2.LINE_AA)
-    fs = style.font_scale
+    rows = rows or (0, h)
+    placed, taken = [], []
     for box in boxes:
         x1, y1, x2, y2 = (np.asarray(box.xyxy) * np.tile(scale, 2)).round().astype(int)
         colour = _rgb255(box.gid)
         cv2.rectangle(image, (x1, y1), (x2, y2), colour, 2 if box.handed_over else 1)
         compass = COMPASS[round(box.heading_deg / 45.0) % 8]
-        status = "" if box.moving else " stopped"
-        label = box.gid if box.gid is not None else f"local {box.local_id}"
-        _text(image, label, (x1, y1 - 12), fs, colour)
-        _text(image, f"{box.speed_kmh:.0f} km/h {compass}{status}", (x1, y1 - 3), fs * 0.85,
-              colour)
+        status = " stopped" if is_stopped(box.speed_kmh, box.moving) else ""
+        lines = [box.gid if box.gid is not None else f"local {box.local_id}",
+                 f"{box.speed_kmh:.0f} km/h {compass}{status}"]
+        corner = place_label(label_size(lines, style.label_px), (x1, y1, x2, y2), w, rows,
+                             taken)
+        placed.append((lines, corner, colour))
+    for lines, corner, colour in placed:  # over every box, so no box hides a label
+        draw_label(image, lines, corner, style.label_px, colour)
     return image
+
+
+def road_band(image_height: int, camera: NadirCamera, road_point: np.ndarray,
+              style: DashboardStyle) -> tuple[int, int]:
+    """The rows ``[top, bottom)`` of a frame ``image_height`` high that its tile keeps: the
+    tile's height centred on ``road_point`` (ground m), inside the frame."""
+    th = style.tile_size[1]
+    v = float(camera.ground_to_pixel(road_point)[0, 1]) * image_height / camera.spec.height_px
+    top = int(np.clip(round(v - th / 2), 0, image_height - th))
+    return top, top + th
 
 
 def crop_to_road(image: np.ndarray, camera: NadirCamera, road_point: np.ndarray,
@@ -126,10 +212,9 @@ def crop_to_road(image: np.ndarray, camera: NadirCamera, road_point: np.ndarray,
     if w != tw or h < th:
         raise ValueError(f"dashboard tile {title}: frame is {w}x{h}, want width {tw} and "
                          f"height >= {th}")
-    v = float(camera.ground_to_pixel(road_point)[0, 1]) * h / camera.spec.height_px
-    top = int(np.clip(round(v - th / 2), 0, h - th))
-    tile = np.ascontiguousarray(image[top:top + th])
-    _text(tile, title, (6, 16), 0.5, (255, 255, 255))
+    top, bottom = road_band(h, camera, road_point, style)
+    tile = np.ascontiguousarray(image[top:bottom])
+    draw_label(tile, [title], (0, 0), style.title_px, (255, 255, 255))
     return tile
 
 
@@ -148,5 +233,6 @@ def mosaic(tiles: list[np.ndarray], header: str, style: DashboardStyle) -> np.nd
         r, c = divmod(i, cols)
         out[style.header_px + r * h:style.header_px + (r + 1) * h, c * w:(c + 1) * w] = tile
     if style.header_px:
-        _text(out, header, (8, style.header_px - 9), 0.5, (255, 255, 255))
+        pad = (style.header_px - style.title_px - 2 * LABEL_PAD_PX) // 2
+        draw_label(out, [header], (4, pad), style.title_px, (255, 255, 255))
     return out

@@ -92,7 +92,7 @@ def render_dashboard(run, world, video: Path | None, snapshot: Path | None, *,
     """Write the dashboard video and/or snapshot; returns ``{"frames", "size", ...}``."""
     from sim_fleet.fleet.progress import FrameProgress
 
-    from analysis.dashboard import DashboardStyle, crop_to_road, draw_tile, mosaic
+    from analysis.dashboard import DashboardStyle, crop_to_road, draw_tile, mosaic, road_band
     from analysis.global_tracks import global_trajectories
     from handover.camera import NadirCamera
     from sim_fleet.render.frames import NadirRenderer, RenderStyle
@@ -136,7 +136,8 @@ def render_dashboard(run, world, video: Path | None, snapshot: Path | None, *,
             image = renderer.render(camera, vehicles, t, size)
             boxes = overlay.boxes(agent, k + 1, t, style.flash_s)
             gids |= {b.gid for b in boxes if b.gid}
-            draw_tile(image, camera, agent, boxes, polygons, trails, style)
+            band = road_band(image.shape[0], camera, centres[agent], style)
+            draw_tile(image, camera, agent, boxes, polygons, trails, style, rows=band)
             tiles.append(crop_to_road(image, camera, centres[agent], agent, style))
         handovers = int(np.searchsorted(overlay.handover_times, t, "right"))
         header = (f"skyrelay  {scenario}   t = {t:6.1f} s   {len(gids)} vehicles in view   "

@@ -40,3 +40,38 @@ def test_mosaic_stacks_tiles_under_the_header_and_refuses_other_sizes():
         mosaic([np.zeros((32, 64, 3), np.uint8)], "", style)
     with pytest.raises(ValueError, match="tile_size"):
         DashboardStyle(tile_size=(65, 64))
+
+
+def test_labels_are_12_px_text_on_a_dark_halo_and_stay_inside_the_band_and_width():
+    style = DashboardStyle(tile_size=(960, 240))
+    asphalt = np.full((540, 960, 3), 90, np.uint8)
+    # A box at the right edge and near the band's top: the label must move inside both.
+    box = VehicleBox((3780.0, 620.0, 3836.0, 660.0), "uav3-12", 12, 53.0, 90.0, True)
+    band = (150, 390)
+    draw_tile(asphalt, CAMERA, "uav3", [box], [], [], style, rows=band)
+    changed = np.flatnonzero((asphalt != 90).any(axis=2).any(axis=0))
+    assert changed.max() <= 959 and changed.min() > 960 - 200  # the label ends at the edge
+    dark = (asphalt < 40).all(axis=2)  # the halo: black at 70 % over grey 90
+    rows = np.flatnonzero(dark.any(axis=1))
+    assert band[0] <= rows.min() and rows.max() < band[1]
+    colour = np.array([round(255 * c) for c in gid_colour("uav3-12")])
+    ink = np.abs(asphalt.astype(int) - colour).sum(axis=2) < 60
+    ink_rows = np.flatnonzero(ink[rows.min():rows.max() + 1].any(axis=1))
+    first_line = ink_rows[ink_rows < ink_rows.min() + style.label_px + 2]
+    assert first_line.max() - first_line.min() + 1 >= 12  # the ID's glyphs, at 1:1
+
+
+def test_stopped_shows_for_slow_tracks_and_labels_do_not_overlap_when_there_is_room():
+    from analysis.dashboard import label_size, place_label
+    from analysis.status import status_word
+
+    assert status_word(0.0, True) == "stopped"  # a track that began standing
+    assert status_word(40.0, True) == "moving" and status_word(40.0, False) == "stopped"
+    taken: list = []
+    size = label_size(["uav1-1", "50 km/h E"], 13)
+    spots = [place_label(size, (100, 120, 140, 136), 960, (0, 240), taken) for _ in range(3)]
+    assert len(set(spots)) == 3 and len(taken) == 3  # three cars at one place
+    ys = sorted(y for _, y in spots)
+    assert all(b - a >= size[1] for a, b in zip(ys, ys[1:]))  # no label on another
+    with pytest.raises(ValueError, match="label_px"):
+        DashboardStyle(label_px=8)
