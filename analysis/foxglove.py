@@ -129,9 +129,10 @@ def swarm_scene(swarm: Swarm, when: dict) -> dict:
                     "color": _rgba(FOOTPRINT_RGBA), "text": agent}]))
     for edge in swarm.edges:
         ring = np.asarray(edge.polygon.exterior.coords)
+        zones = ",".join(map(str, edge.zones))
         entities.append(_entity(f"overlap/{edge.name}", when,
                                 lines=[_loop(ring, OVERLAP_RGBA, 2.0)],
-                                metadata=[{"key": "zones", "value": ",".join(map(str, edge.zones))}]))
+                                metadata=[{"key": "zones", "value": zones}]))
     return {"deletions": [], "entities": entities}
 
 

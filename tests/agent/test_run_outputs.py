@@ -126,14 +126,101 @@ def test_od_of_the_run_folder_equals_the_in_process_run(run):
         assert (work / "plots" / name).stat().st_size > 5_000
 
 
+def test_export_mcap_holds_the_run_in_foxglove_schemas(run):
+    from mcap.reader import make_reader
+
+    work, _ = run
+    out = work / "run.mcap"
+    assert cli(["export", str(work), "--mcap", str(out), "--origin", "35.1856,33.3823,160"]) == 0
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        schemas = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        messages: dict[str, list] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            messages.setdefault(channel.topic, []).append(
+                (message.log_time, json.loads(message.data)))
+    assert {t: s.name for t, s in schemas.items()} == {
+        "/swarm/scene": "foxglove.SceneUpdate", "/swarm/map": "foxglove.GeoJSON",
+        "/vehicles/scene": "foxglove.SceneUpdate", "/vehicles/fix": "foxglove.LocationFix",
+        "/drones/fix": "foxglove.LocationFix"}
+    assert all(s.encoding == "jsonschema" for s in schemas.values())
+    swarm = messages["/swarm/scene"][0][1]["entities"]
+    assert sorted(e["id"] for e in swarm) == [
+        "footprint/uav1", "footprint/uav2", "footprint/uav3",
+        *sorted(e["id"] for e in swarm if e["id"].startswith("overlap/"))]
+    assert sum(e["id"].startswith("overlap/") for e in swarm) == 4
+    assert all(len(e["lines"][0]["points"]) >= 4 for e in swarm)
+    scenes = messages["/vehicles/scene"]
+    assert len(scenes) == round(DURATION_S * 10)  # one scene per frame time
+    gids = {e["id"] for _, scene in scenes for e in scene["entities"]}
+    fixes = messages["/vehicles/fix"]
+    assert {fix["frame_id"] for _, fix in fixes} == gids
+    assert all(34.0 < fix["latitude"] < 36.0 and 33.0 < fix["longitude"] < 34.0
+               for _, fix in fixes)
+    first = scenes[0][1]["entities"][0]
+    assert first["cubes"][0]["size"]["x"] > 0 and first["id"] in first["texts"][0]["text"]
+    drones = {fix["frame_id"] for _, fix in messages["/drones/fix"]}
+    assert drones == {"uav1", "uav2", "uav3"}
+    times = [t for topic in messages.values() for t, _ in topic]
+    assert min(times) >= 1_767_225_600 * 10**9  # the simulated flight's epoch, in ns
+    from sim_fleet.fleet.run_dir import open_run
+
+    assert gids == {g for ids in open_run(work).output.all_gids().values() for g in ids.values()}
+    # Without an origin there are no lat/lon for the fixes: one line, exit code 2.
+    assert cli(["export", str(work), "--mcap", str(work / "no.mcap")]) == 2
+
+
+def test_render_run_writes_only_what_it_is_asked_for(run, tmp_path):
+    work, _ = run
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in work.iterdir() if p.is_file())
+    snapshot = tmp_path / "only.png"
+    assert cli(["render-run", str(work), "--snapshot", str(snapshot), "--at", "3"]) == 0
+    assert snapshot.stat().st_size > 10_000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["only.png"]
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in work.iterdir() if p.is_file()) \
+        == before  # no video, no default snapshot
+
+
+def test_overwrite_removes_the_earlier_runs_files_and_nothing_else(tmp_path):
+    from sim_fleet.fleet.run_dir import clear_run, holds_run
+
+    (tmp_path / "agents" / "uav1").mkdir(parents=True)
+    (tmp_path / "agents" / "uav1" / "tracks.csv").write_text("old rows\n")
+    for name in ("run.json", "swarm.toml", "swarm.uav2.toml", "notes.txt"):
+        (tmp_path / name).write_text("x")
+    assert holds_run(tmp_path)
+    clear_run(tmp_path)
+    assert not holds_run(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+def test_the_fleet_video_is_h264_that_browsers_play(run):
+    work, _ = run
+    data = (work / "out.mp4").read_bytes()
+    assert data[4:8] == b"ftyp" and b"avc1" in data[:4096]  # H.264, not FMP4
+    assert data.index(b"moov") < data.index(b"mdat")  # the index first: plays while loading
+
+
+def test_fleet_refuses_a_work_folder_that_holds_a_run(run, capsys):
+    work, _ = run
+    before = (work / "run.json").read_text()
+    assert cli(["fleet", "--scenario", "merge", "--duration", "2", "--work", str(work),
+                "--no-monitor"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "already holds a run" in err[-1] and "--overwrite" in err[-1]
+    assert (work / "run.json").read_text() == before  # nothing touched
+
+
 @pytest.mark.parametrize("argv, message", [
     (["export", "/nonexistent"], "not a fleet run folder"),
     (["export", "--live", "--out", "x"], "needs --swarm"),
     (["od", "--methods", "bogus"], "unknown 'bogus'"),
     (["render-run", "/nonexistent", "--stride", "0"], "--stride must be >= 1"),
+    (["export", "/nonexistent"], "nothing to write"),
 ])
 def test_bad_arguments_give_one_line_and_exit_code_2(argv, message, capsys, tmp_path):
-    if "--out" not in argv and argv[0] == "export":
+    if "--out" not in argv and argv[0] == "export" and message != "nothing to write":
         argv = [*argv, "--out", str(tmp_path / "x")]
     assert cli(argv) == 2
     assert message in capsys.readouterr().err.strip().splitlines()[-1]
