@@ -6,8 +6,10 @@
 A passive Zenoh peer (``protocol.zenoh_bus.SwarmListener``) on ``skyrelay/<swarm>/*/tracks``,
 ``*/claims/*`` and the liveliness tokens. It keeps a table of the vehicles in view (global ID,
 drone, speed km/h, heading, moving or stopped, handovers so far), redrawn in place when stdout
-is a terminal, and prints the stream of events: each handover (a claim: the downstream drone
-took the upstream's ID) and each drone coming up or going away. ``--json`` prints one JSON
+is a terminal and cut to its height (the header stays; a last row says how many more), and
+prints the stream of events in data-time order (``EventOrder``): each handover (a claim: the
+downstream drone took the upstream's ID) and each drone coming up or going away. A vehicle
+slower than ``analysis.status.STOPPED_BELOW_KMH`` reads stopped. ``--json`` prints one JSON
 object per line instead: ``{"event": "handover" | "tracks" | "peer", ...}``.
 """
 
@@ -15,15 +17,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import shutil
 import sys
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
 from agent.command import CliError
+from analysis.status import status_word
 from handover.geodesy import bearing_deg
 from handover.messages import Claim, InboxItem, PeerState, TrackState, TrackUpdate
 
@@ -32,6 +37,7 @@ HELP = "show the global IDs of a swarm live: vehicles, drones and handovers"
 POLL_S = 0.1  # how often the listener's queue is drained
 REDRAW_S = 0.5  # how often the table is redrawn on a terminal
 RECENT_EVENTS = 12  # events shown under the live table
+REORDER_HOLD_S = 2.0  # wall s an event line waits for earlier ones from slower drones
 CLEAR_SCREEN = "\x1b[H\x1b[2J"
 STALE_S = 3.0  # data s: a drone's tracks older than this behind its newest are not shown
 MPS_TO_KMH = 3.6
@@ -89,19 +95,29 @@ class Monitor:
                     best[key] = _Seen(drone, update.t, track)
         return [best[k] for k in sorted(best)]
 
-    def table(self) -> str:
+    def table(self, max_rows: int | None = None) -> str:
+        """The header, a row per vehicle in view and a summary line; at most ``max_rows``
+        vehicle rows (the last of them then says how many more there are), so the header
+        stays on a terminal of fixed height."""
         rows = [(f"{'global ID':<16} {'drone':<8} {'km/h':>6} {'heading':>9} {'state':<8} "
                 f"{'handovers':>9}")]
-        for seen in self.vehicles():
+        vehicles = self.vehicles()
+        shown = vehicles
+        if max_rows is not None and len(vehicles) > max(1, max_rows):
+            shown = vehicles[:max(1, max_rows) - 1]
+        for seen in shown:
             s = seen.track
             bearing = bearing_deg(s.heading)
+            kmh = s.speed * MPS_TO_KMH
             rows.append(
-                f"{s.gid or '(pending)':<16} {seen.drone:<8} {s.speed * MPS_TO_KMH:6.1f} "
+                f"{s.gid or '(pending)':<16} {seen.drone:<8} {kmh:6.1f} "
                 f"{bearing:5.0f} {COMPASS[round(bearing / 45.0) % 8]:<3} "
-                f"{'moving' if s.moving else 'stopped':<8} {self.handovers[s.gid or '']:9d}")
+                f"{status_word(kmh, s.moving):<8} {self.handovers[s.gid or '']:9d}")
+        if len(shown) < len(vehicles):
+            rows.append(f"... {len(vehicles) - len(shown)} more vehicles")
         drones = " ".join(f"{a}:{'up' if up else 'DOWN'}" for a, up in sorted(self.alive.items()))
         total = sum(self.handovers.values())
-        rows.append(f"{len(rows) - 1} vehicles in view, {total} handovers; drones {drones}")
+        rows.append(f"{len(vehicles)} vehicles in view, {total} handovers; drones {drones}")
         return "\n".join(rows)
 
 
@@ -121,29 +137,79 @@ def event_line(event: dict) -> str | None:
     return None
 
 
+class EventOrder:
+    """Events put back in data-time order. A handover's time is its vehicle's entry into the
+    overlap, and it is decided when the upstream's watermark allows, so drones' claims arrive
+    out of that order; a drone's coming and going takes the newest data time seen. The stream
+    holds each line ``hold_s`` wall seconds and prints what is due sorted; the live table keeps
+    its latest ``RECENT_EVENTS`` sorted."""
+
+    def __init__(self, hold_s: float = REORDER_HOLD_S) -> None:
+        self.hold_s = hold_s
+        self._held: list[tuple[float, int, float, str]] = []  # (t, arrival, wall, line)
+        self._arrivals = 0
+        self.newest_t = -math.inf
+
+    def add(self, event: dict, line: str, wall: float) -> None:
+        t = event.get("t", self.newest_t)
+        self.newest_t = max(self.newest_t, t)
+        self._arrivals += 1
+        self._held.append((t, self._arrivals, wall, line))
+
+    def due(self, wall: float) -> list[str]:
+        """The lines held ``hold_s`` or longer (all of them with ``wall=inf``), in time order:
+        each line once a line that arrived before it is due, so none is passed by a later one."""
+        self._held.sort()
+        ripe = [h for h in self._held if wall - h[2] >= self.hold_s]
+        if not ripe:
+            return []
+        cut = max(h[0] for h in ripe)
+        out = [h for h in self._held if h[0] <= cut]
+        self._held = [h for h in self._held if h[0] > cut]
+        return [h[3] for h in out]
+
+    def recent(self, n: int = RECENT_EVENTS) -> list[str]:
+        """The ``n`` latest arrivals, in time order (the live table's view; nothing leaves)."""
+        self._held = sorted(self._held, key=lambda h: h[1])[-n:]
+        return [h[3] for h in sorted(self._held)]
+
+
+def table_rows(terminal_lines: int) -> int:
+    """Vehicle rows that fit a terminal ``terminal_lines`` high under the live redraw: the
+    header, the summary, a blank line and the recent events, and the cursor's last line."""
+    return max(1, terminal_lines - 4 - RECENT_EVENTS)
+
+
 def watch(listener, monitor: Monitor, stop: threading.Event, *, out: TextIO,
           as_json: bool = False, live_table: bool = False,
-          duration_s: float | None = None) -> None:
+          duration_s: float | None = None, clock=time.monotonic,
+          terminal_lines=lambda: shutil.get_terminal_size().lines) -> None:
     """Drain ``listener`` (a ``SwarmListener``) into ``monitor`` until ``stop`` or
-    ``duration_s`` (wall s). Prints each event as a line (JSON with ``as_json``); with
-    ``live_table`` redraws the table in place with the latest events under it."""
-    end = None if duration_s is None else time.monotonic() + duration_s
-    recent: deque[str] = deque(maxlen=RECENT_EVENTS)
+    ``duration_s`` (wall s). Prints each event as a line (JSON with ``as_json``), in data-time
+    order (``EventOrder``); with ``live_table`` redraws the table in place, cut to the
+    terminal's height, with the latest events under it."""
+    end = None if duration_s is None else clock() + duration_s
+    order = EventOrder()
     next_draw = 0.0
-    while not stop.is_set() and (end is None or time.monotonic() < end):
+    while not stop.is_set() and (end is None or clock() < end):
+        now = clock()
         for event in monitor.ingest(listener.poll()):
             line = json.dumps(event) if as_json else event_line(event)
-            if line is None:
-                continue
-            if live_table:
-                recent.append(line)
-            else:
+            if line is not None:
+                order.add(event, line, now)
+        if live_table:
+            if now >= next_draw:
+                table = monitor.table(max_rows=table_rows(terminal_lines()))
+                print(CLEAR_SCREEN + table + "\n\n" + "\n".join(order.recent()), file=out,
+                      flush=True)
+                next_draw = now + REDRAW_S
+        else:
+            for line in order.due(now):
                 print(line, file=out, flush=True)
-        if live_table and time.monotonic() >= next_draw:
-            print(CLEAR_SCREEN + monitor.table() + "\n\n" + "\n".join(recent), file=out,
-                  flush=True)
-            next_draw = time.monotonic() + REDRAW_S
         stop.wait(POLL_S)
+    if not live_table:
+        for line in order.due(math.inf):
+            print(line, file=out, flush=True)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
