@@ -47,6 +47,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from agent.agent_outputs import AgentOutputs
+from agent.bad_messages import BadMessageReport
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
 from perception.local_stage import LocalStage
@@ -155,6 +156,7 @@ class AgentProcess:
         self.max_lag_s = 0.0
         self._watermark_lags: deque[float] = deque(maxlen=KEPT_WATERMARK_LAGS)
         self._start_at = self.options.start_at_unix_s
+        self._bad = BadMessageReport(self._log, clock, first_lines=LOGGED_ERRORS)
         self.bus: ZenohBus | None = None
 
     def _neighbours(self) -> list[str]:
@@ -177,6 +179,8 @@ class AgentProcess:
                 self._collect()
             if not stop.is_set():
                 stop.wait(self.options.linger_s)
+            self._bad.close(self.bus)
+            self.counts["decode_errors_logged"] = self._bad.logged
             summary = self._summary(now, self._clock() - wall0)
             self._out.summary(summary)
             self._log(f"done: {summary['frames']} frames, {summary['handovers']} handovers, "
@@ -398,10 +402,8 @@ class AgentProcess:
             self.counts["handovers"] += a.upstream is not None
 
     def _log_errors(self) -> None:
-        for exc in self.bus.take_errors():
-            if self.counts["decode_errors_logged"] < LOGGED_ERRORS:
-                self._log(f"dropped a bad message: {exc}")
-                self.counts["decode_errors_logged"] += 1
+        self._bad.poll(self.bus)
+        self.counts["decode_errors_logged"] = self._bad.logged
 
     def _summary(self, now: float, wall_s: float) -> dict:
         bus = self.bus
@@ -411,7 +413,7 @@ class AgentProcess:
             "bad_det_lines": getattr(self.frames, "bad_lines", 0),
             "last_data_t": now if math.isfinite(now) else None,
             "wall_s": round(wall_s, 3), "max_lag_s": round(self.max_lag_s, 4),
-            "bus": asdict(bus.stats),
+            "bus": asdict(bus.stats), "bad_messages": self._bad.counts(bus),
             "one_hop_ms": _quantiles_ms(bus.one_hop_latencies_s()),
             "watermark_lag_ms": _quantiles_ms(list(self._watermark_lags)),
             "impaired": {"duplicated": bus.duplicated, "reordered": bus.reordered}

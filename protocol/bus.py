@@ -87,6 +87,10 @@ class Bus(Protocol):
         """The decode errors since the last call (the latest few; ``stats`` counts all)."""
         ...
 
+    def error_kinds(self) -> dict[str, int]:
+        """Every decode error since the endpoint was made, counted by ``DecodeError.kind``."""
+        ...
+
     def close(self) -> None:
         """Leave the network: neighbours see this agent go away. Idempotent."""
         ...

@@ -22,7 +22,15 @@ from typing import Any
 import msgpack
 
 from handover.messages import InboxItem, ResyncFloor, WireMessage
-from protocol.errors import DecodeError, EncodeError
+from protocol.errors import (
+    NOT_A_MESSAGE,
+    NOT_MSGPACK,
+    OVERSIZED,
+    WRONG_VERSION,
+    DecodeError,
+    EncodeError,
+    reason,
+)
 from protocol.registry import MESSAGES, MessageKind, MessageRegistry
 from protocol.wire_fields import (
     MAX_TRACKS,
@@ -55,11 +63,12 @@ def to_wire(msg: InboxItem, registry: MessageRegistry = MESSAGES) -> dict[str, A
 def from_wire(data: object, registry: MessageRegistry = MESSAGES) -> WireMessage | ResyncFloor:
     """The message a received map stands for; ``DecodeError`` for anything invalid."""
     if not isinstance(data, dict):
-        raise DecodeError(f"message must be a map, got {show(data)}")
+        raise DecodeError(f"message must be a map, got {show(data)}", NOT_A_MESSAGE)
     tag = data.get("k")
     kind = registry.by_tag(tag) if isinstance(tag, str) else None
     if kind is None:
-        raise DecodeError(f"message.k must be one of {registry.tags}, got {show(tag)}")
+        raise DecodeError(f"message.k must be one of {registry.tags}, got {show(tag)}",
+                          NOT_A_MESSAGE)
     return _read(kind, data)
 
 
@@ -68,7 +77,7 @@ def _read(kind: MessageKind, data: dict[str, Any]) -> Any:
     version = fields.get("v")
     if type(version) is not int or version != SCHEMA_VERSION:
         raise DecodeError(f"{kind.tag}.v: unsupported schema version {show(version)}, "
-                          f"this build speaks {SCHEMA_VERSION}")
+                          f"this build speaks {SCHEMA_VERSION}", WRONG_VERSION)
     return kind.cls(sender=fields.ident("from"), t=fields.time("t"),
                     **read_fields(fields, kind.fields))
 
@@ -86,10 +95,11 @@ def decode(data: bytes | bytearray | memoryview,
            registry: MessageRegistry = MESSAGES) -> WireMessage | ResyncFloor:
     """The wire message in ``data``; ``DecodeError`` (and never another exception) otherwise."""
     if not isinstance(data, bytes | bytearray | memoryview):
-        raise DecodeError(f"payload must be bytes, got {type(data).__name__}")
+        raise DecodeError(f"payload must be bytes, got {type(data).__name__}", NOT_MSGPACK)
     size = memoryview(data).nbytes
     if size > MAX_PAYLOAD_BYTES:
-        raise DecodeError(f"payload is {size} bytes, over MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}")
+        raise DecodeError(f"payload is {size} bytes, over MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}",
+                          OVERSIZED)
     # The array and map limits bound what a hostile payload can make us allocate.
     unpacker = msgpack.Unpacker(raw=False, strict_map_key=True, max_buffer_size=MAX_PAYLOAD_BYTES,
                                 max_array_len=MAX_TRACKS, max_map_len=MAX_WATERMARK_PEERS)
@@ -97,9 +107,11 @@ def decode(data: bytes | bytearray | memoryview,
         unpacker.feed(data)
         obj = unpacker.unpack()
     except msgpack.OutOfData:
-        raise DecodeError(f"truncated msgpack payload ({size} bytes)") from None
+        raise DecodeError(f"truncated msgpack payload ({size} bytes)", NOT_MSGPACK) from None
     except Exception as exc:  # the C unpacker raises many types (ValueError, StackError, ...)
-        raise DecodeError(f"malformed msgpack payload: {exc}") from exc
+        raise DecodeError(f"malformed msgpack payload ({size} bytes): {reason(exc)}",
+                          NOT_MSGPACK) from exc
     if unpacker.tell() != size:
-        raise DecodeError(f"{size - unpacker.tell()} trailing bytes after the message")
+        raise DecodeError(f"{size - unpacker.tell()} trailing bytes after the message",
+                          NOT_MSGPACK)
     return from_wire(obj, registry)

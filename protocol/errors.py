@@ -22,8 +22,29 @@ class EncodeError(ProtocolError):
     """A message cannot be encoded: peers would reject it, or it is not a wire message."""
 
 
+# What was wrong with a received payload, for the per-kind counts and summaries.
+NOT_MSGPACK = "not msgpack"  # truncated, malformed or trailing bytes
+OVERSIZED = "oversized"
+NOT_A_MESSAGE = "not a message"  # not a map, or an unknown kind
+WRONG_VERSION = "wrong version"
+BAD_FIELD = "bad field"  # a field missing, of the wrong type or out of range
+WRONG_KEY = "wrong key"  # the key names another swarm, sender, topic or receiver
+TRANSPORT = "transport"  # a sample, query or reply the transport could not read
+
+
 class DecodeError(ProtocolError):
-    """Received bytes are not a valid wire message of this schema version."""
+    """Received bytes are not a valid wire message of this schema version; ``kind`` says
+    which way (one of the constants above)."""
+
+    def __init__(self, message: str, kind: str = BAD_FIELD) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+def reason(exc: BaseException) -> str:
+    """An exception's message, or its type's name when it has none (so a log line never
+    ends in an empty reason)."""
+    return str(exc) or type(exc).__name__
 
 
 class BusClosedError(ProtocolError):

@@ -17,7 +17,7 @@ and dropped. So every payload offered to ``accept`` ends in exactly one of ``del
 from __future__ import annotations
 
 import threading
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Sized
 from dataclasses import fields
 
@@ -25,7 +25,7 @@ from handover.messages import InboxItem, PeerState, ResyncFloor, WireMessage
 from protocol import keys
 from protocol.bus import BusStats
 from protocol.codec import decode
-from protocol.errors import DecodeError
+from protocol.errors import OVERSIZED, WRONG_KEY, DecodeError
 from protocol.network import NetworkParams
 from protocol.rate_limit import SenderLimits
 from protocol.registry import MESSAGES, MessageRegistry
@@ -43,15 +43,16 @@ def checked_message(swarm: str, key: str, payload: bytes, receiver: str | None,
     try:
         parts = keys.parse_key(key, registry)
     except ValueError as exc:
-        raise DecodeError(str(exc)) from None
+        raise DecodeError(str(exc), WRONG_KEY) from None
     kind = registry.kind_of(msg)  # decode gives only registered kinds
     topics = kind.topics
     if parts.swarm != swarm or parts.agent != msg.sender or parts.topic not in topics:
         raise DecodeError(f"{type(msg).__name__} from {msg.sender!r} on key {key!r}: the key "
-                          f"must be {swarm}/{msg.sender}/{' or '.join(topics)}")
+                          f"must be {swarm}/{msg.sender}/{' or '.join(topics)}", WRONG_KEY)
     if kind.addressed and (
             parts.peer != msg.receiver or receiver is not None and msg.receiver != receiver):
-        raise DecodeError(f"{type(msg).__name__} to {msg.receiver!r} on key {key!r}")
+        raise DecodeError(f"{type(msg).__name__} to {msg.receiver!r} on key {key!r}",
+                          WRONG_KEY)
     return msg
 
 
@@ -83,6 +84,7 @@ class ReceiveInbox:
         self._payloads = 0
         self.counters = dict.fromkeys((f.name for f in fields(BusStats)), 0)
         self.errors: deque[DecodeError] = deque(maxlen=KEPT_ERRORS)
+        self.kinds: Counter[str] = Counter()  # every decode error, by DecodeError.kind
         self._latencies: deque[float] = deque(maxlen=KEPT_LATENCIES)
 
     def accept(self, key: str, payload: Sized) -> None:
@@ -95,7 +97,7 @@ class ReceiveInbox:
                 return
             if size > self._max_payload:  # refused before any copy
                 self._error(DecodeError(f"payload on {key} is {size} bytes, over "
-                                        f"max_payload_bytes={self._max_payload}"))
+                                        f"max_payload_bytes={self._max_payload}", OVERSIZED))
                 return
             if self._payloads >= self._capacity:
                 self.counters["dropped"] += 1
@@ -115,6 +117,7 @@ class ReceiveInbox:
 
     def _error(self, exc: DecodeError) -> None:
         self.counters["decode_errors"] += 1
+        self.kinds[exc.kind] += 1
         self.errors.append(exc)
 
     def count(self, name: str, n: int = 1) -> None:
@@ -162,3 +165,8 @@ class ReceiveInbox:
     def stats(self) -> BusStats:
         with self._lock:
             return BusStats(**self.counters)
+
+    def error_kinds(self) -> dict[str, int]:
+        """Every decode error so far, counted by kind (``protocol.errors``)."""
+        with self._lock:
+            return dict(self.kinds)

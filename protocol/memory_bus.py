@@ -27,7 +27,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
@@ -291,6 +291,7 @@ class InMemoryBus:
         self._inbox: list[tuple[float, int, bytes | InboxItem]] = []  # heap: (due_s, order, item)
         self._counters = _Counters()
         self._errors: deque[DecodeError] = deque(maxlen=KEPT_ERRORS)
+        self._kinds: Counter[str] = Counter()
 
     @property
     def agent(self) -> str:
@@ -320,6 +321,7 @@ class InMemoryBus:
                     item = decode(item, self._network.registry)
                 except DecodeError as exc:
                     self._network._count(self, "decode_errors")
+                    self._kinds[exc.kind] += 1
                     self._errors.append(exc)
                     continue
             if not isinstance(item, PeerState):
@@ -331,6 +333,9 @@ class InMemoryBus:
         taken = list(self._errors)
         self._errors.clear()
         return taken
+
+    def error_kinds(self) -> dict[str, int]:
+        return dict(self._kinds)
 
     def close(self) -> None:
         if not self._closed:

@@ -72,7 +72,7 @@ from handover.messages import InboxItem, Offer, PeerState, ResyncFloor, WireMess
 from protocol import keys
 from protocol.bus import BusStats
 from protocol.codec import decode, encode
-from protocol.errors import BusClosedError, DecodeError, EncodeError
+from protocol.errors import TRANSPORT, BusClosedError, DecodeError, EncodeError, reason
 from protocol.keys import Topic
 from protocol.inbox import KEPT_ERRORS, ReceiveInbox
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
@@ -144,7 +144,7 @@ class _Session:
                 self._stamp(sample.attachment)
                 self.inbox.accept(str(sample.key_expr), sample.payload)
         except Exception as exc:  # noqa: BLE001 (a Zenoh callback must never raise)
-            self.inbox.error(DecodeError(f"unreadable sample: {exc}"))
+            self.inbox.error(DecodeError(f"unreadable sample: {reason(exc)}", TRANSPORT))
 
     def _stamp(self, attachment: zenoh.ZBytes | None) -> None:
         if self.stamp_clock is None or attachment is None:
@@ -247,6 +247,9 @@ class ZenohBus:
     def take_errors(self) -> list[DecodeError]:
         return self._core.inbox.take_errors()
 
+    def error_kinds(self) -> dict[str, int]:
+        return self._core.inbox.error_kinds()
+
     def close(self) -> None:
         """Undeclare everything and leave; neighbours see the token go. Idempotent."""
         self._core.close()
@@ -316,7 +319,8 @@ class ZenohBus:
                 return
             raw = reply.ok.payload.to_bytes()
             if len(raw) != STAMP.size or not math.isfinite(t_peer := STAMP.unpack(raw)[0]):
-                self._core.inbox.error(DecodeError(f"clock reply of {peer!r}: {raw[:16]!r}"))
+                self._core.inbox.error(DecodeError(f"clock reply of {peer!r}: {raw[:16]!r}",
+                                                   TRANSPORT))
                 return
             with self._probe_lock:
                 self._clock_probes.append((peer, t_sent, t_peer, t_back))
@@ -338,7 +342,8 @@ class ZenohBus:
                 for offer in provider(parts.peer):
                     query.reply(query.key_expr, encode(offer))
         except (ValueError, EncodeError) as exc:
-            self._core.inbox.error(DecodeError(f"buffer query {query.key_expr}: {exc}"))
+            self._core.inbox.error(DecodeError(f"buffer query {query.key_expr}: {reason(exc)}",
+                                               TRANSPORT))
         finally:
             query.drop()
 
@@ -386,6 +391,9 @@ class SwarmListener:
 
     def take_errors(self) -> list[DecodeError]:
         return self._core.inbox.take_errors()
+
+    def error_kinds(self) -> dict[str, int]:
+        return self._core.inbox.error_kinds()
 
     def close(self) -> None:
         self._core.close()
