@@ -6,8 +6,10 @@
     items = inbox.decoded("uav2")        # loop thread: decode and check each payload
 
 ``accept`` runs the cheap checks before anything is copied or decoded: the sender's token
-buckets of messages and bytes (``protocol.rate_limit``; excess counted in ``rate_limited``), then
-``max_payload_bytes`` (a decode error), then the queue's capacity (``dropped``). ``decoded``
+buckets of messages and bytes (``protocol.rate_limit``; excess counted in ``rate_limited``), and
+``max_payload_bytes`` (a decode error of kind ``oversized``, whatever the buckets said: a
+payload too large for the byte bucket is still reported as too large, and still spends the
+sender's budget), then the queue's capacity (``dropped``). ``decoded``
 decodes in the caller's thread and checks each message against its key
 (``checked_message``); a failure is counted in ``decode_errors``, kept for ``take_errors``
 and dropped. So every payload offered to ``accept`` ends in exactly one of ``delivered``,
@@ -92,12 +94,13 @@ class ReceiveInbox:
         size = len(payload)
         with self._lock:
             self.counters["bytes_received"] += size  # good or bad, admitted or not
-            if not self._limits.admit(sender_of(key), self._clock(), size):
-                self.counters["rate_limited"] += 1
-                return
-            if size > self._max_payload:  # refused before any copy
+            admitted = self._limits.admit(sender_of(key), self._clock(), size)
+            if size > self._max_payload:  # refused before any copy, named for what it is
                 self._error(DecodeError(f"payload on {key} is {size} bytes, over "
                                         f"max_payload_bytes={self._max_payload}", OVERSIZED))
+                return
+            if not admitted:
+                self.counters["rate_limited"] += 1
                 return
             if self._payloads >= self._capacity:
                 self.counters["dropped"] += 1

@@ -34,7 +34,7 @@ class NetworkParams:
     whose peer is down, so a restarted neighbour is reached again within about the latter.
     max_payload_bytes: a received payload larger than this (bytes) is counted and dropped
     before it is copied or decoded; at most the codec's MAX_PAYLOAD_BYTES. Zenoh itself drops
-    reassembled messages over this plus ``ZENOH_HEADROOM_BYTES`` (those are not counted).
+    messages over ``protocol.zenoh_bus.ZENOH_RX_MAX_BYTES`` (16 MiB) unseen, so uncounted.
     sender_rate_msgs_per_s / sender_burst_msgs, sender_rate_bytes_per_s / sender_burst_bytes:
     each neighbour's payloads are admitted by two token buckets, of this rate (messages/s,
     bytes/s) and depth (messages, bytes; the bytes' at least ``max_payload_bytes``); the excess

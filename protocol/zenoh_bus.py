@@ -22,7 +22,8 @@ sender, topic or receiver than the message, is counted in ``stats.decode_errors`
 
 What a neighbour can make us queue is bounded before anything is copied or decoded (the
 ``[network]`` limits of ``protocol.network.NetworkParams``): a payload over
-``max_payload_bytes`` is a decode error, and each sender's payloads pass a token bucket
+``max_payload_bytes`` (up to Zenoh's own reassembly bound, ``ZENOH_RX_MAX_BYTES``, 16 MiB)
+is a decode error, and each sender's payloads pass a token bucket
 (``protocol.rate_limit``) whose excess is counted in ``stats.rate_limited`` and dropped, so a
 flooding neighbour spends its own budget, not the others' or the loop's.
 
@@ -78,7 +79,9 @@ from protocol.inbox import KEPT_ERRORS, ReceiveInbox
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
 from protocol.registry import MESSAGES, Delivery, MessageKind
 
-ZENOH_HEADROOM_BYTES = 4096  # key expression and headers around a payload in a Zenoh message
+# Zenoh's reassembly bound per message: 256 of our largest payloads, a few MB of memory per
+# link at worst. Only a payload larger than this leaves no count (Zenoh drops it inside).
+ZENOH_RX_MAX_BYTES = 16 * 1024 * 1024
 BufferProvider = Callable[[str], list[Offer | ResyncFloor]]
 
 
@@ -108,8 +111,10 @@ def zenoh_config(listen: Iterable[str], connect: Iterable[str], params: NetworkP
         ("scouting/multicast/enabled", False), ("transport/link/tx/lease", params.lease_ms),
         ("transport/link/tx/queue/congestion_control/block/wait_before_close",
          params.block_timeout_ms * 1000),  # in microseconds
-        # Zenoh reassembles fragmented messages up to this size; ours are never larger.
-        ("transport/link/rx/max_message_size", params.max_payload_bytes + ZENOH_HEADROOM_BYTES),
+        # Zenoh reassembles fragmented messages up to this size and drops larger ones
+        # unseen; well above max_payload_bytes, so that an oversized payload reaches the
+        # inbox, which counts it (as "oversized") before any copy.
+        ("transport/link/rx/max_message_size", ZENOH_RX_MAX_BYTES),
         # No time spent discovering peers at open: the endpoints are explicit, and the agent
         # waits for its neighbours' liveliness tokens before relying on them.
         ("scouting/delay", 0),

@@ -156,6 +156,29 @@ def test_malformed_and_misaddressed_payloads_are_counted_and_dropped(buses):
     assert any("over max_payload_bytes=65536" in str(e) for e in errors)
 
 
+def test_payloads_far_over_the_limit_are_counted_as_oversized_not_lost_in_zenoh(buses):
+    _, uav2, _ = buses
+    raw = zenoh.open(zenoh_config([], [uav2.config.listen[0]], NetworkParams()))
+    try:
+        publisher = raw.declare_publisher(f"skyrelay/{SWARM}/uav1/offers/uav2",
+                                          congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + WAIT_S
+        while not publisher.matching_status.matching:
+            assert time.monotonic() < deadline, "uav2's subscriber never reached the raw peer"
+            time.sleep(0.01)
+        # Over the codec's limit by a little, by far (more than a sender's byte budget),
+        # and by a factor of 30: before, Zenoh dropped all three unseen.
+        for size in (MAX_PAYLOAD_BYTES + 5000, 300_000, 2_000_000):
+            publisher.put(b"\x00" * size)
+        while uav2.error_kinds().get("oversized", 0) < 3 and time.monotonic() < deadline:
+            uav2.receive(0.0)
+            time.sleep(0.02)
+    finally:
+        raw.close()
+    assert uav2.error_kinds() == {"oversized": 3}
+    assert uav2.stats.decode_errors == 3 and uav2.stats.delivered == 0
+
+
 def test_resync_returns_the_upstream_buffer_and_its_floor_through_the_inbox(buses):
     uav1, uav2, _ = buses
     pending = [offer(seq=4, gid="uav1-8"), offer(seq=5, gid="uav1-8"), offer(seq=6, gid="uav1-9")]
