@@ -24,9 +24,13 @@ test-slow: $(STAMP)
 
 # Three agent processes over Zenoh on loopback, fed by the simulator (SUMO traffic, MAVLink
 # over UDP, a rendered video per drone through each agent's ONNX detector), with the live
-# monitor and the final scores. Half real time: three detectors share two cores.
+# monitor and the final scores. Half real time: three detectors share two cores. It keeps its
+# run folder, DEMO_DIR (the previous demo's is replaced), with the dashboard's H.264 video and
+# snapshot in it; `skyrelay export DEMO_DIR ...`, `od` and `render-run` read it again.
+DEMO_DIR ?= runs/demo
 demo: $(STAMP)
-	$(VENV)/bin/skyrelay fleet --drones 3 --scenario overtaking --duration 40 --mode frames --speed 0.5
+	$(VENV)/bin/skyrelay fleet --drones 3 --scenario overtaking --duration 40 --mode frames --speed 0.5 \
+		--work $(DEMO_DIR) --overwrite --video $(DEMO_DIR)/dashboard.mp4
 
 bench: $(STAMP)
 	$(PY) -m bench.handover

@@ -8,6 +8,13 @@ gathers their global IDs and scores them with the evaluation harness. The JSON h
 of ``skyrelay eval --json`` (``{"skyrelay": {...metrics}, "scenario": ...}``) plus
 ``"parity"``, the share of global IDs equal to the in-process run on the same input, and
 ``"fleet"``, the run's own figures (wall time, per-agent counters).
+
+``--work DIR`` keeps the run's folder (``sim_fleet.fleet.run_dir``); a folder that already
+holds a run is refused (exit 2: its agents would restart on the old journals, its old rows
+would be scored with the new) unless ``--overwrite``, which removes that run's files and only
+those. Without ``--work`` the folder is temporary, and the first and last lines say so.
+Progress lines (stderr, ``fleet: ...``) name each phase as it starts and, for the long ones
+(rendering, the in-process reference's detector, the dashboard), count frames every 10 s.
 """
 
 from __future__ import annotations
@@ -248,8 +255,11 @@ def run(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     if args.report:
         write_report(report, Path(args.report))
-    say(f"run folder {work}" if args.work else
-        "the temporary run folder is deleted: --work DIR keeps the next one")
+    if args.work:
+        kept = sorted(p.name + ("/" if p.is_dir() else "") for p in work.iterdir())
+        say(f"run folder {work}: {' '.join(kept)}")
+    else:
+        say("the temporary run folder is deleted: --work DIR keeps the next one")
     return 0
 
 
