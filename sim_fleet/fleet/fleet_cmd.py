@@ -50,9 +50,8 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
         MethodResult, local_stage, nan_to_none, run_method, score)
     from sim_fleet.fleet.fleet_results import fleet_stage, frames_detections, gather, parity
     from sim_fleet.fleet.launcher import Fleet
-    from sim_fleet.world import build_world
-
     from sim_fleet.fleet.progress import FrameProgress
+    from sim_fleet.world import build_world
 
     say = progress or (lambda line: None)
     say("building the world (traffic, drones, detections, telemetry)")
@@ -226,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
         _check_detector(args)
     if args.work is not None:
         _claim_work_dir(args.work, args.overwrite)
-    say = _say
+    say = _progress
     with tempfile.TemporaryDirectory(prefix="skyrelay-fleet-") as tmp:
         work = args.work if args.work else Path(tmp)
         say(f"run folder {work}" + ("" if args.work else
@@ -263,7 +262,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _say(line: str) -> None:
+def _progress(line: str) -> None:
     print(f"fleet: {line}", file=sys.stderr, flush=True)
 
 
