@@ -37,6 +37,7 @@ HALO_RGB = (0, 0, 0)
 HALO_ALPHA = 0.7
 LABEL_PAD_PX = 3
 LINE_GAP_PX = 4
+MIN_TEXT_LUMA = 150.0  # of a label's text on the halo: dark blues and purples are lifted
 LABEL_STACK_TRIES = 3  # spots tried above and below a box for a label that overlaps no other
 COMPASS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
 UNASSIGNED_RGB = (200, 200, 200)
@@ -137,6 +138,16 @@ def place_label(size: tuple[int, int], box: tuple[int, int, int, int], width: in
     return x, y
 
 
+def legible(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
+    """An ID's colour lightened toward white until it reads on the dark halo (luma at least
+    ``MIN_TEXT_LUMA``); lighter colours stay as they are."""
+    luma = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2]
+    if luma >= MIN_TEXT_LUMA:
+        return rgb
+    mix = (MIN_TEXT_LUMA - luma) / (255.0 - luma)
+    return tuple(int(round(c + (255 - c) * mix)) for c in rgb)
+
+
 def draw_label(image: np.ndarray, lines: list[str], corner: tuple[int, int], px: int,
                colour) -> None:
     """``lines`` of ``px`` text in ``colour`` on a dark halo block whose top-left is ``corner``
@@ -189,7 +200,7 @@ def draw_tile(image: np.ndarray, camera: NadirCamera, title: str, boxes: list[Ve
                              taken)
         placed.append((lines, corner, colour))
     for lines, corner, colour in placed:  # over every box, so no box hides a label
-        draw_label(image, lines, corner, style.label_px, colour)
+        draw_label(image, lines, corner, style.label_px, legible(colour))
     return image
 
 

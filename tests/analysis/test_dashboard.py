@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from analysis.colours import gid_colour
-from analysis.dashboard import DashboardStyle, VehicleBox, crop_to_road, draw_tile, mosaic
+from analysis.dashboard import (
+    DashboardStyle,
+    VehicleBox,
+    crop_to_road,
+    draw_tile,
+    legible,
+    mosaic,
+)
 from handover.camera import CameraSpec, NadirCamera, Pose
 
 CAMERA = NadirCamera(CameraSpec(3840, 2160, 84.0), Pose(100.0, 0.0, 111.0, 0.0))
@@ -54,11 +61,18 @@ def test_labels_are_12_px_text_on_a_dark_halo_and_stay_inside_the_band_and_width
     dark = (asphalt < 40).all(axis=2)  # the halo: black at 70 % over grey 90
     rows = np.flatnonzero(dark.any(axis=1))
     assert band[0] <= rows.min() and rows.max() < band[1]
-    colour = np.array([round(255 * c) for c in gid_colour("uav3-12")])
+    colour = np.array(legible(tuple(round(255 * c) for c in gid_colour("uav3-12"))))
     ink = np.abs(asphalt.astype(int) - colour).sum(axis=2) < 60
     ink_rows = np.flatnonzero(ink[rows.min():rows.max() + 1].any(axis=1))
     first_line = ink_rows[ink_rows < ink_rows.min() + style.label_px + 2]
     assert first_line.max() - first_line.min() + 1 >= 12  # the ID's glyphs, at 1:1
+
+
+def test_dark_id_colours_are_lifted_to_read_on_the_halo_and_light_ones_kept():
+    assert legible((255, 215, 0)) == (255, 215, 0)
+    lifted = legible((40, 40, 200))
+    assert 0.299 * lifted[0] + 0.587 * lifted[1] + 0.114 * lifted[2] >= 149.5
+    assert lifted[2] > lifted[0]  # still blue
 
 
 def test_stopped_shows_for_slow_tracks_and_labels_do_not_overlap_when_there_is_room():
