@@ -38,7 +38,7 @@ HALO_ALPHA = 0.7
 LABEL_PAD_PX = 3
 LINE_GAP_PX = 4
 MIN_TEXT_LUMA = 150.0  # of a label's text on the halo: dark blues and purples are lifted
-LABEL_STACK_TRIES = 3  # spots tried above and below a box for a label that overlaps no other
+LABEL_STACK_TRIES = 4  # spots tried above and below a box for a label that overlaps no other
 COMPASS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
 UNASSIGNED_RGB = (200, 200, 200)
 HEADER_RGB = (20, 24, 32)
@@ -119,8 +119,8 @@ def place_label(size: tuple[int, int], box: tuple[int, int, int, int], width: in
     """Top-left corner of a label block of ``size`` for ``box`` (x1, y1, x2, y2), inside
     ``[0, width)`` and the ``rows`` band: right above the box, else right below it, else
     stacked further above or below, the first spot that overlaps no block in ``taken``
-    (``(x, y, w, h)``, the labels placed so far; the new one is added); the first spot if
-    every one does."""
+    (``(x, y, w, h)``, the labels placed so far; the new one is added), else the spot that
+    overlaps them least."""
     w, h = size
     x1, y1, _, y2 = box
     top, bottom = rows
@@ -131,9 +131,13 @@ def place_label(size: tuple[int, int], box: tuple[int, int, int, int], width: in
         spots += [y1 - 2 - h - k * h, y2 + 2 + k * h]
     inside = [int(np.clip(y, top, max(top, bottom - h))) for y in spots
               if top <= y <= bottom - h] or [int(np.clip(spots[0], top, max(top, bottom - h)))]
-    free = [y for y in inside if not any(
-        x < tx + tw and tx < x + w and y < ty + th and ty < y + h for tx, ty, tw, th in taken)]
-    y = (free or inside)[0]
+
+    def covered(y: int) -> int:  # px of this spot over the labels placed so far
+        return sum(max(0, min(x + w, tx + tw) - max(x, tx)) * max(0, min(y + h, ty + th)
+                                                                   - max(y, ty))
+                   for tx, ty, tw, th in taken)
+
+    y = min(inside, key=covered)  # the first free spot, else the least covered one
     taken.append((x, y, w, h))
     return x, y
 
@@ -194,6 +198,8 @@ def draw_tile(image: np.ndarray, camera: NadirCamera, title: str, boxes: list[Ve
         cv2.rectangle(image, (x1, y1), (x2, y2), colour, 2 if box.handed_over else 1)
         compass = COMPASS[round(box.heading_deg / 45.0) % 8]
         status = " stopped" if is_stopped(box.speed_kmh, box.moving) else ""
+        if y2 < rows[0] or y1 >= rows[1]:
+            continue  # off the tile's band (a side road beyond it): its label would mislead
         lines = [box.gid if box.gid is not None else f"local {box.local_id}",
                  f"{box.speed_kmh:.0f} km/h {compass}{status}"]
         corner = place_label(label_size(lines, style.label_px), (x1, y1, x2, y2), w, rows,
