@@ -22,7 +22,8 @@ sender, topic or receiver than the message, is counted in ``stats.decode_errors`
 
 What a neighbour can make us queue is bounded before anything is copied or decoded (the
 ``[network]`` limits of ``protocol.network.NetworkParams``): a payload over
-``max_payload_bytes`` is a decode error, and each sender's payloads pass a token bucket
+``max_payload_bytes`` (up to Zenoh's own reassembly bound, ``ZENOH_RX_MAX_BYTES``, 16 MiB)
+is a decode error, and each sender's payloads pass a token bucket
 (``protocol.rate_limit``) whose excess is counted in ``stats.rate_limited`` and dropped, so a
 flooding neighbour spends its own budget, not the others' or the loop's.
 
@@ -72,13 +73,15 @@ from handover.messages import InboxItem, Offer, PeerState, ResyncFloor, WireMess
 from protocol import keys
 from protocol.bus import BusStats
 from protocol.codec import decode, encode
-from protocol.errors import BusClosedError, DecodeError, EncodeError
+from protocol.errors import TRANSPORT, BusClosedError, DecodeError, EncodeError, reason
 from protocol.keys import Topic
 from protocol.inbox import KEPT_ERRORS, ReceiveInbox
 from protocol.network import NetworkParams, ZenohBusConfig, check_endpoint
 from protocol.registry import MESSAGES, Delivery, MessageKind
 
-ZENOH_HEADROOM_BYTES = 4096  # key expression and headers around a payload in a Zenoh message
+# Zenoh's reassembly bound per message: 256 of our largest payloads, a few MB of memory per
+# link at worst. Only a payload larger than this leaves no count (Zenoh drops it inside).
+ZENOH_RX_MAX_BYTES = 16 * 1024 * 1024
 BufferProvider = Callable[[str], list[Offer | ResyncFloor]]
 
 
@@ -108,8 +111,10 @@ def zenoh_config(listen: Iterable[str], connect: Iterable[str], params: NetworkP
         ("scouting/multicast/enabled", False), ("transport/link/tx/lease", params.lease_ms),
         ("transport/link/tx/queue/congestion_control/block/wait_before_close",
          params.block_timeout_ms * 1000),  # in microseconds
-        # Zenoh reassembles fragmented messages up to this size; ours are never larger.
-        ("transport/link/rx/max_message_size", params.max_payload_bytes + ZENOH_HEADROOM_BYTES),
+        # Zenoh reassembles fragmented messages up to this size and drops larger ones
+        # unseen; well above max_payload_bytes, so that an oversized payload reaches the
+        # inbox, which counts it (as "oversized") before any copy.
+        ("transport/link/rx/max_message_size", ZENOH_RX_MAX_BYTES),
         # No time spent discovering peers at open: the endpoints are explicit, and the agent
         # waits for its neighbours' liveliness tokens before relying on them.
         ("scouting/delay", 0),
@@ -144,7 +149,7 @@ class _Session:
                 self._stamp(sample.attachment)
                 self.inbox.accept(str(sample.key_expr), sample.payload)
         except Exception as exc:  # noqa: BLE001 (a Zenoh callback must never raise)
-            self.inbox.error(DecodeError(f"unreadable sample: {exc}"))
+            self.inbox.error(DecodeError(f"unreadable sample: {reason(exc)}", TRANSPORT))
 
     def _stamp(self, attachment: zenoh.ZBytes | None) -> None:
         if self.stamp_clock is None or attachment is None:
@@ -247,6 +252,9 @@ class ZenohBus:
     def take_errors(self) -> list[DecodeError]:
         return self._core.inbox.take_errors()
 
+    def error_kinds(self) -> dict[str, int]:
+        return self._core.inbox.error_kinds()
+
     def close(self) -> None:
         """Undeclare everything and leave; neighbours see the token go. Idempotent."""
         self._core.close()
@@ -316,7 +324,8 @@ class ZenohBus:
                 return
             raw = reply.ok.payload.to_bytes()
             if len(raw) != STAMP.size or not math.isfinite(t_peer := STAMP.unpack(raw)[0]):
-                self._core.inbox.error(DecodeError(f"clock reply of {peer!r}: {raw[:16]!r}"))
+                self._core.inbox.error(DecodeError(f"clock reply of {peer!r}: {raw[:16]!r}",
+                                                   TRANSPORT))
                 return
             with self._probe_lock:
                 self._clock_probes.append((peer, t_sent, t_peer, t_back))
@@ -338,7 +347,8 @@ class ZenohBus:
                 for offer in provider(parts.peer):
                     query.reply(query.key_expr, encode(offer))
         except (ValueError, EncodeError) as exc:
-            self._core.inbox.error(DecodeError(f"buffer query {query.key_expr}: {exc}"))
+            self._core.inbox.error(DecodeError(f"buffer query {query.key_expr}: {reason(exc)}",
+                                               TRANSPORT))
         finally:
             query.drop()
 
@@ -386,6 +396,9 @@ class SwarmListener:
 
     def take_errors(self) -> list[DecodeError]:
         return self._core.inbox.take_errors()
+
+    def error_kinds(self) -> dict[str, int]:
+        return self._core.inbox.error_kinds()
 
     def close(self) -> None:
         self._core.close()
