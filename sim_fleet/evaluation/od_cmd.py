@@ -26,8 +26,8 @@ from agent.command import CliError
 
 NAME = "od"
 HELP = "origin-destination matrix and travel times, against ground truth and baselines"
-SCENARIOS = ("free-flow", "congestion", "overtaking", "merge", "intersection", "roundabout",
-             "arterial")
+# The corridor scenarios: gates and lanes are measured along one road (networks: not yet).
+SCENARIOS = ("free-flow", "congestion", "overtaking", "merge")
 DEFAULT_METHODS = "none,paper,skyrelay"
 
 
