@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +63,7 @@ class DetectionNoise:
     conf_high_beta: tuple[float, float] = (2.5, 1.5)  # Beta shape on conf_high_range
     conf_low_range: tuple[float, float] = (0.1, 0.5)
     fp_high_conf_prob: float = 0.15  # share of false positives scored in conf_high_range
+    canopy_hides: bool = True  # False: canopy cover never causes a miss (``ideal``)
 
     def __post_init__(self) -> None:
         for name in ("miss_prob", "occlusion_onset_cover", "occluded_cover", "min_visible",
@@ -95,8 +96,17 @@ class DetectionNoise:
                    min_visible=0.0, low_conf_prob=0.0, conf_high_range=(1.0, 1.0),
                    conf_low_range=(1.0, 1.0))
 
+    @classmethod
+    def ideal(cls) -> DetectionNoise:
+        """The paper's conditions (``eval --detections ideal``): every vehicle whose centre is
+        in view, under a canopy or not, detected once with its exact box and score 1; no
+        false positives."""
+        return replace(cls.perfect(), canopy_hides=False)
+
     def occlusion(self, cover: np.ndarray) -> np.ndarray:
         """Occlusion level 0..1 from canopy cover: the probability it alone causes a miss."""
+        if not self.canopy_hides:
+            return np.zeros_like(cover, dtype=float)
         lo, hi = self.occlusion_onset_cover, self.occluded_cover
         if hi == lo:
             return (cover >= hi).astype(float)

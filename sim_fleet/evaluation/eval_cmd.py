@@ -13,6 +13,7 @@ from agent.command import CliError
 SCENARIOS = ("free-flow", "congestion", "overtaking", "merge")
 METHOD_CHOICES = ("none", "fifo", "paper", "reid", "skyrelay", "all")
 MODES = ("detections", "frames")
+DETECTION_SOURCES = ("noise", "ideal")
 
 
 def frame_size(text: str) -> tuple[int, int]:
@@ -46,6 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=MODES, default="detections",
                         help="detections: the noise model's boxes; frames: rendered frames "
                         "through --detector (slow: one detector run per frame and drone)")
+    parser.add_argument("--detections", choices=DETECTION_SOURCES, default="noise",
+                        help="detections mode: noise (the noise model: misses, jitter, false "
+                        "positives, trees) or ideal (the paper's conditions: every vehicle in "
+                        "view once, its exact box, no false positives; poses are exact either "
+                        "way)")
     parser.add_argument("--detector", default="bundled",
                         help="frames mode: bundled, motion or yolo:PATH.onnx (default bundled)")
     parser.add_argument("--render-size", type=frame_size, default=(1280, 720), metavar="WxH",
@@ -67,12 +73,19 @@ def run(args: argparse.Namespace) -> int:
     from sim_fleet.evaluation.report import results_table, write_report
     from sim_fleet.world import WorldConfig, build_world
 
+    from sim_fleet.drones.noise import DetectionNoise
+
     if args.trajectories is not None and not args.trajectories.is_file():
         raise CliError(f"cannot read trajectory file {args.trajectories}")
+    if args.detections == "ideal" and args.mode == "frames":
+        raise CliError("--detections ideal replaces the detector: use it with --mode detections, "
+                       "not --mode frames")
+    noise = DetectionNoise.ideal() if args.detections == "ideal" else DetectionNoise()
     try:
         config = WorldConfig(
             scenario=args.scenario, duration_s=args.duration, seed=args.seed, drones=args.drones,
             overlap_m=args.overlap, misalign_m=args.misalign, trajectories=args.trajectories,
+            noise=noise,
         )
     except ValueError as error:
         raise CliError(str(error)) from None
@@ -97,14 +110,16 @@ def run(args: argparse.Namespace) -> int:
     progress.done(time.perf_counter() - started)
     metrics = {m: r.metrics for m, r in results.items()}
     source = (f"frames {args.render_size[0]}x{args.render_size[1]} through {args.detector}"
-              if detect else "detections of the noise model")
+              if detect else _DETECTION_SOURCE[args.detections])
     print(f"\n{name}: {config.duration_s:g} s, {world.describe_layout()}, misalign "
           f"{config.misalign_m:g} m, seed {config.seed}, {source}")
     print("\n".join(results_table(metrics)))
     settings = {"duration_s": config.duration_s, "seed": config.seed,
                 "drones": len(world.swarm.agents), "overlap_m": world.layout.overlap_m,
                 "roads": world.roads_fit, "misalign_m": config.misalign_m, "mode": args.mode}
-    if detect is not None:
+    if detect is None:
+        settings["detections"] = args.detections
+    else:
         settings |= {"detector": args.detector, "render_size": list(args.render_size)}
     if args.json:
         document = {**{m: nan_to_none(v) for m, v in metrics.items()}, "scenario": name,
@@ -117,6 +132,12 @@ def run(args: argparse.Namespace) -> int:
 
         export_mot(args.out, world, results)
     return 0
+
+
+_DETECTION_SOURCE = {
+    "noise": "detections of the noise model",
+    "ideal": "ideal detections (every vehicle in view, exact boxes, no false positives)",
+}
 
 
 def _frames_detector(args: argparse.Namespace):

@@ -21,6 +21,7 @@ from scipy.optimize import linear_sum_assignment
 from handover.engine import Assignment
 from handover.topology import Swarm
 from sim_fleet.evaluation.local_tracking import DroneTracks
+from sim_fleet.evaluation.hota import HotaAccumulator, box_iou
 from sim_fleet.evaluation.mot_distances import iou_distance
 from sim_fleet.evaluation.mot_metrics import MotAccumulator, summarize
 from sim_fleet.evaluation.motformat import MotTable
@@ -198,7 +199,8 @@ def global_mot(
     gids: dict[str, dict[int, str]],
     n_frames: int,
 ):
-    """IDF1 and CLEAR MOT over all drones at once, global IDs against vehicle IDs.
+    """IDF1 and CLEAR MOT (a ``MotSummary``) and HOTA (a ``HotaSummary``) over all drones at
+    once, global IDs against vehicle IDs.
 
     Frames are taken drone by drone (all of uav1's, then uav2's, ...), so a vehicle's ID
     change from one drone to the next counts as one ID switch, however long it stays in an
@@ -206,9 +208,10 @@ def global_mot(
 
     Ground-truth boxes less than ``EVAL_MIN_VISIBILITY`` visible (cut by the frame edge or
     under a canopy) are "don't care", as MOTChallenge treats distractors: they are no misses,
-    and a prediction that covers one is no false positive.
+    and a prediction that covers one is no false positive (for HOTA too: TrackEval drops
+    the predictions matched to distractors the same way).
     """
-    acc = MotAccumulator()
+    acc, hota = MotAccumulator(), HotaAccumulator()
     agents = sorted(tracks)
     split_gt = {a: _split(gts[a].frame, n_frames) for a in agents}
     split_tr = {a: _split(tracks[a].frame, n_frames) for a in agents}
@@ -226,10 +229,12 @@ def global_mot(
             dist = iou_distance(gt_xywh[agent][g], pred_xywh_all[agent][p], 0.5)
             care = gt.visibility[g] >= EVAL_MIN_VISIBILITY
             keep = ~_covers(dist[~care])
-            acc.update([i for i, c in zip(gt_ids, care) if c],
-                       [i for i, k in zip(pred_ids, keep) if k],
-                       dist[care][:, keep], frame=(agent, k))
-    return summarize(acc)
+            cared = [i for i, c in zip(gt_ids, care) if c]
+            kept = [i for i, k in zip(pred_ids, keep) if k]
+            acc.update(cared, kept, dist[care][:, keep], frame=(agent, k))
+            hota.update(cared, kept, box_iou(gt_xywh[agent][g][care],
+                                             pred_xywh_all[agent][p][keep]))
+    return summarize(acc), hota.summarize()
 
 
 def _covers(dist: np.ndarray) -> np.ndarray:

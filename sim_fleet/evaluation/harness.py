@@ -28,6 +28,7 @@ from sim_fleet.world import World
 
 ENGINE_MODES = ("fifo", "paper", "skyrelay")
 METHODS = ("none", "fifo", "paper", "reid", "skyrelay")
+HOTA_KEYS = ("HOTA", "DetA", "AssA", "LocA")  # TrackEval's names, means over alpha
 
 
 @dataclass
@@ -92,7 +93,7 @@ def run_method(world: World, stage: LocalStage, method: str,
 def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
     report = score_handovers(world.swarm, stage.truth, result.gids, result.assignments,
                              world.truth)
-    mot = global_mot(
+    mot, hota = global_mot(
         stage.tracks, {a: o.gt for a, o in world.outputs.items()},
         {a: o.gt_to_vehicle for a, o in world.outputs.items()}, result.gids, len(world.frame_times),
     )
@@ -100,6 +101,7 @@ def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
         "hosr": report.hosr,
         "idf1": mot.idf1,
         "mota": mot.mota,
+        **{key.lower(): value for key, value in hota.means().items() if key in HOTA_KEYS},
         "handovers": report.handovers,
         "false_handovers": report.false_handovers,
         "missed_handovers": report.missed_handovers,

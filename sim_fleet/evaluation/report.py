@@ -19,13 +19,15 @@ def _pct(value) -> str:
 
 
 def results_table(results: dict[str, dict]) -> list[str]:
-    """Rows of method x (HOSR, IDF1, MOTA, handovers, false, missed), as printed and in markdown."""
-    header = f"{'method':<10} {'HOSR':>8} {'IDF1':>8} {'MOTA':>8} {'handovers':>10} " \
+    """Rows of method x (HOSR, IDF1, MOTA, HOTA, handovers, false, missed), as printed and in
+    markdown; HOTA shows n/a where a result has none."""
+    header = f"{'method':<10} {'HOSR':>8} {'IDF1':>8} {'MOTA':>8} {'HOTA':>8} {'handovers':>10} " \
              f"{'false':>6} {'missed':>7}"
     rows = [header, "-" * len(header)]
     for method, m in results.items():
         rows.append(
             f"{method:<10} {_pct(m['hosr']):>8} {_pct(m['idf1']):>8} {_pct(m['mota']):>8} "
+            f"{_pct(m.get('hota')):>8} "
             f"{m['handovers']:>10} {m['false_handovers']:>6} {m['missed_handovers']:>7}"
         )
     return rows

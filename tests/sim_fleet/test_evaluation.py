@@ -117,6 +117,7 @@ def test_eval_frames_mode_renders_detects_and_hands_over(tmp_path):
     (["--duration", "0"], "duration must be > 0"),
     (["--misalign", "80"], "misalign must be in"),
     (["--trajectories", "/nonexistent.csv"], "cannot read trajectory file"),
+    (["--detections", "ideal", "--mode", "frames"], "--detections ideal replaces the detector"),
 ])
 def test_eval_cli_rejects_bad_arguments_with_one_line(argv, message, capsys):
     assert cli(["eval", *argv]) == 2
