@@ -39,9 +39,10 @@ def box_iou(gt_xywh: np.ndarray, pred_xywh: np.ndarray) -> np.ndarray:
     b = np.asarray(pred_xywh, dtype=float).reshape(-1, 4).copy()
     a[:, 2:] += a[:, :2]
     b[:, 2:] += b[:, :2]
-    lo = np.minimum(a[:, None, :], b[None, :, :])
-    hi = np.maximum(a[:, None, :], b[None, :, :])
-    inter = np.maximum(lo[..., 2] - hi[..., 0], 0) * np.maximum(lo[..., 3] - hi[..., 1], 0)
+    # Column by column: the same operations as TrackEval's (n, m, 4) minimum and maximum.
+    width = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    height = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    inter = np.maximum(width, 0) * np.maximum(height, 0)
     area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
     area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
     union = area_a[:, None] + area_b[None, :] - inter
@@ -125,35 +126,34 @@ class HotaAccumulator:
         gt_count = np.bincount(_joined(f[0] for f in self._frames), minlength=len(self._gt_index))
         pred_count = np.bincount(_joined(f[1] for f in self._frames), minlength=n_pred)
         alignment = self._global_alignment(n_pred, gt_count, pred_count)
-        n_alpha = len(ALPHAS)
-        tp, fn, fp, loc = (np.zeros(n_alpha) for _ in range(4))
-        matched: list[list[np.ndarray]] = [[] for _ in ALPHAS]
+        n_gt_dets = sum(len(f[0]) for f in self._frames)
+        n_pred_dets = sum(len(f[1]) for f in self._frames)
+        # Each frame's Hungarian matching does not depend on alpha: match once, keep the
+        # matched pairs and their similarities, then threshold them at every alpha.
+        keys_parts, sim_parts = [], []
         for gt, pred, sim in self._frames:
             if len(gt) == 0 or len(pred) == 0:
-                fn += len(gt)
-                fp += len(pred)
                 continue
             keys = gt[:, None] * n_pred + pred[None, :]
             score = np.zeros_like(sim)
             overlap = sim > 0
             score[overlap] = np.array([alignment.get(k, 0.0) for k in keys[overlap].tolist()])
             rows, cols = linear_sum_assignment(-(score * sim))
-            matched_sim = sim[rows, cols]
-            for a, alpha in enumerate(ALPHAS):
-                ok = matched_sim >= alpha - _EPS
-                n = int(ok.sum())
-                tp[a] += n
-                fn[a] += len(gt) - n
-                fp[a] += len(pred) - n
-                if n:
-                    loc[a] += matched_sim[ok].sum()
-                    matched[a].append(keys[rows[ok], cols[ok]])
+            keys_parts.append(keys[rows, cols])
+            sim_parts.append(sim[rows, cols])
+        matched_keys, matched_sim = _joined(keys_parts), _joined(sim_parts, float)
+        n_alpha = len(ALPHAS)
+        tp, loc = np.zeros(n_alpha), np.zeros(n_alpha)
         sums = np.zeros((3, n_alpha))  # AssA, AssRe, AssPr, each weighted by its TPs
-        for a, parts in enumerate(matched):
-            keys, count = np.unique(_joined(parts), return_counts=True)
+        for a, alpha in enumerate(ALPHAS):
+            ok = matched_sim >= alpha - _EPS
+            tp[a] = np.count_nonzero(ok)
+            loc[a] = matched_sim[ok].sum()
+            keys, count = np.unique(matched_keys[ok], return_counts=True)
             gc, pc = gt_count[keys // n_pred], pred_count[keys % n_pred]
             for i, den in enumerate((gc + pc - count, gc, pc)):
                 sums[i, a] = np.sum(count * (count / np.maximum(1, den)))
+        fn, fp = n_gt_dets - tp, n_pred_dets - tp
         return HotaSummary(tp, fn, fp, loc, *sums)
 
     def _global_alignment(self, n_pred: int, gt_count: np.ndarray, pred_count: np.ndarray
