@@ -13,7 +13,8 @@ which rule of Algorithm 1 lost it, checked in this order:
 - taken earlier: another entry had already taken its own offer (a knock-on of an earlier
   error: the vehicle it belonged to took the wrong one);
 - lateral argmin: its own offer was there, and another vehicle's offered a lateral offset
-  closer to the entry's by a few centimetres (the first error of a chain);
+  closer to the entry's (the first error of a chain); "same lane" where the two offers lay
+  less than ``SAME_LANE_Y_REL`` apart across the road;
 - other gates: missed with its own offer there (the direction or lateral gate).
 
 It also counts the "exposed" transits: those whose vehicle had a rival, another vehicle's
@@ -34,6 +35,9 @@ from sim_fleet.evaluation.handover_metrics import Transit, transits
 from sim_fleet.evaluation.harness import local_stage
 from sim_fleet.evaluation.inprocess import run_in_process
 from sim_fleet.world import WorldConfig, build_world
+
+
+SAME_LANE_Y_REL = 0.1  # 1.4 m on the 14 m corridor: less than half its 3.5 m lanes
 
 
 class _RecordingNetwork(InMemoryNetwork):
@@ -57,7 +61,8 @@ class _RecordingNetwork(InMemoryNetwork):
         return bus
 
 
-def _cause(transit: Transit, own: Offer | None, taken: dict[str, float], params) -> str:
+def _cause(transit: Transit, own: Offer | None, taken: dict[str, float],
+           picked: Offer | None, params) -> str:
     assignment = transit.assignment
     if own is None:
         return "no offer of the vehicle"
@@ -69,7 +74,9 @@ def _cause(transit: Transit, own: Offer | None, taken: dict[str, float], params)
     if taken.get(own.gid, decided) < decided:
         return "taken earlier: own offer already given to another entry"
     if assignment is not None and assignment.upstream is not None:
-        return "lateral argmin: another vehicle's offer a little closer across the road"
+        lane = ("same lane" if picked is not None
+                and abs(picked.y_rel - own.y_rel) < SAME_LANE_Y_REL else "other lane")
+        return f"lateral argmin: another vehicle's offer closer across the road ({lane})"
     return "other gates (direction, lateral)"
 
 
@@ -119,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
         rival = own is not None and _rival(transit, own, offers_by_edge[up, down], params)
         exposed[rival, transit.success] += 1
         if not transit.success:
-            causes[_cause(transit, own, taken[down], params)] += 1
+            picked = (network.first_offers.get((up, down, transit.assignment.gid))
+                      if transit.assignment is not None else None)
+            causes[_cause(transit, own, taken[down], picked, params)] += 1
     ok = sum(t.success for t in every)
     print(f"{args.scenario}, {args.detections} detections, {args.duration:g} s, seed "
           f"{args.seed}, time gate {params.time_gate_s:g} s: paper HOSR {ok / len(every):.1%} "
