@@ -88,13 +88,15 @@ def test_eval_cli_writes_json_report_and_mot_files(tmp_path, capsys):
     assert code == 0
     document = json.loads(out.read_text())
     assert document["scenario"] == "free-flow"
-    assert set(document["skyrelay"]) >= {"hosr", "idf1", "mota", "handovers",
-                                         "false_handovers", "missed_handovers"}
+    assert set(document["skyrelay"]) >= {"hosr", "idf1", "mota", "hota", "deta", "assa", "loca",
+                                         "handovers", "false_handovers", "missed_handovers"}
     assert 0.0 <= document["skyrelay"]["idf1"] <= 1.0
+    assert 0.0 < document["skyrelay"]["hota"] <= 1.0
     assert (tmp_path / "report" / "report.md").is_file()
     assert (tmp_path / "report" / "hosr_by_method.png").stat().st_size > 1000
     assert (tmp_path / "mot" / "skyrelay" / "uav2" / "pred.txt").is_file()
-    assert "skyrelay" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "skyrelay" in printed and "HOTA" in printed
 
 
 def test_eval_frames_mode_renders_detects_and_hands_over(tmp_path):
