@@ -1,7 +1,7 @@
 """Why the ``paper`` baseline fails the transits it fails: each failure by its cause.
 
     .venv/bin/python -m bench.paper_failures --scenario free-flow --detections ideal \\
-        [--duration 300] [--seed 11] [--time-gate 3.0]
+        [--duration 300] [--seed 11] [--time-gate 3.0] [--demand VEH_H]
 
 Runs the evaluation's world and local stage, then the ``paper`` method in process while
 recording every offer sent, and for each transit that did not get its own upstream ID says
@@ -34,6 +34,7 @@ from sim_fleet.drones.noise import DetectionNoise
 from sim_fleet.evaluation.handover_metrics import Transit, transits
 from sim_fleet.evaluation.harness import local_stage
 from sim_fleet.evaluation.inprocess import run_in_process
+from sim_fleet.traffic.scenarios import SCENARIOS
 from sim_fleet.world import WorldConfig, build_world
 
 
@@ -59,6 +60,16 @@ class _RecordingNetwork(InMemoryNetwork):
 
         bus.publish = recording
         return bus
+
+
+def _with_demand(name: str, veh_h: float) -> str:
+    """A variant of scenario ``name`` with ``veh_h`` vehicles/h entering in each direction,
+    registered beside the others for ``build_world`` (this process only)."""
+    base = SCENARIOS[name]
+    variant = f"{name}-{veh_h:g}veh_h"
+    SCENARIOS[variant] = replace(base, name=variant, demand=replace(
+        base.demand, eastbound_veh_h=veh_h, westbound_veh_h=veh_h))
+    return variant
 
 
 def _cause(transit: Transit, own: Offer | None, taken: dict[str, float],
@@ -89,15 +100,18 @@ def _rival(transit: Transit, own: Offer, offers: list[Offer], params) -> bool:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.paper_failures",
                                      description=__doc__.split("\n")[0])
-    parser.add_argument("--scenario", default="free-flow")
+    parser.add_argument("--scenario", choices=sorted(SCENARIOS), default="free-flow")
     parser.add_argument("--detections", choices=("noise", "ideal"), default="ideal")
     parser.add_argument("--duration", type=float, default=300.0)
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--time-gate", type=float, default=None, metavar="S",
                         help="the paper's dt instead of the swarm file's (3 s)")
+    parser.add_argument("--demand", type=float, default=None, metavar="VEH_H",
+                        help="the scenario with this demand in each direction, vehicles/h")
     args = parser.parse_args(argv)
+    scenario = args.scenario if args.demand is None else _with_demand(args.scenario, args.demand)
     noise = DetectionNoise.ideal() if args.detections == "ideal" else DetectionNoise()
-    world = build_world(WorldConfig(scenario=args.scenario, duration_s=args.duration,
+    world = build_world(WorldConfig(scenario=scenario, duration_s=args.duration,
                                     seed=args.seed, noise=noise))
     stage = local_stage(world, split_tracks=False)  # as the harness gives ``paper``
     params = replace(world.swarm.handover, mode="paper", track_update_interval_s=0.0)
@@ -130,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
                       if transit.assignment is not None else None)
             causes[_cause(transit, own, taken[down], picked, params)] += 1
     ok = sum(t.success for t in every)
-    print(f"{args.scenario}, {args.detections} detections, {args.duration:g} s, seed "
+    print(f"{scenario}, {args.detections} detections, {args.duration:g} s, seed "
           f"{args.seed}, time gate {params.time_gate_s:g} s: paper HOSR {ok / len(every):.1%} "
           f"({ok} of {len(every)} transits)")
     for rival in (True, False):
