@@ -23,40 +23,37 @@ a .tlog) by the least receive-minus-boot offset seen, so samples read in one bat
 true spacing. ``time_boot_ms`` going back more than ``reboot_backstep_s`` is a reboot: history
 and offsets start again.
 
+With a signing key (``agent.mavlink_key``) only MAVLink 2 packets signed with it count: an
+unsigned packet (MAVLink 1 included) is dropped and counted in ``unsigned_packets``, a wrongly
+signed or replayed one (a signature timestamp not after the last of its link, system and
+component) in ``bad_signatures``; without a key, signatures are not checked. The first packet
+of each stream sets its timestamp: a reader that starts afresh accepts a recording of an
+earlier flight's stream once, the limit of MAVLink signing without a clock of its own.
+
 Malformed bytes, bad CRCs and packets of unknown message ids (their CRC cannot be checked) are
 counted in ``bad_packets`` and skipped; poses that are not valid (``Pose`` refuses them) or
 older than the newest sample are counted in ``rejected_samples``: no byte from the link raises.
-This is the only agent module that imports pymavlink.
+The links themselves, and pymavlink, are in ``agent.mavlink_links``.
 """
 
 from __future__ import annotations
 
 import bisect
 import math
-import os
 import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from functools import partial
 from typing import Self
 
-from agent.tlog import TlogSource
+from agent.mavlink_links import Message as _Message
+from agent.mavlink_links import TelemetryError, open_link, signing_check
 from handover.camera import Pose
 from handover.geodesy import geodetic_to_enu
 
-os.environ["MAVLINK20"] = "1"  # before pymavlink: mavutil picks its dialect on import
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-
 POSITION_SOURCES = ("auto", "local", "global")
 _HDG_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg when the autopilot has no heading
-_SERIAL_READ_BYTES = 4096
-_Message = mavlink2.MAVLink_message
 
-
-class TelemetryError(Exception):
-    """A telemetry source cannot be opened; the message names it and says why."""
 
 
 @dataclass(frozen=True)
@@ -107,86 +104,6 @@ class ReaderParams:
                              f"got {self.position_source!r}")
 
 
-def _good(msg: _Message) -> bool:
-    return not isinstance(msg, (mavlink2.MAVLink_bad_data, mavlink2.MAVLink_unknown))
-
-
-class _StreamSource:
-    """UDP (a parser per datagram) or serial (one parser for the byte stream)."""
-
-    def __init__(self, conn, per_datagram: bool) -> None:
-        self.conn = conn
-        self._per_datagram = per_datagram
-        self._parser = mavlink2.MAVLink(None)
-        self._parser.robust_parsing = True
-
-    def read(self, limit: int) -> tuple[list[tuple[float | None, _Message]], int]:
-        out: list[tuple[float | None, _Message]] = []
-        bad = 0
-        while len(out) < limit:
-            data = self.conn.recv() if self._per_datagram else self.conn.recv(_SERIAL_READ_BYTES)
-            if not data:
-                break
-            msg = self._parser.parse_char(data)
-            while msg is not None:
-                if _good(msg):
-                    out.append((None, msg))
-                else:
-                    bad += 1
-                msg = self._parser.parse_char(b"")
-            if self._per_datagram and self._parser.buf_len() > 0:
-                bad += 1  # a datagram ending inside a packet
-                self._parser = mavlink2.MAVLink(None)
-                self._parser.robust_parsing = True
-        return out, bad
-
-    def wait(self, timeout_s: float) -> None:
-        self.conn.select(timeout_s)
-
-    def close(self) -> None:
-        self.conn.close()
-
-
-def _decode_packet(decoder: mavlink2.MAVLink, packet: bytearray) -> _Message | None:
-    """The message of one whole packet, or None when it fails its CRC or its id is unknown."""
-    try:
-        msg = decoder.decode(packet)
-    except mavlink2.MAVError:
-        return None
-    return msg if _good(msg) else None
-
-
-def _open(url: str, params: ReaderParams) -> _StreamSource | TlogSource[_Message]:
-    """The source for ``url``."""
-    if url.startswith("udpin:"):
-        try:
-            return _StreamSource(mavutil.mavlink_connection(url), per_datagram=True)
-        except (OSError, ValueError, IndexError) as e:
-            raise TelemetryError(f"{url}: cannot listen: {e}") from e
-    if url.lower().endswith(".tlog"):
-        try:
-            decode = partial(_decode_packet, mavlink2.MAVLink(None))
-            return TlogSource(url, params.tlog_max_jump_s, decode)
-        except OSError as e:
-            raise TelemetryError(f"{url}: cannot read tlog: {e.strerror or e}") from e
-    if ":" in url.split(",")[0] and not url.startswith("/"):
-        raise TelemetryError(f"{url}: unsupported telemetry url (udpin:HOST:PORT, a serial "
-                             "device or a .tlog file)")
-    device, _, baud_text = url.partition(",")
-    baud = params.baud
-    if baud_text:
-        if not baud_text.isdigit() or int(baud_text) < 1:
-            raise TelemetryError(f"{url}: baud rate must be a positive integer, got {baud_text!r}")
-        baud = int(baud_text)
-    try:
-        conn = mavutil.mavserial(device, baud=baud)
-    except ModuleNotFoundError as e:
-        raise TelemetryError(f"{url}: serial telemetry needs pyserial ({e})") from e
-    except (OSError, ValueError) as e:  # pyserial's SerialException is an OSError
-        raise TelemetryError(f"{url}: cannot open serial device: {e}") from e
-    return _StreamSource(conn, per_datagram=False)
-
-
 class TelemetryReader:
     """One drone's pose history from its telemetry link (see the module doc)."""
 
@@ -198,10 +115,12 @@ class TelemetryReader:
         system_id: int | None = None,
         params: ReaderParams = ReaderParams(),
         clock: Callable[[], float] = time.monotonic,
+        signing_key: bytes | None = None,
     ) -> None:
         """``origin``: the swarm's geodetic origin (lat_deg, lon_deg, alt_m), needed for
         GLOBAL_POSITION_INT. ``system_id``: the drone's MAVLink system id; None locks onto the
-        first system that sends an attitude or a position. ``clock``: receive time (s)."""
+        first system that sends an attitude or a position. ``clock``: receive time (s).
+        ``signing_key``: the link's 32-byte MAVLink 2 signing key (None: no signature check)."""
         if params.position_source == "global" and origin is None:
             raise ValueError("telemetry position_source 'global' needs the swarm origin")
         if system_id is not None and not (isinstance(system_id, int) and 1 <= system_id <= 255):
@@ -210,8 +129,12 @@ class TelemetryReader:
         self.origin = origin
         self.system_id = system_id
         self.params = params
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"telemetry signing key must be 32 bytes, got {len(signing_key)}")
         self._clock = clock
-        self._source = _open(url, params)
+        self.signed = signing_key is not None
+        self._signing = signing_check(signing_key)
+        self._source = open_link(url, params.baud, params.tlog_max_jump_s, self._signing)
         self._history: deque[PoseSample] = deque(maxlen=params.history_len)
         self._times: deque[float] = deque(maxlen=params.history_len)
         self._gps_offset_s: dict[int, float] = {}  # per system: unix time - boot time
@@ -221,6 +144,7 @@ class TelemetryReader:
         self._hdg_yaw: float | None = None
         self._seen_local = False
         self.bad_packets = 0
+        self.last_sample_received_s: float | None = None  # ``clock()`` of the newest sample
         self.rejected_samples = 0
         self.reboots = 0
         self.message_counts: Counter[str] = Counter()
@@ -252,11 +176,12 @@ class TelemetryReader:
         when the link itself fails."""
         if timeout_s > 0.0:
             self._source.wait(timeout_s)
+        refused = self._signing.reject_count
         try:
             messages, bad = self._source.read(self.params.max_messages_per_poll)
         except OSError as e:  # the link itself failed (a device unplugged), not its bytes
             raise TelemetryError(f"{self.url}: telemetry link failed: {e}") from e
-        self.bad_packets += bad
+        self.bad_packets += bad - (self._signing.reject_count - refused)  # those count apart
         received_s = self._clock()
         stamped = [(received_s if stamp is None else stamp, msg) for stamp, msg in messages]
         batch_offset = self._batch_receive_offset(stamped)
@@ -265,7 +190,19 @@ class TelemetryReader:
             sample = self._handle(msg, batch_offset)
             if sample is not None:
                 new.append(sample)
+        if new:
+            self.last_sample_received_s = received_s
         return new
+
+    @property
+    def unsigned_packets(self) -> int:
+        """Packets dropped for carrying no signature (with a signing key)."""
+        return self._signing.reject_count - self._signing.badsig_count
+
+    @property
+    def bad_signatures(self) -> int:
+        """Packets dropped for a wrong or replayed signature (with a signing key)."""
+        return self._signing.badsig_count
 
     # -- time ---------------------------------------------------------------------------
 

@@ -117,7 +117,7 @@ def test_handover_and_analysis_have_no_io():
 
 def test_libsumo_and_pymavlink_stay_in_their_modules():
     allowed = {"libsumo": {"sim_fleet/traffic/sumo.py"},
-               "pymavlink": {"sim_fleet/drones/telemetry.py", "agent/telemetry.py"}}
+               "pymavlink": {"sim_fleet/drones/telemetry.py", "agent/mavlink_links.py"}}
     problems = []
     for path in sorted(ROOT.glob("*/**/*.py")):
         rel = path.relative_to(ROOT).as_posix()
