@@ -111,6 +111,30 @@ class TrackUpdate:
 
 
 @dataclass(frozen=True)
+class TelemetryHealth:
+    """The health of ``sender``'s telemetry at its data time ``t`` (for monitors, about 1 Hz).
+
+    ``pose_age_s``: how far the newest pose sample trails the newest frame (data s; None before
+    the first sample). ``rx_age_s``: wall s since a pose sample last arrived (None: none yet).
+    ``frame_rate_hz``: frames taken per wall s lately. ``stale``: the pose is older than the
+    agent's bound, so it holds its tracks and hands nothing over. The counts since the start:
+    ``stale_frames`` (frames held so), ``bad_packets``, ``unsigned_packets`` and
+    ``bad_signatures`` (packets dropped by the signature check).
+    """
+
+    sender: str
+    t: float
+    pose_age_s: float | None
+    rx_age_s: float | None
+    frame_rate_hz: float
+    stale: bool
+    stale_frames: int
+    bad_packets: int
+    unsigned_packets: int
+    bad_signatures: int
+
+
+@dataclass(frozen=True)
 class PeerState:
     """Local event (never on the wire): a neighbour came up or went away."""
 
@@ -118,5 +142,6 @@ class PeerState:
     alive: bool
 
 
-WireMessage = Offer | Claim | Watermark | TrackUpdate  # what agents publish
-InboxItem = Offer | Claim | Watermark | TrackUpdate | ResyncFloor | PeerState
+WireMessage = Offer | Claim | Watermark | TrackUpdate | TelemetryHealth  # what agents publish
+InboxItem = (Offer | Claim | Watermark | TrackUpdate | TelemetryHealth | ResyncFloor
+             | PeerState)

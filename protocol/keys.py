@@ -6,7 +6,7 @@ Every key lives under ``skyrelay/<swarm>/``:
     <B>/claims/<A>      claims of B for gids that A offered            (publisher B)
     <A>/watermark       A's watermark, for every downstream neighbour  (publisher A)
     <A>/tracks          A's current tracks, for monitors               (publisher A)
-    <A>/telemetry       A's pose and health, for monitors              (publisher A)
+    <A>/telemetry       A's telemetry health, for monitors (1 Hz)      (publisher A)
     <A>/buffer/<B>      queryable: A's pending offers to B (resync)    (A answers)
     <A>/clock           queryable: A's data clock now (offset probes)  (A answers)
     alive/<A>           liveliness token of A

@@ -36,6 +36,15 @@ refers to); the rows list the fields after those two. The kinds on the wire:
     tracks  tracks      array of at most MAX_TRACKS maps, each with
                         lid (local_id), gid (id or nil), x and y (ground m, |.| < COORD_LIMIT_M),
                         spd (speed), hdg (heading), mv (moving, bool)
+  telemetry:
+    age     pose_age_s  s >= 0, or nil
+    rx      rx_age_s    s >= 0, or nil
+    fps     frame_rate_hz  Hz in [0, RATE_LIMIT_HZ]
+    stale   stale       bool
+    nstale  stale_frames      int in [0, 2**63)
+    bad     bad_packets       int in [0, 2**63)
+    unsig   unsigned_packets  int in [0, 2**63)
+    badsig  bad_signatures    int in [0, 2**63)
   floor (the last reply to a resync, never published):
     to      receiver    id, != sender
     seq     seq         int in [0, 2**63)
@@ -50,7 +59,8 @@ from dataclasses import dataclass
 from dataclasses import fields as dataclass_fields
 from enum import Enum
 
-from handover.messages import Claim, Offer, ResyncFloor, TrackState, TrackUpdate, Watermark
+from handover.messages import (Claim, Offer, ResyncFloor, TelemetryHealth, TrackState,
+                               TrackUpdate, Watermark)
 from protocol.errors import EncodeError
 from protocol.topics import Topic
 from protocol.wire_fields import MAX_TRACKS, Field, Fields, id_map, records
@@ -174,6 +184,16 @@ MESSAGES = MessageRegistry((
     MessageKind(TrackUpdate, "tracks", (
         records("tracks", "tracks", TrackState, _TRACK, MAX_TRACKS),
     ), Topic.TRACKS, addressed=False, delivery=Delivery.LATEST_WINS),
+    MessageKind(TelemetryHealth, "telemetry", (
+        Field("pose_age_s", "age", Fields.duration, optional=True),
+        Field("rx_age_s", "rx", Fields.duration, optional=True),
+        Field("frame_rate_hz", "fps", Fields.rate),
+        Field("stale", "stale", Fields.flag),
+        Field("stale_frames", "nstale", Fields.count),
+        Field("bad_packets", "bad", Fields.count),
+        Field("unsigned_packets", "unsig", Fields.count),
+        Field("bad_signatures", "badsig", Fields.count),
+    ), Topic.TELEMETRY, addressed=False, delivery=Delivery.LATEST_WINS),
     MessageKind(ResyncFloor, "floor", (
         Field("receiver", "to", Fields.receiver),
         Field("seq", "seq", Fields.count),

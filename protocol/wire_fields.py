@@ -27,6 +27,7 @@ MAX_ID_CHARS = 64
 MAX_TRACKS = 2048
 MAX_WATERMARK_PEERS = 256
 TIME_LIMIT_S = 1e10
+RATE_LIMIT_HZ = 1e4  # frames per second, far above any camera's
 COORD_LIMIT_M = 1e7
 # In road widths: a motion frame (an unbounded road) measures it across the whole area.
 Y_REL_LIMIT = 1e4
@@ -114,6 +115,14 @@ class Fields:
         if value > t:
             raise DecodeError(f"{self.where}.{key} must be <= t={t!r}, got {value!r}")
         return value
+
+    def duration(self, key: str) -> float:
+        """A span of time, s >= 0."""
+        return self.real(key, 0.0, TIME_LIMIT_S)
+
+    def rate(self, key: str) -> float:
+        """A rate, Hz in [0, RATE_LIMIT_HZ]."""
+        return self.real(key, 0.0, RATE_LIMIT_HZ)
 
     def coord(self, key: str) -> float:
         return self.real(key, -COORD_LIMIT_M, COORD_LIMIT_M, open_ends=True)

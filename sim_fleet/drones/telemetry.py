@@ -14,6 +14,9 @@ Frames and clocks:
 - ``time_boot_ms`` counts from ``boot_time_s`` (swarm time at which the autopilot booted);
   SYSTEM_TIME's ``time_unix_usec`` is ``epoch_unix_s + t``: the GPS (unix) time of swarm time t.
   A .tlog record's timestamp is that same unix time.
+- With a ``signing_key`` every packet is MAVLink 2 signed (link ``signing_link_id``), its
+  signature timestamp the spec's: 10 us units since 2015-01-01 of the packet's unix time, one
+  more than the previous packet's at least.
 
 This is the only sim_fleet module that imports pymavlink.
 """
@@ -43,6 +46,8 @@ COPTER_MODE_LOITER = 5
 _INT16_MAX = 32767
 # Message kinds in the order they go out at one instant (the time reference first).
 _KINDS = ("heartbeat", "system_time", "attitude", "local_position", "global_position")
+_SIGNING_EPOCH_UNIX_S = 1_420_070_400  # MAVLink 2 signature timestamps count from 2015-01-01
+_SIGNING_TICKS_PER_S = 100_000  # in 10 us units
 
 
 @dataclass(frozen=True)
@@ -92,12 +97,16 @@ class MavlinkEmitter:
         rates: TelemetryRates = TelemetryRates(),
         attitude_noise_rad: float = 0.01,
         component_id: int = mavlink2.MAV_COMP_ID_AUTOPILOT1,
+        signing_key: bytes | None = None,
+        signing_link_id: int = 0,
     ) -> None:
         """``epoch_unix_s``: unix time (s) of swarm time 0. ``boot_time_s``: swarm time (s) at
         which the autopilot booted. ``attitude_noise_rad``: std of the roll/pitch noise of a
-        hovering copter. ``rng`` draws that noise (it advances with every call)."""
+        hovering copter. ``rng`` draws that noise (it advances with every call).
+        ``signing_key``: 32 bytes to sign every packet with (None: unsigned)."""
         for name, value, lo, hi in (("system_id", system_id, 1, 255),
-                                    ("component_id", component_id, 0, 255)):
+                                    ("component_id", component_id, 0, 255),
+                                    ("signing_link_id", signing_link_id, 0, 255)):
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
                 raise ValueError(f"MAVLink {name} must be an integer in [{lo}, {hi}], "
                                  f"got {value!r}")
@@ -106,6 +115,9 @@ class MavlinkEmitter:
             raise ValueError(f"origin must be (lat_deg, lon_deg, alt_m) or None, got {origin!r}")
         if not (math.isfinite(epoch_unix_s) and epoch_unix_s >= 0.0):
             raise ValueError(f"epoch_unix_s must be finite and >= 0, got {epoch_unix_s!r}")
+        if signing_key is not None and not (isinstance(signing_key, bytes)
+                                            and len(signing_key) == 32):
+            raise ValueError("MAVLink signing_key must be 32 bytes or None")
         if not math.isfinite(boot_time_s):
             raise ValueError(f"boot_time_s must be finite, got {boot_time_s!r}")
         if not (math.isfinite(attitude_noise_rad) and attitude_noise_rad >= 0.0):
@@ -118,6 +130,8 @@ class MavlinkEmitter:
         self.rates = rates
         self.attitude_noise_rad = float(attitude_noise_rad)
         self._rng = rng
+        self.signing_key = signing_key
+        self.signing_link_id = signing_link_id
 
     def packets(self, times: Sequence[float], poses: Sequence[Pose]) -> list[tuple[float, bytes]]:
         """``(swarm time s, MAVLink 2 packet)`` of every message over the span of the series,
@@ -141,6 +155,10 @@ class MavlinkEmitter:
         noise = self._rng.normal(0.0, self.attitude_noise_rad, size=(len(schedule), 2))
         sink = _LastWrite()
         mav = mavlink2.MAVLink(sink, srcSystem=self.system_id, srcComponent=self.component_id)
+        if self.signing_key is not None:
+            mav.signing.secret_key = self.signing_key
+            mav.signing.sign_outgoing = True
+            mav.signing.link_id = self.signing_link_id
         out = []
         for i, (boot_ms, rank) in enumerate(schedule):
             kind = _KINDS[rank]
@@ -162,6 +180,10 @@ class MavlinkEmitter:
             else:
                 msg = self._global_position(mav, boot_ms, x[i], y[i], alt[i], yaw[i],
                                             (vy[i], vx[i], -valt[i]))
+            if self.signing_key is not None:  # pymavlink adds 1 per packet; the time leads
+                ticks = round((self.epoch_unix_s + at[i] - _SIGNING_EPOCH_UNIX_S)
+                              * _SIGNING_TICKS_PER_S)
+                mav.signing.timestamp = max(mav.signing.timestamp, ticks)
             mav.send(msg)
             out.append((float(at[i]), sink.buf))
         return out

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from handover.messages import Claim, Offer, ResyncFloor, TrackState, TrackUpdate, Watermark
+from handover.messages import (Claim, Offer, ResyncFloor, TelemetryHealth, TrackState,
+                               TrackUpdate, Watermark)
 from protocol.codec import decode, encode
 
 RECORDED = [
@@ -38,6 +39,11 @@ RECORDED = [
     (ResyncFloor("uav1", "uav2", 10.5, 7),
      "86a17601a16ba5666c6f6f72a466726f6da475617631a174cb4025000000000000a2746fa475617632a373"
      "657107"),
+    # Recorded when the kind was added (issue 17): a pose 0.25 s old, no receive age yet.
+    (TelemetryHealth("uav1", 10.5, 0.25, None, 9.8, False, 0, 2, 3, 1),
+     "8ba17601a16ba974656c656d65747279a466726f6da475617631a174cb4025000000000000a3616765cb3f"
+     "d0000000000000a3667073cb402399999999999aa57374616c65c2a66e7374616c6500a362616402a5756e"
+     "73696703a662616473696701"),
 ]
 
 
