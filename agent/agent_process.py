@@ -20,8 +20,11 @@ restored offers. A launcher can then hold every agent at a barrier (``start_file
 ready, and all start at the time the launcher writes. A frame due more than ``max_late_s`` ago
 is skipped: a restarted or stalled agent resumes at the present (at 4x, 1 s of wall time is
 4 s of data, inside the watermark's bound), and frames before its first pose sample on GPS
-time are skipped too. A stop request (SIGINT/SIGTERM in ``run_agent``) ends the loop early;
-the agent still flushes, publishes, writes its summary and leaves the network cleanly.
+time are skipped too; a frame whose pose is stale is held (``agent.pose_feed``: no projection,
+no handover from it; the engine still steps). Its telemetry's health goes out on
+``<A>/telemetry`` about once a second. A stop request (SIGINT/SIGTERM in ``run_agent``) ends
+the loop early; the agent still flushes, publishes, writes its summary and leaves the network
+cleanly.
 
 A neighbour whose liveliness comes back (a healed link, a neighbour that hung past its
 lease) is asked for its buffer again, like at start: the offers it published while the link
@@ -49,6 +52,7 @@ from pathlib import Path
 from agent.agent_outputs import AgentOutputs
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
+from agent.pose_feed import PoseFeed, PoseFeedParams, PoseState
 from perception.local_stage import LocalStage
 from agent.telemetry import TelemetryReader
 from handover.camera import NadirCamera, Pose
@@ -76,7 +80,7 @@ class AgentOptions:
     (up to ``start_wait_s``) for this file to hold the start time (unix s) instead.
     telemetry_epoch_s: telemetry time (GPS/unix s) of data time 0.
     peer_wait_s: wall s to wait at start for the neighbours' liveliness.
-    pose_wait_s: wall s to wait for telemetry covering a frame before using the last pose.
+    pose: how the poses of the frames are taken and judged (``agent.pose_feed``).
     max_late_s: a frame due this long ago (wall s) is skipped: an agent that fell behind
     (a restart, a stall) rejoins the present instead of replaying the past in a burst
     (``inf``: every frame is processed, however late, as when a recording is worked off).
@@ -93,7 +97,7 @@ class AgentOptions:
     start_wait_s: float = 120.0
     telemetry_epoch_s: float = 0.0
     peer_wait_s: float = 10.0
-    pose_wait_s: float = 0.25
+    pose: PoseFeedParams = PoseFeedParams()
     max_late_s: float = 1.0
     linger_s: float = 0.5
     drain: bool = True
@@ -108,7 +112,7 @@ class AgentOptions:
             raise ValueError(f"agent clock_offset_s must be finite, got {self.clock_offset_s!r}")
         if not (math.isfinite(self.clock_probe_s) and self.clock_probe_s > 0):
             raise ValueError(f"agent clock_probe_s must be > 0 s, got {self.clock_probe_s!r}")
-        for name in ("peer_wait_s", "pose_wait_s", "linger_s", "start_wait_s"):
+        for name in ("peer_wait_s", "linger_s", "start_wait_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"agent {name} must be finite and >= 0 s, got {value!r}")
@@ -130,12 +134,13 @@ class AgentProcess:
         self.options = options or AgentOptions()
         self.params = swarm.handover
         self._bus_factory = bus_factory
-        self._telemetry = telemetry
+        self._feed = PoseFeed(telemetry, swarm.agents[agent_id].pose,
+                              telemetry_epoch_s=self.options.telemetry_epoch_s,
+                              params=self.options.pose, clock=clock, log=self._log)
         self._detect = detect
         self._clock = clock
         self._created = clock()
         self._log = log or (lambda line: print(f"{agent_id}: {line}", file=sys.stderr, flush=True))
-        self._nominal = swarm.agents[agent_id].pose
         self._stage = LocalStage(swarm.agents[agent_id].camera,
                                  frame_rate_hz or frames.frame_rate_hz,
                                  split_tracks=self.params.continues_tracks,
@@ -144,8 +149,7 @@ class AgentProcess:
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch,
                                      restored=self.journal.state)
         self._out = AgentOutputs(out_dir, self.journal.epoch)
-        self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_before_telemetry": 0,
-                       "frames_without_pose": 0, "frames_bad": 0,
+        self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_bad": 0,
                        "encode_errors": 0, "decode_errors_logged": 0, "assignments": 0,
                        "handovers": 0, "resynced_offers": 0, "republished_offers": 0,
                        "reconnects": 0, "reconnect_resynced_offers": 0, "clock_probes": 0}
@@ -209,9 +213,7 @@ class AgentProcess:
                     self.counts["republished_offers"] += 1
             self._log(f"restart {self.journal.epoch}: {self.journal.restored} pending offers "
                       f"restored, {self.counts['resynced_offers']} resynced from upstream")
-        if self._telemetry is not None and self._telemetry.url.lower().endswith(".tlog"):
-            while self._telemetry.poll():  # a recording is there at once: read it through
-                pass
+        self._feed.check_start()
         now = self._clock()
         self._log(f"ready at {now:.3f} ({now - self._created:.2f} s): neighbours up "
                   f"{sorted(bus.alive_peers)}, {self.counts['resynced_offers']} offers resynced")
@@ -267,9 +269,13 @@ class AgentProcess:
                 continue
             if not self._wait_until(due, stop):
                 break
-            pose = self._pose(frame.t)
-            if pose is None:
-                self.counts["frames_before_telemetry"] += 1
+            state, pose = self._feed.pose(frame.t)
+            now = frame.t + self.options.clock_offset_s  # this drone's stamp of the frame
+            self._publish(self._feed.health(self.agent, now))
+            if state is PoseState.BEFORE:
+                continue
+            if state is PoseState.STALE:  # hold the tracks: nothing projected, nothing handed
+                self._step(now, [])
                 continue
             try:
                 detections = self._detections(frame, pose)
@@ -278,7 +284,6 @@ class AgentProcess:
                     self._log(f"frame {frame.index} skipped: {e}")
                 self.counts["frames_bad"] += 1
                 continue
-            now = frame.t + self.options.clock_offset_s  # this drone's stamp of the frame
             tracks = self._stage.step(now, detections, pose)
             self._step(now, tracks.observations)
             # The frame's own time, not this drone's stamp: tracks.csv is scored on it.
@@ -311,32 +316,6 @@ class AgentProcess:
         gsd = NadirCamera(camera, pose).gsd_m * scale
         return self._detect(cv2.cvtColor(image, cv2.COLOR_BGR2RGB),
                             gsd_m_per_px=gsd).scaled(scale)
-
-    def _pose(self, t: float) -> Pose | None:
-        """The pose at data time ``t``; None while the telemetry has nothing that old yet
-        (a frame before the first sample on GPS time cannot be placed on the ground)."""
-        reader = self._telemetry
-        if reader is None:
-            return self._nominal
-        want = self.options.telemetry_epoch_s + t
-        reader.poll()
-        if not reader.url.lower().endswith(".tlog"):
-            # Wait for the sample at or after the frame, but only on GPS time: before the
-            # first SYSTEM_TIME the samples cannot be placed against the frames at all.
-            deadline = self._clock() + self.options.pose_wait_s
-            while (reader.time_base == "system_time" and self._clock() < deadline
-                   and (reader.latest is None or reader.latest.t < want)):
-                reader.poll(timeout_s=0.005)
-        if reader.time_base != "system_time" or not reader.samples or reader.samples[0].t > want:
-            return None if self.counts["frames"] == 0 else self._fallback_pose()
-        pose = reader.pose_at(want)
-        return self._fallback_pose() if pose is None else pose
-
-    def _fallback_pose(self) -> Pose:
-        """A telemetry gap: the newest pose, else the nominal one (counted)."""
-        self.counts["frames_without_pose"] += 1
-        latest = self._telemetry.latest
-        return latest.pose if latest is not None else self._nominal
 
     def _step(self, now: float, observations: list) -> None:
         inbox: list[InboxItem] = self.bus.receive(now)
@@ -406,7 +385,7 @@ class AgentProcess:
     def _summary(self, now: float, wall_s: float) -> dict:
         bus = self.bus
         return {
-            "agent": self.agent, "epoch": self.journal.epoch, **self.counts,
+            "agent": self.agent, "epoch": self.journal.epoch, **self.counts, **self._feed.counts,
             "bad_frames": getattr(self.frames, "bad_frames", 0),
             "bad_det_lines": getattr(self.frames, "bad_lines", 0),
             "last_data_t": now if math.isfinite(now) else None,
@@ -424,11 +403,7 @@ class AgentProcess:
             "pending_offers": self.journal.pending_count,
             "restored_offers": self.journal.restored,
             "journal_bad_lines": self.journal.bad_lines,
-            "telemetry": None if self._telemetry is None else {
-                "bad_packets": self._telemetry.bad_packets,
-                "rejected_samples": self._telemetry.rejected_samples,
-                "time_base": self._telemetry.time_base,
-                "messages": dict(self._telemetry.message_counts)},
+            "telemetry": self._feed.summary() or None,
         }
 
 

@@ -6,9 +6,12 @@
 Frames come from ``--video`` (a file, an rtsp:// URL or a camera index, through the detector
 of ``--detector``) or from ``--detections`` (a MOT det file replayed against its
 ``frame_times.csv``). Poses come from ``--mavlink`` (``udpin:HOST:PORT``, a serial device or a
-.tlog); without it the swarm file's nominal pose is used. A replay is paced at ``--speed``
-times real time from ``--start-at`` (unix s); live sources are not paced. SIGINT and SIGTERM
-stop the agent cleanly: it flushes, publishes, writes its summary and leaves the network.
+.tlog); without it the swarm file's nominal pose is used. With ``--mavlink-key`` (or the
+swarm file's ``[telemetry] key_file``) only packets signed with that key count. No pose at the
+start (none in a whole .tlog, none within ``--first-pose-wait`` s on a live link) is one line
+and exit code 2; a pose older than ``--max-pose-age`` holds the handover. A replay is paced at
+``--speed`` times real time from ``--start-at`` (unix s); live sources are not paced. SIGINT and
+SIGTERM stop the agent cleanly: it flushes, publishes, writes its summary and leaves the network.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import threading
 from pathlib import Path
 
 from agent.command import CliError
-from agent.config import ConfigError, detector_spec, load_swarm_file
+from agent.config import ConfigError, detector_spec, load_swarm_file, telemetry_settings
 
 NAME = "agent"
 HELP = "run one drone's agent: detect, track and hand IDs over to its neighbours over Zenoh"
@@ -39,6 +42,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--position-source", choices=("auto", "local", "global"), default="auto",
                         help="pose from LOCAL_POSITION_NED or GLOBAL_POSITION_INT (real flights: "
                         "global, the EKF origin is not the swarm's)")
+    parser.add_argument("--mavlink-key", metavar="FILE",
+                        help="MAVLink 2 signing key (32 raw bytes or 64 hex characters): "
+                        "unsigned and wrongly signed packets are dropped and counted "
+                        "(default: the swarm file's [telemetry] key_file, else no check)")
+    parser.add_argument("--max-pose-age", type=float, metavar="S",
+                        help="a pose older than S data seconds is stale: the agent holds its "
+                        "tracks and hands nothing over (default: [telemetry] max_pose_age_s, "
+                        "else 2)")
+    parser.add_argument("--first-pose-wait", type=float, metavar="S",
+                        help="a live link without a valid pose S wall seconds after the first "
+                        "frame stops the agent (default: [telemetry] first_pose_wait_s, "
+                        "else 10)")
     parser.add_argument("--telemetry-epoch", type=float, default=0.0, metavar="UNIX_S",
                         help="telemetry (GPS) time of data time 0 (default 0: data time is "
                         "GPS time)")
@@ -155,23 +170,48 @@ def _frames(swarm, args):
         raise CliError(str(e)) from e
 
 
-def _telemetry(swarm, args):
+def _telemetry(swarm, args, key_file: str | None):
+    """The reader of ``--mavlink`` (None without), a .tlog read through and checked."""
     if not args.mavlink:
         return None
+    from agent.mavlink_key import KeyFileError, read_key
+    from agent.pose_feed import TelemetryStartError, read_recording
     from agent.telemetry import ReaderParams, TelemetryError, TelemetryReader
 
     try:
+        key = None if key_file is None else read_key(key_file)
         tlog = args.mavlink.lower().endswith(".tlog")
         history = TLOG_HISTORY if tlog else ReaderParams().history_len
         params = ReaderParams(history_len=history, position_source=args.position_source)
-        return TelemetryReader(args.mavlink, swarm.origin, params=params)
-    except (TelemetryError, ValueError) as e:
+        reader = TelemetryReader(args.mavlink, swarm.origin, params=params, signing_key=key)
+    except (KeyFileError, TelemetryError, ValueError) as e:
+        raise CliError(str(e)) from e
+    if tlog:
+        try:
+            read_recording(reader)  # before the agent joins the swarm
+        except TelemetryStartError as e:
+            reader.close()
+            raise CliError(str(e)) from e
+    return reader
+
+
+def _pose_params(args, settings):
+    from agent.pose_feed import PoseFeedParams
+
+    chosen = {"max_pose_age_s": args.max_pose_age, "first_pose_wait_s": args.first_pose_wait}
+    for name, value in chosen.items():
+        if value is None:
+            chosen[name] = getattr(settings, name)
+    try:
+        return PoseFeedParams(**{k: v for k, v in chosen.items() if v is not None})
+    except ValueError as e:
         raise CliError(str(e)) from e
 
 
 def run(args: argparse.Namespace) -> int:
     from agent.agent_process import AgentOptions, AgentProcess
     from agent.frames import VideoSource
+    from agent.pose_feed import TelemetryStartError
 
     try:
         swarm = load_swarm_file(args.swarm, footprint_tolerance_m=args.footprint_tolerance)
@@ -179,18 +219,20 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(e)) from e
     if args.id not in swarm.agents:
         raise CliError(f"{args.swarm}: no agent {args.id!r} (agents: {sorted(swarm.agents)})")
+    settings = telemetry_settings(swarm, args.swarm)
     try:
         options = AgentOptions(
             speed=None if args.video and VideoSource.is_live(args.video) else args.speed,
             start_at_unix_s=args.start_at, start_file=args.start_file,
             telemetry_epoch_s=args.telemetry_epoch, max_late_s=args.max_late,
             peer_wait_s=args.peer_wait, drain=not args.no_drain,
-            clock_offset_s=args.clock_offset, clock_sync=args.clock_sync)
+            clock_offset_s=args.clock_offset, clock_sync=args.clock_sync,
+            pose=_pose_params(args, settings))
     except ValueError as e:
         raise CliError(str(e)) from e
     bus_factory = _bus_factory(swarm, args)
     frames, detect = _frames(swarm, args)
-    telemetry = _telemetry(swarm, args)
+    telemetry = _telemetry(swarm, args, args.mavlink_key or settings.key_file)
     out = Path(args.out or Path("runs") / args.id)
     agent = AgentProcess(swarm, args.id, frames, bus_factory, out_dir=out,
                          state_dir=Path(args.state) if args.state else out / "state",
@@ -200,6 +242,8 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     try:
         agent.run(stop)
+    except TelemetryStartError as e:
+        raise CliError(str(e)) from e
     finally:
         if telemetry is not None:
             telemetry.close()

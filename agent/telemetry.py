@@ -144,7 +144,7 @@ class TelemetryReader:
         self._hdg_yaw: float | None = None
         self._seen_local = False
         self.bad_packets = 0
-        self.last_sample_received_s: float | None = None  # ``clock()`` of the newest sample
+        self._last_sample_received_s: float | None = None  # ``clock()`` of the newest sample
         self.rejected_samples = 0
         self.reboots = 0
         self.message_counts: Counter[str] = Counter()
@@ -191,8 +191,14 @@ class TelemetryReader:
             if sample is not None:
                 new.append(sample)
         if new:
-            self.last_sample_received_s = received_s
+            self._last_sample_received_s = received_s
         return new
+
+    @property
+    def since_last_sample_s(self) -> float | None:
+        """Receive-clock s since a poll last brought a new pose sample (None: none yet)."""
+        received = self._last_sample_received_s
+        return None if received is None else max(0.0, self._clock() - received)
 
     @property
     def unsigned_packets(self) -> int:

@@ -63,11 +63,14 @@ the file). Every problem raises ``TopologyError`` naming the bad thing by its pa
 
     [handover]                         # optional: HandoverParams, parsed here (Swarm.handover)
     [network]                          # optional, passed through as Swarm.network
+    [telemetry]                        # optional, passed through as Swarm.telemetry:
+                                       # key_file, max_pose_age_s, first_pose_wait_s
 
 Polygons may be non-convex; they must be simple (not self-intersecting), have a non-zero
 area and lie inside the nominal footprints of both drones of their edge, give or take
 ``footprint_tolerance_m``. Unknown keys are rejected everywhere except inside the
-pass-through ``[network]`` table (the protocol layer parses it).
+pass-through ``[network]`` and ``[telemetry]`` tables (the protocol layer and the agent
+parse them).
 """
 
 from __future__ import annotations
@@ -97,7 +100,7 @@ def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.
         "the swarm file",
         required={"swarm", "zones", "agents"},
         optional={"road", "roads", "junctions", "defaults", "zoning", "edges", "handover",
-                  "network"},
+                  "network", "telemetry"},
     )
     head = _table(top["swarm"], "swarm", required={"name"}, optional={"origin"})
     name = _string(head, "name", "swarm")
@@ -125,8 +128,10 @@ def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.
     )
     handover = _handover(_table(top.get("handover", {}), "handover", passthrough=True))
     network = copy.deepcopy(dict(_table(top.get("network", {}), "network", passthrough=True)))
+    telemetry = copy.deepcopy(dict(_table(top.get("telemetry", {}), "telemetry",
+                                          passthrough=True)))
     args = (name, origin, roads, zones, agents, edges, handover, network, footprint_tolerance_m)
-    return Swarm(*args)
+    return Swarm(*args, telemetry=telemetry)
 
 
 _CAMERA_KEYS = {"width_px", "height_px", "hfov_deg"}

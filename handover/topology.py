@@ -123,7 +123,8 @@ class Swarm:
 
     ``origin`` is ``(lat_deg, lon_deg, alt_m)`` of the ground frame's origin, or ``None``.
     ``handover``: the file's ``[handover]`` table, parsed once; ``network``: its
-    ``[network]`` table, untouched (the protocol layer parses it).
+    ``[network]`` table, untouched (the protocol layer parses it); ``telemetry``: its
+    ``[telemetry]`` table, untouched (the agent parses it, ``agent.config``).
     ``footprint_tolerance_m``: how far (m) an overlap polygon may reach outside a drone's
     nominal footprint.
     """
@@ -137,6 +138,7 @@ class Swarm:
     handover: HandoverParams = field(default_factory=HandoverParams)
     network: dict[str, Any] = field(default_factory=dict)
     footprint_tolerance_m: float = 5.0
+    telemetry: dict[str, Any] = field(default_factory=dict)
     map: RoadMap = field(init=False, repr=False)  # the roads with their zones, checked
     _footprints: dict[str, Polygon] = field(init=False, repr=False)
     _edges_by_pair: dict[tuple[str, str], Edge] = field(init=False, repr=False)

@@ -12,10 +12,13 @@ from sim_fleet.world import World
 EPOCH_UNIX_S = 1_767_225_600.0  # GPS time of data time 0 in the simulated telemetry (2026-01-01)
 
 
-def telemetry_emitter(world: World, index: int) -> MavlinkEmitter:
-    """Drone ``index``'s MAVLink emitter: system id ``index + 1``, seeded noise."""
+def telemetry_emitter(world: World, index: int,
+                      signing_key: bytes | None = None) -> MavlinkEmitter:
+    """Drone ``index``'s MAVLink emitter: system id ``index + 1``, seeded noise, its packets
+    signed with ``signing_key`` when there is one."""
     return MavlinkEmitter(index + 1, world.swarm.origin, epoch_unix_s=EPOCH_UNIX_S,
-                          rng=np.random.default_rng([world.config.seed, index]))
+                          rng=np.random.default_rng([world.config.seed, index]),
+                          signing_key=signing_key)
 
 
 def drone_frames(world: World, agent: str, out_size: tuple[int, int]):

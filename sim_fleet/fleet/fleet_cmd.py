@@ -169,6 +169,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "watermark's wait bound)")
     parser.add_argument("--telemetry", choices=("udp", "tlog"), default="udp",
                         help="MAVLink live over UDP (default) or a .tlog per drone")
+    parser.add_argument("--mavlink-key", type=Path, metavar="FILE",
+                        help="MAVLink 2 signing key (32 raw bytes or 64 hex characters): the "
+                        "drones sign their telemetry, the agents check it")
     parser.add_argument("--startup-timeout", type=float, default=60.0, metavar="S",
                         help="wall seconds the agents may take to start (default 60)")
     parser.add_argument("--work", help="folder for the run's files (default: a temporary one)")
@@ -210,7 +213,8 @@ def run(args: argparse.Namespace) -> int:
             fleet_config = FleetConfig(work, speed=args.speed,
                                        startup_timeout_s=args.startup_timeout,
                                        telemetry=args.telemetry, mode=args.mode,
-                                       render_size=args.render_size, detector=args.detector)
+                                       render_size=args.render_size, detector=args.detector,
+                                       mavlink_key=args.mavlink_key)
             report = run_fleet(
                 world_config, fleet_config,
                 monitor_out=None if args.no_monitor else sys.stdout,

@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Self
 
+from agent.mavlink_key import KeyFileError, read_key
 from handover.drain import drain_duration_s
 from handover.topology import Swarm, parse_swarm
 from sim_fleet.drones.noise import write_drone_output
@@ -66,7 +67,9 @@ class FleetConfig:
     get, "detections" (MOT det files of the noise model) or "frames" (an MP4 per drone,
     rendered at render_size, through their detector; detector_threads: ONNX Runtime threads
     per agent, so that N agents share the cores without oversubscribing them). common_args /
-    agent_args: extra ``skyrelay agent`` options for every agent / per agent id."""
+    agent_args: extra ``skyrelay agent`` options for every agent / per agent id.
+    mavlink_key: a MAVLink 2 signing key file (``agent.mavlink_key``): the simulated drones
+    sign their telemetry with it and the agents get it as ``--mavlink-key``."""
 
     work_dir: Path
     speed: float = 4.0
@@ -83,6 +86,7 @@ class FleetConfig:
     detector_threads: int = 1
     common_args: tuple[str, ...] = ()
     agent_args: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    mavlink_key: Path | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and 0 < self.speed <= 50):
@@ -127,6 +131,8 @@ def fleet_swarm_mapping(world: World, endpoints: list[str]) -> dict[str, Any]:
         mapping["handover"] = handover
     if world.swarm.network:
         mapping["network"] = copy.deepcopy(world.swarm.network)
+    if world.swarm.telemetry:
+        mapping["telemetry"] = copy.deepcopy(world.swarm.telemetry)
     for agent, endpoint in zip(mapping["agents"], endpoints):
         agent["endpoint"] = endpoint
     return mapping
@@ -192,6 +198,10 @@ class Fleet:
         self._connect: dict[str, dict[str, str]] = {}  # agent -> peer -> endpoint (connect_via)
         self._swarm_paths: dict[str, Path] = {}  # the swarm files of those agents
         self.endpoints = dict(zip(self.agents, endpoints))
+        try:
+            self.signing_key = None if config.mavlink_key is None else read_key(config.mavlink_key)
+        except KeyFileError as e:
+            raise ValueError(str(e)) from e
         udp_ports = free_ports(len(self.agents), socket.SOCK_DGRAM)
         self.runs: dict[str, AgentRun] = {}
         for i, agent in enumerate(self.agents):
@@ -199,7 +209,8 @@ class Fleet:
             if config.telemetry == "tlog":
                 tlog = drone_dir / "telemetry.tlog"
                 poses = world.poses[agent]
-                telemetry_emitter(world, i).write_tlog(tlog, poses.t, poses.poses())
+                emitter = telemetry_emitter(world, i, self.signing_key)
+                emitter.write_tlog(tlog, poses.t, poses.poses())
                 mav_in, mav_out = str(tlog), None
             else:
                 port = udp_ports[i]
@@ -303,6 +314,8 @@ class Fleet:
             "--start-file", str(self.start_file), "--out", str(run.out_dir),
             "--peer-wait", repr(self.config.startup_timeout_s),
             "--footprint-tolerance", repr(footprint_tolerance_m(self.world)),
+            *(() if self.config.mavlink_key is None
+              else ("--mavlink-key", str(Path(self.config.mavlink_key).resolve()))),
             *self.config.common_args, *self.config.agent_args.get(agent, ()), *extra_args,
         ]
         log = open(run.out_dir / f"agent.{run.starts}.log", "w", encoding="utf-8")  # noqa: SIM115
@@ -314,7 +327,7 @@ class Fleet:
 
     def _send_telemetry(self, i: int, agent: str) -> None:
         poses = self.world.poses[agent]
-        emitter = telemetry_emitter(self.world, i)
+        emitter = telemetry_emitter(self.world, i, self.signing_key)
         packets = emitter.packets(poses.t, poses.poses())
         while not self._started.wait(READY_POLL_S):
             if self._stop.is_set():
