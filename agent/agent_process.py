@@ -134,13 +134,13 @@ class AgentProcess:
         self.options = options or AgentOptions()
         self.params = swarm.handover
         self._bus_factory = bus_factory
-        self._feed = PoseFeed(telemetry, swarm.agents[agent_id].pose,
-                              telemetry_epoch_s=self.options.telemetry_epoch_s,
-                              params=self.options.pose, clock=clock, log=self._log)
         self._detect = detect
         self._clock = clock
         self._created = clock()
         self._log = log or (lambda line: print(f"{agent_id}: {line}", file=sys.stderr, flush=True))
+        self._feed = PoseFeed(telemetry, swarm.agents[agent_id].pose,
+                              telemetry_epoch_s=self.options.telemetry_epoch_s,
+                              params=self.options.pose, clock=clock, log=self._log)
         self._stage = LocalStage(swarm.agents[agent_id].camera,
                                  frame_rate_hz or frames.frame_rate_hz,
                                  split_tracks=self.params.continues_tracks,

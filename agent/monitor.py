@@ -4,11 +4,12 @@
     skyrelay monitor --swarm corridor3 --connect tcp/10.0.0.2:7447 --json | jq .
 
 A passive Zenoh peer (``protocol.zenoh_bus.SwarmListener``) on ``skyrelay/<swarm>/*/tracks``,
-``*/claims/*`` and the liveliness tokens. It keeps a table of the vehicles in view (global ID,
-drone, speed km/h, heading, moving or stopped, handovers so far), redrawn in place when stdout
-is a terminal, and prints the stream of events: each handover (a claim: the downstream drone
-took the upstream's ID) and each drone coming up or going away. ``--json`` prints one JSON
-object per line instead: ``{"event": "handover" | "tracks" | "peer", ...}``.
+``*/claims/*``, ``*/telemetry`` and the liveliness tokens. It keeps a table of the vehicles in
+view (global ID, drone, speed km/h, heading, moving or stopped, handovers so far), redrawn in
+place when stdout is a terminal, and prints the stream of events: each handover (a claim: the
+downstream drone took the upstream's ID), each drone coming up or going away and each drone
+whose telemetry goes stale or comes back. ``--json`` prints one JSON object per line instead:
+``{"event": "handover" | "tracks" | "peer" | "telemetry", ...}``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from typing import TextIO
 
 from agent.command import CliError
 from handover.geodesy import bearing_deg
-from handover.messages import Claim, InboxItem, PeerState, TrackState, TrackUpdate
+from handover.messages import (Claim, InboxItem, PeerState, TelemetryHealth, TrackState,
+                               TrackUpdate)
 
 NAME = "monitor"
 HELP = "show the global IDs of a swarm live: vehicles, drones and handovers"
@@ -52,6 +54,7 @@ class Monitor:
         self.latest: dict[str, TrackUpdate] = {}  # per drone
         self.handovers: Counter[str] = Counter()
         self.alive: dict[str, bool] = {}
+        self.stale: dict[str, bool] = {}  # per drone: its telemetry's newest word
         self.events = 0
 
     def ingest(self, items: list[InboxItem]) -> list[dict]:
@@ -69,6 +72,17 @@ class Monitor:
                 events.append({"event": "handover", "t": item.t, "gid": item.gid,
                                "from": item.receiver, "to": item.sender,
                                "local_id": item.local_id})
+            elif isinstance(item, TelemetryHealth):
+                changed = self.stale.get(item.sender, False) != item.stale
+                self.stale[item.sender] = item.stale
+                events.append({"event": "telemetry", "drone": item.sender, "t": item.t,
+                               "stale": item.stale, "changed": changed,
+                               "pose_age_s": item.pose_age_s, "rx_age_s": item.rx_age_s,
+                               "frame_rate_hz": item.frame_rate_hz,
+                               "stale_frames": item.stale_frames,
+                               "bad_packets": item.bad_packets,
+                               "unsigned_packets": item.unsigned_packets,
+                               "bad_signatures": item.bad_signatures})
             elif isinstance(item, PeerState):
                 self.alive[item.agent] = item.alive
                 events.append({"event": "peer", "agent": item.agent, "alive": item.alive})
@@ -99,7 +113,8 @@ class Monitor:
                 f"{s.gid or '(pending)':<16} {seen.drone:<8} {s.speed * MPS_TO_KMH:6.1f} "
                 f"{bearing:5.0f} {COMPASS[round(bearing / 45.0) % 8]:<3} "
                 f"{'moving' if s.moving else 'stopped':<8} {self.handovers[s.gid or '']:9d}")
-        drones = " ".join(f"{a}:{'up' if up else 'DOWN'}" for a, up in sorted(self.alive.items()))
+        drones = " ".join(f"{a}:{'up' if up else 'DOWN'}{',STALE' if self.stale.get(a) else ''}"
+                          for a, up in sorted(self.alive.items()))
         total = sum(self.handovers.values())
         rows.append(f"{len(rows) - 1} vehicles in view, {total} handovers; drones {drones}")
         return "\n".join(rows)
@@ -116,6 +131,12 @@ def event_line(event: dict) -> str | None:
     if event["event"] == "handover":
         return (f"t={event['t']:9.2f}  handover {event['gid']:<14} {event['from']} -> "
                 f"{event['to']} (local track {event['local_id']})")
+    if event["event"] == "telemetry":
+        if not event["changed"]:
+            return None
+        age = "no pose" if event["pose_age_s"] is None else f"pose {event['pose_age_s']:.1f} s old"
+        state = f"telemetry stale ({age})" if event["stale"] else "telemetry back"
+        return f"t={event['t']:9.2f}  drone {event['drone']} {state}"
     if event["event"] == "peer":
         return f"{'':13}drone {event['agent']} {'up' if event['alive'] else 'went away'}"
     return None

@@ -358,7 +358,8 @@ def _is_floor(payload: zenoh.ZBytes) -> bool:
 
 
 class SwarmListener:
-    """A passive peer for monitors: every agent's tracks and claims, and all liveliness."""
+    """A passive peer for monitors: every agent's tracks, claims and telemetry health, and all
+    liveliness."""
 
     def __init__(self, swarm: str, connect: Iterable[str], *, listen: Iterable[str] = (),
                  params: NetworkParams | None = None, base_json5: str | None = None,
@@ -370,6 +371,7 @@ class SwarmListener:
                               None, clock)
         session, on_sample = self._core.session, self._core.on_sample
         session.declare_subscriber(keys.all_tracks_key(swarm), on_sample)
+        session.declare_subscriber(keys.all_telemetry_key(swarm), on_sample)
         session.declare_subscriber(f"{keys.ROOT}/{swarm}/*/{Topic.CLAIMS}/*", on_sample)
         session.liveliness().declare_subscriber(
             keys.all_alive_key(swarm), self._core.liveliness_handler(None, self.alive),
@@ -380,7 +382,7 @@ class SwarmListener:
         return self._core.inbox.stats()
 
     def poll(self) -> list[InboxItem]:
-        """Tracks, claims and liveliness changes received since the last call."""
+        """Tracks, claims, telemetry health and liveliness changes since the last call."""
         self._core.check_open("monitor")
         return self._core.inbox.decoded(None)
 
