@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from functools import partial
 
-from agent.tlog import TlogSource
+from agent.tlog import REFUSED, TlogSource
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink: mavutil picks its dialect on import
 from pymavlink import mavutil
@@ -83,13 +83,14 @@ class _StreamSource:
         self.conn.close()
 
 
-def _decode_packet(decoder: mavlink2.MAVLink, packet: bytearray) -> Message | None:
-    """The message of one whole packet, or None when it fails its CRC or its signature or its
-    id is unknown."""
+def _decode_packet(decoder: mavlink2.MAVLink, packet: bytearray) -> Message | object | None:
+    """The message of one whole packet, None when it fails its CRC or its id is unknown, or
+    ``REFUSED`` when its signature does not pass."""
+    refused = decoder.signing.reject_count
     try:
         msg = decoder.decode(packet)
     except mavlink2.MAVError:
-        return None
+        return REFUSED if decoder.signing.reject_count > refused else None
     return msg if _good(msg) else None
 
 

@@ -2,9 +2,10 @@
 
 A .tlog is a run of records: an 8-byte big-endian unix-microsecond timestamp, then one MAVLink
 v1 or v2 packet. ``TlogSource`` frames each record from the packet header and hands the whole
-packet to the ``decode`` it was given (pymavlink's, from ``agent.telemetry``: this module does
-not import pymavlink). After garbage it resumes at the next record whose timestamp is plausible
-and whose packet decodes.
+packet to the ``decode`` it was given (pymavlink's, from ``agent.mavlink_links``: this module
+does not import pymavlink). After garbage it resumes at the next record whose timestamp is
+plausible and whose packet decodes. A whole packet that ``decode`` refuses (``REFUSED``: its
+signature) is skipped whole and counted as bad.
 """
 
 from __future__ import annotations
@@ -23,14 +24,15 @@ _HEADER_LEN_V1, _HEADER_LEN_V2 = 6, 10
 _CRC_BYTES = 2
 _IFLAG_SIGNED = 0x01
 _SIGNATURE_BYTES = 13
+REFUSED = object()  # what ``decode`` returns for a well-formed packet it will not take
 
 
 class TlogSource(Generic[Message]):
     """A .tlog at ``path``, read in ``read`` batches (the reader's source interface).
 
     ``max_jump_s``: a timestamp further than this (s) from the last good record's is taken for
-    garbage. ``decode``: one whole packet's message, or None when it fails its CRC or its
-    message id is unknown. Opening the file raises ``OSError``.
+    garbage. ``decode``: one whole packet's message, None when it fails its CRC or its message
+    id is unknown, or ``REFUSED``. Opening the file raises ``OSError``.
     """
 
     _IN_SYNC, _SKIP_COUNTED, _SKIP_UNCOUNTED = range(3)
@@ -88,6 +90,8 @@ class TlogSource(Generic[Message]):
         msg = self._decode(bytearray(self._buf[p + stamp:p + stamp + size]))
         if msg is None:
             return "bad", 0, 0.0, None
+        if msg is REFUSED:
+            return "refused", stamp + size, t, None
         return "good", stamp + size, t, msg
 
     def read(self, limit: int) -> tuple[list[tuple[float | None, Message]], int]:
@@ -101,11 +105,14 @@ class TlogSource(Generic[Message]):
             if status == "eof":
                 self._state = self._IN_SYNC
                 break
-            if status == "good":
+            if status in ("good", "refused"):
                 self._state = self._IN_SYNC
                 self._last_s = t
                 self._pos += size
-                out.append((t, msg))
+                if status == "good":
+                    out.append((t, msg))
+                else:
+                    bad += 1
                 continue
             if status == "bad":
                 bad += 1
