@@ -4,6 +4,7 @@ process that cannot move the pose of an agent that checks signatures."""
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import threading
@@ -155,3 +156,47 @@ def test_without_a_key_the_same_spoofer_moves_the_pose():
     reader, got, _ = spoof_while_signed_stream_runs(None)
     assert max(off_truth_m(s) for s in got) > SPOOF_OFFSET_M / 2
     assert reader.unsigned_packets == 0
+
+
+def swarm_with(tmp_path, telemetry: dict):
+    import tomllib
+    from pathlib import Path
+
+    from sim_fleet.drones.swarm_layout import toml_text
+
+    root = Path(__file__).resolve().parents[2]
+    mapping = tomllib.loads((root / "deploy" / "swarm-3.toml").read_text())
+    path = tmp_path / "swarm.toml"
+    path.write_text(toml_text({**mapping, "telemetry": telemetry}))
+    return path
+
+
+def test_the_swarm_files_telemetry_table_names_the_key_and_the_bounds(tmp_path):
+    from agent.config import ConfigError, load_swarm_file, telemetry_settings
+
+    path = swarm_with(tmp_path, {"key_file": "keys/swarm.key", "max_pose_age_s": 3})
+    settings = telemetry_settings(load_swarm_file(path), path)
+    assert settings.key_file == str(tmp_path / "keys" / "swarm.key")  # from the file's folder
+    assert (settings.max_pose_age_s, settings.first_pose_wait_s) == (3.0, None)
+    for table, why in (({"key": "x"}, "unknown key 'key'"),
+                       ({"max_pose_age_s": -1}, "max_pose_age_s must be a number >= 0 s, got -1"),
+                       ({"key_file": 7}, "key_file must be a path, got 7")):
+        where = re.escape(f"{swarm_with(tmp_path, table)}: [telemetry] ")
+        with pytest.raises(ConfigError, match=f"^{where}{why}"):
+            load_swarm_file(tmp_path / "swarm.toml")
+
+
+def test_a_bad_key_file_named_by_the_swarm_file_is_one_line_and_exit_2(tmp_path):
+    (tmp_path / "swarm.key").write_text("not a key\n")
+    path = swarm_with(tmp_path, {"key_file": "swarm.key"})
+    (tmp_path / "det").mkdir()
+    (tmp_path / "det" / "det.txt").write_text("")
+    (tmp_path / "frame_times.csv").write_text("frame,t\n1,0.0\n")
+    run = subprocess.run([sys.executable, "-m", "skyrelay.cli", "agent", "--swarm", str(path),
+                          "--id", "uav1", "--detections", str(tmp_path / "det" / "det.txt"),
+                          "--mavlink", "udpin:127.0.0.1:0"], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        f"skyrelay agent: error: {tmp_path / 'swarm.key'}: a MAVLink key file holds 32 raw "
+        "bytes or 64 hex characters, got 10 bytes"]

@@ -82,10 +82,13 @@ def inject(fleet: Fleet, payloads: list[tuple[str, bytes]], stop: threading.Even
 
 
 def test_three_agents_equal_the_in_process_run_and_shrug_off_bad_messages(reference, tmp_path):
+    # Signed telemetry end to end: the simulated drones sign, the agents check.
     world = reference.world
     payloads = bad_payloads(world.swarm.name)
     monitor, out, stop = Monitor(), io.StringIO(), threading.Event()
-    with Fleet(world, FleetConfig(tmp_path, speed=SPEED)) as fleet:
+    key = tmp_path / "swarm.key"
+    key.write_text(bytes(range(32)).hex() + "\n")
+    with Fleet(world, FleetConfig(tmp_path, speed=SPEED, mavlink_key=key)) as fleet:
         fleet.start()
         listener = SwarmListener(world.swarm.name, list(fleet.endpoints.values()))
         threads = [threading.Thread(target=watch, args=(listener, monitor, stop), daemon=True,
@@ -107,6 +110,10 @@ def test_three_agents_equal_the_in_process_run_and_shrug_off_bad_messages(refere
     assert summary["uav2"]["bus"]["decode_errors"] == len(payloads)
     assert summary["uav2"]["frames"] == len(world.frame_times)  # it went on to the end
     assert all(s["frames_without_pose"] == 0 for s in summary.values())  # live MAVLink poses
+    assert all(s["telemetry"]["signed"] and s["telemetry"]["unsigned_packets"] == 0
+               and s["telemetry"]["bad_signatures"] == 0 and s["frames_stale_pose"] == 0
+               for s in summary.values())
+    assert monitor.stale == {"uav1": False, "uav2": False, "uav3": False}  # health heard
     handovers = sum(a.upstream is not None for items in output.epoch_assignments().values()
                     for a in items)
     assert handovers >= 40
