@@ -3,7 +3,8 @@
 A key file holds the link's 32-byte secret key as 32 raw bytes or as 64 hexadecimal characters
 (whitespace around them, a trailing newline, is ignored). Make one with
 ``python -c "import secrets; print(secrets.token_hex(32))" > swarm.key``. The autopilot gets the
-same key through a ground station (MAVProxy: ``signing key``; Mission Planner: Setup > Signing).
+same key through a ground station (MAVProxy's ``signing setup PASSPHRASE`` installs SHA-256 of
+the passphrase: the key file is then that digest in hex).
 """
 
 from __future__ import annotations
