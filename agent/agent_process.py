@@ -270,11 +270,12 @@ class AgentProcess:
             if not self._wait_until(due, stop):
                 break
             state, pose = self._feed.pose(frame.t)
-            now = frame.t + self.options.clock_offset_s  # this drone's stamp of the frame
-            self._publish(self._feed.health(self.agent, now))
+            stamp = frame.t + self.options.clock_offset_s  # this drone's stamp of the frame
+            self._publish(self._feed.health(self.agent, stamp))
             if state is PoseState.BEFORE:
                 continue
             if state is PoseState.STALE:  # hold the tracks: nothing projected, nothing handed
+                now = stamp
                 self._step(now, [])
                 continue
             try:
@@ -284,6 +285,7 @@ class AgentProcess:
                     self._log(f"frame {frame.index} skipped: {e}")
                 self.counts["frames_bad"] += 1
                 continue
+            now = stamp
             tracks = self._stage.step(now, detections, pose)
             self._step(now, tracks.observations)
             # The frame's own time, not this drone's stamp: tracks.csv is scored on it.

@@ -187,3 +187,22 @@ def test_telemetry_that_stops_mid_flight_holds_the_handover_and_says_so(world, t
     assert health and health[0].sender == "uav1" and not health[0].stale
     stale = [h for h in health if h.stale]
     assert stale and all(h.pose_age_s > 2.0 for h in stale)
+
+
+def test_the_monitor_says_when_a_drones_telemetry_goes_stale_and_comes_back():
+    from agent.monitor import Monitor, event_line
+    from handover.messages import PeerState
+
+    def health(t: float, stale: bool) -> TelemetryHealth:
+        return TelemetryHealth("uav2", t, 3.5 if stale else 0.1, 0.2, 10.0, stale,
+                               12 if stale else 0, 0, 4, 0)
+
+    monitor = Monitor()
+    monitor.ingest([PeerState("uav2", True)])
+    lines = [event_line(e) for e in monitor.ingest([health(1.0, False), health(2.0, True)])]
+    assert lines == [None, "t=     2.00  drone uav2 telemetry stale (pose 3.5 s old)"]
+    assert "uav2:up,STALE" in monitor.table()
+    events = monitor.ingest([health(3.0, True), health(4.0, False)])
+    assert [event_line(e) for e in events] == [None, "t=     4.00  drone uav2 telemetry back"]
+    assert events[0]["unsigned_packets"] == 4 and events[0]["stale_frames"] == 12
+    assert "STALE" not in monitor.table()
