@@ -207,6 +207,13 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(e)) from e
     if args.mode == "frames":
         _check_detector(args)
+    if args.mavlink_key is not None:  # before the world is built
+        from agent.mavlink_key import KeyFileError, read_key
+
+        try:
+            read_key(args.mavlink_key)
+        except KeyFileError as e:
+            raise CliError(str(e)) from e
     with tempfile.TemporaryDirectory(prefix="skyrelay-fleet-") as tmp:
         work = Path(args.work) if args.work else Path(tmp)
         try:
