@@ -7,9 +7,10 @@ One fault-free run is the baseline; then each fault of ``faults()`` runs on the 
 (SIGSTOP 5 s), the uav1-uav2 link cut for 10 s, delay and jitter on that link inside and beyond
 the watermark's bound (``max_wait_s`` of data time less a frame, 1.225 s of wall time at
 4x), duplicated and reordered messages, and data clocks off by +-200 ms without and with the
-clock offset estimate. The table: HOSR, IDF1, parity with the baseline, offers lost, messages
-rejected, agent restarts, and the transits the baseline handed over that were lost, inside
-and outside the fault's window (data time). Free-flow lane traffic
+clock offset estimate, and uav2's telemetry silent for 10 s of data time. The table: HOSR,
+IDF1, parity with the baseline, offers lost, messages rejected, agent restarts, and the
+transits the baseline handed over that were lost, inside and outside the fault's window (data
+time). Free-flow lane traffic
 (``sim_fleet.traffic.lane_traffic``) on 120 m footprints with 40 m overlaps, as in ``bench.fleet``.
 """
 
@@ -51,6 +52,7 @@ def faults(bound: float, only: set[str] | None = None) -> list[Fault]:
         Fault("dup 20 % + reorder 20 %", impair="dup=0.2,reorder=0.2,seed=1"),
         Fault("clocks +-200 ms, no sync", clock_offsets_s=CLOCKS),
         Fault("clocks +-200 ms, sync", clock_offsets_s=CLOCKS, clock_sync=True),
+        Fault("uav2 telemetry stops 10 s", at, mute="uav2", mute_s=10.0),
     ]
     return [f for f in out if only is None or any(o in f.name for o in only)]
 

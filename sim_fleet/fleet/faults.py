@@ -11,7 +11,9 @@ A ``Fault`` says what happens to a three-drone chain (``sim_fleet.fleet.launcher
   closed and refused for ``down_s``, then healed;
 - ``delay_s`` / ``jitter_s``: that link delays every byte for the whole run;
 - ``impair``: every agent duplicates and reorders what it publishes (``--impair``);
-- ``clock_offsets_s``: per-agent data-clock errors, with or without ``clock_sync``.
+- ``clock_offsets_s``: per-agent data-clock errors, with or without ``clock_sync``;
+- ``mute``: that drone's telemetry sends nothing from ``at_s`` for ``mute_s`` of data time
+  (the agent holds its handover on the stale pose, ``agent.pose_feed``).
 
 The result: the run's HOSR and IDF1, its parity with a baseline (share of (agent, local track)
 global IDs equal to it; a restarted agent's new tracks never match), offers lost (numbered
@@ -60,6 +62,8 @@ class Fault:
     impair: str | None = None
     clock_offsets_s: Mapping[str, float] = field(default_factory=dict)
     clock_sync: bool = False
+    mute: str | None = None
+    mute_s: float = 0.0
 
     def __post_init__(self) -> None:
         if sum(x is not None for x in (self.kill, self.hang, self.cut)) > 1:
@@ -122,8 +126,9 @@ def run_fault(world: World, fault: Fault, work_dir: Path, *, speed: float,
               baseline_stage: LocalStage | None = None) -> FaultResult:
     """One fleet run under ``fault``; ``baseline``: the gids the parity and the lost transits
     are counted against (None: this is the baseline), with its ``baseline_stage``."""
+    gaps = {} if fault.mute is None else {fault.mute: (fault.at_s, fault.at_s + fault.mute_s)}
     config = FleetConfig(work_dir, speed=speed, agent_args=_agent_args(fault),
-                         common_args=_common_args(fault))
+                         common_args=_common_args(fault), telemetry_gaps=gaps)
     proxies: list[LinkProxy] = []
     wall0 = time.time()
     with Fleet(world, config) as fleet:
@@ -175,6 +180,8 @@ def _transits(world: World, stage: LocalStage, gids: Mapping[str, Mapping[int, s
 def _inject(fleet: Fleet, fault: Fault, proxies: list[LinkProxy], start_at: float,
             speed: float) -> tuple[float, float] | None:
     """Run the fault at its time; returns its window in data time (None: the whole run)."""
+    if fault.mute is not None:  # the gap is in the stream already
+        return fault.at_s - WINDOW_BEFORE_S, fault.at_s + fault.mute_s + WINDOW_AFTER_S
     if fault.kill is None and fault.hang is None and fault.cut is None:
         return None
     _sleep_until(start_at + fault.at_s / speed)

@@ -69,7 +69,9 @@ class FleetConfig:
     per agent, so that N agents share the cores without oversubscribing them). common_args /
     agent_args: extra ``skyrelay agent`` options for every agent / per agent id.
     mavlink_key: a MAVLink 2 signing key file (``agent.mavlink_key``): the simulated drones
-    sign their telemetry with it and the agents get it as ``--mavlink-key``."""
+    sign their telemetry with it and the agents get it as ``--mavlink-key``.
+    telemetry_gaps: per agent, a span of data time ``(from_s, to_s)`` in which its drone's
+    live telemetry sends nothing (a fault: telemetry that stops mid-flight)."""
 
     work_dir: Path
     speed: float = 4.0
@@ -87,6 +89,7 @@ class FleetConfig:
     common_args: tuple[str, ...] = ()
     agent_args: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     mavlink_key: Path | None = None
+    telemetry_gaps: Mapping[str, tuple[float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and 0 < self.speed <= 50):
@@ -107,6 +110,11 @@ class FleetConfig:
                 isinstance(self.detector_threads, int) and self.detector_threads >= 1):
             raise ValueError(f"fleet detector_threads must be an int >= 1, got "
                              f"{self.detector_threads!r}")
+        if self.telemetry_gaps and self.telemetry != "udp":
+            raise ValueError("fleet telemetry_gaps need live telemetry (udp)")
+        if not all(0 <= a <= b for a, b in self.telemetry_gaps.values()):
+            raise ValueError(f"fleet telemetry_gaps must be (from_s, to_s) spans, got "
+                             f"{dict(self.telemetry_gaps)!r}")
         if self.telemetry_lead_s > self.start_lead_s:
             raise ValueError(f"fleet telemetry_lead_s ({self.telemetry_lead_s!r}) must not "
                              f"exceed start_lead_s ({self.start_lead_s!r})")
@@ -329,6 +337,9 @@ class Fleet:
         poses = self.world.poses[agent]
         emitter = telemetry_emitter(self.world, i, self.signing_key)
         packets = emitter.packets(poses.t, poses.poses())
+        if agent in self.config.telemetry_gaps:
+            gap_from, gap_to = self.config.telemetry_gaps[agent]
+            packets = [(t, buf) for t, buf in packets if not gap_from <= t < gap_to]
         while not self._started.wait(READY_POLL_S):
             if self._stop.is_set():
                 return
