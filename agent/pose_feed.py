@@ -99,9 +99,11 @@ class PoseFeed:
             return PoseState.OK, self._nominal
         want = self._epoch + t
         reader.poll()
-        if self._live and not self._stale:
+        silent_s = reader.since_last_sample_s
+        if self._live and (silent_s is None or silent_s <= self.params.pose_wait_s):
             # Wait for the sample at or after the frame, but only on GPS time: before the
-            # first SYSTEM_TIME the samples cannot be placed against the frames at all.
+            # first SYSTEM_TIME the samples cannot be placed against the frames at all. A link
+            # silent for longer is in a gap: waiting on every frame would only make it late.
             deadline = self._clock() + self.params.pose_wait_s
             while (reader.time_base == "system_time" and self._clock() < deadline
                    and (reader.latest is None or reader.latest.t < want)):

@@ -111,3 +111,13 @@ def test_kill_9_of_any_agent_costs_only_the_vehicles_in_transit(reference, tmp_p
     assert result.lost_outside == 0
     # The resync floor: the restarted agent waits for no number its previous run took.
     assert result.offers_lost == 0
+
+
+@pytest.mark.slow
+def test_telemetry_that_stops_mid_flight_costs_only_the_vehicles_in_transit(reference, tmp_path):
+    result = run(reference, Fault("mute", at_s=8.0, mute="uav2", mute_s=10.0), tmp_path)
+    assert all(code == 0 for code in result.codes.values())
+    last = {a: s[-1] for a, s in result.summaries.items()}
+    assert last["uav2"]["stale_spells"] == 1 and last["uav2"]["frames_stale_pose"] >= 30
+    assert last["uav1"]["frames_stale_pose"] == last["uav3"]["frames_stale_pose"] == 0
+    assert result.lost_outside == 0 and result.offers_lost == 0
