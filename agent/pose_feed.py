@@ -69,7 +69,7 @@ class PoseFeed:
     def __init__(self, reader: TelemetryReader | None, nominal: Pose, *,
                  telemetry_epoch_s: float = 0.0, params: PoseFeedParams = PoseFeedParams(),
                  clock: Callable[[], float], log: Callable[[str], None]) -> None:
-        """``clock``: wall time (s), the reader's receive clock."""
+        """``clock``: wall time (s)."""
         self.reader = reader
         self.params = params
         self._nominal = nominal
@@ -110,8 +110,8 @@ class PoseFeed:
                 reader.poll(timeout_s=0.005)
         on_gps = reader.time_base == "system_time" and bool(reader.samples)
         if not on_gps or (not self._placed and reader.samples[0].t > want):
-            if self._placed:
-                return self._held(reader.pose_at(want))
+            if self._placed:  # off GPS time (a reboot): the newest pose, as after a gap
+                return self._held(None)
             self.counts["frames_before_telemetry"] += 1
             self._await_first_pose()
             return PoseState.BEFORE, None
