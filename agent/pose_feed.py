@@ -30,6 +30,9 @@ from handover.messages import TelemetryHealth
 
 _FRAME_TIMES_KEPT = 50  # the frame rate is over the newest frames: a few seconds at 10 Hz
 _RX_AGE_DIGITS = 3
+# A link silent for more than this many pose waits is in a gap, not between two samples
+# (an autopilot streaming positions at 2 Hz or more).
+_SILENT_WAITS = 2
 
 
 class TelemetryStartError(Exception):
@@ -100,7 +103,8 @@ class PoseFeed:
         want = self._epoch + t
         reader.poll()
         silent_s = reader.since_last_sample_s
-        if self._live and (silent_s is None or silent_s <= self.params.pose_wait_s):
+        in_gap = silent_s is not None and silent_s > _SILENT_WAITS * self.params.pose_wait_s
+        if self._live and not in_gap:
             # Wait for the sample at or after the frame, but only on GPS time: before the
             # first SYSTEM_TIME the samples cannot be placed against the frames at all. A link
             # silent for longer is in a gap: waiting on every frame would only make it late.
