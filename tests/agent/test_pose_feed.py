@@ -150,8 +150,9 @@ def test_telemetry_that_stops_mid_flight_holds_the_handover_and_says_so(world, t
     det = write_drone_output(world.outputs["uav1"], tmp_path / "drones") / "det" / "det.txt"
     swarm = swarm_file(tmp_path)
     out, start = tmp_path / "out", tmp_path / "start"
+    # Every frame, however late (a loaded machine), so that the counts below are exact.
     process = subprocess.Popen(agent_command(swarm, det, tlog, out, "--speed", "4", "--no-drain",
-                                             "--start-file", str(start)),
+                                             "--max-late", "inf", "--start-file", str(start)),
                                stderr=subprocess.PIPE, text=True)
     endpoint = tomllib.loads(swarm.read_text())["agents"][0]["endpoint"]
     listener = SwarmListener("corridor3", [endpoint])
