@@ -185,9 +185,10 @@ def test_telemetry_that_stops_mid_flight_holds_the_handover_and_says_so(world, t
     journal = (out / "state" / JOURNAL_FILE).read_text().splitlines()
     offers = [o for line in journal if (o := json.loads(line).get("offer"))]
     assert offers and max(o["t"] for o in offers) <= 4.0 + 1e-9  # nor offered downstream
-    assert health and health[0].sender == "uav1" and not health[0].stale
+    # The listener may join after the first messages; it hears the stale spell (1.5 s wall).
+    assert health and all(h.sender == "uav1" and h.stale == (h.t > 4.0) for h in health)
     stale = [h for h in health if h.stale]
-    assert stale and all(h.pose_age_s > 2.0 for h in stale)
+    assert stale and all(h.pose_age_s > 2.0 and h.stale_frames > 0 for h in stale)
 
 
 def test_the_monitor_says_when_a_drones_telemetry_goes_stale_and_comes_back():
