@@ -97,10 +97,10 @@ class _PendingEntry:
     speed: float | None = None
 
     def freeze(self, direction: int, frame_heading: float = math.nan,
-               frame_width_m: float = 1.0) -> Entry:
+               frame_scale_m: float = 1.0) -> Entry:
         return Entry(
             self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
-            self.speed, direction, self.upstreams, self.segment, frame_heading, frame_width_m,
+            self.speed, direction, self.upstreams, self.segment, frame_heading, frame_scale_m,
         )
 
 
@@ -367,12 +367,13 @@ class HandoverEngine:
                 (s,), (y_rel,) = roads.reframe([entry.segment], [entry.s], [entry.y_rel],
                                                segment)
                 entry.s, entry.y_rel, entry.segment = float(s), float(y_rel), segment
-                entry.d = entry.y_rel * roads.frame_of(entry.zone).width_m
+                entry.d = entry.y_rel * roads.frame_of(entry.zone).lateral_scale_m
         direction = self._swarm.zones.direction_of(entry.zone) if entry.zone else 0
         if not roads.is_motion_frame(entry.segment):
             return entry.freeze(direction)
         frame = roads.frame(entry.segment)
-        return entry.freeze(direction, float(frame.tangent_heading(entry.s)), frame.width_m)
+        return entry.freeze(direction, float(frame.tangent_heading(entry.s)),
+                            frame.lateral_scale_m)
 
     def _apply(self, match: Match, d: float, now: float) -> list[WireMessage]:
         """Give the entry its candidate's ID, or a new one (``d``: its lateral offset, m)."""

@@ -40,9 +40,10 @@ class Entry:
     upstreams: tuple[str, ...]
     segment: int = 0  # the road (RoadMap index) its s and y_rel are measured on
     # On a motion frame (an unbounded road, ``handover.road_network``), its heading (rad)
-    # and width (m): a sample is carried forward along its own heading there, not along s.
+    # and lateral scale (m): a sample is carried forward along its own heading there, not
+    # along s.
     frame_heading: float = math.nan
-    frame_width_m: float = 1.0
+    frame_scale_m: float = 1.0
 
 
 @dataclass(frozen=True)

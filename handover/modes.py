@@ -40,13 +40,13 @@ class EntryColumns:
     direction: np.ndarray  # +1 / -1 as floats
     time_gate: np.ndarray  # the mode's largest gap between upstream sighting and entry, s
     frame_heading: np.ndarray  # NaN on a road; a motion frame's heading, rad
-    frame_width_m: np.ndarray
+    frame_scale_m: np.ndarray
 
     @classmethod
     def of(cls, entries: Sequence[Entry], params: HandoverParams) -> EntryColumns:
         table = np.array([
             (e.t, e.s, e.y_rel, math.nan if e.heading is None else e.heading, e.direction,
-             params.time_gate_for(e.speed), e.frame_heading, e.frame_width_m)
+             params.time_gate_for(e.speed), e.frame_heading, e.frame_scale_m)
             for e in entries
         ], dtype=float).reshape(len(entries), 8)
         return cls(*(table[:, i : i + 1] for i in range(8)))
@@ -176,7 +176,7 @@ class SkyrelayMode(HandoverMode):
             off_axis = heading_n - np.where(on_motion_frame, entries.frame_heading, 0.0)
             predicted = np.where(on_motion_frame, s_n + step * np.cos(off_axis), predicted)
             y_n = np.where(on_motion_frame,
-                           y_n + step * np.sin(off_axis) / entries.frame_width_m, y_n)
+                           y_n + step * np.sin(off_axis) / entries.frame_scale_m, y_n)
             nearest = np.stack(np.broadcast_arrays(t_n, s_n, y_n, speed_n, heading_n))
         lateral, passed = _lateral(entries, nearest, params)
         longitudinal = np.abs(entries.s - predicted)

@@ -2,8 +2,9 @@
 
 ``s`` is the arc length (m) along the centreline polyline of the point closest to the
 vehicle; ``d`` is the signed lateral offset (m), positive to the LEFT of the direction of
-increasing ``s``. ``y_rel = d / width_m`` is the paper's lateral coordinate (about
-``[-0.5, 0.5]`` on the carriageway).
+increasing ``s``. ``y_rel = d / lateral_scale_m`` is the paper's lateral coordinate (about
+``[-0.5, 0.5]`` on a carriageway of 14 m or more), its scale the road's width but at least
+``MIN_LATERAL_SCALE_M``.
 
 Beyond the two ends the first and last segments are extended as straight lines, so ``s``
 goes below 0 or above ``length_m`` and ``d`` stays the perpendicular offset. On the outer
@@ -20,6 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# The lateral gate is a share of the scale (0.15 of the simulated corridor's 14 m: 2.1 m). On a
+# map's road of one lane (3.2 m) the same share of its width would be 0.5 m, tighter than a
+# ground projection or a turn holds a vehicle to: narrow roads keep the corridor's scale.
+MIN_LATERAL_SCALE_M = 14.0
 # Points per chunk times segments: bounds the (M, K, 2) temporaries of to_road to ~16 MB.
 _CHUNK_ELEMENTS = 1 << 20
 
@@ -107,9 +112,14 @@ class RoadFrame:
         d = np.where(past, cross[m, k], d)
         return s, d
 
+    @property
+    def lateral_scale_m(self) -> float:
+        """What ``y_rel`` is a share of (m): the width, at least ``MIN_LATERAL_SCALE_M``."""
+        return max(self.width_m, MIN_LATERAL_SCALE_M)
+
     def y_rel(self, d: np.ndarray | float) -> np.ndarray | float:
-        """The paper's lateral coordinate ``d / width_m`` (dimensionless)."""
-        return d / self.width_m
+        """The paper's lateral coordinate ``d / lateral_scale_m`` (dimensionless)."""
+        return d / self.lateral_scale_m
 
     def _segment(self, s: np.ndarray) -> np.ndarray:
         """Index of the segment holding arc length ``s`` (ends extend the end segments)."""

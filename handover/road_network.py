@@ -110,7 +110,7 @@ class RoadNetwork:
 @dataclass(frozen=True)
 class Location:
     """Per vehicle: its zone (index into the zone set, -1: none), the segment its ``s`` and
-    ``d`` are measured on, and ``y_rel = d / width`` of that segment."""
+    ``d`` are measured on, and ``y_rel = d / lateral_scale_m`` of that segment."""
 
     zone: np.ndarray
     segment: np.ndarray
@@ -131,7 +131,7 @@ class RoadMap:
     _zone_segment: np.ndarray = field(init=False, repr=False)
     _by_side: np.ndarray = field(init=False, repr=False)  # (roads, 2): zone right, left; -1
     _direction: np.ndarray = field(init=False, repr=False)  # per zone, with -1 (none) last
-    _widths: np.ndarray = field(init=False, repr=False)
+    _lateral_scales: np.ndarray = field(init=False, repr=False)
     _accepts: dict[str, frozenset[str]] = field(init=False, repr=False)
     _unbounded: frozenset[int] = field(init=False, repr=False)
 
@@ -173,7 +173,8 @@ class RoadMap:
         set_(self, "_by_side", np.array(by_side, dtype=np.int64).reshape(-1, 2))
         # Indexed by zone, -1 (no zone) picking the 0 at the end.
         set_(self, "_direction", np.array([z.direction for z in self.zones] + [0]))
-        set_(self, "_widths", np.array([f.width_m for f in self.network.segments.values()]))
+        set_(self, "_lateral_scales",
+             np.array([f.lateral_scale_m for f in self.network.segments.values()]))
         set_(self, "_accepts", {k: frozenset(v) for k, v in accepts.items()})
         set_(self, "_unbounded", frozenset(index[s] for s in self.network.unbounded))
 
@@ -222,7 +223,7 @@ class RoadMap:
         chosen = np.where(trusted, chosen, by_side)
         segment = np.where(trusted & (chosen >= 0), best, nearest)
         s_out, d_out = s[segment, columns], d[segment, columns]
-        return Location(chosen, segment, s_out, d_out, d_out / self._widths[segment])
+        return Location(chosen, segment, s_out, d_out, d_out / self._lateral_scales[segment])
 
     def frame(self, segment: int) -> RoadFrame:
         """The road frame of segment index ``segment`` (``Location.segment``)."""
@@ -247,9 +248,9 @@ class RoadMap:
                 continue
             rows = from_segment == g
             source = self._frames[g]
-            ground = source.to_ground(s[rows], y_rel[rows] * source.width_m)
+            ground = source.to_ground(s[rows], y_rel[rows] * source.lateral_scale_m)
             s_new, d_new = target.to_road(ground)
-            s[rows], y_rel[rows] = s_new, d_new / target.width_m
+            s[rows], y_rel[rows] = s_new, d_new / target.lateral_scale_m
         return s, y_rel
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, Point
 
-from handover.road import RoadFrame
+from handover.road import MIN_LATERAL_SCALE_M, RoadFrame
 
 STRAIGHT = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 14.0)
 # East for 100 m, then north for 100 m: a left-hand bend at (100, 0).
@@ -127,3 +127,11 @@ def test_invalid(centreline, width, message):
     with pytest.raises(ValueError) as err:
         RoadFrame(centreline, width)
     assert message in str(err.value)
+
+
+def test_a_narrow_road_keeps_the_corridor_lateral_scale():
+    # A one-lane road of a map: 0.15 of its 3.2 m would gate at 0.5 m; 0.15 of 14 m is 2.1 m.
+    lane = RoadFrame(np.array([[0.0, 0.0], [50.0, 0.0]]), 3.2)
+    assert lane.lateral_scale_m == MIN_LATERAL_SCALE_M == 14.0
+    assert lane.y_rel(-2.1) == pytest.approx(-0.15)
+    assert STRAIGHT.lateral_scale_m == STRAIGHT.width_m  # wide enough: its own width

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from handover.params import HandoverParams
-from handover.road import RoadFrame
+from handover.road import MIN_LATERAL_SCALE_M, RoadFrame
 from handover.road_network import Junction, RoadMap, RoadNetwork
 from handover.topology import TopologyError, parse_swarm
 from handover.zones import Zone, ZoneSet
@@ -86,14 +86,17 @@ def test_locate_puts_each_vehicle_on_its_own_road_and_measures_it_there():
     assert ids == ["main_east", "side_north", "side_north", "main_east"]
     assert where.s.tolist() == pytest.approx([50.0, 80.0, 2.0, 50.0])
     assert where.d.tolist() == pytest.approx([LANE, LANE, LANE, -30.0])
-    assert where.y_rel.tolist() == pytest.approx([LANE / 7.0, LANE / 7.0, LANE / 7.0, -30 / 7])
+    # y_rel is a share of the lateral scale: the 7 m roads' width, at least 14 m.
+    scale = MIN_LATERAL_SCALE_M
+    assert where.y_rel.tolist() == pytest.approx([LANE / scale] * 3 + [-30 / scale])
 
 
 def test_reframe_carries_road_coordinates_through_the_ground():
     roads = parse_swarm(network_file()).map
     main, side = roads.segment_index("main_east"), roads.segment_index("side_north")
-    s, y_rel = roads.reframe([main], [151.75], [10.0 / 7.0], side)
-    assert (s[0], y_rel[0] * 7.0) == pytest.approx((10.0, LANE))
+    scale = MIN_LATERAL_SCALE_M
+    s, y_rel = roads.reframe([main], [151.75], [10.0 / scale], side)
+    assert (s[0], y_rel[0] * scale) == pytest.approx((10.0, LANE))
 
 
 def test_a_corridor_file_is_a_network_of_one_road():
