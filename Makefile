@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-slow demo lint bench clean
+.PHONY: test test-slow demo lint bench browser clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,12 @@ DEMO_DIR ?= runs/demo
 demo: $(STAMP)
 	$(VENV)/bin/skyrelay fleet --drones 3 --scenario overtaking --duration 40 --mode frames --speed 0.5 \
 		--work $(DEMO_DIR) --overwrite --video $(DEMO_DIR)/dashboard.mp4
+
+# Chromium for the web map's browser test (tests/agent/test_web_browser.py), from Debian's
+# packages; nothing when a chromium is already on PATH. CI runs as root; elsewhere, sudo.
+browser:
+	command -v chromium >/dev/null || { $(if $(filter 0,$(shell id -u)),,sudo) apt-get update -qq && \
+		$(if $(filter 0,$(shell id -u)),,sudo) apt-get install -y -qq --no-install-recommends chromium; }
 
 bench: $(STAMP)
 	$(PY) -m bench.handover

@@ -10,7 +10,8 @@ is a terminal and cut to its height (the header stays; a last row says how many 
 prints the stream of events in data-time order (``EventOrder``): each handover (a claim: the
 downstream drone took the upstream's ID) and each drone coming up or going away. A vehicle
 slower than ``analysis.status.STOPPED_BELOW_KMH`` reads stopped. ``--json`` prints one JSON
-object per line instead: ``{"event": "handover" | "tracks" | "peer", ...}``.
+object per line instead: ``{"event": "handover" | "tracks" | "peer", ...}``. ``--web
+[HOST:]PORT`` also serves the live map of the swarm (``agent.web_map``, ``agent.live_map``).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
@@ -31,6 +33,7 @@ from agent.command import CliError
 from analysis.status import status_word
 from handover.geodesy import bearing_deg
 from handover.messages import Claim, InboxItem, PeerState, TrackState, TrackUpdate
+from handover.topology import Swarm
 
 NAME = "monitor"
 HELP = "show the global IDs of a swarm live: vehicles, drones and handovers"
@@ -90,9 +93,10 @@ class Monitor:
             if newest - update.t > STALE_S:
                 continue
             for track in update.tracks:
-                key = track.gid or f"{drone}:{track.local_id}"
+                seen = _Seen(drone, update.t, track)
+                key = vehicle_key(seen)
                 if key not in best or update.t > best[key].t:
-                    best[key] = _Seen(drone, update.t, track)
+                    best[key] = seen
         return [best[k] for k in sorted(best)]
 
     def table(self, max_rows: int | None = None) -> str:
@@ -119,6 +123,11 @@ class Monitor:
         total = sum(self.handovers.values())
         rows.append(f"{len(vehicles)} vehicles in view, {total} handovers; drones {drones}")
         return "\n".join(rows)
+
+
+def vehicle_key(seen: _Seen) -> str:
+    """A vehicle's key in view: its global ID, or ``drone:local_id`` while it has none."""
+    return seen.track.gid or f"{seen.drone}:{seen.track.local_id}"
 
 
 def _vehicle_json(s: TrackState) -> dict:
@@ -183,25 +192,33 @@ def table_rows(terminal_lines: int) -> int:
 def watch(listener, monitor: Monitor, stop: threading.Event, *, out: TextIO,
           as_json: bool = False, live_table: bool = False,
           duration_s: float | None = None, clock=time.monotonic,
-          terminal_lines=lambda: shutil.get_terminal_size().lines) -> None:
+          terminal_lines=lambda: shutil.get_terminal_size().lines,
+          on_ingest: Callable[[Monitor, list[dict], float], None] | None = None,
+          banner: str | None = None) -> None:
     """Drain ``listener`` (a ``SwarmListener``) into ``monitor`` until ``stop`` or
     ``duration_s`` (wall s). Prints each event as a line (JSON with ``as_json``), in data-time
     order (``EventOrder``); with ``live_table`` redraws the table in place, cut to the
-    terminal's height, with the latest events under it."""
+    terminal's height, with the latest events under it and ``banner`` over it (the redraw
+    clears the screen). ``on_ingest(monitor, events, wall)`` follows every drain (the live
+    web map's snapshot)."""
     end = None if duration_s is None else clock() + duration_s
     order = EventOrder()
     next_draw = 0.0
     while not stop.is_set() and (end is None or clock() < end):
         now = clock()
-        for event in monitor.ingest(listener.poll()):
+        events = monitor.ingest(listener.poll())
+        for event in events:
             line = json.dumps(event) if as_json else event_line(event)
             if line is not None:
                 order.add(event, line, now)
+        if on_ingest is not None:
+            on_ingest(monitor, events, now)
         if live_table:
             if now >= next_draw:
-                table = monitor.table(max_rows=table_rows(terminal_lines()))
-                print(CLEAR_SCREEN + table + "\n\n" + "\n".join(order.recent()), file=out,
-                      flush=True)
+                top = "" if banner is None else banner + "\n"
+                table = monitor.table(max_rows=table_rows(terminal_lines()) - (banner is not None))
+                print(CLEAR_SCREEN + top + table + "\n\n" + "\n".join(order.recent()),
+                      file=out, flush=True)
                 next_draw = now + REDRAW_S
         else:
             for line in order.due(now):
@@ -220,9 +237,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
     parser.add_argument("--zenoh-config", help="Zenoh config profile (JSON5), e.g. deploy/ TLS")
+    parser.add_argument("--web", metavar="[HOST:]PORT",
+                        help="also serve the live map at http://HOST:PORT/ (host default "
+                        "127.0.0.1; port 0: any free one) and its state at /api/state")
 
 
-def _target(args) -> tuple[str, list[str]]:
+def _target(args) -> tuple[str, list[str], Swarm | None]:
     path = Path(args.swarm)
     if path.suffix == ".toml" or path.exists():
         from agent.config import ConfigError, load_swarm_file
@@ -232,14 +252,34 @@ def _target(args) -> tuple[str, list[str]]:
         except ConfigError as e:
             raise CliError(str(e)) from e
         endpoints = [a.endpoint for _, a in sorted(swarm.agents.items()) if a.endpoint]
-        return swarm.name, args.connect or endpoints
-    return args.swarm, args.connect
+        return swarm.name, args.connect or endpoints, swarm
+    return args.swarm, args.connect, None
+
+
+def start_web_map(address: str, swarm_name: str, swarm: Swarm | None):
+    """The live map's state and its server at ``address`` (``[HOST:]PORT``); ``CliError``
+    naming a bad or busy address."""
+    from agent.live_map import LiveMap, main_road
+    from agent.web_map import WebMap, parse_web_address, swarm_geometry
+
+    try:
+        host_port = parse_web_address(address)
+    except ValueError as e:
+        raise CliError(str(e)) from e
+    roads = {} if swarm is None else {k: f for k, f in swarm.roads.segments.items()
+                                      if k not in swarm.roads.unbounded}
+    live = LiveMap(swarm_name, tuple(sorted(swarm.agents)) if swarm else (), main_road(roads))
+    try:
+        server = WebMap(host_port, swarm_geometry(swarm), live.state)
+    except ValueError as e:
+        raise CliError(str(e)) from e
+    return live, server
 
 
 def run(args: argparse.Namespace) -> int:
     from protocol.zenoh_bus import SwarmListener, ZenohOpenError
 
-    name, connect = _target(args)
+    name, connect, swarm = _target(args)
     if not connect:
         raise CliError("nothing to connect to: give --connect ENDPOINT or a swarm file with "
                        "agent endpoints")
@@ -251,19 +291,28 @@ def run(args: argparse.Namespace) -> int:
             base = Path(args.zenoh_config).read_text(encoding="utf-8")
         except OSError as e:
             raise CliError(f"{args.zenoh_config}: cannot read: {e.strerror or e}") from e
+    live_map, web = (None, None) if args.web is None else start_web_map(args.web, name, swarm)
     try:
         listener = SwarmListener(name, connect, base_json5=base)
     except (ValueError, ZenohOpenError) as e:
+        if web is not None:
+            web.close()
         raise CliError(str(e)) from e
-    live = sys.stdout.isatty() and not args.json
+    banner = None
+    if web is not None:
+        banner = f"live map: {web.url}"
+        print(banner, file=sys.stderr, flush=True)
     monitor = Monitor()
     try:
         watch(listener, monitor, threading.Event(), out=sys.stdout, as_json=args.json,
-              live_table=live, duration_s=args.duration)
+              live_table=sys.stdout.isatty() and not args.json, duration_s=args.duration,
+              banner=banner, on_ingest=None if live_map is None else live_map.update)
     except KeyboardInterrupt:
         pass  # Ctrl-C ends the watch; the final table follows
     finally:
         listener.close()
+        if web is not None:
+            web.close()
     if not args.json:
         print(monitor.table())
     return 0

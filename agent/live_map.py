@@ -1,0 +1,169 @@
+"""The live map's state: what ``skyrelay monitor --web`` serves as ``GET /api/state``.
+
+``LiveMap.update`` runs in the monitor's watch loop after each ``Monitor.ingest``, with the
+events that ingest made; it builds a JSON-able snapshot (``state``) that the web server's
+threads only read, so nothing the loop mutates is shared with them:
+
+- ``vehicles``: the monitor's vehicles in view (one per global ID, ``Monitor.vehicles``), each
+  with its drone, ground position, speed, heading, handovers and a trail of its last
+  ``TRAIL_S`` data seconds. ``provisional`` is false for every ID today: agents publish only
+  final IDs; the field is there for the page and API clients once provisional IDs exist.
+- ``drones``: per drone its liveliness (``alive``: true, false or null before any word), the
+  wall seconds since its last message (``last_message_age_s``), how far its data time trails
+  the swarm's newest (``lag_s``) and ``pose_age_s`` (null: agents publish no pose message yet).
+- ``events``: the latest handovers, corrections (a drone's local track whose global ID changed
+  from one ID to another) and drones coming and going, in data-time order.
+- ``time_space``: per vehicle its distance along the main road (the longest bounded road
+  segment; without one, the distance it travelled) against data time, for the last
+  ``TIME_SPACE_S`` data seconds.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.monitor import MPS_TO_KMH, Monitor, vehicle_key
+from handover.geodesy import bearing_deg
+from handover.road import RoadFrame
+
+TRAIL_S = 20.0  # data s of trail drawn behind each vehicle
+TIME_SPACE_S = 60.0  # data s the time-space diagram shows
+EVENTS_KEPT = 50
+NDIGITS = 2
+
+
+@dataclass
+class _History:
+    points: deque = field(default_factory=deque)  # (t, x, y, s)
+    travelled_m: float = 0.0
+
+
+def main_road(segments: dict[str, RoadFrame]) -> tuple[str, RoadFrame] | None:
+    """The longest road segment (the time-space diagram's axis), or None without roads."""
+    if not segments:
+        return None
+    name = max(segments, key=lambda k: (segments[k].length_m, k))
+    return name, segments[name]
+
+
+class LiveMap:
+    """Snapshots of the monitor for the web page (see the module doc)."""
+
+    def __init__(self, swarm_name: str, drones: tuple[str, ...] = (),
+                 road: tuple[str, RoadFrame] | None = None) -> None:
+        self.swarm_name = swarm_name
+        self.known_drones = tuple(drones)
+        self.road = road
+        self._history: dict[str, _History] = {}
+        self._gid_of: dict[tuple[str, int], str] = {}  # (drone, local id) -> last global ID
+        self._events: deque[dict] = deque(maxlen=EVENTS_KEPT)
+        self._last_wall: dict[str, float] = {}
+        self._lock = threading.Lock()
+        self._state: dict = self._snapshot(Monitor(), 0.0)
+
+    def update(self, monitor: Monitor, events: list[dict], wall: float) -> None:
+        """Fold the events of one ``monitor.ingest`` and take a new snapshot at ``wall``."""
+        for event in events:
+            kind = event["event"]
+            if kind == "tracks":
+                self._last_wall[event["drone"]] = wall
+                self._corrections(event)
+            elif kind == "handover":
+                self._last_wall[event["to"]] = wall
+                self._events.append({k: event[k] for k in ("event", "t", "gid", "from", "to")})
+            elif kind == "peer":
+                self._events.append({**event, "t": _newest_t(monitor)})
+        self._record_trails(monitor)
+        state = self._snapshot(monitor, wall)
+        with self._lock:
+            self._state = state
+
+    def state(self) -> dict:
+        with self._lock:
+            return self._state
+
+    def _corrections(self, event: dict) -> None:
+        for v in event["vehicles"]:
+            key = (event["drone"], v["local_id"])
+            before = self._gid_of.get(key)
+            if v["gid"] is None:
+                continue
+            if before is not None and before != v["gid"]:
+                self._events.append({"event": "correction", "t": event["t"],
+                                     "drone": event["drone"], "local_id": v["local_id"],
+                                     "from_gid": before, "to_gid": v["gid"]})
+            self._gid_of[key] = v["gid"]
+
+    def _record_trails(self, monitor: Monitor) -> None:
+        seen = monitor.vehicles()
+        fresh = [s for s in seen if (h := self._history.get(vehicle_key(s))) is None
+                 or not h.points or s.t > h.points[-1][0]]
+        along = self._along_road(np.array([[s.track.x, s.track.y] for s in fresh]))
+        for s, s_road in zip(fresh, along):
+            history = self._history.setdefault(vehicle_key(s), _History())
+            if history.points:
+                _, x0, y0, _ = history.points[-1]
+                history.travelled_m += math.hypot(s.track.x - x0, s.track.y - y0)
+            distance = history.travelled_m if s_road is None else s_road
+            history.points.append((s.t, s.track.x, s.track.y, distance))
+        newest = _newest_t(monitor)
+        for key in list(self._history):
+            points = self._history[key].points
+            while points and newest - points[0][0] > TIME_SPACE_S:
+                points.popleft()
+            if not points:
+                del self._history[key]
+
+    def _along_road(self, xy: np.ndarray) -> list[float | None]:
+        if self.road is None or len(xy) == 0:
+            return [None] * len(xy)
+        s, _ = self.road[1].to_road(xy)
+        return [float(v) for v in s]
+
+    def _snapshot(self, monitor: Monitor, wall: float) -> dict:
+        newest = _newest_t(monitor)
+        vehicles = []
+        for seen in monitor.vehicles():
+            s = seen.track
+            points = self._history.get(vehicle_key(seen), _History()).points
+            vehicles.append({
+                "key": vehicle_key(seen), "gid": s.gid, "provisional": False,
+                "drone": seen.drone, "local_id": s.local_id, "t": seen.t,
+                "x": round(s.x, NDIGITS), "y": round(s.y, NDIGITS),
+                "speed_kmh": round(s.speed * MPS_TO_KMH, NDIGITS),
+                "heading_deg": round(bearing_deg(s.heading), 1), "moving": s.moving,
+                "handovers": monitor.handovers[s.gid or ""],
+                "trail": [[round(x, NDIGITS), round(y, NDIGITS)] for t, x, y, _ in points
+                          if newest - t <= TRAIL_S]})
+        names = sorted({*self.known_drones, *monitor.alive, *monitor.latest})
+        drones = []
+        for name in names:
+            update = monitor.latest.get(name)
+            last = self._last_wall.get(name)
+            drones.append({
+                "id": name, "alive": monitor.alive.get(name),
+                "last_message_age_s": None if last is None else round(wall - last, NDIGITS),
+                "lag_s": None if update is None else round(newest - update.t, NDIGITS),
+                "pose_age_s": None,
+                "vehicles": sum(v["drone"] == name for v in vehicles)})
+        series = [{"key": key, "gid": None if ":" in key else key,  # pending: drone:local
+                   "points": [[round(t, NDIGITS), round(d, NDIGITS)] for t, _, _, d in h.points]}
+                  for key, h in sorted(self._history.items())]
+        return {
+            "swarm": self.swarm_name, "t": newest if monitor.latest else None,
+            "counts": {"vehicles": len(vehicles), "drones": len(drones),
+                       "handovers": sum(monitor.handovers.values())},
+            "vehicles": vehicles, "drones": drones,
+            "events": sorted(self._events, key=lambda e: e["t"]),
+            "time_space": {"road": None if self.road is None else self.road[0],
+                           "window_s": TIME_SPACE_S, "series": series},
+        }
+
+
+def _newest_t(monitor: Monitor) -> float:
+    return max((u.t for u in monitor.latest.values()), default=0.0)
