@@ -26,11 +26,13 @@ test-slow: $(STAMP)
 # over UDP, a rendered video per drone through each agent's ONNX detector), with the live
 # monitor and the final scores. Half real time: three detectors share two cores. It keeps its
 # run folder, DEMO_DIR (the previous demo's is replaced), with the dashboard's H.264 video and
-# snapshot in it; `skyrelay export DEMO_DIR ...`, `od` and `render-run` read it again.
+# snapshot in it; `skyrelay export DEMO_DIR ...`, `od` and `render-run` read it again. While
+# the agents run, the live map is at http://DEMO_WEB/ (its line `fleet: live map: URL`).
 DEMO_DIR ?= runs/demo
+DEMO_WEB ?= 127.0.0.1:8765
 demo: $(STAMP)
 	$(VENV)/bin/skyrelay fleet --drones 3 --scenario overtaking --duration 40 --mode frames --speed 0.5 \
-		--work $(DEMO_DIR) --overwrite --video $(DEMO_DIR)/dashboard.mp4
+		--work $(DEMO_DIR) --overwrite --video $(DEMO_DIR)/dashboard.mp4 --web $(DEMO_WEB)
 
 # Chromium for the web map's browser test (tests/agent/test_web_browser.py), from Debian's
 # packages; nothing when a chromium is already on PATH. CI runs as root; elsewhere, sudo.

@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import threading
 import time
+from contextlib import nullcontext
 from pathlib import Path
 from typing import TextIO
 
@@ -42,9 +44,10 @@ class FleetError(Exception):
 
 
 def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
-              live_table: bool = False, progress=None) -> dict:
-    """Run the fleet once and return the report (see the module doc)."""
-    from agent.monitor import Monitor, watch
+              live_table: bool = False, progress=None, web: str | None = None) -> dict:
+    """Run the fleet once and return the report (see the module doc); with ``web``
+    (``[HOST:]PORT``) the monitor also serves the live map there while the agents run."""
+    from agent.monitor import Monitor, start_web_map, watch
     from protocol.zenoh_bus import SwarmListener
     from sim_fleet.evaluation.harness import (
         MethodResult, local_stage, nan_to_none, run_method, score)
@@ -74,10 +77,17 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
         say(f"starting {len(fleet.agents)} agents in {fleet_config.work_dir}")
         wall0 = time.time()
         fleet.start()
-        if monitor_out is not None:
+        live_map, server, banner = None, None, None
+        if web is not None:
+            live_map, server = start_web_map(web, world.swarm.name, world.swarm)
+            banner = f"live map: {server.url}"
+            say(f"{banner} (while the agents run)")
+        if monitor_out is not None or server is not None:
             listener = SwarmListener(world.swarm.name, list(fleet.endpoints.values()))
             thread = threading.Thread(target=_watch, daemon=True, args=(
-                watch, listener, monitor, stop, monitor_out, live_table))
+                watch, listener, monitor, stop, monitor_out, live_table),
+                kwargs={"banner": banner,
+                        "on_ingest": None if live_map is None else live_map.update})
             thread.start()
         try:
             codes = fleet.wait()
@@ -85,6 +95,8 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
             stop.set()
             if thread is not None:
                 thread.join(timeout=5.0)
+            if server is not None:
+                server.close()
         wall_s = time.time() - wall0
     say(f"the agents are done after {wall_s:.0f} s; scoring")
     failed = {a: c for a, c in codes.items() if c != 0}
@@ -119,9 +131,11 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
     }
 
 
-def _watch(watch, listener, monitor, stop, out, live_table) -> None:
+def _watch(watch, listener, monitor, stop, out, live_table, **options) -> None:
+    """The monitor's loop in its thread; with no ``out`` (the live map alone) nothing prints."""
     try:
-        watch(listener, monitor, stop, out=out, live_table=live_table)
+        with open(os.devnull, "w", encoding="utf-8") if out is None else nullcontext(out) as to:
+            watch(listener, monitor, stop, out=to, live_table=live_table, **options)
     finally:
         listener.close()
 
@@ -195,6 +209,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="--work DIR may hold an earlier run: its files are removed first")
     parser.add_argument("--no-monitor", action="store_true", help="do not show the monitor")
+    parser.add_argument("--web", metavar="[HOST:]PORT",
+                        help="serve the live map (skyrelay monitor --web) while the agents run")
     parser.add_argument("--json", metavar="OUT", help="write the report as JSON")
     parser.add_argument("--report", metavar="DIR", help="write a markdown summary")
     parser.add_argument("--video", type=Path, metavar="OUT.mp4",
@@ -225,6 +241,13 @@ def run(args: argparse.Namespace) -> int:
                                    roads=args.roads)
     except ValueError as e:
         raise CliError(str(e)) from e
+    if args.web is not None:
+        from agent.web_map import parse_web_address
+
+        try:
+            parse_web_address(args.web)
+        except ValueError as e:
+            raise CliError(str(e)) from e
     if args.mode == "frames":
         _check_detector(args)
     if args.work is not None:
@@ -243,7 +266,7 @@ def run(args: argparse.Namespace) -> int:
                 world_config, fleet_config,
                 monitor_out=None if args.no_monitor else sys.stdout,
                 live_table=sys.stdout.isatty(),
-                progress=say)
+                progress=say, web=args.web)
         except ValueError as e:
             raise CliError(str(e)) from e
         except (FleetError, RuntimeError) as e:  # an agent failed to start or to finish

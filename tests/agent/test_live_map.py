@@ -135,3 +135,15 @@ def test_the_server_serves_the_page_the_geometry_and_the_state_and_refuses_a_bus
             WebMap(("127.0.0.1", port), {}, live.state)
     finally:
         server.close()
+
+
+@pytest.mark.parametrize("argv", [
+    ["monitor", "--swarm", "s", "--connect", "tcp/127.0.0.1:1", "--web", "localhost:http"],
+    ["fleet", "--no-monitor", "--web", "127.0.0.1:99999"],
+])
+def test_the_commands_refuse_a_bad_web_address_in_one_line_with_exit_code_2(argv, capsys):
+    from skyrelay.cli import main as cli
+
+    assert cli(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"got {argv[-1]!r}" in err[0], err
