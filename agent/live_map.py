@@ -13,9 +13,9 @@ threads only read, so nothing the loop mutates is shared with them:
   the swarm's newest (``lag_s``) and ``pose_age_s`` (null: agents publish no pose message yet).
 - ``events``: the latest handovers, corrections (a drone's local track whose global ID changed
   from one ID to another) and drones coming and going, in data-time order.
-- ``time_space``: per vehicle its distance along the main road (the longest bounded road
-  segment; without one, the distance it travelled) against data time, for the last
-  ``TIME_SPACE_S`` data seconds.
+- ``time_space``: per vehicle on the main road (the longest bounded road segment) its
+  distance along it against data time, for the last ``TIME_SPACE_S`` data seconds; without
+  roads, per vehicle the distance it travelled.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ NDIGITS = 2
 
 @dataclass
 class _History:
-    points: deque = field(default_factory=deque)  # (t, x, y, s)
+    points: deque = field(default_factory=deque)  # (t, x, y, distance; None: off the road)
     travelled_m: float = 0.0
 
 
@@ -109,7 +109,7 @@ class LiveMap:
             if history.points:
                 _, x0, y0, _ = history.points[-1]
                 history.travelled_m += math.hypot(s.track.x - x0, s.track.y - y0)
-            distance = history.travelled_m if s_road is None else s_road
+            distance = history.travelled_m if self.road is None else s_road
             history.points.append((s.t, s.track.x, s.track.y, distance))
         newest = _newest_t(monitor)
         for key in list(self._history):
@@ -120,10 +120,14 @@ class LiveMap:
                 del self._history[key]
 
     def _along_road(self, xy: np.ndarray) -> list[float | None]:
+        """``s`` on the main road of each point on it; None off it (a cross street's
+        vehicle has no place on the diagram's axis) or without a road."""
         if self.road is None or len(xy) == 0:
             return [None] * len(xy)
-        s, _ = self.road[1].to_road(xy)
-        return [float(v) for v in s]
+        frame = self.road[1]
+        s, d = frame.to_road(xy)
+        on_road = (np.abs(d) <= frame.width_m / 2.0) & (s >= 0.0) & (s <= frame.length_m)
+        return [float(v) if on else None for v, on in zip(s, on_road)]
 
     def _snapshot(self, monitor: Monitor, wall: float) -> dict:
         newest = _newest_t(monitor)
@@ -152,8 +156,10 @@ class LiveMap:
                 "pose_age_s": None,
                 "vehicles": sum(v["drone"] == name for v in vehicles)})
         series = [{"key": key, "gid": None if ":" in key else key,  # pending: drone:local
-                   "points": [[round(t, NDIGITS), round(d, NDIGITS)] for t, _, _, d in h.points]}
-                  for key, h in sorted(self._history.items())]
+                   "points": [[round(t, NDIGITS), round(d, NDIGITS)] for t, _, _, d in h.points
+                              if d is not None]}
+                  for key, h in sorted(self._history.items())
+                  if any(p[3] is not None for p in h.points)]
         return {
             "swarm": self.swarm_name, "t": newest if monitor.latest else None,
             "counts": {"vehicles": len(vehicles), "drones": len(drones),

@@ -81,6 +81,17 @@ def test_trails_and_the_time_space_diagram_follow_the_main_road_over_their_windo
     assert series["points"][-1] == [100.0, 500.0]
 
 
+def test_a_vehicle_off_the_main_road_is_on_the_map_but_not_on_the_time_space_diagram():
+    swarm = swarm_3()  # a 14 m road along y = 0, x 0..500
+    live, monitor = LiveMap("corridor3", road=main_road(swarm.roads.segments)), Monitor()
+    for k in range(3):
+        state = fed(live, monitor, [TrackUpdate("uav1", float(k), (
+            track(1, "uav1-1", 10.0 * k), track(2, "uav1-2", 100.0, 20.0 + k),
+            track(3, "uav1-3", 520.0 + k)))], float(k))
+    assert state["counts"]["vehicles"] == 3
+    assert [s["key"] for s in state["time_space"]["series"]] == ["uav1-1"]
+
+
 def test_without_roads_the_time_space_distance_is_the_distance_travelled():
     live, monitor = LiveMap("s"), Monitor()
     for k, (x, y) in enumerate([(0.0, 0.0), (3.0, 4.0), (3.0, 10.0)]):
