@@ -34,12 +34,14 @@ from handover.road import RoadFrame
 TRAIL_S = 20.0  # data s of trail drawn behind each vehicle
 TIME_SPACE_S = 60.0  # data s the time-space diagram shows
 EVENTS_KEPT = 50
+HISTORY_STEP_S = 0.5  # data s between a vehicle's trail points
+SNAPSHOT_S = 0.5  # wall s between snapshots: the page polls every 500 ms
 NDIGITS = 2
 
 
 @dataclass
 class _History:
-    points: deque = field(default_factory=deque)  # (t, x, y, distance; None: off the road)
+    points: deque = field(default_factory=deque)  # (t, x, y, distance; None: off road), rounded
     travelled_m: float = 0.0
 
 
@@ -60,14 +62,16 @@ class LiveMap:
         self.known_drones = tuple(drones)
         self.road = road
         self._history: dict[str, _History] = {}
-        self._gid_of: dict[tuple[str, int], str] = {}  # (drone, local id) -> last global ID
+        self._gid_of: dict[str, dict[int, str]] = {}  # per drone: local id -> global ID
         self._events: deque[dict] = deque(maxlen=EVENTS_KEPT)
         self._last_wall: dict[str, float] = {}
+        self._next_snapshot = -math.inf
         self._lock = threading.Lock()
-        self._state: dict = self._snapshot(Monitor(), 0.0)
+        self._state: dict = self._snapshot(Monitor(), [], 0.0)
 
     def update(self, monitor: Monitor, events: list[dict], wall: float) -> None:
-        """Fold the events of one ``monitor.ingest`` and take a new snapshot at ``wall``."""
+        """Fold the events of one ``monitor.ingest``; take a new snapshot at ``wall`` once
+        ``SNAPSHOT_S`` have passed since the last (the page reads no faster)."""
         for event in events:
             kind = event["event"]
             if kind == "tracks":
@@ -78,31 +82,39 @@ class LiveMap:
                 self._events.append({k: event[k] for k in ("event", "t", "gid", "from", "to")})
             elif kind == "peer":
                 self._events.append({**event, "t": _newest_t(monitor)})
-        self._record_trails(monitor)
-        state = self._snapshot(monitor, wall)
-        with self._lock:
-            self._state = state
+        seen = monitor.vehicles()
+        self._record_trails(seen, _newest_t(monitor))
+        if wall >= self._next_snapshot:
+            self._next_snapshot = wall + SNAPSHOT_S
+            state = self._snapshot(monitor, seen, wall)
+            with self._lock:
+                self._state = state
 
     def state(self) -> dict:
         with self._lock:
             return self._state
 
     def _corrections(self, event: dict) -> None:
+        """A correction: a local track in this update under another global ID than in its
+        drone's previous one (tracks that left the view are forgotten)."""
+        before = self._gid_of.get(event["drone"], {})
+        now: dict[int, str] = {}
         for v in event["vehicles"]:
-            key = (event["drone"], v["local_id"])
-            before = self._gid_of.get(key)
-            if v["gid"] is None:
-                continue
-            if before is not None and before != v["gid"]:
+            was = before.get(v["local_id"])
+            if v["gid"] is not None and was is not None and was != v["gid"]:
                 self._events.append({"event": "correction", "t": event["t"],
                                      "drone": event["drone"], "local_id": v["local_id"],
-                                     "from_gid": before, "to_gid": v["gid"]})
-            self._gid_of[key] = v["gid"]
+                                     "from_gid": was, "to_gid": v["gid"]})
+            gid = v["gid"] or was
+            if gid is not None:
+                now[v["local_id"]] = gid
+        self._gid_of[event["drone"]] = now
 
-    def _record_trails(self, monitor: Monitor) -> None:
-        seen = monitor.vehicles()
+    def _record_trails(self, seen: list, newest: float) -> None:
+        """A point per vehicle every ``HISTORY_STEP_S`` of data time; the oldest beyond
+        ``TIME_SPACE_S`` go."""
         fresh = [s for s in seen if (h := self._history.get(vehicle_key(s))) is None
-                 or not h.points or s.t > h.points[-1][0]]
+                 or not h.points or s.t - h.points[-1][0] >= HISTORY_STEP_S]
         along = self._along_road(np.array([[s.track.x, s.track.y] for s in fresh]))
         for s, s_road in zip(fresh, along):
             history = self._history.setdefault(vehicle_key(s), _History())
@@ -110,8 +122,9 @@ class LiveMap:
                 _, x0, y0, _ = history.points[-1]
                 history.travelled_m += math.hypot(s.track.x - x0, s.track.y - y0)
             distance = history.travelled_m if self.road is None else s_road
-            history.points.append((s.t, s.track.x, s.track.y, distance))
-        newest = _newest_t(monitor)
+            history.points.append((round(s.t, NDIGITS), round(s.track.x, NDIGITS),
+                                   round(s.track.y, NDIGITS),
+                                   None if distance is None else round(distance, NDIGITS)))
         for key in list(self._history):
             points = self._history[key].points
             while points and newest - points[0][0] > TIME_SPACE_S:
@@ -129,10 +142,10 @@ class LiveMap:
         on_road = (np.abs(d) <= frame.width_m / 2.0) & (s >= 0.0) & (s <= frame.length_m)
         return [float(v) if on else None for v, on in zip(s, on_road)]
 
-    def _snapshot(self, monitor: Monitor, wall: float) -> dict:
+    def _snapshot(self, monitor: Monitor, seen_now: list, wall: float) -> dict:
         newest = _newest_t(monitor)
         vehicles = []
-        for seen in monitor.vehicles():
+        for seen in seen_now:
             s = seen.track
             points = self._history.get(vehicle_key(seen), _History()).points
             vehicles.append({
@@ -142,8 +155,8 @@ class LiveMap:
                 "speed_kmh": round(s.speed * MPS_TO_KMH, NDIGITS),
                 "heading_deg": round(bearing_deg(s.heading), 1), "moving": s.moving,
                 "handovers": monitor.handovers[s.gid or ""],
-                "trail": [[round(x, NDIGITS), round(y, NDIGITS)] for t, x, y, _ in points
-                          if newest - t <= TRAIL_S]})
+                "trail": [*((x, y) for t, x, y, _ in points if newest - t <= TRAIL_S
+                            and t < seen.t), (round(s.x, NDIGITS), round(s.y, NDIGITS))]})
         names = sorted({*self.known_drones, *monitor.alive, *monitor.latest})
         drones = []
         for name in names:
@@ -156,8 +169,7 @@ class LiveMap:
                 "pose_age_s": None,
                 "vehicles": sum(v["drone"] == name for v in vehicles)})
         series = [{"key": key, "gid": None if ":" in key else key,  # pending: drone:local
-                   "points": [[round(t, NDIGITS), round(d, NDIGITS)] for t, _, _, d in h.points
-                              if d is not None]}
+                   "points": [(t, d) for t, _, _, d in h.points if d is not None]}
                   for key, h in sorted(self._history.items())
                   if any(p[3] is not None for p in h.points)]
         return {

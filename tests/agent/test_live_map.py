@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from agent.command import CliError
-from agent.live_map import TIME_SPACE_S, TRAIL_S, LiveMap, main_road
+from agent.live_map import SNAPSHOT_S, TIME_SPACE_S, TRAIL_S, LiveMap, main_road
 from agent.monitor import Monitor, start_web_map
 from agent.web_map import WebMap, parse_web_address, swarm_geometry
 from handover.messages import Claim, PeerState, TrackState, TrackUpdate
@@ -30,8 +30,9 @@ def track(local_id: int, gid: str | None, x: float, y: float = -1.75, speed: flo
 
 
 def fed(live: LiveMap, monitor: Monitor, items: list, wall: float) -> dict:
+    """The state after ``items``, as a client of /api/state reads it (strict JSON)."""
     live.update(monitor, monitor.ingest(items), wall)
-    return live.state()
+    return json.loads(json.dumps(live.state(), allow_nan=False))
 
 
 def test_vehicles_drones_and_their_health_from_what_the_monitor_received():
@@ -55,16 +56,24 @@ def test_vehicles_drones_and_their_health_from_what_the_monitor_received():
     assert drones["uav2"]["lag_s"] == 0.5 and drones["uav2"]["last_message_age_s"] == 0.0
     assert drones["uav3"]["alive"] is None and drones["uav3"]["lag_s"] is None  # never heard
     assert [e["event"] for e in state["events"]] == ["handover", "peer", "peer"]
-    json.dumps(state, allow_nan=False)  # what the page parses: no NaN, no Infinity
 
 
 def test_a_track_whose_global_id_changes_is_a_correction_event():
     live, monitor = LiveMap("s"), Monitor()
     fed(live, monitor, [TrackUpdate("uav2", 1.0, (track(7, "uav2-7", 0.0),))], 0.0)
-    fed(live, monitor, [TrackUpdate("uav2", 1.1, (track(7, "uav2-7", 1.0),))], 0.1)
-    state = fed(live, monitor, [TrackUpdate("uav2", 1.2, (track(7, "uav1-3", 2.0),))], 0.2)
+    fed(live, monitor, [TrackUpdate("uav2", 1.1, (track(7, "uav2-7", 1.0),))], 1.0)
+    state = fed(live, monitor, [TrackUpdate("uav2", 1.2, (track(7, "uav1-3", 2.0),))], 2.0)
     assert state["events"] == [{"event": "correction", "t": 1.2, "drone": "uav2",
                                 "local_id": 7, "from_gid": "uav2-7", "to_gid": "uav1-3"}]
+
+
+def test_a_snapshot_is_taken_at_most_every_half_second_of_wall_time():
+    live, monitor = LiveMap("s"), Monitor()
+    assert fed(live, monitor, [TrackUpdate("a", 1.0, (track(1, "a-1", 0.0),))], 10.0)[
+        "counts"]["vehicles"] == 1
+    two = (track(1, "a-1", 1.0), track(2, "a-2", 5.0))
+    assert fed(live, monitor, [TrackUpdate("a", 1.1, two)], 10.1)["counts"]["vehicles"] == 1
+    assert fed(live, monitor, [], 10.1 + SNAPSHOT_S)["counts"]["vehicles"] == 2
 
 
 def test_trails_and_the_time_space_diagram_follow_the_main_road_over_their_windows():

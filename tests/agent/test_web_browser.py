@@ -98,15 +98,19 @@ def monitor(drones):
 
 def publish_until_shown(drones, url: str) -> dict:
     """Each drone publishes its tracks every 0.2 s (as an agent does every frame) until the
-    monitor's state shows them all, alive; uav2 claims uav1-2 until the monitor has the claim."""
+    monitor's state shows them all, alive, and uav2's one claim of uav1-2 (sent once the
+    monitor has uav2's tracks: its claims subscriber was declared with the tracks')."""
     deadline, t = time.monotonic() + WAIT_S, 10.0
     state = get_json(url + "api/state")
+    claimed = state["counts"]["handovers"] > 0
     while time.monotonic() < deadline:
         t += 0.2
         for bus in drones:
             bus.publish(TrackUpdate(bus.agent, t, TRACKS[bus.agent]))
-        if not state["counts"]["handovers"]:  # an agent claims once
+        heard = {d["id"] for d in state["drones"] if d["lag_s"] is not None}
+        if not claimed and "uav2" in heard:
             drones[1].publish(Claim("uav2", "uav1", "uav1-2", 9.0, 5))
+            claimed = True
         time.sleep(0.2)
         state = get_json(url + "api/state")
         if (state["counts"]["vehicles"] == VEHICLES and state["counts"]["handovers"]
