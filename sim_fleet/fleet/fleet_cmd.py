@@ -15,6 +15,8 @@ would be scored with the new) unless ``--overwrite``, which removes that run's f
 those. Without ``--work`` the folder is temporary, and the first and last lines say so.
 Progress lines (stderr, ``fleet: ...``) name each phase as it starts and, for the long ones
 (rendering, the in-process reference's detector, the dashboard), count frames every 10 s.
+``--web [HOST:]PORT`` serves the monitor's live map (``skyrelay monitor --web``) while the
+agents run; a progress line gives its URL.
 """
 
 from __future__ import annotations
