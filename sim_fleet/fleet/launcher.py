@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Self
 
+from agent.mavlink_key import KeyFileError, read_key
 from handover.drain import drain_duration_s
 from handover.topology import Swarm, parse_swarm
 from sim_fleet.drones.noise import write_drone_output
@@ -67,7 +68,11 @@ class FleetConfig:
     get, "detections" (MOT det files of the noise model) or "frames" (an MP4 per drone,
     rendered at render_size, through their detector; detector_threads: ONNX Runtime threads
     per agent, so that N agents share the cores without oversubscribing them). common_args /
-    agent_args: extra ``skyrelay agent`` options for every agent / per agent id."""
+    agent_args: extra ``skyrelay agent`` options for every agent / per agent id.
+    mavlink_key: a MAVLink 2 signing key file (``agent.mavlink_key``): the simulated drones
+    sign their telemetry with it and the agents get it as ``--mavlink-key``.
+    telemetry_gaps: per agent, a span of data time ``(from_s, to_s)`` in which its drone's
+    live telemetry sends nothing (a fault: telemetry that stops mid-flight)."""
 
     work_dir: Path
     speed: float = 4.0
@@ -84,6 +89,8 @@ class FleetConfig:
     detector_threads: int = 1
     common_args: tuple[str, ...] = ()
     agent_args: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    mavlink_key: Path | None = None
+    telemetry_gaps: Mapping[str, tuple[float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and 0 < self.speed <= 50):
@@ -104,6 +111,11 @@ class FleetConfig:
                 isinstance(self.detector_threads, int) and self.detector_threads >= 1):
             raise ValueError(f"fleet detector_threads must be an int >= 1, got "
                              f"{self.detector_threads!r}")
+        if self.telemetry_gaps and self.telemetry != "udp":
+            raise ValueError("fleet telemetry_gaps need live telemetry (udp)")
+        if not all(0 <= a <= b for a, b in self.telemetry_gaps.values()):
+            raise ValueError(f"fleet telemetry_gaps must be (from_s, to_s) spans, got "
+                             f"{dict(self.telemetry_gaps)!r}")
         if self.telemetry_lead_s > self.start_lead_s:
             raise ValueError(f"fleet telemetry_lead_s ({self.telemetry_lead_s!r}) must not "
                              f"exceed start_lead_s ({self.start_lead_s!r})")
@@ -128,6 +140,8 @@ def fleet_swarm_mapping(world: World, endpoints: list[str]) -> dict[str, Any]:
         mapping["handover"] = handover
     if world.swarm.network:
         mapping["network"] = copy.deepcopy(world.swarm.network)
+    if world.swarm.telemetry:
+        mapping["telemetry"] = copy.deepcopy(world.swarm.telemetry)
     for agent, endpoint in zip(mapping["agents"], endpoints):
         agent["endpoint"] = endpoint
     return mapping
@@ -195,6 +209,10 @@ class Fleet:
         self._connect: dict[str, dict[str, str]] = {}  # agent -> peer -> endpoint (connect_via)
         self._swarm_paths: dict[str, Path] = {}  # the swarm files of those agents
         self.endpoints = dict(zip(self.agents, endpoints))
+        try:
+            self.signing_key = None if config.mavlink_key is None else read_key(config.mavlink_key)
+        except KeyFileError as e:
+            raise ValueError(str(e)) from e
         udp_ports = free_ports(len(self.agents), socket.SOCK_DGRAM)
         self.runs: dict[str, AgentRun] = {}
         for i, agent in enumerate(self.agents):
@@ -202,7 +220,8 @@ class Fleet:
             if config.telemetry == "tlog":
                 tlog = drone_dir / "telemetry.tlog"
                 poses = world.poses[agent]
-                telemetry_emitter(world, i).write_tlog(tlog, poses.t, poses.poses())
+                emitter = telemetry_emitter(world, i, self.signing_key)
+                emitter.write_tlog(tlog, poses.t, poses.poses())
                 mav_in, mav_out = str(tlog), None
             else:
                 port = udp_ports[i]
@@ -314,6 +333,8 @@ class Fleet:
             "--start-file", str(self.start_file), "--out", str(run.out_dir),
             "--peer-wait", repr(self.config.startup_timeout_s),
             "--footprint-tolerance", repr(footprint_tolerance_m(self.world)),
+            *(() if self.config.mavlink_key is None
+              else ("--mavlink-key", str(Path(self.config.mavlink_key).resolve()))),
             *self.config.common_args, *self.config.agent_args.get(agent, ()), *extra_args,
         ]
         log = open(run.out_dir / f"agent.{run.starts}.log", "w", encoding="utf-8")  # noqa: SIM115
@@ -325,8 +346,11 @@ class Fleet:
 
     def _send_telemetry(self, i: int, agent: str) -> None:
         poses = self.world.poses[agent]
-        emitter = telemetry_emitter(self.world, i)
+        emitter = telemetry_emitter(self.world, i, self.signing_key)
         packets = emitter.packets(poses.t, poses.poses())
+        if agent in self.config.telemetry_gaps:
+            gap_from, gap_to = self.config.telemetry_gaps[agent]
+            packets = [(t, buf) for t, buf in packets if not gap_from <= t < gap_to]
         while not self._started.wait(READY_POLL_S):
             if self._stop.is_set():
                 return
