@@ -10,9 +10,12 @@ threads only read, so nothing the loop mutates is shared with them:
   final IDs; the field is there for the page and API clients once provisional IDs exist.
 - ``drones``: per drone its liveliness (``alive``: true, false or null before any word), the
   wall seconds since its last message (``last_message_age_s``), how far its data time trails
-  the swarm's newest (``lag_s``) and ``pose_age_s`` (null: agents publish no pose message yet).
+  the swarm's newest (``lag_s``), and from its newest telemetry health message (null before
+  one) how far its pose trails its frames (``pose_age_s``), whether that is past its bound
+  (``telemetry_stale``: it then holds its tracks) and its frame rate (``frame_rate_hz``).
 - ``events``: the latest handovers, corrections (a drone's local track whose global ID changed
-  from one ID to another) and drones coming and going, in data-time order.
+  from one ID to another), drones coming and going and their telemetry going stale or coming
+  back, in data-time order.
 - ``time_space``: per vehicle on the main road (the longest bounded road segment) its
   distance along it against data time, for the last ``TIME_SPACE_S`` data seconds; without
   roads, per vehicle the distance it travelled.
@@ -65,6 +68,7 @@ class LiveMap:
         self._gid_of: dict[str, dict[int, str]] = {}  # per drone: local id -> global ID
         self._events: deque[dict] = deque(maxlen=EVENTS_KEPT)
         self._last_wall: dict[str, float] = {}
+        self._telemetry: dict[str, dict] = {}  # per drone: its newest telemetry event
         self._next_snapshot = -math.inf
         self._lock = threading.Lock()
         self._state: dict = self._snapshot(Monitor(), [], 0.0)
@@ -80,6 +84,12 @@ class LiveMap:
             elif kind == "handover":
                 self._last_wall[event["to"]] = wall
                 self._events.append({k: event[k] for k in ("event", "t", "gid", "from", "to")})
+            elif kind == "telemetry":
+                self._last_wall[event["drone"]] = wall
+                self._telemetry[event["drone"]] = event
+                if event["changed"]:  # stale, or back
+                    self._events.append({k: event[k] for k in ("event", "t", "drone", "stale",
+                                                               "pose_age_s")})
             elif kind == "peer":
                 self._events.append({**event, "t": _newest_t(monitor)})
         seen = monitor.vehicles()
@@ -162,11 +172,14 @@ class LiveMap:
         for name in names:
             update = monitor.latest.get(name)
             last = self._last_wall.get(name)
+            health = self._telemetry.get(name, {})
             drones.append({
                 "id": name, "alive": monitor.alive.get(name),
                 "last_message_age_s": None if last is None else round(wall - last, NDIGITS),
                 "lag_s": None if update is None else round(newest - update.t, NDIGITS),
-                "pose_age_s": None,
+                "pose_age_s": health.get("pose_age_s"),
+                "telemetry_stale": health.get("stale"),
+                "frame_rate_hz": health.get("frame_rate_hz"),
                 "vehicles": sum(v["drone"] == name for v in vehicles)})
         series = [{"key": key, "gid": None if ":" in key else key,  # pending: drone:local
                    "points": [(t, d) for t, _, _, d in h.points if d is not None]}

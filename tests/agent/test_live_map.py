@@ -15,7 +15,7 @@ from agent.command import CliError
 from agent.live_map import SNAPSHOT_S, TIME_SPACE_S, TRAIL_S, LiveMap, main_road
 from agent.monitor import Monitor, start_web_map
 from agent.web_map import WebMap, parse_web_address, swarm_geometry
-from handover.messages import Claim, PeerState, TrackState, TrackUpdate
+from handover.messages import Claim, PeerState, TelemetryHealth, TrackState, TrackUpdate
 from handover.swarm_file import parse_swarm
 
 SWARM_3 = Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml"
@@ -52,10 +52,28 @@ def test_vehicles_drones_and_their_health_from_what_the_monitor_received():
     assert by_key["uav1-1"]["speed_kmh"] == 36.0 and by_key["uav1-1"]["handovers"] == 1
     drones = {d["id"]: d for d in state["drones"]}
     assert drones["uav1"] == {"id": "uav1", "alive": True, "last_message_age_s": 1.5,
-                              "lag_s": 0.0, "pose_age_s": None, "vehicles": 2}
+                              "lag_s": 0.0, "pose_age_s": None, "telemetry_stale": None,
+                              "frame_rate_hz": None, "vehicles": 2}
     assert drones["uav2"]["lag_s"] == 0.5 and drones["uav2"]["last_message_age_s"] == 0.0
     assert drones["uav3"]["alive"] is None and drones["uav3"]["lag_s"] is None  # never heard
     assert [e["event"] for e in state["events"]] == ["handover", "peer", "peer"]
+
+
+def health(drone: str, t: float, pose_age_s: float | None, stale: bool) -> TelemetryHealth:
+    return TelemetryHealth(drone, t, pose_age_s, 0.05, 10.0, stale, 0, 0, 0, 0)
+
+
+def test_pose_age_and_stale_telemetry_come_from_the_drones_health_messages():
+    live, monitor = LiveMap("s", ("uav1", "uav2")), Monitor()
+    fed(live, monitor, [health("uav1", 5.0, 0.1, False), health("uav2", 5.0, 0.1, False)], 0.0)
+    state = fed(live, monitor, [health("uav1", 6.0, 0.1, False), health("uav2", 6.0, 2.5, True)],
+                1.0)
+    drones = {d["id"]: d for d in state["drones"]}
+    assert (drones["uav1"]["pose_age_s"], drones["uav1"]["telemetry_stale"]) == (0.1, False)
+    assert (drones["uav2"]["pose_age_s"], drones["uav2"]["telemetry_stale"]) == (2.5, True)
+    assert drones["uav2"]["frame_rate_hz"] == 10.0 and drones["uav2"]["last_message_age_s"] == 0
+    assert state["events"] == [{"event": "telemetry", "t": 6.0, "drone": "uav2", "stale": True,
+                                "pose_age_s": 2.5}]  # a change only
 
 
 def test_a_track_whose_global_id_changes_is_a_correction_event():

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from handover.messages import Claim, TrackState, TrackUpdate
+from handover.messages import Claim, TelemetryHealth, TrackState, TrackUpdate
 from protocol.zenoh_bus import ZenohBus, ZenohBusConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,7 +29,7 @@ WINDOW = (1400, 900)
 WAIT_S = 15.0
 
 # What the drones see: uav1-2 is in the overlap of uav1 and uav2 (one vehicle, seen twice),
-# uav3 has a vehicle with no global ID yet.
+# uav3 has a vehicle with no global ID yet (and stale telemetry).
 TRACKS = {
     "uav1": (TrackState(1, "uav1-1", 60.0, -1.75, 13.0, 0.0, True),
              TrackState(2, "uav1-2", 170.0, -5.25, 16.0, 0.0, True)),
@@ -107,6 +107,9 @@ def publish_until_shown(drones, url: str) -> dict:
         t += 0.2
         for bus in drones:
             bus.publish(TrackUpdate(bus.agent, t, TRACKS[bus.agent]))
+            stale = bus.agent == "uav3"  # its pose is late: it holds its tracks
+            bus.publish(TelemetryHealth(bus.agent, t, 2.5 if stale else 0.1, 0.05, 10.0, stale,
+                                        3 if stale else 0, 0, 0, 0))
         heard = {d["id"] for d in state["drones"] if d["lag_s"] is not None}
         if not claimed and "uav2" in heard:
             drones[1].publish(Claim("uav2", "uav1", "uav1-2", 9.0, 5))
@@ -114,7 +117,8 @@ def publish_until_shown(drones, url: str) -> dict:
         time.sleep(0.2)
         state = get_json(url + "api/state")
         if (state["counts"]["vehicles"] == VEHICLES and state["counts"]["handovers"]
-                and all(d["alive"] and d["lag_s"] is not None for d in state["drones"])):
+                and all(d["alive"] and d["lag_s"] is not None and d["pose_age_s"] is not None
+                        for d in state["drones"])):
             return state
     raise AssertionError(f"the monitor's state never showed every drone's tracks: {state}")
 
@@ -128,6 +132,8 @@ def test_api_state_shows_every_drone_and_vehicle_received_over_zenoh(drones, mon
     assert by_key["uav1-2"]["handovers"] == 1 and not by_key["uav1-2"]["provisional"]
     assert by_key["uav2-6"]["speed_kmh"] == pytest.approx(50.4)
     assert any(e["event"] == "handover" and e["gid"] == "uav1-2" for e in state["events"])
+    assert [(d["pose_age_s"], d["telemetry_stale"]) for d in state["drones"]] == [
+        (0.1, False), (0.1, False), (2.5, True)]
     geometry = get_json(monitor + "api/swarm")
     assert [f["drone"] for f in geometry["footprints"]] == ["uav1", "uav2", "uav3"]
 
@@ -152,5 +158,6 @@ def test_the_page_shows_them_in_headless_chromium(drones, monitor):
     assert shown["drone"] and int(shown["drone"].group(1)) == 3
     assert 'data-ready="1"' in dom
     assert len(re.findall(r'<tr data-drone="uav\d">', dom)) == 3
+    assert re.search(r'<tr data-drone="uav3">.*?2\.5 s stale</td>', dom)  # its pose age
     assert png_size(shot) == WINDOW
     print(f"\nscreenshot of the live map: {shot}")
