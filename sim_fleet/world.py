@@ -16,6 +16,7 @@ from handover.road import RoadFrame
 from handover.road_network import RoadNetwork
 from handover.topology import Swarm
 from handover.zones import Zone, ZoneSet
+from sim_fleet.drones.pose_error import PoseErrorParams, believed_track
 from sim_fleet.drones.poses import DroneMotion, PoseTrack, fleet_tracks
 from sim_fleet.drones.noise import DetectionNoise, DroneOutput, simulate_drone
 from sim_fleet.traffic.real_roads import fit_roads
@@ -46,6 +47,7 @@ class WorldConfig:
     misalign_m: float = 0.0
     trajectories: Path | None = None
     noise: DetectionNoise = field(default_factory=DetectionNoise)
+    pose_error: PoseErrorParams = field(default_factory=PoseErrorParams)
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:
@@ -66,10 +68,12 @@ class World:
     swarm_mapping: dict  # the same as a swarm-file mapping (no endpoints)
     scene: Scene
     frame_times: np.ndarray
-    poses: dict[str, PoseTrack]
+    poses: dict[str, PoseTrack]  # true: what the cameras see from
     outputs: dict[str, DroneOutput]
     layout: CorridorLayout | GridLayout
     roads_fit: str  # how the roads were found: "corridor" (SUMO's, or fitted), "motion frames"
+    # What each drone's telemetry reports (``config.pose_error``): what its agent projects with.
+    believed_poses: dict[str, PoseTrack]
 
     @property
     def frame_rate_hz(self) -> float:
@@ -122,7 +126,7 @@ def build_world(config: WorldConfig, work_dir: Path | None = None) -> World:
         if len(frame_times) > 1:
             step = max(1, round(1.0 / (FRAME_RATE_HZ * float(np.median(np.diff(frame_times))))))
             frame_times = frame_times[::step]
-    seeds = np.random.SeedSequence(config.seed).spawn(3)
+    seeds = np.random.SeedSequence(config.seed).spawn(4)  # the fourth: pose errors
     plan = plan_swarm(truth, roads, zones, config.drones, config.overlap_m, config.misalign_m,
                       np.random.default_rng(seeds[0]), name="sim", base_port=None)
     layout, swarm_mapping, road = plan.layout, plan.mapping, plan.main_road
@@ -139,5 +143,8 @@ def build_world(config: WorldConfig, work_dir: Path | None = None) -> World:
         )
         for agent, rng in zip(layout.agents, noise_rngs)
     }
+    error_rngs = [np.random.default_rng(s) for s in seeds[3].spawn(len(layout.agents))]
+    believed = {agent.id: believed_track(poses[agent.id], config.pose_error, rng)
+                for agent, rng in zip(layout.agents, error_rngs)}
     return World(config, truth, swarm, swarm_mapping, scene, frame_times, poses, outputs,
-                 layout, roads_fit)
+                 layout, roads_fit, believed)

@@ -29,6 +29,27 @@ def _workers(text: str) -> int:
     return int(text)
 
 
+def add_pose_error_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--pose-error`` and ``--gnss``, shared by ``eval`` and ``fleet``."""
+    parser.add_argument("--pose-error", default="standard", metavar="SPEC",
+                        help="the drones' pose and timing errors: standard (default), none, or "
+                        "a factor on the standard sizes, then any ,NAME=VALUE overrides "
+                        "(docs/poses.md)")
+    parser.add_argument("--gnss", default="standard", metavar="RECEIVER",
+                        help="GNSS receiver: standard (about 1.5 m, default) or rtk (about 2 cm)")
+
+
+def pose_error(args: argparse.Namespace):
+    """The ``PoseErrorParams`` of ``--pose-error`` and ``--gnss``; a bad value stops the
+    command with one line."""
+    from sim_fleet.drones.pose_error import parse_pose_error
+
+    try:
+        return parse_pose_error(args.pose_error, args.gnss)
+    except ValueError as error:
+        raise CliError(str(error)) from None
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", choices=SCENARIOS, default="free-flow")
     parser.add_argument("--trajectories", type=Path, metavar="FILE.csv",
@@ -42,6 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="footprint overlap, m (default: 50 along a corridor, 30 in a grid)")
     parser.add_argument("--misalign", type=float, default=0.0,
                         help="shift the calibrated overlap polygons by this many metres")
+    add_pose_error_arguments(parser)
     parser.add_argument("--method", choices=METHOD_CHOICES, default="all")
     parser.add_argument("--mode", choices=MODES, default="detections",
                         help="detections: the noise model's boxes; frames: rendered frames "
@@ -73,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         config = WorldConfig(
             scenario=args.scenario, duration_s=args.duration, seed=args.seed, drones=args.drones,
             overlap_m=args.overlap, misalign_m=args.misalign, trajectories=args.trajectories,
+            pose_error=pose_error(args),
         )
     except ValueError as error:
         raise CliError(str(error)) from None
@@ -99,11 +122,13 @@ def run(args: argparse.Namespace) -> int:
     source = (f"frames {args.render_size[0]}x{args.render_size[1]} through {args.detector}"
               if detect else "detections of the noise model")
     print(f"\n{name}: {config.duration_s:g} s, {world.describe_layout()}, misalign "
-          f"{config.misalign_m:g} m, seed {config.seed}, {source}")
+          f"{config.misalign_m:g} m, pose error {args.pose_error} (GNSS {args.gnss}), seed "
+          f"{config.seed}, {source}")
     print("\n".join(results_table(metrics)))
     settings = {"duration_s": config.duration_s, "seed": config.seed,
                 "drones": len(world.swarm.agents), "overlap_m": world.layout.overlap_m,
-                "roads": world.roads_fit, "misalign_m": config.misalign_m, "mode": args.mode}
+                "roads": world.roads_fit, "misalign_m": config.misalign_m, "mode": args.mode,
+                "pose_error": args.pose_error, "gnss": args.gnss}
     if detect is not None:
         settings |= {"detector": args.detector, "render_size": list(args.render_size)}
     if args.json:

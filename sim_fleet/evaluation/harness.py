@@ -55,12 +55,13 @@ def local_stage(world: World, detections: Mapping[str, MotTable] | None = None,
                 split_tracks: bool = True) -> LocalStage:
     """ByteTrack and kinematics on every drone, over the noise model's detections or over
     ``detections`` per drone (frames mode: a detector's output on rendered frames); tracks
-    split by the swarm file's identity rules."""
+    split by the swarm file's identity rules. Ground positions come from the poses each drone
+    believes (its telemetry's), not the true ones."""
     identity = world.swarm.handover.identity
     tracks, truth = {}, {}
     for agent, output in world.outputs.items():
         det = output.det if detections is None else detections[agent]
-        tracks[agent] = track_drone(agent, output.camera, world.poses[agent], det,
+        tracks[agent] = track_drone(agent, output.camera, world.believed_poses[agent], det,
                                     world.frame_rate_hz, split_tracks=split_tracks,
                                     identity=identity)
         truth[agent] = match_tracks_to_truth(tracks[agent].seen(), output.gt, output.gt_to_vehicle,

@@ -18,11 +18,13 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import TextIO
 
 from agent.command import CliError
-from sim_fleet.evaluation.eval_cmd import frame_size
+from sim_fleet.evaluation.eval_cmd import (
+    add_pose_error_arguments, frame_size, pose_error)
 
 NAME = "fleet"
 HELP = "run the simulated fleet: one agent process per drone over Zenoh, scored"
@@ -89,6 +91,7 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
         "settings": {"duration_s": c.duration_s, "seed": c.seed,
                      "drones": len(world.swarm.agents), "overlap_m": world.layout.overlap_m,
                      "roads": world.roads_fit, "misalign_m": c.misalign_m,
+                     "pose_error": asdict(c.pose_error),
                      "mode": fleet_config.mode,
                      **({"detector": fleet_config.detector,
                          "render_size": list(fleet_config.render_size)} if frames else {})},
@@ -157,6 +160,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overlap", type=float, default=None, metavar="M",
                         help="default: 50 along a corridor, 30 in a grid")
     parser.add_argument("--misalign", type=float, default=0.0, metavar="M")
+    add_pose_error_arguments(parser)
     parser.add_argument("--mode", choices=MODES, default="detections",
                         help="what the agents get: detections (MOT det files of the noise "
                         "model) or frames (a rendered MP4 per drone, through the detector)")
@@ -199,7 +203,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         world_config = WorldConfig(scenario=args.scenario, duration_s=args.duration,
                                    seed=args.seed, drones=args.drones, overlap_m=args.overlap,
-                                   misalign_m=args.misalign, trajectories=args.trajectories)
+                                   misalign_m=args.misalign, trajectories=args.trajectories,
+                                   pose_error=pose_error(args))
     except ValueError as e:
         raise CliError(str(e)) from e
     if args.mode == "frames":

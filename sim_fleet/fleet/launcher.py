@@ -1,6 +1,7 @@
 """The fleet launcher: the simulated world, one real agent process per drone, scored.
 
-    world -> per drone: det/det.txt, frame_times.csv, MAVLink (live UDP or .tlog)
+    world -> per drone: det/det.txt, frame_times.csv, MAVLink (live UDP or .tlog) of the pose
+             it believes (``World.believed_poses``: the true one through its pose errors)
           -> swarm.toml (free loopback endpoints) -> `skyrelay agent` x N over Zenoh
           -> gather tracks and assignments -> the eval harness's metrics + parity
 
@@ -139,7 +140,8 @@ def run_manifest(world: World, config: FleetConfig) -> dict[str, Any]:
     return {"scenario": c.scenario, "duration_s": c.duration_s, "seed": c.seed,
             "drones": c.drones, "overlap_m": c.overlap_m, "misalign_m": c.misalign_m,
             "trajectories": None if c.trajectories is None else str(Path(c.trajectories).resolve()),
-            "noise": asdict(c.noise), "frame_rate_hz": world.frame_rate_hz,
+            "noise": asdict(c.noise), "pose_error": asdict(c.pose_error),
+            "frame_rate_hz": world.frame_rate_hz,
             "agents": sorted(world.swarm.agents), "speed": config.speed,
             "telemetry": config.telemetry, "mode": config.mode,
             **({"detector": config.detector, "render_size": list(config.render_size)}
@@ -198,7 +200,7 @@ class Fleet:
             drone_dir = write_drone_output(world.outputs[agent], root / "drones")
             if config.telemetry == "tlog":
                 tlog = drone_dir / "telemetry.tlog"
-                poses = world.poses[agent]
+                poses = world.believed_poses[agent]
                 telemetry_emitter(world, i).write_tlog(tlog, poses.t, poses.poses())
                 mav_in, mav_out = str(tlog), None
             else:
@@ -313,7 +315,7 @@ class Fleet:
         return run.process
 
     def _send_telemetry(self, i: int, agent: str) -> None:
-        poses = self.world.poses[agent]
+        poses = self.world.believed_poses[agent]
         emitter = telemetry_emitter(self.world, i)
         packets = emitter.packets(poses.t, poses.poses())
         while not self._started.wait(READY_POLL_S):

@@ -35,15 +35,21 @@ class RunDir:
 
     def world_config(self):
         from sim_fleet.drones.noise import DetectionNoise
+        from sim_fleet.drones.pose_error import PoseErrorParams
         from sim_fleet.world import WorldConfig
 
         m = self.manifest
         try:
             noise = DetectionNoise(**{k: tuple(v) if isinstance(v, list) else v
                                       for k, v in m.get("noise", {}).items()})
+            # A run from before pose errors had exact poses.
+            pose_error = (PoseErrorParams(**{k: tuple(v) if isinstance(v, list) else v
+                                             for k, v in m["pose_error"].items()})
+                          if "pose_error" in m else PoseErrorParams.none())
             return WorldConfig(scenario=m["scenario"], duration_s=m["duration_s"],
                                seed=m["seed"], drones=m["drones"], overlap_m=m["overlap_m"],
                                misalign_m=m["misalign_m"], noise=noise,
+                               pose_error=pose_error,
                                trajectories=Path(m["trajectories"]) if m.get("trajectories")
                                else None)
         except (KeyError, TypeError, ValueError) as e:

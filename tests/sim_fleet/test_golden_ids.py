@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.evaluation.harness import evaluate
 from sim_fleet.world import WorldConfig, build_world
 
@@ -24,9 +25,10 @@ SEED, DURATION_S = 7, 90.0
 
 
 def global_ids(scenario: str) -> dict:
-    """Per method and agent, each local track's global ID, with the scores for a reader."""
+    """Per method and agent, each local track's global ID, with the scores for a reader;
+    recorded with exact poses (the drones' pose errors off)."""
     world = build_world(WorldConfig(scenario=scenario, duration_s=DURATION_S, seed=SEED,
-                                    drones=3, overlap_m=50.0))
+                                    drones=3, overlap_m=50.0, pose_error=PoseErrorParams.none()))
     results = evaluate(world, ENGINE_METHODS)
     return {
         "scenario": scenario, "seed": SEED, "duration_s": DURATION_S,
