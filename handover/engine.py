@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from handover.alignment import UpstreamAlignments
 from handover.identity import IdentityPolicy
 from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
@@ -122,6 +123,9 @@ class HandoverEngine:
         self._entry_areas = [e.polygon.buffer(params.entry_margin_m) for e in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
+        self._alignments = UpstreamAlignments(swarm.map, {
+            e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
+        } if params.strategy.aligns_overlaps else {})
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {
@@ -187,6 +191,8 @@ class HandoverEngine:
             view = self.upstreams.get(item.sender)
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_offer(item)
+                self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
+                                       item.y_rel, item.heading)
         elif isinstance(item, Watermark):
             view = self.upstreams.get(item.sender)
             if view is not None:
@@ -212,6 +218,7 @@ class HandoverEngine:
         heading = np.array([o.heading for o in observations], dtype=float)
         trusted = np.array([self._heading_trusted(o) for o in observations], dtype=bool)
         where = self._swarm.map.locate(xy, heading, trusted)
+        self._alignments.observe(now, observations, xy, where)
         ids = self._swarm.zones.ids
         zones = [ids[z] if z >= 0 else None for z in where.zone.tolist()]
         inside = self._outgoing.inside(xy)
@@ -343,7 +350,7 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        entries = [self._frozen(p) for p in pending]
+        entries = [self._alignments.correct(self._frozen(p), now) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []

@@ -59,6 +59,7 @@ class HandoverMode:
     joint = False  # entries of a window assigned together (else one by one, in time order)
     refreshes = False  # offers resampled while the vehicle is in the overlap
     continues_tracks = False  # a broken local track passes its ID to its successor
+    aligns_overlaps = False  # entries moved into the upstream's frame (handover.alignment)
 
     def time_gate_for(self, params: HandoverParams, speed_mps: float | None) -> float:
         """Largest allowed gap between the upstream sighting and the entry."""
@@ -124,6 +125,7 @@ class SkyrelayMode(HandoverMode):
     joint = True
     refreshes = True
     continues_tracks = True
+    aligns_overlaps = True
 
     def time_gate_for(self, params, speed_mps):
         """A slow vehicle may need long to cover the calibration error of the overlap

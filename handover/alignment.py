@@ -1,0 +1,228 @@
+"""Online alignment of each upstream neighbour's positions with this drone's own.
+
+Every drone projects its detections with the pose it believes: a GNSS bias of a metre or two
+shifts all its ground positions, a compass bias of a few degrees turns them about the drone
+(at 80 m from it, 3 degrees move a vehicle 4 m sideways). Two neighbours then put the same
+vehicle at different points of their overlap, and the handover's gates (a lateral gate of
+2 m) refuse the true match. The same vehicle must stand at the same ground point in both
+views: each offer sample of an upstream neighbour is paired with this drone's own
+observations at the same time in that overlap, and the offset that most pairs share is the
+relative bias. Along the road it is one shift (``ds``); across it, a shift that changes
+linearly along the road (``dd = a + b (s - s0)``: the two yaw biases turn the footprints
+against each other). Pairs of different vehicles scatter; those of the same vehicle agree.
+
+The estimate uses the pairs of the last ``WINDOW_S`` (the biases wander over minutes), and
+``UpstreamAlignments.correct`` moves an entry into its upstream's frame before it is matched.
+What it cannot mend: a zone is a side of the road, and a drone whose own lateral error passes
+a lane's distance from the centreline (a 3 degree compass bias, 80 m out) puts vehicles on
+the wrong side, where no correction of the entry reaches them (docs/poses.md). Roads only:
+on a motion frame (traffic of any shape) ``s`` is no road coordinate, and nothing is
+corrected.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import zlib
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+import shapely
+
+from typing import TYPE_CHECKING
+
+from handover.road_network import Location, RoadMap
+
+from handover.matching import Entry
+
+if TYPE_CHECKING:  # the engine imports this module
+    from handover.engine import Observation
+
+WINDOW_S = 120.0  # pairs kept for the estimate
+HISTORY_S = 30.0  # own observations kept for offers that arrive late
+PAIR_DT_S = 0.05  # an own observation this close in time to an offer sample pairs with it
+PAIR_DS_M = 15.0  # largest relative bias looked for along the road ...
+PAIR_DD_M = 15.0  # ... and across it
+SAME_WAY_COS = 0.7  # a pair's two headings differ by less than 45 degrees
+INLIER_DS_M = 1.0  # pairs this close to the estimate are the same vehicle
+INLIER_DD_M = 0.75
+MIN_VEHICLES = 1  # fewer vehicles' pairs agreeing: no estimate, no correction ...
+MIN_INLIERS = 2  # ... nor with fewer pairs
+MAX_PAIRS = 240  # the most recent pairs the estimate looks at (bounded work)
+SLOPES = np.linspace(-0.15, 0.15, 13)  # lateral shift per metre along the road (rad)
+REESTIMATE_S = 2.0  # data seconds between two estimates
+LOCK_VEHICLES = 3  # an estimate agreed by this many vehicles is followed, not searched again:
+FOLLOW_M = 2.0  # later estimates use only pairs this close to it (the biases wander slowly)
+
+
+@dataclass(frozen=True)
+class Offset:
+    """Own minus upstream position: ``ds`` along the road, ``a + b (s - s0)`` across (m)."""
+
+    ds: float
+    a: float
+    b: float
+    s0: float
+    inliers: int
+    vehicles: int
+
+    def dd(self, s: float) -> float:
+        return self.a + self.b * (s - self.s0)
+
+
+class EdgeAlignment:
+    """The relative bias of one upstream neighbour, from its offers and own observations."""
+
+    def __init__(self) -> None:
+        self._own_t: list[float] = []  # frame times with observations, ascending
+        # t -> (road, heading, s, d) of each own observation
+        self._own: dict[float, list[tuple[int, float, float, float]]] = {}
+        self._waiting: list[tuple] = []  # offer samples to pair: t, road, heading, s, d, code
+        self._seen: deque[tuple[str, float]] = deque(maxlen=4096)  # (gid, t) already taken
+        # t, s own, ds, dd, the offered vehicle's code
+        self._pairs: deque[tuple[float, float, float, float, int]] = deque()
+        self.offset: Offset | None = None
+        self._estimated_at = -math.inf
+        self._new_pairs = False
+
+    def observe(self, now: float, rows: list[tuple[int, float, float, float]]) -> None:
+        """This drone's observations in the overlap at ``now``: road, heading, s, d. Pairs
+        are told apart by heading, not zone: a zone is a side of the road, and a lateral
+        offset of a few metres may put a vehicle on the other side."""
+        if rows:
+            if now not in self._own:
+                bisect.insort(self._own_t, now)
+            self._own.setdefault(now, []).extend(rows)
+        while self._own_t and self._own_t[0] < now - HISTORY_S:
+            del self._own[self._own_t.pop(0)]
+        self._pair(now)
+
+    def offer(self, gid: str, t: float, road: int, heading: float, s: float,
+              d: float) -> None:
+        """One offer sample of the upstream (its own frame); a repeated one counts once."""
+        if (gid, t) not in self._seen:
+            self._seen.append((gid, t))
+            self._waiting.append((t, road, heading, s, d, zlib.crc32(gid.encode())))
+
+    def _pair(self, now: float) -> None:
+        """Pair the waiting samples that own observations can now answer."""
+        later = []
+        for item in self._waiting:
+            t, road, heading, s, d, code = item
+            if t > now:
+                later.append(item)
+                continue
+            k = bisect.bisect_left(self._own_t, t - PAIR_DT_S)
+            if k < len(self._own_t) and abs(self._own_t[k] - t) <= PAIR_DT_S:
+                own = self._own[self._own_t[k]]
+                self._pairs.extend((t, so, so - s, do - d, code) for g, h, so, do in own
+                                   if g == road and math.cos(h - heading) >= SAME_WAY_COS
+                                   and abs(so - s) <= PAIR_DS_M and abs(do - d) <= PAIR_DD_M)
+                self._new_pairs = True
+        self._waiting = later
+        while self._pairs and self._pairs[0][0] < now - WINDOW_S:
+            self._pairs.popleft()
+
+    def estimate(self, now: float) -> Offset | None:
+        """The offset most recent pairs agree on (once there is one, re-estimated at most
+        every ``REESTIMATE_S``), or None while too few agree."""
+        if self._new_pairs and (self.offset is None or now - self._estimated_at >= REESTIMATE_S):
+            self._estimated_at, self._new_pairs = now, False
+            pairs = np.array(list(self._pairs)).reshape(-1, 5)
+            locked = self.offset is not None and self.offset.vehicles >= LOCK_VEHICLES
+            if locked:  # a queue's regular gaps must not pull it a car length away
+                near = ((np.abs(pairs[:, 2] - self.offset.ds) <= FOLLOW_M)
+                        & (np.abs(pairs[:, 3] - self.offset.dd(pairs[:, 1])) <= FOLLOW_M))
+                pairs = pairs[near]
+            fitted = fit_offset(pairs[-MAX_PAIRS:])
+            self.offset = fitted if fitted is not None or not locked else self.offset
+        return self.offset
+
+
+def fit_offset(pairs: np.ndarray) -> Offset | None:
+    """The offset of ``pairs`` (rows: t, s own, ds, dd, vehicle code) most vehicles share:
+    for each slope the cluster of (ds, dd - slope (s - s0)) with pairs of the most distinct
+    offered vehicles (a queue's spacing repeats one pair per vehicle, each at its own gap;
+    the true offset is the same for all), the best one refined by least squares on its
+    inliers; None under ``MIN_VEHICLES`` or ``MIN_INLIERS``."""
+    if len(pairs) < MIN_INLIERS:
+        return None
+    s, ds, dd = pairs[:, 1], pairs[:, 2], pairs[:, 3]
+    _, vehicle = np.unique(pairs[:, 4], return_inverse=True)
+    one_hot = np.zeros((len(pairs), int(vehicle.max()) + 1), dtype=np.float32)
+    one_hot[np.arange(len(pairs)), vehicle] = 1.0
+    s0 = float(np.median(s))
+    close_ds = np.abs(ds[:, None] - ds[None, :]) <= INLIER_DS_M
+    best = (0, 0.0, 0)  # score, slope, centre pair
+    for slope in sorted(SLOPES.tolist(), key=abs):  # ties go to the smaller slope
+        r = dd - slope * (s - s0)
+        near = (close_ds & (np.abs(r[:, None] - r[None, :]) <= INLIER_DD_M)).astype(np.float32)
+        score = ((near @ one_hot) > 0.0).sum(axis=1) * len(pairs) + near.sum(axis=1)
+        i = int(np.argmax(score))
+        if score[i] > best[0]:
+            best = (int(score[i]), slope, i)
+    score, slope, i = best
+    if score // len(pairs) < MIN_VEHICLES:
+        return None
+    a, b, centre_ds = dd[i] - slope * (s[i] - s0), slope, ds[i]
+    for _ in range(2):  # refine on the pairs near the current line
+        inliers = ((np.abs(ds - centre_ds) <= INLIER_DS_M)
+                   & (np.abs(dd - a - b * (s - s0)) <= INLIER_DD_M))
+        if inliers.sum() < MIN_INLIERS:
+            return None
+        x = s[inliers] - s0
+        if np.ptp(x) > 5.0:  # a slope needs pairs spread along the road
+            b, a = np.polyfit(x, dd[inliers], 1)
+        else:
+            a = float(np.mean(dd[inliers] - b * x))
+        centre_ds = float(np.median(ds[inliers]))
+    vehicles = len(np.unique(pairs[inliers, 4]))
+    return Offset(float(centre_ds), float(a), float(b), s0, int(inliers.sum()), vehicles)
+
+
+class UpstreamAlignments:
+    """One ``EdgeAlignment`` per upstream edge of an agent, and the engine's three uses of
+    them: its observations in each overlap, the offers it receives, its entries' correction."""
+
+    def __init__(self, roads: RoadMap, areas: dict[str, shapely.Geometry]) -> None:
+        self._roads = roads
+        self._areas = areas  # upstream -> the ground area where its vehicles enter
+        self.edges = {upstream: EdgeAlignment() for upstream in areas}
+
+    def _road(self, zone: str | None) -> int | None:
+        """The zone's road, None off the roads or on a motion frame."""
+        if not zone:
+            return None
+        segment = self._roads.segment_index(zone)
+        return None if self._roads.is_motion_frame(segment) else segment
+
+    def observe(self, now: float, observations: list[Observation], xy: np.ndarray,
+                where: Location) -> None:
+        """This agent's observations in each entry area, as measured."""
+        for upstream, area in self._areas.items():
+            rows = np.flatnonzero(shapely.contains_xy(area, xy[:, 0], xy[:, 1])).tolist()
+            self.edges[upstream].observe(now, [
+                (int(where.segment[r]), observations[r].heading, float(where.s[r]),
+                 float(where.d[r])) for r in rows if observations[r].heading_known])
+
+    def offer(self, upstream: str, gid: str, t: float, zone: str, s: float, y_rel: float,
+              heading: float) -> None:
+        edge = self.edges.get(upstream)
+        if edge is not None and (segment := self._road(zone)) is not None:
+            edge.offer(gid, t, segment, heading, s, y_rel * self._roads.frame(segment).width_m)
+
+    def correct(self, entry: Entry, now: float) -> Entry:
+        """``entry`` in its one upstream's frame; as it is when it may come from several (a
+        grid's corner), no estimate exists or this mode does not align."""
+        edge = self.edges.get(entry.upstreams[0]) if len(entry.upstreams) == 1 else None
+        segment = self._road(entry.zone)
+        if edge is None or segment != entry.segment:
+            return entry
+        offset = edge.estimate(now)
+        if offset is None:
+            return entry
+        width = self._roads.frame(segment).width_m
+        return replace(entry, s=entry.s - offset.ds,
+                       y_rel=entry.y_rel - offset.dd(entry.s) / width)
