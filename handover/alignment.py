@@ -53,6 +53,9 @@ MIN_INLIERS = 2  # ... nor with fewer pairs
 MAX_PAIRS = 240  # the most recent pairs the estimate looks at (bounded work)
 SLOPES = np.linspace(-0.15, 0.15, 13)  # lateral shift per metre along the road (rad)
 REESTIMATE_S = 2.0  # data seconds between two estimates
+# A shift smaller than this is left alone: it is within the estimate's own noise (boxes,
+# ground sampling), and exact poses then give exactly the decisions they gave before.
+DEADBAND_M = 0.3
 LOCK_VEHICLES = 3  # an estimate agreed by this many vehicles is followed, not searched again:
 FOLLOW_M = 2.0  # later estimates use only pairs this close to it (the biases wander slowly)
 
@@ -213,16 +216,41 @@ class UpstreamAlignments:
         if edge is not None and (segment := self._road(zone)) is not None:
             edge.offer(gid, t, segment, heading, s, y_rel * self._roads.frame(segment).width_m)
 
+    def entry_zone(self, obs: Observation, s: float, d: float, segment: int,
+                   zone: str | None, trusted: bool) -> str | None:
+        """A new track's zone where its upstream would put it: on its first frame a track
+        has no heading, and a side of the road decides its zone, which a lateral offset of a
+        lane's width gets wrong (then it would not even wait for its upstream)."""
+        if self._roads.is_motion_frame(segment):
+            return zone
+        for upstream, area in self._areas.items():
+            offset = self.edges[upstream].offset
+            if offset is None or not shapely.contains_xy(area, obs.x, obs.y):
+                continue
+            dd = offset.dd(s)
+            if abs(dd) < DEADBAND_M:
+                return zone
+            xy = self._roads.frame(segment).to_ground(s - offset.ds, d - dd)
+            where = self._roads.locate(xy, np.array([obs.heading]), np.array([trusted]))
+            z = int(where.zone[0])
+            return self._roads.zones.ids[z] if z >= 0 else None
+        return zone
+
     def correct(self, entry: Entry, now: float) -> Entry:
         """``entry`` in its one upstream's frame; as it is when it may come from several (a
         grid's corner), no estimate exists or this mode does not align."""
         edge = self.edges.get(entry.upstreams[0]) if len(entry.upstreams) == 1 else None
-        segment = self._road(entry.zone)
-        if edge is None or segment != entry.segment:
+        # An entry of no zone (an offset put it on the side of the other direction) is
+        # measured on its nearest road: corrected there.
+        segment = self._road(entry.zone) if entry.zone else entry.segment
+        if edge is None or segment != entry.segment or self._roads.is_motion_frame(segment):
             return entry
         offset = edge.estimate(now)
         if offset is None:
             return entry
-        width = self._roads.frame(segment).width_m
-        return replace(entry, s=entry.s - offset.ds,
-                       y_rel=entry.y_rel - offset.dd(entry.s) / width)
+        ds, dd = offset.ds, offset.dd(entry.s)
+        ds, dd = (ds if abs(ds) >= DEADBAND_M else 0.0), (dd if abs(dd) >= DEADBAND_M else 0.0)
+        if ds == dd == 0.0:
+            return entry
+        return replace(entry, s=entry.s - ds,
+                       y_rel=entry.y_rel - dd / self._roads.frame(segment).width_m)

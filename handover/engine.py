@@ -228,6 +228,8 @@ class HandoverEngine:
         for i, (obs, s, d) in enumerate(zip(observations, where.s.tolist(), where.d.tolist())):
             zone = zones[i]
             if obs.local_id not in self._identity.tracks:
+                zone = self._alignments.entry_zone(obs, s, d, segments[i], zone,
+                                                   bool(trusted[i]))
                 self._start_track(obs, s, d, y_rel[i], segments[i], zone, now)
             # A continued track seen again takes its ID back from its successor.
             successor = self._identity.seen(obs, zone, now)
