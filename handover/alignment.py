@@ -43,8 +43,11 @@ if TYPE_CHECKING:  # the engine imports this module
 WINDOW_S = 120.0  # pairs kept for the estimate
 HISTORY_S = 30.0  # own observations kept for offers that arrive late
 PAIR_DT_S = 0.05  # an own observation this close in time to an offer sample pairs with it
-PAIR_DS_M = 15.0  # largest relative bias looked for along the road ...
-PAIR_DD_M = 15.0  # ... and across it
+# The largest relative bias looked for along the road: two GNSS biases (1.5 m RMS each) stay
+# within it, a queue's gap (a car and 2.5 m: 7 m and more) stays outside, or a stopped queue
+# would vote for a car length. Across the road the compass biases reach further.
+PAIR_DS_M = 5.0
+PAIR_DD_M = 15.0
 SAME_WAY_COS = 0.7  # a pair's two headings differ by less than 45 degrees
 INLIER_DS_M = 1.0  # pairs this close to the estimate are the same vehicle
 INLIER_DD_M = 0.75
