@@ -19,6 +19,7 @@ from sim_fleet.evaluation.harness import (
     LocalStage, evaluate, local_stage, nan_to_none, run_method, score, splits_tracks)
 from sim_fleet.evaluation.local_tracking import track_drone
 from sim_fleet.evaluation.truth_matching import TrackTruth, match_tracks_to_truth
+from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
 from shared_data import shared_data
 
@@ -36,7 +37,11 @@ BOUNDS = {
 
 @pytest.mark.parametrize("scenario", sorted(BOUNDS))
 def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
-    world = build_world(WorldConfig(scenario=scenario, duration_s=60.0, seed=1))
+    # The bounds of the method itself, with exact poses: with the default pose errors the
+    # first vehicles of each overlap come before the alignment has an estimate, which costs
+    # a 60 s run 14-29 points (docs/poses.md); the test below has them.
+    world = build_world(WorldConfig(scenario=scenario, duration_s=60.0, seed=1,
+                                    pose_error=PoseErrorParams.none()))
     results = evaluate(world, ("none", "paper", "skyrelay"))
     sky, paper, none = (results[m].metrics for m in ("skyrelay", "paper", "none"))
     least, paper_most = BOUNDS[scenario]
@@ -46,6 +51,18 @@ def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
     assert sky["idf1"] > none["idf1"]
     if paper_most is not None:
         assert paper["hosr"] <= paper_most, paper  # the published method's weak regimes
+
+
+def test_with_the_default_pose_errors_the_alignment_keeps_the_handovers():
+    # Measured 100 % (35 transits); the paper's method, without the alignment, 85.7 %;
+    # skyrelay without it 0 % (docs/poses.md).
+    world = build_world(WorldConfig(scenario="free-flow", duration_s=120.0, seed=11))
+    assert not world.config.pose_error.is_none
+    results = evaluate(world, ("paper", "skyrelay"))
+    sky, paper = results["skyrelay"].metrics, results["paper"].metrics
+    assert sky["transits"] >= 30
+    assert sky["hosr"] >= 0.97, sky
+    assert sky["hosr"] > paper["hosr"], paper
 
 
 def test_coasted_and_late_rows_are_output_only_and_lift_idf1():
