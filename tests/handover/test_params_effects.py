@@ -122,7 +122,8 @@ def first_seen_at(x_uav1_last: float = NEVER, x_uav2_first: float = 0.0, speed: 
 def _uav2_with_offers(params: HandoverParams, offers: list[tuple[str, float, float, float]],
                       tracks: list[tuple[int, float, float]], speed: float) -> dict[int, str]:
     """uav2 alone, fed uav1's offers ``(gid, t, x, y)`` at their time with a watermark every
-    frame, and its tracks ``(local id, t first seen at x 150.5, y)``, all at ``speed``."""
+    frame, and its tracks ``(local id, t first seen at x 150.5 (or a fourth item), y)``, all
+    at ``speed``."""
     topology = swarm()
     engine = HandoverEngine("uav2", topology, params)
     sent = 0
@@ -135,8 +136,9 @@ def _uav2_with_offers(params: HandoverParams, offers: list[tuple[str, float, flo
                 inbox.append(Offer("uav1", "uav2", sent, gid, "eastbound", t, t, x,
                                    float(topology.road.y_rel(y)), speed, 0.0))
         inbox.append(Watermark("uav1", now, {"uav2": sent}))
-        seen = [Observation(local_id, 150.5 + speed * (now - t), y, speed, 0.0)
-                for local_id, t, y in tracks if t <= now]
+        seen = [Observation(local_id, x0 + speed * (now - t), y, speed, 0.0)
+                for local_id, t, y, x0 in ((*track, 150.5)[:4] for track in tracks)
+                if t <= now]
         engine.step(seen, inbox, now)
     engine.flush(now)
     return {a.local_id: a.gid for a in engine.take_assignments()}
@@ -144,11 +146,12 @@ def _uav2_with_offers(params: HandoverParams, offers: list[tuple[str, float, flo
 
 def crossed_pair(params: HandoverParams) -> dict[int, str]:
     """Two motorbikes ride side by side 1.4 m apart at 2 m/s; uav2 registers them 1.1 m
-    north of where uav1 does, and sees track 1 (uav1-2) 0.2 s before track 2 (uav1-1).
+    north of where uav1 does, track 2 also 2 m further east (offsets that disagree: nothing
+    to align, handover.alignment), and sees track 1 (uav1-2) 0.2 s before track 2 (uav1-1).
     Alone, track 1 fits uav1-1 best, but uav1-1 is the only fit for track 2."""
     offers = [("uav1-2", 10.0, 150.5, -2.8), ("uav1-1", 10.2, 150.5, -1.4)]
-    return _uav2_with_offers(params, offers, [(1, 10.0, -2.8 + 1.12), (2, 10.2, -1.4 + 1.12)],
-                             speed=2.0)
+    return _uav2_with_offers(params, offers, [(1, 10.0, -2.8 + 1.12),
+                                              (2, 10.2, -1.4 + 1.12, 152.5)], speed=2.0)
 
 
 def born_in_a_grid_overlap(params: HandoverParams) -> tuple[list[str], float]:
