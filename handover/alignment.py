@@ -221,10 +221,9 @@ class UpstreamAlignments:
 
     def entry_zone(self, obs: Observation, s: float, d: float, segment: int,
                    zone: str | None, trusted: bool) -> str | None:
-        """A new track's zone, or None where its upstream's frame would put it on the other
-        side: on its first frame a track has no heading, and a side of the road decides its
-        zone, which a lateral offset of a lane's width gets wrong in one of the two frames
-        (then it would not even wait for its upstream)."""
+        """A new track's zone where its upstream would put it: on its first frame a track
+        has no heading, and a side of the road decides its zone, which a lateral offset of a
+        lane's width gets wrong (then it would not even wait for its upstream)."""
         if self._roads.is_motion_frame(segment):
             return zone
         for upstream, area in self._areas.items():
@@ -237,9 +236,7 @@ class UpstreamAlignments:
             xy = self._roads.frame(segment).to_ground(s - offset.ds, d - dd)
             where = self._roads.locate(xy, np.array([obs.heading]), np.array([trusted]))
             z = int(where.zone[0])
-            # Where the two frames disagree, the vehicle is near the centreline in one of
-            # them: no zone, so it waits for any upstream, until its heading tells.
-            return zone if z >= 0 and self._roads.zones.ids[z] == zone else None
+            return self._roads.zones.ids[z] if z >= 0 else None
         return zone
 
     def correct(self, entry: Entry, now: float) -> Entry:

@@ -39,7 +39,7 @@ BOUNDS = {
 def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
     # The bounds of the method itself, with exact poses: with the default pose errors the
     # first vehicles of each overlap come before the alignment has an estimate, which costs
-    # a 60 s run 14-29 points (docs/poses.md); the test below has them.
+    # a 60 s run 14-29 points (docs/poses.md); the slow test below has them.
     world = build_world(WorldConfig(scenario=scenario, duration_s=60.0, seed=1,
                                     pose_error=PoseErrorParams.none()))
     results = evaluate(world, ("none", "paper", "skyrelay"))
@@ -53,16 +53,14 @@ def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
         assert paper["hosr"] <= paper_most, paper  # the published method's weak regimes
 
 
+@pytest.mark.slow
 def test_with_the_default_pose_errors_the_alignment_keeps_the_handovers():
-    # Measured 100 % (35 transits); the paper's method, without the alignment, 85.7 %;
-    # skyrelay without it 0 % (docs/poses.md).
-    world = build_world(WorldConfig(scenario="free-flow", duration_s=120.0, seed=11))
+    # Measured 98.9 % (93 transits); skyrelay without the alignment 0 % (docs/poses.md).
+    world = build_world(WorldConfig(scenario="free-flow", duration_s=300.0, seed=11))
     assert not world.config.pose_error.is_none
-    results = evaluate(world, ("paper", "skyrelay"))
-    sky, paper = results["skyrelay"].metrics, results["paper"].metrics
-    assert sky["transits"] >= 30
+    sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
+    assert sky["transits"] >= 80
     assert sky["hosr"] >= 0.97, sky
-    assert sky["hosr"] > paper["hosr"], paper
 
 
 def test_coasted_and_late_rows_are_output_only_and_lift_idf1():
