@@ -67,7 +67,7 @@ def test_coasted_and_late_rows_are_output_only_and_lift_idf1():
     world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, seed=1))
     coasting = local_stage(world)
     off = replace(drone_video_tracker(FRAME_RATE_HZ).params, coast_frames=0)
-    plain = {a: track_drone(a, o.camera, world.poses[a], o.det, FRAME_RATE_HZ, off).seen()
+    plain = {a: track_drone(a, o.camera, world.believed_poses[a], o.det, FRAME_RATE_HZ, off).seen()
              for a, o in world.outputs.items()}
     baseline = LocalStage(plain, {a: match_tracks_to_truth(
         plain[a], o.gt, o.gt_to_vehicle, world.frame_times) for a, o in world.outputs.items()})
