@@ -17,14 +17,17 @@ from analysis.od import (
     od_summary,
     trips,
 )
+from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.evaluation.harness import local_stage, run_method
 from sim_fleet.world import WorldConfig, build_world
 
 
 @pytest.fixture(scope="module")
 def merge_report():
-    """60 s of the merge scenario (side-road traffic in and out), three methods in process."""
-    world = build_world(WorldConfig(scenario="merge", duration_s=60.0, seed=0))
+    """60 s of the merge scenario (side-road traffic in and out), three methods in process;
+    exact poses: the premise is a run whose handovers all succeed (docs/poses.md)."""
+    world = build_world(WorldConfig(scenario="merge", duration_s=60.0, seed=0,
+                                    pose_error=PoseErrorParams.none()))
     stage = local_stage(world)
     runs = {m: (run_method(world, stage, m), stage) for m in ("none", "paper", "skyrelay")}
     report, extra = analyse(world, runs, "merge")
