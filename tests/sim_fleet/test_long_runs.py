@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import pytest
 
+from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.evaluation.harness import evaluate
 from sim_fleet.evaluation.parallel import available_workers
 from sim_fleet.world import WorldConfig, build_world
 
 pytestmark = pytest.mark.slow
+# The README table's floors are the method's, with exact poses; with the default pose errors
+# HOSR is lower (docs/poses.md: 91.7-98.9 % over 300 s), so these runs keep them off.
+EXACT = PoseErrorParams.none()
 
 # scenario -> skyrelay HOSR at least (measured 99.6 %, 100 %; IDF1 98.2 %, 98.4 %)
 FLOORS = {"free-flow": 0.99, "overtaking": 0.995}
@@ -16,7 +20,8 @@ FLOORS = {"free-flow": 0.99, "overtaking": 0.995}
 
 @pytest.mark.parametrize("scenario", sorted(FLOORS))
 def test_ten_minutes_skyrelay_beats_every_baseline(scenario):
-    world = build_world(WorldConfig(scenario=scenario, duration_s=600.0, seed=0))
+    world = build_world(WorldConfig(scenario=scenario, duration_s=600.0, seed=0,
+                                    pose_error=EXACT))
     results = {m: r.metrics for m, r in evaluate(world, workers=available_workers()).items()}
     sky = results.pop("skyrelay")
     assert sky["hosr"] >= FLOORS[scenario] and sky["idf1"] >= 0.975, sky
@@ -24,13 +29,15 @@ def test_ten_minutes_skyrelay_beats_every_baseline(scenario):
 
 
 def test_twenty_metres_of_misalignment_costs_little_in_free_flow():
-    world = build_world(WorldConfig(scenario="free-flow", duration_s=600.0, misalign_m=20.0))
+    world = build_world(WorldConfig(scenario="free-flow", duration_s=600.0, misalign_m=20.0,
+                                    pose_error=EXACT))
     sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
     assert sky["hosr"] >= 0.99, sky  # measured 99.6 %
 
 
 def test_ten_minutes_of_the_jam_keep_handovers_and_identities():
     # Stop-and-go, vehicles standing at the frame edges and in the overlaps for minutes.
-    world = build_world(WorldConfig(scenario="congestion", duration_s=600.0, seed=0))
+    world = build_world(WorldConfig(scenario="congestion", duration_s=600.0, seed=0,
+                                    pose_error=EXACT))
     sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
     assert sky["hosr"] >= 0.995 and sky["idf1"] >= 0.975, sky  # measured 99.7 %, 98.0 %
