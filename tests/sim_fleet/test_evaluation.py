@@ -19,6 +19,7 @@ from sim_fleet.evaluation.harness import (
     LocalStage, evaluate, local_stage, nan_to_none, run_method, score, splits_tracks)
 from sim_fleet.evaluation.local_tracking import track_drone
 from sim_fleet.evaluation.truth_matching import TrackTruth, match_tracks_to_truth
+from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.world import FRAME_RATE_HZ, WorldConfig, build_world
 from shared_data import shared_data
 
@@ -36,7 +37,11 @@ BOUNDS = {
 
 @pytest.mark.parametrize("scenario", sorted(BOUNDS))
 def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
-    world = build_world(WorldConfig(scenario=scenario, duration_s=60.0, seed=1))
+    # The bounds of the method itself, with exact poses: with the default pose errors the
+    # first vehicles of each overlap come before the alignment has an estimate, which costs
+    # a 60 s run 14-29 points (docs/poses.md); the slow test below has them.
+    world = build_world(WorldConfig(scenario=scenario, duration_s=60.0, seed=1,
+                                    pose_error=PoseErrorParams.none()))
     results = evaluate(world, ("none", "paper", "skyrelay"))
     sky, paper, none = (results[m].metrics for m in ("skyrelay", "paper", "none"))
     least, paper_most = BOUNDS[scenario]
@@ -48,11 +53,21 @@ def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
         assert paper["hosr"] <= paper_most, paper  # the published method's weak regimes
 
 
+@pytest.mark.slow
+def test_with_the_default_pose_errors_the_alignment_keeps_the_handovers():
+    # Measured 98.9 % (93 transits); skyrelay without the alignment 0 % (docs/poses.md).
+    world = build_world(WorldConfig(scenario="free-flow", duration_s=300.0, seed=11))
+    assert not world.config.pose_error.is_none
+    sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
+    assert sky["transits"] >= 80
+    assert sky["hosr"] >= 0.97, sky
+
+
 def test_coasted_and_late_rows_are_output_only_and_lift_idf1():
     world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, seed=1))
     coasting = local_stage(world)
     off = replace(drone_video_tracker(FRAME_RATE_HZ).params, coast_frames=0)
-    plain = {a: track_drone(a, o.camera, world.poses[a], o.det, FRAME_RATE_HZ, off).seen()
+    plain = {a: track_drone(a, o.camera, world.believed_poses[a], o.det, FRAME_RATE_HZ, off).seen()
              for a, o in world.outputs.items()}
     baseline = LocalStage(plain, {a: match_tracks_to_truth(
         plain[a], o.gt, o.gt_to_vehicle, world.frame_times) for a, o in world.outputs.items()})
