@@ -11,8 +11,7 @@ Three stages meet here, and their rules live together because each leans on the 
 - **Young tracks** (the tracker): a track lost before it was seen for ``young_track_s`` has a
   velocity from a box or two, often cut at the frame edge; it is never re-found, and a new
   track takes its vehicle over (``IdentityParams.young_frames``).
-- **Continuation**: a new track continues a track of its zone (or of a zone with a junction
-  movement into it: the vehicle may have turned meanwhile) lost at most
+- **Continuation**: a new track continues a track of its zone lost at most
   ``continuation_window_s`` ago whose prediction is still in view (or out of view by no more
   than its last sighting was: drift), closer than ``continuation_lateral_m`` across the road
   and ``continuation_along_m`` plus ``continuation_along_s`` seconds of its travel along it;
@@ -212,9 +211,8 @@ class IdentityPolicy:
         p = self._p
         if not self._continues or zone is None:
             return None
-        zones = self._turning_into(zone)
         lost = [t for t in self._tracks.values()
-                if t.successor is None and t.observation is not None and t.zone in zones
+                if t.successor is None and t.observation is not None and t.zone == zone
                 and 0 < now - t.last_t <= p.continuation_window_s]
         if not lost:
             return None
@@ -231,8 +229,7 @@ class IdentityPolicy:
         xy = np.array([(x, y) for _, x, y, _ in predictions])
         out_m = shapely.distance(self._view, shapely.points(xy)).tolist()
         s_pred, d_pred = (v.tolist() for v in self._swarm.map.frame_of(zone).to_road(xy))
-        (x_new, y_new), = self._swarm.map.frame_of(zone).to_ground(s, d).tolist()
-        best, best_key = None, (True, True, math.inf)
+        best, best_key = None, (True, math.inf)
         for k, (i, _, _, along_limit) in enumerate(predictions):
             if out_m[k] > sighting_out_m[i]:
                 continue
@@ -243,22 +240,10 @@ class IdentityPolicy:
                 along = max(0.0, -forward)
                 if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
                     continue
-            turned = lost[i].zone != zone
-            # Known motion ranks before a stub, its own zone before one turning into it.
-            key = (not last.heading_known, turned, along)
-            if turned:  # no straight course to be across or along: how far it could drive
-                if not last.heading_known:
-                    continue
-                along = max(0.0, math.hypot(x_new - last.x, y_new - last.y) - last.speed * age)
-                across, key = 0.0, (False, True, along)
+            key = (not last.heading_known, along)  # known motion ranks before a stub
             if across < p.continuation_lateral_m and along < along_limit and key < best_key:
                 best, best_key = lost[i], key
         return best
-
-    def _turning_into(self, zone: str) -> frozenset[str]:
-        """``zone`` and the zones with a junction movement into it: a vehicle the tracker lost
-        may have turned meanwhile."""
-        return self._swarm.map.accepts(zone) if zone else frozenset((zone,))
 
     def _predictions(self, last: Observation, age: float, entering: bool, edge_m: float
                      ) -> list[tuple[float, float, float]]:
@@ -292,11 +277,10 @@ class IdentityPolicy:
         live = {t.gid for t in self._tracks.values()
                 if t.last_t >= t_start and t.local_id != local_id}
         best, best_along = None, p.reentry_along_m
-        zones = self._turning_into(zone)
         for track in [*self._parked.values(), *self._tracks.values()]:
             last = track.observation
             if (last is None or track.gid is None or track.gid in live
-                    or track.successor is not None or track.zone not in zones
+                    or track.successor is not None or track.zone != zone
                     or not 0 < t_start - track.last_t <= p.reentry_window_s
                     or last.speed > p.reentry_max_speed_mps):
                 continue

@@ -155,25 +155,3 @@ def test_movements_decide_which_zones_an_entry_accepts():
     assert roadmap.accepts("b_north") == {"a_east", "b_north"}
     assert roadmap.accepts("a_east") == {"a_east"}  # movements have a direction
     assert roadmap.accepts(None) == {"a_east", "b_north"}  # no zone: its heading is unknown
-
-
-def car_lost_while_turning() -> ScriptedVehicle:
-    """East on the main road and north onto the side road inside uav2's view, which loses it
-    from 0.6 s before the turn to 0.8 s after: the tracker finds it again on the other road."""
-    x_turn = 150.0 - LANE
-    t_turn = x_turn / 12.0
-    return ScriptedVehicle(1, ((0.0, 0.0, LANE), (t_turn, x_turn, LANE),
-                               (t_turn + 150.0 / 12.0, x_turn, 150.0)),
-                           hidden=(("uav2", t_turn - 0.6, t_turn + 0.8),))
-
-
-@pytest.mark.parametrize("with_junction", [True, False])
-def test_a_track_lost_in_a_turn_continues_through_the_movement(with_junction):
-    mapping = network_file(with_junction)
-    # The overlap ends 20 m before the junction: the turn is uav2's alone.
-    mapping["edges"][0]["polygon"] = [[65.0, -18.0], [130.0, -18.0], [130.0, 18.0],
-                                      [65.0, 18.0]]
-    gids = run(mapping, car_lost_while_turning())
-    # With the movement the side road's new track continues the main road's; without it,
-    # a new ID.
-    assert gids == (["uav1-1"] if with_junction else ["uav1-1", "uav2-2"])
