@@ -41,3 +41,18 @@ def test_ten_minutes_of_the_jam_keep_handovers_and_identities():
                                     pose_error=EXACT))
     sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
     assert sky["hosr"] >= 0.995 and sky["idf1"] >= 0.975, sky  # measured 99.7 %, 98.0 %
+
+
+# Road networks (sim_fleet.traffic.map_scenarios), exact poses, 300 s of seed 5: skyrelay HOSR
+# at least (measured 90.6 %, 95.3 %; the paper's method 68.7 %, 34.6 %).
+NETWORK_FLOORS = {"intersection": 0.88, "roundabout": 0.93}
+
+
+@pytest.mark.parametrize("scenario", sorted(NETWORK_FLOORS))
+def test_road_network_scenarios_hand_over_far_better_than_the_paper(scenario):
+    world = build_world(WorldConfig(scenario=scenario, duration_s=300.0, seed=5,
+                                    pose_error=EXACT))
+    results = {m: r.metrics for m, r in evaluate(world, ("paper", "skyrelay"),
+                                                 workers=available_workers()).items()}
+    sky, paper = results["skyrelay"], results["paper"]
+    assert sky["hosr"] >= NETWORK_FLOORS[scenario] and sky["hosr"] > paper["hosr"] + 0.15, sky
