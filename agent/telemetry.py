@@ -42,7 +42,7 @@ import bisect
 import math
 import time
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Self
 
@@ -338,21 +338,27 @@ class TelemetryReader:
         return self._history[-1] if self._history else None
 
     def pose_at(self, t: float) -> Pose | None:
-        """The pose at time ``t`` (s, in ``time_base``): interpolated between the samples
-        around it (yaw on the circle), the newest held up to ``max_hold_s`` after it; None
-        before the history, across a gap over ``max_gap_s`` or past the hold."""
-        if not self._history or t < self._times[0]:
-            return None
-        if t >= self._times[-1]:
-            newest = self._history[-1]
-            return newest.pose if t - newest.t <= self.params.max_hold_s else None
-        i = bisect.bisect_right(self._times, t)
-        a, b = self._history[i - 1], self._history[i]
-        if b.t - a.t > self.params.max_gap_s:
-            return None
-        w = (t - a.t) / (b.t - a.t)
-        pa, pb = a.pose, b.pose
-        dyaw = (pb.yaw_rad - pa.yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
-        yaw = (pa.yaw_rad + w * dyaw + math.pi) % (2.0 * math.pi) - math.pi
-        return Pose(pa.x + w * (pb.x - pa.x), pa.y + w * (pb.y - pa.y),
-                    pa.altitude_m + w * (pb.altitude_m - pa.altitude_m), yaw)
+        """The pose at time ``t`` (s, in ``time_base``): ``interpolate_pose``."""
+        return interpolate_pose(self._times, self._history, t, self.params)
+
+
+def interpolate_pose(times: Sequence[float], history: Sequence[PoseSample], t: float,
+                     params: ReaderParams) -> Pose | None:
+    """The pose at time ``t`` from ``history`` (oldest first, at ``times``): interpolated
+    between the samples around it (yaw on the circle), the newest held up to ``max_hold_s``
+    after it; None before the history, across a gap over ``max_gap_s`` or past the hold."""
+    if not history or t < times[0]:
+        return None
+    if t >= times[-1]:
+        newest = history[-1]
+        return newest.pose if t - newest.t <= params.max_hold_s else None
+    i = bisect.bisect_right(times, t)
+    a, b = history[i - 1], history[i]
+    if b.t - a.t > params.max_gap_s:
+        return None
+    w = (t - a.t) / (b.t - a.t)
+    pa, pb = a.pose, b.pose
+    dyaw = (pb.yaw_rad - pa.yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
+    yaw = (pa.yaw_rad + w * dyaw + math.pi) % (2.0 * math.pi) - math.pi
+    return Pose(pa.x + w * (pb.x - pa.x), pa.y + w * (pb.y - pa.y),
+                pa.altitude_m + w * (pb.altitude_m - pa.altitude_m), yaw)
