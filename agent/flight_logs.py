@@ -135,6 +135,7 @@ class RecordedPoses:
         self.url = log.path
         self.params = params
         self.samples = log.samples
+        self.video_epoch_s = log.video_epoch_s
         self._times = [s.t for s in log.samples]
         self.bad_packets = log.bad_records
         self.rejected_samples = log.rejected_samples

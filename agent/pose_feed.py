@@ -24,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 
+from agent.flight_logs import is_pose_log
 from agent.telemetry import TelemetryReader
 from handover.camera import Pose
 from handover.messages import TelemetryHealth
@@ -79,7 +80,7 @@ class PoseFeed:
         self._epoch = telemetry_epoch_s
         self._clock = clock
         self._log = log
-        self._live = reader is not None and not reader.url.lower().endswith(".tlog")
+        self._live = reader is not None and not is_pose_log(reader.url)
         self.counts = {"frames_before_telemetry": 0, "frames_without_pose": 0,
                        "frames_stale_pose": 0, "stale_spells": 0}
         self._placed = False  # a frame has had a pose
@@ -90,7 +91,7 @@ class PoseFeed:
         self._next_health = -math.inf
 
     def check_start(self) -> None:
-        """A .tlog: ``read_recording``."""
+        """A recorded log: ``read_recording``."""
         if self.reader is not None and not self._live:
             read_recording(self.reader)
 

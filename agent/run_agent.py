@@ -6,12 +6,14 @@
 Frames come from ``--video`` (a file, an rtsp:// URL or a camera index, through the detector
 of ``--detector``) or from ``--detections`` (a MOT det file replayed against its
 ``frame_times.csv``). Poses come from ``--mavlink`` (``udpin:HOST:PORT``, a serial device or a
-.tlog); without it the swarm file's nominal pose is used. With ``--mavlink-key`` (or the
-swarm file's ``[telemetry] key_file``) only packets signed with that key count. No pose at the
-start (none in a whole .tlog, none within ``--first-pose-wait`` s on a live link) is one line
-and exit code 2; a pose older than ``--max-pose-age`` holds the handover. A replay is paced at
-``--speed`` times real time from ``--start-at`` (unix s); live sources are not paced. SIGINT and
-SIGTERM stop the agent cleanly: it flushes, publishes, writes its summary and leaves the network.
+.tlog) or ``--pose-log`` (a recorded .tlog, DataFlash .bin, ULog .ulg or DJI .srt,
+``agent.flight_logs``); without either the swarm file's nominal pose is used. With
+``--mavlink-key`` (or the swarm file's ``[telemetry] key_file``) only packets signed with that
+key count. No pose at the start (none in a whole recording, none within
+``--first-pose-wait`` s on a live link) is one line and exit code 2; a pose older than
+``--max-pose-age`` holds the handover. A replay is paced at ``--speed`` times real time from
+``--start-at`` (unix s); live sources are not paced. SIGINT and SIGTERM stop the agent
+cleanly: it flushes, publishes, writes its summary and leaves the network.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import signal
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 from agent.command import CliError
@@ -38,7 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frame-times", help="frame,t CSV of the data times of the frames "
                         "(default for --detections: frame_times.csv next to its det/ folder; "
                         "for a video file: frame index / fps)")
-    parser.add_argument("--mavlink", help="telemetry: udpin:HOST:PORT, a serial device or a .tlog")
+    poses = parser.add_mutually_exclusive_group()
+    poses.add_argument("--mavlink", help="telemetry: udpin:HOST:PORT, a serial device or a .tlog")
+    poses.add_argument("--pose-log", metavar="FILE",
+                       help="poses from a recorded flight log: MAVLink .tlog, ArduPilot "
+                       "DataFlash .bin, PX4 ULog .ulg or DJI .srt (positions through the swarm "
+                       "origin; see docs/telemetry.md)")
     parser.add_argument("--position-source", choices=("auto", "local", "global"), default="auto",
                         help="pose from LOCAL_POSITION_NED or GLOBAL_POSITION_INT (real flights: "
                         "global, the EKF origin is not the swarm's)")
@@ -54,9 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a live link without a valid pose S wall seconds after the first "
                         "frame stops the agent (default: [telemetry] first_pose_wait_s, "
                         "else 10)")
-    parser.add_argument("--telemetry-epoch", type=float, default=0.0, metavar="UNIX_S",
-                        help="telemetry (GPS) time of data time 0 (default 0: data time is "
-                        "GPS time)")
+    parser.add_argument("--telemetry-epoch", type=float, metavar="UNIX_S",
+                        help="telemetry (GPS) time of data time 0 (default: for a DJI .srt "
+                        "--pose-log its clock at video time 0, else 0: data time is GPS time)")
     parser.add_argument("--detector",
                         help="detector for --video: bundled, motion or yolo:PATH[;gsd=...] "
                         "(default: the agent's `detector` in the swarm file, else bundled)")
@@ -170,8 +178,21 @@ def _frames(swarm, args):
         raise CliError(str(e)) from e
 
 
+def _pose_log(swarm, args):
+    """The ``RecordedPoses`` of ``--pose-log``, read whole before the agent joins the swarm."""
+    from agent.flight_logs import FlightLogError, RecordedPoses, read_pose_log
+
+    try:
+        return RecordedPoses(read_pose_log(args.pose_log, swarm.origin))
+    except FlightLogError as e:
+        raise CliError(str(e)) from e
+
+
 def _telemetry(swarm, args, key_file: str | None):
-    """The reader of ``--mavlink`` (None without), a .tlog read through and checked."""
+    """The reader of ``--mavlink`` or ``--pose-log`` (None without either), a recording read
+    through and checked."""
+    if args.pose_log:
+        return _pose_log(swarm, args)
     if not args.mavlink:
         return None
     from agent.mavlink_key import KeyFileError, read_key
@@ -224,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
         options = AgentOptions(
             speed=None if args.video and VideoSource.is_live(args.video) else args.speed,
             start_at_unix_s=args.start_at, start_file=args.start_file,
-            telemetry_epoch_s=args.telemetry_epoch, max_late_s=args.max_late,
+            telemetry_epoch_s=args.telemetry_epoch or 0.0, max_late_s=args.max_late,
             peer_wait_s=args.peer_wait, drain=not args.no_drain,
             clock_offset_s=args.clock_offset, clock_sync=args.clock_sync,
             pose=_pose_params(args, settings))
@@ -233,6 +254,9 @@ def run(args: argparse.Namespace) -> int:
     bus_factory = _bus_factory(swarm, args)
     frames, detect = _frames(swarm, args)
     telemetry = _telemetry(swarm, args, args.mavlink_key or settings.key_file)
+    video_epoch_s = getattr(telemetry, "video_epoch_s", None)
+    if args.telemetry_epoch is None and video_epoch_s is not None:
+        options = replace(options, telemetry_epoch_s=video_epoch_s)  # a DJI .srt's own clock
     out = Path(args.out or Path("runs") / args.id)
     agent = AgentProcess(swarm, args.id, frames, bus_factory, out_dir=out,
                          state_dir=Path(args.state) if args.state else out / "state",
