@@ -1,4 +1,5 @@
-"""Poses from an ArduPilot DataFlash log (.bin), read with pymavlink's DFReader.
+"""Poses from an ArduPilot DataFlash log (.bin), read with pymavlink's DFReader
+(``agent.mavlink_links.open_dataflash``).
 
 Position from POS (Lat, Lng, RelHomeAlt: the EKF's, at the logging rate), else from GPS (Lat,
 Lng, Alt less the first fix's: the take-off point); yaw from the latest ATT.Yaw (degrees).
@@ -25,10 +26,10 @@ def gps_to_unix_s(week: int, week_ms: int) -> float:
 
 
 def read_dataflash(path: str, origin: tuple[float, float, float]) -> PoseLog:
-    from pymavlink import DFReader
+    from agent.mavlink_links import open_dataflash
 
     try:
-        log = DFReader.DFReader_binary(path, zero_time_base=True)
+        log = open_dataflash(path)
     except Exception as e:  # noqa: BLE001 (pymavlink raises bare errors on a broken file)
         return PoseLog(path, (), bad_records=1, message_counts={type(e).__name__: 1})
     counts: Counter[str] = Counter()

@@ -5,6 +5,8 @@ MAVLink 2 signature check. This is the only agent module that imports pymavlink.
 a serial device (``/dev/ttyUSB0`` or ``/dev/ttyUSB0,57600``; needs pyserial) or a ``*.tlog``
 (``agent.tlog``). Its ``read(limit)`` gives ``(timestamp or None, message)`` pairs and the
 count of bad packets met, those refused by the signature check included.
+``open_dataflash(path)`` opens an ArduPilot DataFlash log with pymavlink's reader
+(``agent.log_dataflash``).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from functools import partial
 from agent.tlog import REFUSED, TlogSource
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink: mavutil picks its dialect on import
-from pymavlink import mavutil
+from pymavlink import DFReader, mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 _SERIAL_READ_BYTES = 4096
@@ -123,3 +125,8 @@ def open_link(url: str, baud: int, tlog_max_jump_s: float,
     except (OSError, ValueError) as e:  # pyserial's SerialException is an OSError
         raise TelemetryError(f"{url}: cannot open serial device: {e}") from e
     return _StreamSource(conn, False, signing)
+
+
+def open_dataflash(path: str) -> DFReader.DFReader_binary:
+    """pymavlink's reader of the DataFlash log at ``path`` (``recv_match`` messages)."""
+    return DFReader.DFReader_binary(path, zero_time_base=True)
