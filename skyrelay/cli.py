@@ -22,6 +22,8 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("monitor", "agent.monitor", "show the global IDs of a swarm live"),
     ("export", "skyrelay.export_cmd", "write global trajectories as CSV, Parquet and GeoJSON"),
     ("plan", "skyrelay.plan_cmd", "lay drones over recorded traffic and write their swarm file"),
+    ("replay", "skyrelay.replay_cmd",
+     "run the swarm's agents on a recorded survey's videos and flight logs"),
     # simulation and evaluation
     ("demo", "sim_fleet.demo", "scripted three-drone handover, printing each handover"),
     ("eval", "sim_fleet.evaluation.eval_cmd",

@@ -148,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("give a run folder or --live, one of the two")
     if args.out is None and args.mcap is None:
         raise CliError("nothing to write: give --out PREFIX, --mcap OUT.mcap or both")
+    epoch = None
     if args.live:
         rows, swarm = _live(args)
     else:
@@ -155,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
 
         run_dir = open_run(args.run_dir)
         rows, swarm = run_dir.rows(), run_dir.swarm
+        epoch = run_dir.manifest.get("epoch_unix_s")
     if args.origin:
         swarm = replace(swarm, origin=origin_arg(args.origin))
     try:
@@ -163,21 +165,22 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(e)) from e
     paths = export(trajectories, swarm, args.out) if args.out is not None else []
     if args.mcap is not None:
-        paths.append(_export_mcap(swarm, trajectories, args.mcap, live=args.live))
+        paths.append(_export_mcap(swarm, trajectories, args.mcap, live=args.live, epoch=epoch))
     print(f"{len(trajectories)} rows, {len(trajectories.gids())} global IDs: "
           + ", ".join(str(p) for p in paths))
     return 0
 
 
-def _export_mcap(swarm, trajectories, path: Path, live: bool) -> Path:
+def _export_mcap(swarm, trajectories, path: Path, live: bool, epoch: float | None) -> Path:
     """A live export's times are the agents' data clock, taken as unix seconds; a run
-    folder's are the simulated flight's, whose data time 0 is its telemetry's epoch."""
+    folder's are the flight's, whose data time 0 is ``epoch`` (a replay's run.json), else the
+    simulated telemetry's epoch."""
     from analysis.foxglove import run_messages
     from skyrelay.mcap_export import write_mcap
 
     if live:
         epoch = 0.0
-    else:
+    elif epoch is None:
         from sim_fleet.drones.recording import EPOCH_UNIX_S as epoch
     try:
         messages = run_messages(swarm, trajectories, epoch)

@@ -161,6 +161,32 @@ def run_manifest(world: World, config: FleetConfig) -> dict[str, Any]:
                if config.mode == "frames" else {})}
 
 
+def wait_until_ready(runs: Mapping[str, tuple[subprocess.Popen, Path]],
+                     timeout_s: float) -> None:
+    """Wait until every agent (its process, its ``--out`` folder) has written ``ready``;
+    ``RuntimeError`` when one exits first or ``timeout_s`` passes."""
+    deadline = time.time() + timeout_s
+    waiting = set(runs)
+    while waiting:
+        for agent in sorted(waiting):
+            process, out_dir = runs[agent]
+            if (out_dir / "ready").exists():
+                waiting.discard(agent)
+            elif process.poll() is not None:
+                raise RuntimeError(f"agent {agent} exited with {process.returncode} "
+                                   f"before it was ready; see {out_dir}")
+        if waiting and time.time() > deadline:
+            raise RuntimeError(f"agents {sorted(waiting)} not ready after {timeout_s:g} s")
+        time.sleep(READY_POLL_S)
+
+
+def write_start_time(path: Path, start_at: float) -> None:
+    """Data time 0 of every agent waiting on ``--start-file path``."""
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(repr(start_at), encoding="utf-8")
+    tmp.replace(path)  # whole, or not at all, for the agents polling it
+
+
 def footprint_tolerance_m(world: World) -> float:
     return max(DEFAULT_FOOTPRINT_TOLERANCE_M, world.config.misalign_m + 1.0)
 
@@ -287,24 +313,10 @@ class Fleet:
         for agent in self.agents:
             (self.runs[agent].out_dir / "ready").unlink(missing_ok=True)
             self.start_agent(agent)
-        deadline = time.time() + self.config.startup_timeout_s
-        waiting = set(self.agents)
-        while waiting:
-            for agent in list(waiting):
-                run = self.runs[agent]
-                if (run.out_dir / "ready").exists():
-                    waiting.discard(agent)
-                elif run.process.poll() is not None:
-                    raise RuntimeError(f"agent {agent} exited with {run.process.returncode} "
-                                       f"before it was ready; see {run.out_dir}")
-            if waiting and time.time() > deadline:
-                raise RuntimeError(f"agents {sorted(waiting)} not ready after "
-                                   f"{self.config.startup_timeout_s:g} s")
-            time.sleep(READY_POLL_S)
+        wait_until_ready({a: (r.process, r.out_dir) for a, r in self.runs.items()},
+                         self.config.startup_timeout_s)
         self.start_at = time.time() + self.config.start_lead_s
-        tmp = self.start_file.with_suffix(".tmp")
-        tmp.write_text(repr(self.start_at), encoding="utf-8")
-        tmp.replace(self.start_file)  # whole, or not at all, for the agents polling it
+        write_start_time(self.start_file, self.start_at)
         self._started.set()
         return self.start_at
 

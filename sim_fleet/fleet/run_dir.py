@@ -5,8 +5,10 @@
     <run>/agents/<id>/      tracks.csv, assignments.jsonl, summary.json (``agent_process``)
 
 ``skyrelay fleet --work DIR`` leaves such a folder; ``export``, ``od`` and ``render-run``
-read it. The world (ground truth, scene, poses) is rebuilt from the settings: SUMO and every
-random draw are seeded, so it is the world the run had.
+read it. ``skyrelay replay`` leaves one too, of recorded flights (``"replay": true``): no
+world, so only ``export`` reads it. The world (ground truth, scene, poses) of a fleet run is
+rebuilt from the settings: SUMO and every random draw are seeded, so it is the world the run
+had.
 """
 
 from __future__ import annotations
@@ -64,6 +66,9 @@ class RunDir:
         from sim_fleet.world import WorldConfig
 
         m = self.manifest
+        if m.get("replay"):
+            raise CliError(f"{self.path}: a replay of recorded flights (skyrelay replay) has no "
+                           "ground truth; this needs a simulated run (skyrelay fleet)")
         try:
             noise = DetectionNoise(**{k: tuple(v) if isinstance(v, list) else v
                                       for k, v in m.get("noise", {}).items()})
