@@ -18,7 +18,7 @@ from handover.camera import Pose
 from handover.geodesy import enu_to_geodetic, geodetic_to_enu
 from sim_fleet.drones.swarm_layout import toml_text
 from sim_fleet.drones.telemetry import MavlinkEmitter
-from log_writers import write_dataflash, write_srt, write_ulog
+from flight_log_writers import write_dataflash, write_srt, write_ulog
 
 ROOT = Path(__file__).resolve().parents[2]
 ORIGIN = (35.1856, 33.3823, 160.0)
