@@ -4,6 +4,7 @@ the run folder read back by ``skyrelay export``."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import re
@@ -16,6 +17,8 @@ import numpy as np
 import pytest
 from flight_log_writers import write_dataflash, write_srt, write_ulog
 
+from mcap.reader import make_reader
+
 from handover.geodesy import enu_to_geodetic
 from sim_fleet.drones.recording import EPOCH_UNIX_S, drone_frames
 from sim_fleet.drones.swarm_layout import toml_text
@@ -25,6 +28,8 @@ from sim_fleet.world import WorldConfig, build_world
 
 ROOT = Path(__file__).resolve().parents[2]
 ORIGIN = (35.1856, 33.3823, 160.0)
+SURVEY_UTC = 1_780_000_000.25  # not the simulator's epoch: the logs alone set the clock
+LATE_FRAMES = {"uav3": 5}  # uav3's camera started 0.5 s after the others
 RENDER_SIZE = (960, 540)  # the fleet's frames mode: what the bundled detector is checked at
 
 
@@ -33,7 +38,7 @@ def pose_records(world, agent: str, origin) -> list[tuple]:
     out = []
     for t, pose in zip(world.frame_times.tolist(), world.poses[agent].poses()):
         lat, lon, _ = enu_to_geodetic(pose.x, pose.y, 0.0, origin)
-        out.append((EPOCH_UNIX_S + t, float(lat), float(lon), pose.altitude_m,
+        out.append((SURVEY_UTC + t, float(lat), float(lon), pose.altitude_m,
                     math.degrees(pose.yaw_rad)))
     return out
 
@@ -49,41 +54,43 @@ def survey(tmp_path_factory):
     (root / "survey.toml").write_text(toml_text(mapping), encoding="utf-8")
     origin = ORIGIN
     drones = {}
-    video_start = EPOCH_UNIX_S + float(world.frame_times[0])
     for agent, (suffix, write) in zip(sorted(world.swarm.agents), [
             (".srt", None), (".bin", write_dataflash), (".ulg", write_ulog)]):
+        late = LATE_FRAMES.get(agent, 0)
         video = root / f"{agent}.mp4"
-        write_mp4(drone_frames(world, agent, RENDER_SIZE), video, world.frame_rate_hz)
+        write_mp4(itertools.islice(drone_frames(world, agent, RENDER_SIZE), late, None), video,
+                  world.frame_rate_hz)
+        video_start = SURVEY_UTC + float(world.frame_times[late])
         records = pose_records(world, agent, origin)
         log = root / f"{agent}{suffix}"
         if write is None:
-            write_srt(log, records, video_start, world.frame_rate_hz)
+            write_srt(log, records[late:], video_start, world.frame_rate_hz)
         else:
-            write(log, records)
-        drones[agent] = (video, log)
-    return root, world, drones, video_start
+            write(log, records)  # the log runs from take-off, before the video
+        drones[agent] = (video, log, video_start)
+    return root, world, drones
 
 
 @pytest.mark.slow  # about 90 s on two cores: three videos rendered, then detected
 def test_replay_writes_a_run_folder_that_export_reads(survey, tmp_path):
-    root, world, drones, video_start = survey
+    root, world, drones = survey
     run = tmp_path / "run"
     command = [sys.executable, "-m", "skyrelay.cli", "replay", "--swarm", str(root / "survey.toml"),
                "--out", str(run), "--speed", "0.5",
                "--detector-input", str(max(RENDER_SIZE))]
-    for agent, (video, log) in drones.items():
+    for agent, (video, log, video_start) in drones.items():
         command += ["--drone", f"{agent}={video},{log}"]
-        if log.suffix != ".srt":
+        if log.suffix != ".srt":  # the .srt says it itself
             command += ["--video-start", f"{agent}={video_start!r}"]
     done = subprocess.run(command, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr + done.stdout
     manifest = json.loads((run / "run.json").read_text())
-    assert manifest["replay"] and manifest["epoch_unix_s"] == pytest.approx(video_start)
-    frames = len(world.frame_times)
+    assert manifest["replay"] and manifest["epoch_unix_s"] == pytest.approx(
+        SURVEY_UTC + float(world.frame_times[0]))
     handovers = 0
     for agent in drones:
         summary = json.loads((run / "agents" / agent / "summary.json").read_text())
-        assert summary["frames"] == frames, agent
+        assert summary["frames"] == len(world.frame_times) - LATE_FRAMES.get(agent, 0), agent
         assert summary["frames_before_telemetry"] == 0 and summary["frames_stale_pose"] == 0
         assert summary["frames_without_pose"] == 0, agent
         handovers += summary["handovers"]
@@ -94,6 +101,12 @@ def test_replay_writes_a_run_folder_that_export_reads(survey, tmp_path):
     assert exported.returncode == 0, exported.stderr
     rows, gids = re.match(r"(\d+) rows, (\d+) global IDs", exported.stdout).groups()
     assert int(rows) > 0 and 0 < int(gids)
+    mcap = tmp_path / "run.mcap"
+    assert subprocess.run([sys.executable, "-m", "skyrelay.cli", "export", str(run), "--mcap",
+                           str(mcap)], capture_output=True, timeout=120).returncode == 0
+    with open(mcap, "rb") as f:
+        times = [m.log_time for _, _, m in make_reader(f).iter_messages()]
+    assert SURVEY_UTC * 1e9 <= min(times) and max(times) < (SURVEY_UTC + 20) * 1e9  # UTC, ns
     od = subprocess.run([sys.executable, "-m", "skyrelay.cli", "od", str(run)],
                         capture_output=True, text=True, timeout=60)
     assert od.returncode == 2 and "has no ground truth" in od.stderr
