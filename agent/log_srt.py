@@ -12,9 +12,10 @@ one of two forms:
   height from BAROMETER, else the third GPS value).
 
 Height is above the take-off point. Yaw is ``gb_yaw`` (the gimbal's compass heading, deg)
-where the block has it, else the course over ground from the previous block (a nadir camera
-fixed to a drone flying forward), else 0. A block without a time code, a date-time or a
-position is counted as bad. ``PoseLog.video_epoch_s`` is the drone's clock at video time 0.
+where the block has it, else the course over ground since the position it was last taken
+from, at least 2 m back (a nadir camera fixed to a drone flying forward), else 0. A block
+without a time code, a date-time or a position is counted as bad. ``PoseLog.video_epoch_s``
+is the drone's clock at video time 0.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ _DATETIME = re.compile(r"(\d{4})[-.](\d{2})[-.](\d{2})[ T](\d{2}):(\d{2}):(\d{2}
 _FIELDS = {name: re.compile(rf"\b{name}\s*:\s*{_NUMBER}")
            for name in ("latitude", "longitude", "rel_alt", "altitude", "gb_yaw", "BAROMETER")}
 _OLD_GPS = re.compile(rf"GPS\s*\(\s*{_NUMBER}\s*,\s*{_NUMBER}\s*,\s*{_NUMBER}\s*\)")
-_MOVED_M = 0.5  # less movement than this between blocks gives no course over ground
+# The course over ground is taken over at least this far (m): consecutive blocks of a 30 fps
+# video are centimetres apart, and a metre of GPS noise would turn shorter steps around.
+_COURSE_BASE_M = 2.0
 
 
 def _field(text: str, name: str) -> float | None:
@@ -74,7 +77,7 @@ def read_srt(path: str, origin: tuple[float, float, float]) -> PoseLog:
         return PoseLog(path, (), bad_records=1, message_counts={type(e).__name__: 1})
     blocks = [b for b in re.split(r"\n\s*\n", text.replace("\r\n", "\n")) if b.strip()]
     out = SampleList(origin)
-    bad, epoch, yaw_deg, previous_xy = 0, None, 0.0, None
+    bad, epoch, yaw_deg, course_from = 0, None, 0.0, None
     for block in blocks:
         parsed = parse_block(block)
         if parsed is None:
@@ -84,9 +87,11 @@ def read_srt(path: str, origin: tuple[float, float, float]) -> PoseLog:
         x, y, _ = geodetic_to_enu(lat, lon, 0.0, origin)
         if gimbal_yaw is not None:
             yaw_deg = gimbal_yaw
-        elif previous_xy is not None and math.dist((x, y), previous_xy) >= _MOVED_M:
-            yaw_deg = math.degrees(math.atan2(x - previous_xy[0], y - previous_xy[1]))
-        previous_xy = (x, y)
+        elif course_from is None:
+            course_from = (x, y)
+        elif math.dist((x, y), course_from) >= _COURSE_BASE_M:
+            yaw_deg = math.degrees(math.atan2(x - course_from[0], y - course_from[1]))
+            course_from = (x, y)
         out.add(clock_s, lat, lon, height, yaw_deg, "SRT", round(video_s * 1000))
         if epoch is None:
             epoch = clock_s - video_s

@@ -97,9 +97,9 @@ def test_srt_older_form_and_course_over_ground_without_gimbal_yaw(tmp_path):
     write_srt(tmp_path / "old.srt", recs, video_start_utc=UTC0, fps=5.0, older=True)
     log = read_pose_log(str(tmp_path / "old.srt"), ORIGIN)
     course = math.atan2(3.0, 2.0)  # flying 3 m/s east, 2 m/s north
-    assert log.samples[0].pose.yaw_rad == 0.0  # nothing to go by yet
-    # 0.6 m steps written to 1e-7 degree (1 cm): the course is good to about 0.02 rad
-    assert all(abs(s.pose.yaw_rad - course) < 0.02 for s in log.samples[1:])
+    # 0.72 m per block: the course is taken over 3 blocks (2.2 m), the first ones have none
+    assert [s.pose.yaw_rad for s in log.samples[:3]] == [0.0, 0.0, 0.0]
+    assert all(abs(s.pose.yaw_rad - course) < 0.01 for s in log.samples[3:])
     assert log.samples[3].pose.altitude_m == pytest.approx(recs[3][3], abs=0.06)
 
 
