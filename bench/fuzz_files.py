@@ -15,7 +15,8 @@ import numpy as np
 
 from agent.config import ConfigError, load_swarm_file, swarm_from_mapping
 from agent.frames import DetectionReplay, FrameSourceError
-from agent.telemetry import ReaderParams, TelemetryReader, mavlink2
+from agent.telemetry import ReaderParams, TelemetryReader
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from bench.fuzz_mutate import Tally, classify, mutate_bytes, mutate_obj, mutate_text_lines
 from sim_fleet.evaluation.motformat import MotFormatError, MotTable, read_mot, write_mot
 from sim_fleet.traffic.trajectories import (
