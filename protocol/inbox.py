@@ -89,26 +89,39 @@ class ReceiveInbox:
         self.kinds: Counter[str] = Counter()  # every decode error, by DecodeError.kind
         self._latencies: deque[float] = deque(maxlen=KEPT_LATENCIES)
 
-    def accept(self, key: str, payload: Sized) -> None:
-        """Queue one received payload, if its sender's budget, its size and the room allow."""
+    def accept(self, key: str, payload: Sized, asked: bool = False) -> bool:
+        """Queue one received payload, if its sender's budget, its size and the room allow;
+        whether it was queued. ``asked``: a reply to this endpoint's own query, which its
+        sender's budget does not hold back (it did not choose to send it)."""
         size = len(payload)
         with self._lock:
             self.counters["bytes_received"] += size  # good or bad, admitted or not
-            admitted = self._limits.admit(sender_of(key), self._clock(), size)
+            admitted = self._limits.admit(sender_of(key), self._clock(), size) or asked
             if size > self._max_payload:  # refused before any copy, named for what it is
                 self._error(DecodeError(f"payload on {key} is {size} bytes, over "
                                         f"max_payload_bytes={self._max_payload}", OVERSIZED))
-                return
+                return False
             if not admitted:
                 self.counters["rate_limited"] += 1
-                return
+                return False
             if self._payloads >= self._capacity:
                 self.counters["dropped"] += 1
-                return
+                return False
             self._payloads += 1
         data = payload if isinstance(payload, bytes) else payload.to_bytes()  # type: ignore
         with self._lock:
             self._items.append((key, data))
+        return True
+
+    def accept_answer(self, key: str, offers: list[Sized], floor: Sized | None) -> int:
+        """A resync's answer (``offers``, then its ``floor``), asked for by this endpoint;
+        how many offers were queued. The floor tells the engine which offers it need not wait
+        for, so it is queued only if every offer was: an offer refused (too large, no room;
+        counted there) is then waited for, not silently given up."""
+        queued = sum(self.accept(key, payload, asked=True) for payload in offers)
+        if floor is not None and queued == len(offers):
+            self.accept(key, floor, asked=True)
+        return queued
 
     def push_event(self, event: PeerState) -> None:
         with self._lock:

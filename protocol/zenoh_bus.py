@@ -41,7 +41,9 @@ must therefore be thread-safe: it returns the pending offers to one peer and, la
 ``ResyncFloor``, each sent as one reply. The asker checks every reply against the buffer key it
 asked; the floor tells its engine which sequence numbers it need not wait for (those used
 before it asked that were not in the answer: claimed or expired, as after its own restart).
-A reply its inbox refuses (rate limit, full queue) is counted there, not as an offer lost.
+The replies pass the answerer's rate budget (the asker asked for them); one its inbox refuses
+(too large, no room) is counted there, and the floor is then withheld, so that the engine
+waits for that offer instead of giving it up (``ReceiveInbox.accept_answer``).
 
 Given a ``stamp_clock`` (wall time, unix s; only the agent reads clocks), the bus stamps every
 put with its send time in an 8-byte attachment and keeps the put-to-receive time of every
@@ -293,9 +295,8 @@ class ZenohBus:
             key, consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout_s or self.config.params.resync_timeout_s)
         payloads = [reply.ok.payload for reply in replies if reply.ok is not None]
-        for payload in payloads:
-            self._core.inbox.accept(key, payload)  # checked against the key asked
-        return len(payloads) - (1 if payloads and _is_floor(payloads[-1]) else 0)
+        floor = payloads.pop() if payloads and _is_floor(payloads[-1]) else None
+        return self._core.inbox.accept_answer(key, payloads, floor)  # checked against the key
 
     # -- clock offset probes ----------------------------------------------------------------
 
@@ -360,7 +361,7 @@ class ZenohBus:
 
 
 def _is_floor(payload: zenoh.ZBytes) -> bool:
-    """Whether a resync's last reply is its floor (for the count only; the inbox checks it)."""
+    """Whether a resync's last reply is its floor (kept back if an offer was refused)."""
     try:
         return isinstance(decode(payload.to_bytes()), ResyncFloor)
     except DecodeError:

@@ -107,3 +107,27 @@ def test_a_bad_limit_in_the_swarm_file_stops_before_anything_starts():
     mapping["handover"] = {"max_samples_per_offer": 2.5}
     with pytest.raises(ConfigError, match="max_samples_per_offer must be an integer >= 1"):
         swarm_from_mapping(mapping, "swarm-3.toml")
+
+
+BUFFER = "skyrelay/t/uav1/buffer/uav2"
+
+
+def test_a_resync_answer_passes_the_senders_budget():
+    # A jam's answer is larger than the sender's burst: the asker asked for every reply.
+    params = NetworkParams(sender_rate_msgs_per_s=1.0, sender_burst_msgs=5)
+    inbox = ReceiveInbox("t", params, frozenset({"uav1"}), lambda: 0.0)
+    floor = ResyncFloor("uav1", "uav2", 2.0, 12)
+    offers = [encode(offer(seq)) for seq in range(1, 13)]
+    assert inbox.accept_answer(BUFFER, offers, encode(floor)) == 12
+    assert inbox.decoded("uav2") == [*(offer(seq) for seq in range(1, 13)), floor]
+    assert inbox.stats().rate_limited == 0
+
+
+def test_a_resync_answer_cut_short_keeps_its_floor_back():
+    # Room for 3: the 4th offer is dropped, so the floor must not say it is not coming.
+    params = NetworkParams(inbox_capacity=3)
+    inbox = ReceiveInbox("t", params, frozenset({"uav1"}), lambda: 0.0)
+    offers = [encode(offer(seq)) for seq in range(1, 5)]
+    assert inbox.accept_answer(BUFFER, offers, encode(ResyncFloor("uav1", "uav2", 2.0, 4))) == 3
+    assert inbox.decoded("uav2") == [offer(1), offer(2), offer(3)]
+    assert inbox.stats().dropped == 1
