@@ -31,7 +31,7 @@ class HandoverParams:
     cos_direction_min: float = 0.5  # paper's gamma_dir: cos(heading_a - heading_b) > this
     heading_min_speed_mps: float = 3.0  # slower, a heading from a few frames is noise
     lateral_gate: float = 0.15  # paper's eps_lat, in y_rel units (of the lateral scale: the
-    # road width, at least 14 m)
+    # road width, at least 10 m)
     ttl_static_s: float = 10.0  # paper's eps_time
     ttl_max_s: float = 180.0  # the adaptive TTL never exceeds this
     slow_reference_mps: float = 0.5  # adaptive TTL: speed floor for the time-to-clear estimate

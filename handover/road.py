@@ -3,7 +3,7 @@
 ``s`` is the arc length (m) along the centreline polyline of the point closest to the
 vehicle; ``d`` is the signed lateral offset (m), positive to the LEFT of the direction of
 increasing ``s``. ``y_rel = d / lateral_scale_m`` is the paper's lateral coordinate (about
-``[-0.5, 0.5]`` on a carriageway of 14 m or more), its scale the road's width but at least
+``[-0.5, 0.5]`` on the carriageway), its scale the road's width but at least
 ``MIN_LATERAL_SCALE_M``.
 
 Beyond the two ends the first and last segments are extended as straight lines, so ``s``
@@ -23,8 +23,10 @@ import numpy as np
 
 # The lateral gate is a share of the scale (0.15 of the simulated corridor's 14 m: 2.1 m). On a
 # map's road of one lane (3.2 m) the same share of its width would be 0.5 m, tighter than a
-# ground projection or a turn holds a vehicle to: narrow roads keep the corridor's scale.
-MIN_LATERAL_SCALE_M = 14.0
+# ground projection or a turn holds a vehicle to: the gate is never under 1.5 m, half a lane.
+# (A floor of 14 m did better on maps but widened the gate of NGSIM's fitted 11 m road, where
+# lanes must stay apart: 42 % HOSR over 60 s, not 95 %.)
+MIN_LATERAL_SCALE_M = 10.0
 # Points per chunk times segments: bounds the (M, K, 2) temporaries of to_road to ~16 MB.
 _CHUNK_ELEMENTS = 1 << 20
 

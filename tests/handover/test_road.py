@@ -129,9 +129,9 @@ def test_invalid(centreline, width, message):
     assert message in str(err.value)
 
 
-def test_a_narrow_road_keeps_the_corridor_lateral_scale():
-    # A one-lane road of a map: 0.15 of its 3.2 m would gate at 0.5 m; 0.15 of 14 m is 2.1 m.
+def test_a_narrow_road_keeps_a_lateral_gate_of_half_a_lane():
+    # A one-lane road of a map: 0.15 of its 3.2 m would gate at 0.5 m; 0.15 of 10 m is 1.5 m.
     lane = RoadFrame(np.array([[0.0, 0.0], [50.0, 0.0]]), 3.2)
-    assert lane.lateral_scale_m == MIN_LATERAL_SCALE_M == 14.0
-    assert lane.y_rel(-2.1) == pytest.approx(-0.15)
+    assert lane.lateral_scale_m == MIN_LATERAL_SCALE_M == 10.0
+    assert lane.y_rel(-1.5) == pytest.approx(-0.15)
     assert STRAIGHT.lateral_scale_m == STRAIGHT.width_m  # wide enough: its own width

@@ -88,7 +88,9 @@ def test_coasted_and_late_rows_are_output_only_and_lift_idf1():
 def test_real_ngsim_trajectories_run_through_the_same_pipeline():
     if not NGSIM.is_file():
         pytest.skip(f"shared data not found at {NGSIM}")
-    world = build_world(WorldConfig(trajectories=NGSIM, duration_s=60.0))
+    # Exact poses, as the README's NGSIM figure (60 s is too short for the pose alignment).
+    world = build_world(WorldConfig(trajectories=NGSIM, duration_s=60.0,
+                                    pose_error=PoseErrorParams.none()))
     assert len(world.swarm.edges) == 2  # one direction of travel: uav1 -> uav2 -> uav3
     results = evaluate(world, ("paper", "skyrelay"))
     assert results["skyrelay"].metrics["hosr"] >= 0.95
@@ -116,8 +118,10 @@ def test_eval_cli_writes_json_report_and_mot_files(tmp_path, capsys):
 
 def test_eval_frames_mode_renders_detects_and_hands_over(tmp_path):
     out = tmp_path / "frames.json"
+    # Exact poses: 12 s is too short for the pose alignment; this tests the detector path.
     code = cli(["eval", "--scenario", "overtaking", "--duration", "12", "--method", "skyrelay",
-                "--mode", "frames", "--render-size", "960x540", "--json", str(out)])
+                "--mode", "frames", "--render-size", "960x540", "--pose-error", "none",
+                "--json", str(out)])
     assert code == 0
     document = json.loads(out.read_text())
     assert document["settings"]["mode"] == "frames"

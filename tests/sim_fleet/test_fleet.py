@@ -18,6 +18,7 @@ import msgpack
 import pytest
 import zenoh
 
+from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.fleet.fleet_cmd import run_fleet
 from agent.monitor import Monitor, watch
 from handover.messages import Offer
@@ -29,6 +30,8 @@ from sim_fleet.fleet.launcher import EPOCH_TRACK_STRIDE, Fleet, FleetConfig
 from sim_fleet.evaluation.truth_matching import match_tracks_to_truth
 from sim_fleet.world import FRAME_RATE_HZ, World, WorldConfig, build_world
 from shared_data import shared_data
+
+EXACT = PoseErrorParams.none()
 
 SPEED = 5.0  # 30 s of traffic in 6 s of wall time, far inside the watermark's wait bound
 KILL_SPEED = 3.0  # slower: a restarted process takes 1-3 s of wall time to be back
@@ -43,7 +46,9 @@ class Reference:
 
 @pytest.fixture(scope="module")
 def reference() -> Reference:
-    world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0))
+    # Exact poses: with pose errors the agents' IDs are not yet the in-process run's (the
+    # alignment learns from offers in arrival order; docs/poses.md).
+    world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, pose_error=EXACT))
     stage = local_stage(world)
     return Reference(world, stage, run_method(world, stage, "skyrelay"))
 
@@ -147,7 +152,7 @@ def test_in_frames_mode_the_agents_detect_their_videos_as_the_in_process_run(tmp
     # Rendered MP4 per drone -> each agent's own ONNX detector -> ByteTrack -> handover over
     # Zenoh, against the same videos detected in process. Half real time leaves the agents'
     # detectors (one thread each) room on two cores.
-    world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3)
+    world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3, pose_error=EXACT)
     report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5, mode="frames"))
     assert report["settings"]["mode"] == "frames" and report["settings"]["detector"] == "bundled"
     frames = round(world_config.duration_s * FRAME_RATE_HZ)
@@ -220,7 +225,7 @@ def test_four_agents_in_a_grid_over_a_real_intersection(tmp_path):
     uavdt = shared_data() / "uavdt_trajectories" / "uavdt_M0201.csv"
     if not uavdt.is_file():
         pytest.skip(f"shared data not found at {uavdt}")
-    world_config = WorldConfig(trajectories=uavdt, duration_s=15.0)
+    world_config = WorldConfig(trajectories=uavdt, duration_s=15.0, pose_error=EXACT)
     report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5))
     assert report["settings"]["roads"] == "motion frames" and report["settings"]["drones"] == 4
     assert "[[roads]]" in (tmp_path / "swarm.toml").read_text()
