@@ -44,7 +44,7 @@ def test_ten_minutes_of_the_jam_keep_handovers_and_identities():
 
 
 # Road networks (sim_fleet.traffic.map_scenarios), exact poses, 300 s of seed 5: skyrelay HOSR
-# at least (measured: see docs/roads.md).
+# at least (measured 90.1 %, 93.4 %; the paper's method 68.5 %, 32.7 %).
 NETWORK_FLOORS = {"intersection": 0.87, "roundabout": 0.90}
 
 
