@@ -171,15 +171,12 @@ def _agent_command(args, run: Path, drone: DroneInput, epoch: float) -> list[str
 
 
 def _claim(out: Path, overwrite: bool) -> None:
-    from sim_fleet.fleet.run_dir import clear_run, holds_run
+    from sim_fleet.fleet.run_dir import claim_run_folder
 
-    if out.exists() and not out.is_dir():
-        raise CliError(f"--out {out}: not a folder")
-    if holds_run(out):
-        if not overwrite:
-            raise CliError(f"--out {out} already holds a run (run.json, agents/); give "
-                           f"--overwrite to replace it, or another folder")
-        clear_run(out)
+    try:
+        claim_run_folder(out, overwrite, "--out")
+    except ValueError as e:
+        raise CliError(str(e)) from None
     out.mkdir(parents=True, exist_ok=True)
 
 

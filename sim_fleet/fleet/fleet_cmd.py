@@ -311,15 +311,9 @@ def _progress(line: str) -> None:
 
 
 def _claim_work_dir(work: Path, overwrite: bool) -> None:
-    """A --work folder that holds an earlier run is refused (its agents would restart on
-    their old journals and the old tracks would be scored with the new), or with
-    ``--overwrite`` emptied of that run's files."""
-    from sim_fleet.fleet.run_dir import clear_run, holds_run
+    from sim_fleet.fleet.run_dir import claim_run_folder
 
-    if work.exists() and not work.is_dir():
-        raise CliError(f"--work {work}: not a folder")
-    if holds_run(work):
-        if not overwrite:
-            raise CliError(f"--work {work} already holds a run (run.json, agents/); give "
-                           f"--overwrite to replace it, or another folder")
-        clear_run(work)
+    try:
+        claim_run_folder(work, overwrite, "--work")
+    except ValueError as e:
+        raise CliError(str(e)) from None

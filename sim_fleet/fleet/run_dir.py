@@ -35,6 +35,20 @@ def holds_run(path: Path) -> bool:
     return (path / "run.json").exists() or (path / "agents").is_dir()
 
 
+def claim_run_folder(path: Path, overwrite: bool, option: str) -> None:
+    """A folder for a new run: one that holds an earlier run is refused (its agents would
+    restart on their old journals and the old tracks would be scored with the new), or with
+    ``overwrite`` emptied of that run's files. ``ValueError`` names ``option`` (``--work``)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{option} {path}: not a folder")
+    if holds_run(path):
+        if not overwrite:
+            raise ValueError(f"{option} {path} already holds a run (run.json, agents/); give "
+                             f"--overwrite to replace it, or another folder")
+        clear_run(path)
+
+
 def clear_run(path: Path) -> None:
     """Remove a previous run's files from ``path`` (``RUN_FILES``, ``RUN_FOLDERS``)."""
     path = Path(path)

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import re
 import shutil
-import socket
 import struct
 import subprocess
 import sys
@@ -18,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from net_ports import ports
 from handover.messages import Claim, TelemetryHealth, TrackState, TrackUpdate
 from protocol.zenoh_bus import ZenohBus, ZenohBusConfig
 
@@ -38,16 +38,6 @@ TRACKS = {
     "uav3": (TrackState(3, None, 420.0, -1.75, 12.0, 0.0, True),),
 }
 VEHICLES = 4  # uav1-1, uav1-2, uav2-6 and uav3's pending track
-
-
-def ports(n: int) -> list[str]:
-    sockets = [socket.socket() for _ in range(n)]
-    for s in sockets:
-        s.bind(("127.0.0.1", 0))
-    endpoints = [f"tcp/127.0.0.1:{s.getsockname()[1]}" for s in sockets]
-    for s in sockets:
-        s.close()
-    return endpoints
 
 
 def get_json(url: str) -> dict:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
@@ -17,6 +16,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from net_ports import ports
 from handover.messages import (
     Claim,
     Offer,
@@ -38,16 +38,6 @@ from protocol.zenoh_bus import (
 
 SWARM = "t"
 WAIT_S = 5.0
-
-
-def ports(n: int) -> list[str]:
-    sockets = [socket.socket() for _ in range(n)]
-    for s in sockets:
-        s.bind(("127.0.0.1", 0))
-    endpoints = [f"tcp/127.0.0.1:{s.getsockname()[1]}" for s in sockets]
-    for s in sockets:
-        s.close()
-    return endpoints
 
 
 def chain(endpoints: list[str]) -> list[ZenohBusConfig]:
