@@ -5,12 +5,12 @@ from __future__ import annotations
 import socket
 
 
-def ports(n: int) -> list[str]:
-    """``n`` Zenoh endpoints on loopback ports free at the time of asking."""
+def ports(n: int, scheme: str = "tcp") -> list[str]:
+    """``n`` Zenoh endpoints (``tcp``, ``tls``) on loopback ports free at the time of asking."""
     sockets = [socket.socket() for _ in range(n)]
     for s in sockets:
         s.bind(("127.0.0.1", 0))
-    endpoints = [f"tcp/127.0.0.1:{s.getsockname()[1]}" for s in sockets]
+    endpoints = [f"{scheme}/127.0.0.1:{s.getsockname()[1]}" for s in sockets]
     for s in sockets:
         s.close()
     return endpoints

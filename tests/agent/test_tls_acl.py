@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import socket
 import subprocess
 import sys
 import textwrap
@@ -14,6 +13,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from net_ports import ports
 from handover.messages import Claim, Offer, PeerState, TrackUpdate
 from protocol.codec import encode
 from protocol.zenoh_bus import NetworkParams, ZenohBus, ZenohBusConfig, zenoh_config
@@ -26,16 +26,6 @@ pytestmark = pytest.mark.skipif(shutil.which("openssl") is None,
                                 reason="openssl is needed to make the test certificates")
 
 
-def tls_ports(n: int) -> list[str]:
-    sockets = [socket.socket() for _ in range(n)]
-    for s in sockets:
-        s.bind(("127.0.0.1", 0))
-    out = [f"tls/127.0.0.1:{s.getsockname()[1]}" for s in sockets]
-    for s in sockets:
-        s.close()
-    return out
-
-
 def offer(seq: int) -> Offer:
     return Offer("uav1", "uav2", seq, "uav1-3", "eastbound", 1.0, 1.5, 170.0, -0.3, 12.0, 0.0)
 
@@ -46,7 +36,7 @@ def test_only_the_swarms_certificates_may_publish_offers_or_see_tracks(tmp_path)
                    capture_output=True)
     profile = {name: (tmp_path / name / "zenoh.json5").read_text()
                for name in ("uav1", "uav2", "monitor", "intruder")}
-    e1, e2 = tls_ports(2)
+    e1, e2 = ports(2, "tls")
     uav1 = ZenohBus(ZenohBusConfig(SWARM, "uav1", frozenset(), frozenset({"uav2"}), (e1,), (e2,),
                                    base_json5=profile["uav1"]))
     uav2 = ZenohBus(ZenohBusConfig(SWARM, "uav2", frozenset({"uav1"}), frozenset(), (e2,), (e1,),
@@ -136,7 +126,7 @@ def test_strangers_in_their_own_processes_neither_publish_nor_see_tracks(tmp_pat
                    check=True, capture_output=True)
     subprocess.run([*make, str(other_dir), "uav1"], check=True, capture_output=True)  # its CA
     profile = {name: (swarm_dir / name / "zenoh.json5").read_text() for name in ("uav1", "uav2")}
-    e1, e2 = tls_ports(2)
+    e1, e2 = ports(2, "tls")
     plain = e2.replace("tls/", "tcp/")
     uav2 = ZenohBus(ZenohBusConfig(SWARM, "uav2", frozenset({"uav1"}), frozenset(), (e2,), (e1,),
                                    base_json5=profile["uav2"]))
