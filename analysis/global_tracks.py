@@ -8,6 +8,8 @@
 Lanes are counted from the right edge of the carriageway in the direction of travel, 0 the
 rightmost (the ground truth's convention), ``lane_width_m`` wide; ``-1`` is off the road (a
 side road, a car park), where ``|d|`` exceeds half the road width plus ``OFF_ROAD_MARGIN_M``.
+A road of one direction (a map's edge: its only zone takes either side) has its lanes across
+its whole width, as many as fit to the nearest whole lane.
 """
 
 from __future__ import annotations
@@ -85,6 +87,7 @@ class GlobalTrajectories:
     drone: np.ndarray
     lat: np.ndarray | None = None
     lon: np.ndarray | None = None
+    road: np.ndarray | None = None  # str: the road each sighting lies on (not exported)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -123,19 +126,40 @@ def lane_of(d: np.ndarray, road_width_m: float,
     return np.where(from_edge < -OFF_ROAD_MARGIN_M, OFF_ROAD_LANE, lane)
 
 
+def one_way_lane_of(d: np.ndarray, road_width_m: float, direction: int,
+                    lane_width_m: float = DEFAULT_LANE_WIDTH_M) -> np.ndarray:
+    """Lane index per lateral offset ``d`` (m) on a road whose traffic all goes one
+    ``direction`` (+1 towards increasing ``s``): 0 rightmost, -1 off the road."""
+    if not (math.isfinite(lane_width_m) and lane_width_m > 0.0):
+        raise ValueError(f"lane width must be a positive number of m, got {lane_width_m!r}")
+    lanes = max(1, round(road_width_m / lane_width_m))
+    half = road_width_m / 2.0
+    from_edge = half + direction * np.asarray(d, dtype=float)  # right is -d going up s
+    lane = np.clip(np.floor(from_edge / (road_width_m / lanes)), 0, lanes - 1).astype(np.int64)
+    return np.where(np.abs(d) > half + OFF_ROAD_MARGIN_M, OFF_ROAD_LANE, lane)
+
+
+def _lanes(swarm: Swarm, road_id: str, frame, d: np.ndarray, lane_width_m: float) -> np.ndarray:
+    streams = [z for z in swarm.zones if z.segment == road_id]
+    if len(streams) == 1 and streams[0].side == 0:
+        return one_way_lane_of(d, frame.width_m, streams[0].direction, lane_width_m)
+    return lane_of(d, frame.width_m, lane_width_m)
+
+
 def _on_roads(swarm: Swarm, x: np.ndarray, y: np.ndarray, heading: np.ndarray,
               speed: np.ndarray, lane_width_m: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``s``, ``d`` (m) on the road each sighting lies on, and its lane there (-1 off the road,
-    or on a motion frame, which has no lanes)."""
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``s``, ``d`` (m) on the road each sighting lies on, its lane there (-1 off the road,
+    or on a motion frame, which has no lanes) and the road's id."""
     where = swarm.map.locate(np.column_stack([x, y]), heading,
                              speed >= swarm.handover.heading_min_speed_mps)
     lane = np.full(len(x), OFF_ROAD_LANE, dtype=np.int64)
     for g, (road_id, frame) in enumerate(swarm.roads.segments.items()):
         on = where.segment == g
         if on.any() and road_id not in swarm.roads.unbounded:
-            lane[on] = lane_of(where.d[on], frame.width_m, lane_width_m)
-    return where.s, where.d, lane
+            lane[on] = _lanes(swarm, road_id, frame, where.d[on], lane_width_m)
+    road = np.array(list(swarm.roads.segments), dtype=np.str_)[where.segment]
+    return where.s, where.d, lane, road
 
 
 def global_trajectories(rows: TrackRows, swarm: Swarm,
@@ -157,7 +181,7 @@ def global_trajectories(rows: TrackRows, swarm: Swarm,
         0, bool)
     sel = order[first]
     x, y = rows.x[sel], rows.y[sel]
-    s, d, lane = _on_roads(swarm, x, y, rows.heading_rad[sel], rows.speed_mps[sel],
+    s, d, lane, road = _on_roads(swarm, x, y, rows.heading_rad[sel], rows.speed_mps[sel],
                            lane_width_m)
     lat = lon = None
     if swarm.origin is not None:
@@ -167,4 +191,4 @@ def global_trajectories(rows: TrackRows, swarm: Swarm,
         speed_kmh=rows.speed_mps[sel] * MPS_TO_KMH,
         heading_deg=np.asarray(bearing_deg(rows.heading_rad[sel]), dtype=float),
         lane=lane, moving=rows.moving[sel],
-        drone=rows.drone[sel], lat=lat, lon=lon)
+        drone=rows.drone[sel], lat=lat, lon=lon, road=road)

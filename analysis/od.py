@@ -13,6 +13,10 @@ Gates (the corridor's entries and exits), in the road frame of the swarm:
   when there is one, so estimates are classified against the same gates); named by the
   compass direction of that side, "north side road", with "at s=... m" when a side has more.
 
+On a network of several roads the gates are where its roads cross the edge of the coverage
+(``analysis.network_gates``: one per arm, "north arm"), and an endpoint within
+``gate_depth_m`` of one entered or left there.
+
 Any other endpoint is unknown: the vehicle was already in view when the recording started,
 was still in view when it stopped, or its global ID was lost mid-corridor (a new ID is
 minted where a handover failed: without handover every drone boundary is such a place).
@@ -22,7 +26,8 @@ gates and differ (one that starts and ends at the same gate only passed near it)
 time: last minus first sighting. Mean speed: the time mean of the speed (samples are
 uniform in time, so it is distance over time). Lane changes: changes between lanes each held
 for at least ``lane_hold_s`` on the road (0 = rightmost of its direction, as
-``analysis.global_tracks.lane_of``).
+``analysis.global_tracks.lane_of``); on a network only between lanes of one road (a turn
+onto another road is no lane change).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.global_tracks import OFF_ROAD_MARGIN_M, GlobalTrajectories
+from analysis.network_gates import ArmGate, arm_gates, gate_near
 from handover.geodesy import bearing_deg
 from handover.topology import Swarm
 
@@ -148,6 +154,21 @@ def corridor_gates(reference: GlobalTrajectories, swarm: Swarm,
     return (*end_gates(swarm), *side_gates(reference, swarm, params))
 
 
+def od_gates(reference: GlobalTrajectories, swarm: Swarm,
+             params: OdParams = OdParams()) -> tuple[Gate, ...] | tuple[ArmGate, ...]:
+    """The corridor's gates on one road, the arms' gates on a network."""
+    if swarm.roads.single is not None:
+        return corridor_gates(reference, swarm, params)
+    return arm_gates(swarm)
+
+
+def _endpoint_gate(tr: GlobalTrajectories, i: int, swarm: Swarm, gates: tuple,
+                   params: OdParams) -> str | None:
+    if gates and isinstance(gates[0], ArmGate):
+        return gate_near(float(tr.x[i]), float(tr.y[i]), gates, params.gate_depth_m)
+    return _gate_at(float(tr.s[i]), float(tr.d[i]), swarm, gates, params)
+
+
 def _gate_at(s: float, d: float, swarm: Swarm, gates: tuple[Gate, ...],
              params: OdParams) -> str | None:
     if _off_road(np.array([d]), swarm)[0]:
@@ -162,19 +183,23 @@ def _gate_at(s: float, d: float, swarm: Swarm, gates: tuple[Gate, ...],
     return None
 
 
-def lane_changes(t: np.ndarray, lane: np.ndarray, hold_s: float) -> int:
-    """Changes between on-road lanes each held at least ``hold_s`` (s)."""
+def lane_changes(t: np.ndarray, lane: np.ndarray, hold_s: float,
+                 road: np.ndarray | None = None) -> int:
+    """Changes between on-road lanes of one road each held at least ``hold_s`` (s); ``road``
+    (per sighting, None: all one road) tells a turn onto another road from a lane change."""
+    road = np.zeros(len(lane), dtype=np.int64) if road is None else np.asarray(road)
     on = lane >= 0
-    t, lane = t[on], lane[on]
+    t, lane, road = t[on], lane[on], road[on]
     if len(lane) == 0:
         return 0
-    starts = np.flatnonzero(np.r_[True, lane[1:] != lane[:-1]])
+    starts = np.flatnonzero(np.r_[True, (lane[1:] != lane[:-1]) | (road[1:] != road[:-1])])
     ends = np.r_[starts[1:], len(lane)] - 1
-    held = [int(lane[a]) for a, b in zip(starts, ends) if t[b] - t[a] >= hold_s]
-    return sum(1 for a, b in zip(held, held[1:]) if a != b)
+    held = [(road[a], int(lane[a])) for a, b in zip(starts, ends) if t[b] - t[a] >= hold_s]
+    return sum(1 for a, b in zip(held, held[1:]) if a[0] == b[0] and a[1] != b[1])
 
 
-def trips(trajectories: GlobalTrajectories, swarm: Swarm, gates: tuple[Gate, ...],
+def trips(trajectories: GlobalTrajectories, swarm: Swarm,
+          gates: tuple[Gate, ...] | tuple[ArmGate, ...],
           params: OdParams = OdParams()) -> list[Trip]:
     """Every global trajectory of at least ``min_trip_s``, with its origin and destination
     (None: unknown) and the same gate twice reported as unknown at both ends."""
@@ -183,13 +208,14 @@ def trips(trajectories: GlobalTrajectories, swarm: Swarm, gates: tuple[Gate, ...
     for gid, a, b in tr.spans():
         if tr.t[b - 1] - tr.t[a] < params.min_trip_s:
             continue
-        origin = _gate_at(float(tr.s[a]), float(tr.d[a]), swarm, gates, params)
-        destination = _gate_at(float(tr.s[b - 1]), float(tr.d[b - 1]), swarm, gates, params)
+        origin = _endpoint_gate(tr, a, swarm, gates, params)
+        destination = _endpoint_gate(tr, b - 1, swarm, gates, params)
         if origin is not None and origin == destination:
             origin = destination = None
         out.append(Trip(gid, origin, destination, float(tr.t[a]), float(tr.t[b - 1]),
                         float(np.mean(tr.speed_kmh[a:b])),
-                        lane_changes(tr.t[a:b], tr.lane[a:b], params.lane_hold_s),
+                        lane_changes(tr.t[a:b], tr.lane[a:b], params.lane_hold_s,
+                                     None if tr.road is None else tr.road[a:b]),
                         len(set(tr.drone[a:b].tolist()))))
     return out
 
@@ -204,7 +230,7 @@ def _stats(items: list[Trip]) -> dict:
             "mean_speed_kmh": round(float(np.mean([t.mean_speed_kmh for t in items])), 2)}
 
 
-def od_summary(all_trips: list[Trip], gates: tuple[Gate, ...]) -> dict:
+def od_summary(all_trips: list[Trip], gates: tuple[Gate, ...] | tuple[ArmGate, ...]) -> dict:
     """The OD matrix (complete trips), per pair and per lane-change count: trips, mean travel
     time and mean speed; and the counts of incomplete trajectories. JSON-able."""
     names = [g.name for g in gates]

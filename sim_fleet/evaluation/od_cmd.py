@@ -12,8 +12,8 @@ ground truth: the OD error is the sum over OD cells of |trips - true trips|. Wit
 handover (``none``) an ID never leaves its drone, so only trips inside one drone's footprint
 (here: the side road to the east end and back, under uav3) can be counted.
 
-``--plots DIR`` writes ``time_space.png`` (the last method's global trajectories of the last
-regime), ``hosr_by_regime.png`` and ``latency_histogram.png``.
+``--plots DIR`` writes ``hosr_by_regime.png``, ``latency_histogram.png`` and, on a corridor,
+``time_space.png`` (the last method's global trajectories of the last regime along its road).
 """
 
 from __future__ import annotations
@@ -23,11 +23,10 @@ import json
 from pathlib import Path
 
 from agent.command import CliError
+from sim_fleet.evaluation.eval_cmd import SCENARIOS, add_pose_error_arguments, pose_error
 
 NAME = "od"
 HELP = "origin-destination matrix and travel times, against ground truth and baselines"
-# The corridor scenarios: gates and lanes are measured along one road (networks: not yet).
-SCENARIOS = ("free-flow", "congestion", "overtaking", "merge")
 DEFAULT_METHODS = "none,paper,skyrelay"
 
 
@@ -39,9 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=120.0, metavar="S",
                         help="seconds of traffic (default 120)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--drones", type=int, default=3)
-    parser.add_argument("--overlap", type=float, default=50.0, metavar="M")
+    parser.add_argument("--drones", type=int, default=None,
+                        help="default: 3 along a corridor, as the map's roads need on a network")
+    parser.add_argument("--overlap", type=float, default=None, metavar="M",
+                        help="footprint overlap, m (default: 50 along a corridor, 30 on a network)")
     parser.add_argument("--misalign", type=float, default=0.0, metavar="M")
+    add_pose_error_arguments(parser)
     parser.add_argument("--methods", default=DEFAULT_METHODS,
                         help=f"in-process methods, comma separated (default {DEFAULT_METHODS}; "
                         "'' for none beside a run folder)")
@@ -64,13 +66,13 @@ def analyse(world, runs: dict, name: str) -> tuple[dict, dict]:
     ``(MethodResult, LocalStage)``. Returns the report and, for plots, each method's global
     trajectories and handover latencies."""
     from analysis.global_tracks import global_trajectories
-    from analysis.od import corridor_gates, od_error, od_summary, trips
+    from analysis.od import od_error, od_gates, od_summary, trips
     from sim_fleet.evaluation.analysis_inputs import stage_rows, truth_rows
     from sim_fleet.evaluation.harness import nan_to_none, score
 
     swarm = world.swarm
     truth = global_trajectories(truth_rows(world.truth, swarm), swarm)
-    gates = corridor_gates(truth, swarm)
+    gates = od_gates(truth, swarm)
     truth_od = od_summary(trips(truth, swarm, gates), gates)
     report = {"scenario": name, "gates": [g.name for g in gates], "truth": truth_od,
               "methods": {}}
@@ -94,7 +96,8 @@ def _world_config(args, scenario: str):
 
     try:
         return WorldConfig(scenario=scenario, duration_s=args.duration, seed=args.seed,
-                           drones=args.drones, overlap_m=args.overlap, misalign_m=args.misalign)
+                           drones=args.drones, overlap_m=args.overlap, misalign_m=args.misalign,
+                           pose_error=pose_error(args))
     except ValueError as e:
         raise CliError(str(e)) from e
 
@@ -163,10 +166,12 @@ def write_plots(directory: Path, reports: list[dict], extras: list[dict], world)
     directory.mkdir(parents=True, exist_ok=True)
     last, extra = reports[-1], extras[-1]
     method = list(extra["trajectories"])[-1]
-    figures = {
-        "time_space.png": time_space(
+    figures = {}
+    if world.swarm.roads.single is not None:  # one road to measure positions along
+        figures["time_space.png"] = time_space(
             extra["trajectories"][method], footprint_spans(world.swarm),
-            f"{last['scenario']}: global trajectories ({method}), drone footprints shaded"),
+            f"{last['scenario']}: global trajectories ({method}), drone footprints shaded")
+    figures |= {
         "hosr_by_regime.png": hosr_by_regime(
             {r["scenario"]: {m: v["hosr"] for m, v in r["methods"].items()} for r in reports},
             "HOSR by method and traffic regime"),
@@ -204,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
         extras.append(extra)
         print("\n".join(table(report)) + "\n")
     settings = {"duration_s": worlds[-1][0].config.duration_s, "seed": worlds[-1][0].config.seed,
-                "drones": worlds[-1][0].config.drones}
+                "drones": len(worlds[-1][0].swarm.agents)}
     if args.json:
         args.json.write_text(json.dumps({"settings": settings, "regimes": reports}, indent=1)
                              + "\n", encoding="utf-8")
