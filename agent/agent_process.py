@@ -26,6 +26,10 @@ no handover from it; the engine still steps). Its telemetry's health goes out on
 the loop early; the agent still flushes, publishes, writes its summary and leaves the network
 cleanly.
 
+A drone that relieves this station (``relieves`` in the swarm file) is not waited for at
+start; once its token is seen, the agent hands it the vehicles in view and leaves
+(``agent.relief_handoff``, docs/relief.md): it drains, flushes and exits as after its last frame.
+
 A neighbour whose liveliness comes back (a healed link, a neighbour that hung past its
 lease) is asked for its buffer again, like at start: the offers it published while the link
 was down are not lost. Without GPS time each agent's data clock may be off (``clock_offset_s``
@@ -53,13 +57,14 @@ from agent.agent_outputs import AgentOutputs
 from agent.bad_messages import BadMessageReport
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
+from agent.relief_handoff import ReliefHandoff
 from agent.pose_feed import PoseFeed, PoseFeedParams, PoseState
 from perception.local_stage import LocalStage
 from agent.telemetry import TelemetryReader
 from handover.camera import NadirCamera, Pose
 from handover.drain import drain_times
 from handover.engine import HandoverEngine
-from handover.messages import InboxItem, Offer, PeerState, Watermark, WireMessage
+from handover.messages import Claim, InboxItem, Offer, PeerState, Watermark, WireMessage
 from handover.topology import Swarm
 from protocol.clock_offset import OffsetEstimator, to_local_time
 from protocol.codec import encode
@@ -155,6 +160,8 @@ class AgentProcess:
                        "handovers": 0, "resynced_offers": 0, "republished_offers": 0,
                        "reconnects": 0, "reconnect_resynced_offers": 0, "clock_probes": 0}
         self._seen_down: set[str] = set()  # neighbours whose liveliness went away
+        self._relief = ReliefHandoff(agent_id, swarm)
+        self._relieved_by: str | None = None  # the relief this agent left its station to
         self._offsets = {peer: OffsetEstimator() for peer in self._neighbours()}
         self._next_probe = -math.inf
         self.max_lag_s = 0.0
@@ -200,7 +207,8 @@ class AgentProcess:
 
     def _start(self, stop: threading.Event) -> float:
         bus = self.bus
-        neighbours = bus.config.neighbours
+        # A relief of this station comes up when this drone must land: not waited for.
+        neighbours = bus.config.neighbours - self._relief.awaited_later
         deadline = self._clock() + self.options.peer_wait_s
         while not stop.is_set() and self._clock() < deadline:
             if bus.wait_for_peers(neighbours, PEER_POLL_S):
@@ -295,6 +303,11 @@ class AgentProcess:
             # The frame's own time, not this drone's stamp: tracks.csv is scored on it.
             self._out.tracks(frame.index, frame.t, tracks, self.engine.gid_of)
             self.counts["frames"] += 1
+            if self._relief.incoming is not None and self._relief.done(
+                    {self.engine.gid_of(o.local_id) for o in tracks.observations} - {None}, now):
+                self._log(self._relief.report())
+                self._relieved_by = self._relief.incoming
+                break
         return now
 
     def _drain(self, stop: threading.Event, now: float) -> float:
@@ -331,6 +344,9 @@ class AgentProcess:
         for item in inbox:
             if isinstance(item, PeerState):
                 self._peer_changed(item)
+                self._relief.peer(item, now)
+            elif isinstance(item, Claim):
+                self._relief.claimed(item)
         outbox = self.engine.step(observations, inbox, now)
         # How far the watermark trails the frame: vehicles still waiting for their ID hold it
         # back (max_hold_s at most), and the downstream neighbours wait that much longer.
@@ -408,6 +424,7 @@ class AgentProcess:
             "restored_offers": self.journal.restored,
             "journal_bad_lines": self.journal.bad_lines,
             "telemetry": self._feed.summary() or None,
+            "relieved_by": self._relieved_by,
         }
 
 
@@ -421,3 +438,4 @@ def _quantiles_ms(seconds: list[float]) -> dict | None:
         return round(1e3 * ordered[min(len(ordered) - 1, int(q * len(ordered)))], 4)
 
     return {"n": len(ordered), "p50": at(0.5), "p99": at(0.99), "max": at(1.0)}
+

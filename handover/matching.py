@@ -8,7 +8,7 @@ samples are no later than its horizon, so the outcome does not depend on message
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,7 +106,7 @@ def pair_cost(entry: Entry, candidate: Candidate, params: HandoverParams, horizo
 
 def pair_costs(
     entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams, horizon: float,
-    roads: RoadMap | None = None,
+    roads: RoadMap | None = None, upstream_params: Mapping[str, HandoverParams] | None = None,
 ) -> np.ndarray:
     """``(E, C)``: the cost of each entry taking each candidate, ``inf`` where a gate (zone,
     upstream, time, direction, lateral, longitudinal) rejects it. Of many offers, only those
@@ -114,15 +114,18 @@ def pair_costs(
 
     Without ``roads`` an entry takes offers of its own zone only; with them, also of the
     zones with a movement into its zone (``RoadMap.accepts``), their samples carried into
-    its zone's road frame."""
+    its zone's road frame. ``upstream_params``: other parameters for some upstreams' offers
+    (across a gap, ``handover.relief.gap_params``)."""
+    by_upstream = upstream_params or {}
     if roads is not None and any(len(roads.accepts(e.zone or None)) > 1 for e in entries):
-        return _across_zones(entries, pool, params, horizon, roads)
+        return _across_zones(entries, pool, params, horizon, roads, by_upstream)
     return _costs(entries, pool, params, horizon, lambda table: table.zone_columns(
-        [e.zone for e in entries]))
+        [e.zone for e in entries]), by_upstream=by_upstream)
 
 
 def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams,
-                  horizon: float, roads: RoadMap) -> np.ndarray:
+                  horizon: float, roads: RoadMap,
+                  by_upstream: Mapping[str, HandoverParams]) -> np.ndarray:
     """``pair_costs`` where some entry may take offers of other zones: the entries of each
     zone and road costed apart, in that road's frame."""
     costs = np.empty((len(entries), len(pool)))
@@ -147,16 +150,19 @@ def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: Handove
                                 fields)
 
         costs[rows] = _costs([entries[i] for i in rows], pool, params, horizon, allowed,
-                             reframe, prefilter=False)
+                             reframe, prefilter=False, by_upstream=by_upstream)
     return costs
 
 
-def _costs(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams,
-           horizon: float, zone_columns, reframe=None, prefilter: bool = True) -> np.ndarray:
-    mode = params.strategy
-    columns = EntryColumns.of(entries, params)
+def _costs(entries: Sequence[Entry], pool: CandidatePool, base: HandoverParams,
+           horizon: float, zone_columns, reframe=None, prefilter: bool = True,
+           by_upstream: Mapping[str, HandoverParams] | None = None) -> np.ndarray:
+    mode = base.strategy
+    base_columns = EntryColumns.of(entries, base)
     blocks = []
     for upstream, table in pool.tables:
+        params = (by_upstream or {}).get(upstream, base)
+        columns = base_columns if params is base else EntryColumns.of(entries, params)
         costs = np.empty((len(entries), len(table)))
         costs.fill(math.inf)
         from_here = np.array([[upstream in e.upstreams] for e in entries])
@@ -183,15 +189,17 @@ def assign(
     params: HandoverParams,
     horizon: float,
     roads: RoadMap | None = None,
+    upstream_params: Mapping[str, HandoverParams] | None = None,
 ) -> list[Match]:
     """Decide a batch of entries: jointly in ``skyrelay`` mode, else one by one in time order
-    (``roads``: which other zones' offers an entry may take, ``pair_costs``)."""
+    (``roads``: which other zones' offers an entry may take; ``upstream_params``: other
+    parameters for some upstreams' offers; ``pair_costs``)."""
     if not isinstance(candidates, CandidatePool):
         candidates = CandidatePool.of(candidates)
     entries = sorted(entries, key=lambda e: (e.t, e.local_id))
     if not entries:
         return []
-    costs = pair_costs(entries, candidates, params, horizon, roads)
+    costs = pair_costs(entries, candidates, params, horizon, roads, upstream_params)
     if params.strategy.joint:
         return _joint(entries, candidates, costs, params.new_id_cost)
     return _sequential(entries, candidates, costs)

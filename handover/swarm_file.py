@@ -8,6 +8,8 @@ the file). Every problem raises ``TopologyError`` naming the bad thing by its pa
     [swarm]
     name = "corridor"                  # used in key expressions: letters, digits, _ . -
     origin = { lat = 35.1856, lon = 33.3823, alt = 160.0 }  # optional ENU origin (alt: 0)
+    gaps = ["uav2"]                    # optional: stations that may be left empty; their
+                                       # neighbours hand over across them (docs/relief.md)
 
     [defaults]
     detector = "bundled"               # optional default of every agent's detector
@@ -54,6 +56,8 @@ the file). Every problem raises ``TopologyError`` naming the bad thing by its pa
     # camera = { hfov_deg = 80.0 }     # optional, overrides defaults.camera key by key
     # detector = "yolo:visdrone.onnx"  # optional: "bundled", "motion" or "yolo:PATH.onnx"
                                        # (a relative PATH is from the swarm file's folder)
+    # relieves = "uav2"                # optional: a drone that may take over that station
+                                       # (docs/relief.md); its edges are derived
 
     [[edges]]                          # optional: the directed edge from -> to
     from = "uav1"
@@ -102,9 +106,12 @@ def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.
         optional={"road", "roads", "junctions", "defaults", "zoning", "edges", "handover",
                   "network", "telemetry"},
     )
-    head = _table(top["swarm"], "swarm", required={"name"}, optional={"origin"})
+    head = _table(top["swarm"], "swarm", required={"name"}, optional={"origin", "gaps"})
     name = _string(head, "name", "swarm")
     origin = _origin(head["origin"]) if "origin" in head else None
+    gaps = head.get("gaps", [])
+    if not isinstance(gaps, list) or not all(isinstance(g, str) for g in gaps):
+        raise TopologyError(f"swarm.gaps must be an array of agent ids, got {gaps!r}")
     roads = _roads(top)
 
     zoning = _table(top.get("zoning", {}), "zoning", optional={"lateral_deadband_m", "cos_min"})
@@ -131,7 +138,7 @@ def parse_swarm(mapping: Mapping[str, Any], *, footprint_tolerance_m: float = 5.
     telemetry = copy.deepcopy(dict(_table(top.get("telemetry", {}), "telemetry",
                                           passthrough=True)))
     args = (name, origin, roads, zones, agents, edges, handover, network, footprint_tolerance_m)
-    return Swarm(*args, telemetry=telemetry)
+    return Swarm(*args, telemetry=telemetry, gaps=tuple(gaps))
 
 
 _CAMERA_KEYS = {"width_px", "height_px", "hfov_deg"}
@@ -300,7 +307,8 @@ def _zone(value: object, path: str) -> Zone:
 
 def _agent(value: object, path: str, default_camera: Mapping[str, Any],
            default_detector: str | None) -> AgentSpec:
-    t = _table(value, path, required={"id", "pose"}, optional={"camera", "endpoint", "detector"})
+    t = _table(value, path, required={"id", "pose"},
+               optional={"camera", "endpoint", "detector", "relieves"})
     agent_id = _string(t, "id", path)
 
     cam_path = f"{path}.camera"
@@ -321,7 +329,8 @@ def _agent(value: object, path: str, default_camera: Mapping[str, Any],
 
     endpoint = _string(t, "endpoint", path) if "endpoint" in t else None
     detector = _string(t, "detector", path) if "detector" in t else default_detector
-    return _build(path, AgentSpec, agent_id, camera, pose, endpoint, detector)
+    relieves = _string(t, "relieves", path) if "relieves" in t else None
+    return _build(path, AgentSpec, agent_id, camera, pose, endpoint, detector, relieves)
 
 
 def _edge(value: object, path: str) -> Edge:

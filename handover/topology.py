@@ -16,6 +16,7 @@ from shapely.validation import explain_validity
 
 from handover.camera import CameraSpec, NadirCamera, Pose
 from handover.params import HandoverParams
+from handover.relief import check_stations, derived_edges
 from handover.road import RoadFrame
 from handover.road_network import RoadMap, RoadNetwork
 from handover.zones import ID_PATTERN, ZoneSet, shown
@@ -54,13 +55,15 @@ def check_polygon(polygon: object, what: str) -> None:
 class AgentSpec:
     """One drone: its id, camera, nominal pose, optional Zenoh listen endpoint, and the
     detector its agent runs on frames (a spec the agent resolves: ``bundled``, ``motion`` or
-    ``yolo:PATH.onnx``; None: the agent's default)."""
+    ``yolo:PATH.onnx``; None: the agent's default). ``relieves``: the station (another
+    agent) this drone may take over (``handover/relief.py``); None for a station itself."""
 
     id: str
     camera: CameraSpec
     pose: Pose
     endpoint: str | None = None
     detector: str | None = None
+    relieves: str | None = None
 
     def __post_init__(self) -> None:
         _check_id(self.id, "agent id")
@@ -77,6 +80,10 @@ class AgentSpec:
             raise TopologyError(
                 f"agent {self.id!r} detector must be a non-empty string, got {self.detector!r}"
             )
+        if self.relieves is not None:
+            _check_id(self.relieves, f"agent {self.id!r} relieves")
+            if self.relieves == self.id:
+                raise TopologyError(f"agent {self.id!r} relieves itself")
 
     def footprint(self) -> Polygon:
         """Ground footprint of the camera at the nominal pose."""
@@ -86,12 +93,22 @@ class AgentSpec:
 @dataclass(frozen=True)
 class Edge:
     """Directed handover edge ``source -> target``: the calibrated ground overlap polygon,
-    and the zones whose traffic flows from source to target across it."""
+    and the zones whose traffic flows from source to target across it.
+
+    ``kind``: ``overlap`` (declared in the swarm file) or one derived by
+    ``handover/relief.py``: ``relief`` (a neighbour's edge copied to a relief drone),
+    ``handoff`` (a station to its relief, over its whole view) or ``gap`` (across the empty
+    station ``via``: the source offers in ``polygon``, its exit, the target takes entries in
+    ``entry_polygon``, its entrance, ``gap_m`` apart)."""
 
     source: str
     target: str
     polygon: Polygon
     zones: tuple[str, ...]
+    kind: str = "overlap"
+    via: str | None = None
+    entry_polygon: Polygon | None = None
+    gap_m: float = 0.0
 
     def __post_init__(self) -> None:
         _check_id(self.source, "edge source")
@@ -111,10 +128,17 @@ class Edge:
         if duplicates:
             raise TopologyError(f"{name} zones lists {', '.join(duplicates)} more than once")
         object.__setattr__(self, "zones", zones)
+        if (self.kind == "gap") != (self.via is not None and self.entry_polygon is not None):
+            raise TopologyError(f"{name}: a gap edge, and only one, has via and entry_polygon")
 
     @property
     def name(self) -> str:
         return f"{self.source}->{self.target}"
+
+    @property
+    def entry_area(self) -> Polygon:
+        """Where the target takes new tracks as entries from the source."""
+        return self.polygon if self.entry_polygon is None else self.entry_polygon
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,7 +150,9 @@ class Swarm:
     ``[network]`` table, untouched (the protocol layer parses it); ``telemetry``: its
     ``[telemetry]`` table, untouched (the agent parses it, ``agent.config``).
     ``footprint_tolerance_m``: how far (m) an overlap polygon may reach outside a drone's
-    nominal footprint.
+    nominal footprint. ``gaps``: the stations that may be left empty; with them and the
+    agents that relieve a station, ``edges`` holds the derived edges after the declared ones
+    (``handover/relief.py``).
     """
 
     name: str
@@ -139,6 +165,7 @@ class Swarm:
     network: dict[str, Any] = field(default_factory=dict)
     footprint_tolerance_m: float = 5.0
     telemetry: dict[str, Any] = field(default_factory=dict)
+    gaps: tuple[str, ...] = ()
     map: RoadMap = field(init=False, repr=False)  # the roads with their zones, checked
     _footprints: dict[str, Polygon] = field(init=False, repr=False)
     _edges_by_pair: dict[tuple[str, str], Edge] = field(init=False, repr=False)
@@ -167,8 +194,15 @@ class Swarm:
         tol = self.footprint_tolerance_m
         if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol >= 0.0:
             raise TopologyError(f"footprint_tolerance_m must be a number >= 0, got {tol!r}")
+        try:
+            check_stations(self.agents, self.gaps)
+        except ValueError as e:
+            raise TopologyError(str(e)) from e
         edges = tuple(self.edges)
         footprints = {a: spec.footprint() for a, spec in self.agents.items()}
+        if all(isinstance(e, Edge) for e in edges):
+            edges += derived_edges(self.agents, edges, self.zones.ids, tuple(self.gaps),
+                                   footprints)
         by_pair: dict[tuple[str, str], Edge] = {}
         for i, edge in enumerate(edges):
             self._check_edge(i, edge, by_pair, footprints)
@@ -176,6 +210,7 @@ class Swarm:
         set_ = object.__setattr__
         set_(self, "agents", dict(self.agents))
         set_(self, "edges", edges)
+        set_(self, "gaps", tuple(self.gaps))
         set_(self, "footprint_tolerance_m", float(tol))
         set_(self, "_footprints", footprints)
         set_(self, "_edges_by_pair", by_pair)
@@ -203,17 +238,27 @@ class Swarm:
                 raise TopologyError(
                     f"{where}: unknown zone {zone_id!r} (zones: {', '.join(self.zones.ids)})"
                 )
-        for agent in (edge.source, edge.target):
+        for agent, polygon in ((edge.source, edge.polygon), (edge.target, edge.entry_area)):
             footprint = footprints[agent]
-            reach_m = max(footprint.distance(Point(xy)) for xy in edge.polygon.exterior.coords)
+            reach_m = max(footprint.distance(Point(xy)) for xy in polygon.exterior.coords)
             if reach_m > self.footprint_tolerance_m:
-                outside_m2 = edge.polygon.difference(footprint).area
+                outside_m2 = polygon.difference(footprint).area
                 raise TopologyError(
                     f"{where}: overlap polygon is not inside the nominal footprint of "
                     f"{agent!r}: it reaches {_amount(reach_m)} m outside "
                     f"({_amount(outside_m2)} m^2 outside; "
                     f"footprint_tolerance_m = {self.footprint_tolerance_m})"
                 )
+
+    @property
+    def reliefs(self) -> dict[str, str]:
+        """Each relief drone's station (``AgentSpec.relieves``)."""
+        return {a: spec.relieves for a, spec in self.agents.items() if spec.relieves}
+
+    @property
+    def declared_edges(self) -> tuple[Edge, ...]:
+        """The edges of the swarm file, without the derived ones."""
+        return tuple(e for e in self.edges if e.kind == "overlap")
 
     @property
     def road(self) -> RoadFrame:

@@ -1,0 +1,100 @@
+"""Relief and gaps: the edges a swarm file implies for a drone that takes over a station, and
+for a station that may be left empty (docs/relief.md).
+
+A relief ``R`` of station ``X`` (``relieves = "X"``) gets a copy of each of ``X``'s edges, and a
+handoff edge ``X -> R`` over ``X``'s whole view. A gap station ``X`` (``[swarm] gaps``) gives
+each pair of edges ``A -> X``, ``X -> B`` a gap edge ``A -> B`` across it, used by ``B`` only
+once ``X`` is gone, and matched with the gap in its gates (``gap_params``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+from shapely.geometry import Polygon
+
+from handover.params import HandoverParams
+
+if TYPE_CHECKING:
+    from handover.topology import AgentSpec, Edge
+
+# The outgoing agent leaves once its relief claimed every vehicle it had in view, or this long
+# (data s) after it saw the relief's token: the relief's entries are decided within about 5 s.
+RELIEF_HANDOFF_S = 20.0
+# How much a vehicle's speed may change (share) while it crosses a gap: it widens the
+# longitudinal gate by this share of the gap's length.
+GAP_SPEED_TOLERANCE = 0.15
+
+
+def check_stations(agents: Mapping[str, AgentSpec], gaps: Sequence[str]) -> None:
+    """``ValueError`` naming a relief of an unknown agent or of another relief, or a gap
+    station that is not a station."""
+    for agent, spec in agents.items():
+        station = spec.relieves
+        if station is None:
+            continue
+        if station not in agents:
+            raise ValueError(f"agent {agent!r} relieves {station!r}, an unknown agent "
+                             f"(agents: {', '.join(agents)})")
+        if agents[station].relieves is not None:
+            raise ValueError(f"agent {agent!r} relieves {station!r}, itself a relief "
+                             f"(of {agents[station].relieves!r}): relieve the station")
+    if isinstance(gaps, str):
+        raise ValueError(f"swarm gaps must be a list of agent ids, got {gaps!r}")
+    stations = [a for a, spec in agents.items() if spec.relieves is None]
+    for station in gaps:
+        if station not in stations:
+            raise ValueError(f"swarm gaps names {station!r}, which is not a station "
+                             f"(stations: {', '.join(stations)})")
+
+
+def derived_edges(agents: Mapping[str, AgentSpec], edges: Sequence[Edge], zone_ids: Sequence[str],
+                  gaps: Sequence[str], footprints: Mapping[str, Polygon]) -> tuple[Edge, ...]:
+    """The relief, handoff and gap edges of the declared ``edges`` (in that order)."""
+    from handover.topology import Edge
+
+    out: list[Edge] = []
+    pairs = {(e.source, e.target) for e in edges}
+    for relief, spec in agents.items():
+        station = spec.relieves
+        if station is None:
+            continue
+        for e in edges:
+            if e.target == station and e.source != relief:
+                out.append(Edge(e.source, relief, e.polygon, e.zones, kind="relief"))
+            elif e.source == station and e.target != relief:
+                out.append(Edge(relief, e.target, e.polygon, e.zones, kind="relief"))
+        view = footprints[station].intersection(footprints[relief])
+        if isinstance(view, Polygon) and view.area > 0 and (station, relief) not in pairs:
+            out.append(Edge(station, relief, view, tuple(zone_ids), kind="handoff"))
+    for station in gaps:
+        for into in (e for e in edges if e.target == station):
+            for out_of in (e for e in edges if e.source == station):
+                zones = tuple(z for z in into.zones if z in out_of.zones)
+                if into.source == out_of.target or not zones or (
+                        into.source, out_of.target) in pairs:
+                    continue
+                out.append(Edge(into.source, out_of.target, into.polygon, zones, kind="gap",
+                                via=station, entry_polygon=out_of.polygon,
+                                gap_m=float(into.polygon.distance(out_of.polygon))))
+    return tuple(out)
+
+
+def gap_params(params: HandoverParams, gap_m: float) -> HandoverParams:
+    """The handover parameters across a gap of ``gap_m`` metres: the time gate (through the
+    calibration slack) and the TTL (through the distance to clear) grow by the time to cross
+    it, the longitudinal gate by ``GAP_SPEED_TOLERANCE`` of it, and a candidate at that gate
+    (with the largest lateral cost) still costs less than a new ID."""
+    gate_m = params.longitudinal_gate_m + GAP_SPEED_TOLERANCE * gap_m
+    weight = max(0.0, params.new_id_cost - params.lateral_gate) / gate_m
+    return replace(
+        params,
+        calibration_slack_m=params.calibration_slack_m + gap_m,
+        max_gap_s=params.max_gap_s + gap_m / max(params.heading_min_speed_mps,
+                                                 params.slow_reference_mps),
+        ttl_clear_distance_m=params.ttl_clear_distance_m + gap_m,
+        longitudinal_gate_m=gate_m,
+        longitudinal_weight_per_m=min(params.longitudinal_weight_per_m, weight),
+    )
