@@ -57,7 +57,7 @@ from agent.agent_outputs import AgentOutputs
 from agent.bad_messages import BadMessageReport
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
-from agent.relief_handoff import ReliefHandoff
+from agent.relief_handoff import ReliefHandoff, wait_to_join
 from agent.pose_feed import PoseFeed, PoseFeedParams, PoseState
 from perception.local_stage import LocalStage
 from agent.telemetry import TelemetryReader
@@ -95,7 +95,9 @@ class AgentOptions:
     clock_offset_s: error of this agent's data clock (s): a replay stamps frame ``t`` as
     ``t + clock_offset_s`` (fault injection: a drone without GPS time).
     clock_sync: probe the neighbours' clocks (every ``clock_probe_s`` wall s) and correct the
-    times of their messages by the estimated offset."""
+    times of their messages by the estimated offset.
+    join_at_s: a relief drone's agent stays off the network until this data time
+    (``agent.relief_handoff.wait_to_join``)."""
 
     speed: float | None = 1.0
     start_at_unix_s: float | None = None
@@ -110,6 +112,7 @@ class AgentOptions:
     clock_offset_s: float = 0.0
     clock_sync: bool = False
     clock_probe_s: float = 0.5
+    join_at_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
@@ -124,6 +127,8 @@ class AgentOptions:
                 raise ValueError(f"agent {name} must be finite and >= 0 s, got {value!r}")
         if not self.max_late_s >= 0:  # inf allowed, NaN not
             raise ValueError(f"agent max_late_s must be >= 0 s, got {self.max_late_s!r}")
+        if self.join_at_s is not None and not math.isfinite(self.join_at_s):
+            raise ValueError(f"agent join_at_s must be a finite data time, got {self.join_at_s!r}")
 
 
 class AgentProcess:
@@ -178,6 +183,7 @@ class AgentProcess:
 
     def run(self, stop: threading.Event) -> dict:
         wall0 = self._clock()
+        self._start_at = wait_to_join(self.options, self._start_at, self._clock, stop)
         self.bus = self._bus_factory()
         self.bus.set_buffer_provider(self.journal.answer)
         try:
@@ -207,7 +213,6 @@ class AgentProcess:
 
     def _start(self, stop: threading.Event) -> float:
         bus = self.bus
-        # A relief of this station comes up when this drone must land: not waited for.
         neighbours = bus.config.neighbours - self._relief.awaited_later
         deadline = self._clock() + self.options.peer_wait_s
         while not stop.is_set() and self._clock() < deadline:

@@ -1,13 +1,40 @@
-"""The outgoing side of a relief (docs/relief.md): when to leave the station to the drone
-that relieves it."""
+"""Both sides of a relief (docs/relief.md): when the incoming drone's agent joins the
+swarm, and when the outgoing one leaves the station to it."""
 
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from handover.messages import Claim, PeerState
 from handover.relief import RELIEF_HANDOFF_S
 from handover.topology import Swarm
+
+if TYPE_CHECKING:
+    from agent.agent_process import AgentOptions
+
+START_POLL_S = 0.02  # how often the launcher's start file is looked for
+
+
+def wait_to_join(options: AgentOptions, start_at: float | None, clock: Callable[[], float],
+                 stop: threading.Event) -> float | None:
+    """Hold a relief drone's agent off the network until ``options.join_at_s`` (data time
+    of a paced replay): its liveliness token is what tells the station's drone to hand over.
+    Returns the start time (unix s of data time 0) if it had to read it from the start file."""
+    if options.join_at_s is None or options.speed is None:
+        return start_at
+    deadline = clock() + options.start_wait_s
+    while start_at is None and options.start_file is not None and not stop.is_set() \
+            and clock() < deadline:
+        try:
+            start_at = float(options.start_file.read_text(encoding="utf-8"))
+        except (OSError, ValueError):  # not there yet
+            stop.wait(START_POLL_S)
+    if start_at is not None:
+        stop.wait(max(0.0, start_at + options.join_at_s / options.speed - clock()))
+    return start_at
 
 
 class ReliefHandoff:
@@ -18,6 +45,7 @@ class ReliefHandoff:
 
     def __init__(self, agent: str, swarm: Swarm) -> None:
         self._mine = {r for r, station in swarm.reliefs.items() if station == agent}
+        self._reliefs = set(swarm.reliefs) - {agent}
         self.incoming: str | None = None
         self._since = math.nan
         self._to_hand: set[str] | None = None  # the gids in view when the relief came
@@ -26,8 +54,8 @@ class ReliefHandoff:
 
     @property
     def awaited_later(self) -> set[str]:
-        """Neighbours not waited for at start: the drones that would relieve this one."""
-        return set(self._mine)
+        """Neighbours not waited for at start: relief drones come when a station must land."""
+        return set(self._reliefs)
 
     def peer(self, state: PeerState, now: float) -> None:
         if state.alive and state.agent in self._mine and self.incoming is None:

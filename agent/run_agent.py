@@ -86,6 +86,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-late", type=float, default=1.0, metavar="S",
                         help="skip a paced frame due more than S wall seconds ago, to rejoin "
                         "the present after a stall (default 1; inf: process every frame)")
+    parser.add_argument("--join-at", type=float, metavar="T",
+                        help="stay off the network until data time T of the paced replay: "
+                        "a drone that relieves a station (`relieves` in the swarm file) joins "
+                        "then, and the station's drone hands it its vehicles and leaves")
     parser.add_argument("--zenoh-config", help="Zenoh config profile (JSON5), e.g. deploy/ TLS")
     parser.add_argument("--peer-wait", type=float, default=10.0, metavar="S",
                         help="seconds to wait at start for the neighbours (default 10)")
@@ -248,6 +252,7 @@ def run(args: argparse.Namespace) -> int:
             telemetry_epoch_s=args.telemetry_epoch or 0.0, max_late_s=args.max_late,
             peer_wait_s=args.peer_wait, drain=not args.no_drain,
             clock_offset_s=args.clock_offset, clock_sync=args.clock_sync,
+            join_at_s=args.join_at,
             pose=_pose_params(args, settings))
     except ValueError as e:
         raise CliError(str(e)) from e

@@ -239,10 +239,13 @@ class UpstreamAlignments:
             return self._roads.zones.ids[z] if z >= 0 else None
         return zone
 
-    def correct(self, entry: Entry, now: float) -> Entry:
-        """``entry`` in its one upstream's frame; as it is when it may come from several (a
-        grid's corner), no estimate exists or this mode does not align."""
-        edge = self.edges.get(entry.upstreams[0]) if len(entry.upstreams) == 1 else None
+    def correct(self, entry: Entry, now: float, upstream: str | None = None) -> Entry:
+        """``entry`` in its one upstream's frame (or ``upstream``'s, of several that are one
+        place: a station and its relief); as it is when it may come from several (a grid's
+        corner), no estimate exists or this mode does not align."""
+        if upstream is None and len(entry.upstreams) == 1:
+            upstream = entry.upstreams[0]
+        edge = self.edges.get(upstream) if upstream is not None else None
         # An entry of no zone (an offset put it on the side of the other direction) is
         # measured on its nearest road: corrected there.
         segment = self._road(entry.zone) if entry.zone else entry.segment

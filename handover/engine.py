@@ -49,7 +49,7 @@ from handover.messages import (
 from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
-from handover.relief import gap_params
+from handover.relief import edge_in_use, flying_upstream, relief_and_gap_upstreams
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -121,14 +121,11 @@ class HandoverEngine:
         self._id_prefix = agent_id if epoch == 0 else f"{agent_id}.{epoch}"
         self._upstream_edges = swarm.upstream_edges(agent_id)
         self._downstream_edges = swarm.downstream_edges(agent_id)
-        self._entry_areas = [e.entry_area.buffer(params.entry_margin_m)
-                             for e in self._upstream_edges]
+        self._entry_areas = [e.entrance.buffer(params.entry_margin_m) for e in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
-        # A gap edge's offers are of the far side of the gap: nothing of this view to align.
-        self._alignments = UpstreamAlignments(swarm.map, {
-            e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
-            if e.kind != "gap"
+        self._alignments = UpstreamAlignments(swarm.map, {  # a gap's far side: nothing to align
+            e.source: a for e, a in zip(self._upstream_edges, self._entry_areas) if e.kind != "gap"
         } if params.strategy.aligns_overlaps else {})
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
@@ -138,11 +135,8 @@ class HandoverEngine:
             )
             for edge in self._upstream_edges
         }
-        for relief in swarm.reliefs.keys() & self.upstreams.keys():
-            self.upstreams[relief].alive = False  # not waited for until its token is seen
-        # Upstreams across an empty station: matched with the gap in the gates, once it is gone.
-        self._gap_params = {e.source: gap_params(params, e.gap_m)
-                            for e in self._upstream_edges if e.kind == "gap"}
+        self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
+                                                    params)
         self._identity = IdentityPolicy(swarm, self._view, params)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
@@ -263,7 +257,7 @@ class HandoverEngine:
             edge.source
             for edge, area in zip(self._upstream_edges, self._entry_areas)
             if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
-            and (edge.via is None or self._station_gone(edge.via))
+            and edge_in_use(edge, self.upstreams)
         )
         continued = self._identity.start(obs.local_id, s, d, zone, now, entering=bool(upstreams))
         if continued is not None:
@@ -281,11 +275,6 @@ class HandoverEngine:
         window = math.floor(now / self.params.joint_window_s)
         horizon = (window + 1) * self.params.joint_window_s + self.params.time_gate_s
         self._pending.setdefault((horizon, window, 1), []).append(entry)
-
-    def _station_gone(self, station: str) -> bool:
-        """Whether the station a gap edge crosses has left (its liveliness lost)."""
-        view = self.upstreams.get(station)
-        return view is not None and view.alive is False
 
     def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
         """Zone and heading of a new track firm up over its first frames (data time only)."""
@@ -367,7 +356,8 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        entries = [self._alignments.correct(self._frozen(p), now) for p in pending]
+        entries = [self._alignments.correct(self._frozen(p), now, flying_upstream(
+            p.upstreams, self._swarm.reliefs, self.upstreams)) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []

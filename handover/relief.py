@@ -18,7 +18,8 @@ from shapely.geometry import Polygon
 from handover.params import HandoverParams
 
 if TYPE_CHECKING:
-    from handover.topology import AgentSpec, Edge
+    from handover.offers import UpstreamView
+    from handover.topology import AgentSpec, Edge, Swarm
 
 # The outgoing agent leaves once its relief claimed every vehicle it had in view, or this long
 # (data s) after it saw the relief's token: the relief's entries are decided within about 5 s.
@@ -80,6 +81,40 @@ def derived_edges(agents: Mapping[str, AgentSpec], edges: Sequence[Edge], zone_i
                                 via=station, entry_polygon=out_of.polygon,
                                 gap_m=float(into.polygon.distance(out_of.polygon))))
     return tuple(out)
+
+
+def edge_in_use(edge: Edge, views: Mapping[str, UpstreamView]) -> bool:
+    """Whether a new track may come over ``edge`` now: a relief's once its token is seen, a
+    gap edge once the station it crosses has left (its token lost)."""
+    if edge.kind == "relief":
+        return views[edge.source].alive is True
+    if edge.kind == "gap":
+        station = views.get(edge.via)
+        return station is not None and station.alive is False
+    return True
+
+
+def flying_upstream(upstreams: Sequence[str], reliefs: Mapping[str, str],
+                    views: Mapping[str, UpstreamView]) -> str | None:
+    """Of an entry's upstreams that are one station and its reliefs (one place), the one
+    whose frame it is aligned with: the relief once the station is gone, else the station.
+    None when the upstreams are not so (one upstream, or several places)."""
+    if len(upstreams) < 2 or len({reliefs.get(u, u) for u in upstreams}) > 1:
+        return None
+    flying = [u for u in upstreams if views[u].alive is not False]
+    stations = [u for u in flying if u not in reliefs]
+    return (stations or flying or list(upstreams))[0]
+
+
+def relief_and_gap_upstreams(swarm: Swarm, edges: Sequence[Edge],
+                             views: Mapping[str, UpstreamView],
+                             params: HandoverParams) -> dict[str, HandoverParams]:
+    """An engine's upstreams (``edges`` into it, their ``views``): a relief's view starts
+    gone (not waited for until its token is seen); returns the parameters of each upstream
+    across a gap (``gap_params``), by its name."""
+    for relief in swarm.reliefs.keys() & views.keys():
+        views[relief].alive = False
+    return {e.source: gap_params(params, e.gap_m) for e in edges if e.kind == "gap"}
 
 
 def gap_params(params: HandoverParams, gap_m: float) -> HandoverParams:

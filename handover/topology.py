@@ -136,7 +136,7 @@ class Edge:
         return f"{self.source}->{self.target}"
 
     @property
-    def entry_area(self) -> Polygon:
+    def entrance(self) -> Polygon:
         """Where the target takes new tracks as entries from the source."""
         return self.polygon if self.entry_polygon is None else self.entry_polygon
 
@@ -238,7 +238,7 @@ class Swarm:
                 raise TopologyError(
                     f"{where}: unknown zone {zone_id!r} (zones: {', '.join(self.zones.ids)})"
                 )
-        for agent, polygon in ((edge.source, edge.polygon), (edge.target, edge.entry_area)):
+        for agent, polygon in ((edge.source, edge.polygon), (edge.target, edge.entrance)):
             footprint = footprints[agent]
             reach_m = max(footprint.distance(Point(xy)) for xy in polygon.exterior.coords)
             if reach_m > self.footprint_tolerance_m:

@@ -29,7 +29,7 @@ import tempfile
 import threading
 import time
 from contextlib import nullcontext
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import TextIO
 
@@ -48,9 +48,12 @@ class FleetError(Exception):
 
 
 def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
-              live_table: bool = False, progress=None, web: str | None = None) -> dict:
+              live_table: bool = False, progress=None, web: str | None = None,
+              event=None) -> dict:
     """Run the fleet once and return the report (see the module doc); with ``web``
-    (``[HOST:]PORT``) the monitor also serves the live map there while the agents run."""
+    (``[HOST:]PORT``) the monitor also serves the live map there while the agents run;
+    ``event``: a ``relief_runs.StationEvent`` (``--swap``, ``--gap``), whose station must be
+    one of the world's (``ValueError``) and whose figures go under ``"relief"``."""
     from agent.monitor import Monitor, start_web_map, watch
     from protocol.zenoh_bus import SwarmListener
     from sim_fleet.evaluation.harness import (
@@ -63,6 +66,8 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
     say = progress or (lambda line: None)
     say("building the world (traffic, drones, detections, telemetry)")
     world = build_world(world_config)
+    if event is not None:
+        fleet_config = _with_event(world, fleet_config, event)
     frames = fleet_config.mode == "frames"
     monitor, stop, thread = Monitor(), threading.Event(), None
     if frames:
@@ -94,6 +99,8 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
                         "on_ingest": None if live_map is None else live_map.update})
             thread.start()
         try:
+            if event is not None:
+                _run_event(fleet, event, say)
             codes = fleet.wait()
         finally:
             stop.set()
@@ -110,11 +117,15 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
         tail = log.read_text(encoding="utf-8", errors="replace")[-LOG_TAIL_CHARS:]
         raise FleetError(f"agent {agent} exited with {failed[agent]} ({log}):\n{tail}")
     output = gather(fleet)
-    metrics = score(world, fleet_stage(fleet),
+    fleet_tracks_stage = fleet_stage(fleet)
+    metrics = score(world, fleet_tracks_stage,
                     MethodResult("skyrelay", output.all_gids(), output.all_assignments()))
     reference_metrics = score(world, stage, reference)
     c = world_config
+    relief = None if event is None else _event_figures(world, fleet_tracks_stage,
+                                                       output.all_gids(), event)
     return {
+        **({} if relief is None else {"relief": relief}),
         "skyrelay": nan_to_none(metrics),
         "scenario": str(c.trajectories) if c.trajectories else c.scenario,
         "settings": {"duration_s": c.duration_s, "seed": c.seed,
@@ -136,6 +147,47 @@ def run_fleet(world_config, fleet_config, *, monitor_out: TextIO | None = None,
     }
 
 
+def _with_event(world, fleet_config, event):
+    """The fleet's settings for ``event``: a relief drone of its station, or a gap station."""
+    from sim_fleet.fleet.relief_runs import check_event
+
+    check_event(event, world.swarm)
+    if event.kind == "swap":
+        return replace(fleet_config, reliefs={event.relief: event.station})
+    return replace(fleet_config, gaps=(event.station,))
+
+
+def _run_event(fleet, event, say) -> None:
+    """Start the relief now, to join the swarm at the event's time (the station leaves by
+    itself once it has handed over); or at that time stop the station (SIGTERM: it leaves
+    cleanly, its token goes)."""
+    import signal
+
+    at = _event_time(fleet.world, event)
+    if event.kind == "swap":
+        say(f"{event.relief} comes to relieve {event.station} at {event.at_s:g} s")
+        fleet.start_relief(event.relief, at)
+        return
+    threading.Event().wait(max(0.0, fleet.start_at + at / fleet.config.speed - time.time()))
+    say(f"{event.station} leaves at {event.at_s:g} s; nobody replaces it")
+    fleet.send_signal(event.station, signal.SIGTERM)
+
+
+def _event_time(world, event) -> float:
+    """The event's data time: ``T`` s after the run's first frame."""
+    return float(world.frame_times[0]) + event.at_s
+
+
+def _event_figures(world, stage, gids, event) -> dict:
+    from sim_fleet.fleet.relief_runs import gap_figures, swap_figures
+
+    if event.kind == "swap":
+        return {"swap": f"{event.station}@{event.at_s:g}", "relief": event.relief,
+                **swap_figures(stage, gids, event.station)}
+    return {"gap": f"{event.station}@{event.at_s:g}", **gap_figures(
+        world.swarm, stage, gids, event.station, _event_time(world, event))}
+
+
 def _watch(watch, listener, monitor, stop, out, live_table, **options) -> None:
     """The monitor's loop in its thread; with no ``out`` (the live map alone) nothing prints."""
     try:
@@ -154,6 +206,15 @@ def table(report: dict) -> str:
     rows.append(f"parity with the in-process run: {100.0 * parity:.1f} %   ({f['drones']} "
                 f"agents, {report['settings']['duration_s']:g} s of traffic at {f['speed']:g}x, "
                 f"{f['wall_s']:.1f} s wall)")
+    relief = report.get("relief")
+    if relief and "swap" in relief:
+        rows.append(f"swap {relief['swap']}: {relief['relief']} took over; of {relief['in_view']} "
+                    f"vehicles in view during the handoff, {relief['kept']} kept their ID, "
+                    f"{relief['lost']} lost it, {relief['unseen']} not seen by the relief")
+    elif relief:
+        hosr = "n/a" if relief["hosr"] is None else f"{100.0 * relief['hosr']:.1f} %"
+        rows.append(f"gap {relief['gap']}: HOSR across the empty station {hosr} "
+                    f"({relief['kept']} of {relief['transits']} transits)")
     return "\n".join(rows)
 
 
@@ -220,6 +281,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-monitor", action="store_true", help="do not show the monitor")
     parser.add_argument("--web", metavar="[HOST:]PORT",
                         help="serve the live map (skyrelay monitor --web) while the agents run")
+    station = parser.add_mutually_exclusive_group()
+    station.add_argument("--swap", metavar="AGENT@T",
+                         help="T s into the run a relief drone takes over AGENT's station: "
+                         "AGENT hands it its vehicles and lands (docs/relief.md)")
+    station.add_argument("--gap", metavar="AGENT@T",
+                         help="AGENT leaves T s into the run and nobody replaces it: its "
+                         "neighbours hand over across the empty station")
     parser.add_argument("--json", metavar="OUT", help="write the report as JSON")
     parser.add_argument("--report", metavar="DIR", help="write a markdown summary")
     parser.add_argument("--video", type=Path, metavar="OUT.mp4",
@@ -250,6 +318,15 @@ def run(args: argparse.Namespace) -> int:
                                    roads=args.roads, pose_error=pose_error(args))
     except ValueError as e:
         raise CliError(str(e)) from e
+    event = None
+    for kind in ("swap", "gap"):
+        if getattr(args, kind) is not None:
+            from sim_fleet.fleet.relief_runs import parse_event
+
+            try:
+                event = parse_event(kind, getattr(args, kind), args.duration)
+            except ValueError as e:
+                raise CliError(str(e)) from e
     if args.web is not None:
         from agent.web_map import parse_web_address
 
@@ -283,7 +360,7 @@ def run(args: argparse.Namespace) -> int:
                 world_config, fleet_config,
                 monitor_out=None if args.no_monitor else sys.stdout,
                 live_table=sys.stdout.isatty(),
-                progress=say, web=args.web)
+                progress=say, web=args.web, event=event)
         except ValueError as e:
             raise CliError(str(e)) from e
         except (FleetError, RuntimeError) as e:  # an agent failed to start or to finish

@@ -14,7 +14,7 @@ import json
 import os
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +23,10 @@ from handover.camera import CameraSpec
 from handover.engine import Assignment
 from sim_fleet.evaluation.harness import LocalStage
 from sim_fleet.fleet.launcher import EPOCH_TRACK_STRIDE, Fleet
+from sim_fleet.fleet.relief_runs import RELIEF_EPOCH
 from sim_fleet.evaluation.local_tracking import DroneTracks
 from sim_fleet.evaluation.motformat import MotTable
-from sim_fleet.evaluation.truth_matching import match_tracks_to_truth
+from sim_fleet.evaluation.truth_matching import TrackTruth, match_tracks_to_truth
 from sim_fleet.world import World
 
 
@@ -89,7 +90,19 @@ def _video_detections(video: Path, camera: CameraSpec, gsds: list[float], spec: 
 
 
 def gather(fleet: Fleet) -> FleetOutput:
-    return read_output({agent: run.out_dir for agent, run in fleet.runs.items()})
+    """What the agents wrote; a relief's assignments are its station's from epoch
+    ``RELIEF_EPOCH`` on, and IDs it handed over its station's (its summaries stay its own)."""
+    output = read_output({agent: run.out_dir for agent, run in fleet.runs.items()})
+    reliefs = fleet.reliefs
+    for relief, station in reliefs.items():
+        output.assignments[station].update(
+            {RELIEF_EPOCH + e: items for e, items in output.assignments.pop(relief).items()})
+    if reliefs:
+        for epochs in output.assignments.values():
+            for items in epochs.values():
+                items[:] = [replace(a, upstream=reliefs[a.upstream]) if a.upstream in reliefs
+                            else a for a in items]
+    return output
 
 
 def read_output(out_dirs: Mapping[str, Path]) -> FleetOutput:
@@ -115,20 +128,31 @@ def read_output(out_dirs: Mapping[str, Path]) -> FleetOutput:
 
 
 def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
-    """The local tracks the agents wrote (every epoch, ids shifted as in ``all_gids``)."""
-    return {agent: read_tracks(run.out_dir / "tracks.csv", agent)
-            for agent, run in fleet.runs.items()}
+    """The local tracks the agents wrote (every epoch, ids shifted as in ``all_gids``; a
+    relief's as its station's, from epoch ``RELIEF_EPOCH`` on)."""
+    paths = {agent: [(run.out_dir / "tracks.csv", 0)] for agent, run in fleet.runs.items()
+             if agent not in fleet.reliefs}
+    for relief, station in fleet.reliefs.items():
+        path = fleet.runs[relief].out_dir / "tracks.csv"
+        if path.exists():  # a relief that was never started wrote nothing
+            paths[station].append((path, RELIEF_EPOCH))
+    return {agent: read_tracks(files[0][0], agent, more=files[1:])
+            for agent, files in paths.items()}
 
 
-def read_tracks(path: Path, agent: str) -> DroneTracks:
-    """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``)."""
-    with open(path, encoding="utf-8") as f:
-        reader = csv.DictReader(f)
-        # Older files end before ``late`` or ``coasted``: their rows were all on time, or all
-        # sightings.
-        fields = reader.fieldnames or ()
-        last = next((name for name in ("late", "coasted") if name in fields), "moving")
-        rows = [r for r in reader if r.get(last) in ("0", "1")]  # whole rows
+def read_tracks(path: Path, agent: str, more: list[tuple[Path, int]] = ()) -> DroneTracks:
+    """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``), followed by
+    the rows of ``more`` files, each ``(path, epoch offset)``."""
+    rows = []
+    for file, offset in [(path, 0), *more]:
+        with open(file, encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            # Older files end before ``late`` or ``coasted``: their rows were all on time, or
+            # all sightings.
+            fields = reader.fieldnames or ()
+            last = next((name for name in ("late", "coasted") if name in fields), "moving")
+            rows += [{**r, "epoch": str(int(r["epoch"]) + offset)} if offset else r
+                     for r in reader if r.get(last) in ("0", "1")]  # whole rows
     col = {name: np.array([float(r.get(name, 0)) for r in rows]) for name in (
         "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",
         "heading_rad", "moving", "coasted", "late")}
@@ -148,11 +172,27 @@ def fleet_stage(fleet: Fleet) -> LocalStage:
 
 
 def tracks_stage(world: World, tracks: dict[str, DroneTracks]) -> LocalStage:
-    """Agents' local tracks (``read_tracks``) with the ground truth of ``world`` they followed."""
-    truth = {a: match_tracks_to_truth(tracks[a].seen(), world.outputs[a].gt,
-                                      world.outputs[a].gt_to_vehicle, world.frame_times)
-             for a in tracks}
+    """Agents' local tracks (``read_tracks``) with the ground truth of ``world`` they followed.
+    A station's drone and its relief are matched to the truth apart: both track the same
+    vehicles while one hands over to the other, and one frame's truth matches one track."""
+    truth = {}
+    for a, drone in tracks.items():
+        seen = drone.seen()
+        relief = seen.track_id >= RELIEF_EPOCH * EPOCH_TRACK_STRIDE
+        parts = [match_tracks_to_truth(_rows(seen, keep), world.outputs[a].gt,
+                                       world.outputs[a].gt_to_vehicle, world.frame_times)
+                 for keep in (~relief, relief) if keep.any()]
+        truth[a] = parts[0] if len(parts) == 1 else TrackTruth(
+            {**parts[0].vehicle_of, **parts[1].vehicle_of}, {**parts[0].span, **parts[1].span},
+            parts[0].vehicle_first_seen)  # of the truth alone, the same in both
     return LocalStage(tracks, truth)
+
+
+def _rows(tracks: DroneTracks, keep: np.ndarray) -> DroneTracks:
+    if keep.all():
+        return tracks
+    return DroneTracks(tracks.drone_id, *(getattr(tracks, f.name)[keep]
+                                          for f in fields(DroneTracks)[1:]))
 
 
 def parity(reference: Mapping[str, Mapping[int, str]], fleet: Mapping[str, Mapping[int, str]]

@@ -48,6 +48,7 @@ from sim_fleet.drones.noise import write_drone_output
 from sim_fleet.drones.swarm_layout import DEFAULT_FOOTPRINT_TOLERANCE_M, toml_text
 from sim_fleet.drones.recording import EPOCH_UNIX_S, drone_frames, telemetry_emitter
 from sim_fleet.fleet.progress import FrameProgress
+from sim_fleet.fleet.relief_runs import with_reliefs
 from sim_fleet.render.video import write_mp4
 from sim_fleet.world import World
 
@@ -73,7 +74,10 @@ class FleetConfig:
     mavlink_key: a MAVLink 2 signing key file (``agent.mavlink_key``): the simulated drones
     sign their telemetry with it and the agents get it as ``--mavlink-key``.
     telemetry_gaps: per agent, a span of data time ``(from_s, to_s)`` in which its drone's
-    live telemetry sends nothing (a fault: telemetry that stops mid-flight)."""
+    live telemetry sends nothing (a fault: telemetry that stops mid-flight).
+    reliefs: relief drone -> the station it may take over (docs/relief.md): in the swarm file,
+    with the station's pose, detections and telemetry, started only by ``start_relief``.
+    gaps: the stations that may be left empty (the swarm file's ``[swarm] gaps``)."""
 
     work_dir: Path
     speed: float = 4.0
@@ -92,6 +96,8 @@ class FleetConfig:
     agent_args: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     mavlink_key: Path | None = None
     telemetry_gaps: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    reliefs: Mapping[str, str] = field(default_factory=dict)
+    gaps: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and 0 < self.speed <= 50):
@@ -194,8 +200,8 @@ def footprint_tolerance_m(world: World) -> float:
 
 
 def _same_edges(a: Swarm, b: Swarm) -> bool:
-    return [(e.source, e.target, e.zones, e.polygon.wkt) for e in a.edges] == [
-        (e.source, e.target, e.zones, e.polygon.wkt) for e in b.edges]
+    return [(e.source, e.target, e.zones, e.polygon.wkt) for e in a.declared_edges] == [
+        (e.source, e.target, e.zones, e.polygon.wkt) for e in b.declared_edges]
 
 
 @dataclass
@@ -223,8 +229,12 @@ class Fleet:
         root = Path(config.work_dir)
         root.mkdir(parents=True, exist_ok=True)
         self.root = root
-        endpoints = [f"tcp/127.0.0.1:{p}" for p in free_ports(len(self.agents))]
-        mapping = fleet_swarm_mapping(world, endpoints)
+        self.reliefs = dict(config.reliefs)
+        endpoints = [f"tcp/127.0.0.1:{p}"
+                     for p in free_ports(len(self.agents) + len(self.reliefs))]
+        mapping = with_reliefs(fleet_swarm_mapping(world, endpoints), self.reliefs,
+                               tuple(config.gaps),
+                               dict(zip(self.reliefs, endpoints[len(self.agents):])))
         swarm = parse_swarm(mapping, footprint_tolerance_m=footprint_tolerance_m(world))
         if not _same_edges(swarm, world.swarm):
             raise RuntimeError("the regenerated swarm file differs from the world's swarm")
@@ -236,12 +246,12 @@ class Fleet:
                                           encoding="utf-8")
         self._connect: dict[str, dict[str, str]] = {}  # agent -> peer -> endpoint (connect_via)
         self._swarm_paths: dict[str, Path] = {}  # the swarm files of those agents
-        self.endpoints = dict(zip(self.agents, endpoints))
+        self.endpoints = dict(zip([*self.agents, *self.reliefs], endpoints))
         try:
             self.signing_key = None if config.mavlink_key is None else read_key(config.mavlink_key)
         except KeyFileError as e:
             raise ValueError(str(e)) from e
-        udp_ports = free_ports(len(self.agents), socket.SOCK_DGRAM)
+        udp_ports = free_ports(len(self.agents) + len(self.reliefs), socket.SOCK_DGRAM)
         self.runs: dict[str, AgentRun] = {}
         for i, agent in enumerate(self.agents):
             drone_dir = write_drone_output(world.outputs[agent], root / "drones")
@@ -256,6 +266,12 @@ class Fleet:
                 mav_in, mav_out = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
             self.runs[agent] = AgentRun(agent, root / "agents" / agent,
                                         self._source(agent, drone_dir), mav_in, mav_out)
+        # A relief drone flies its station: the same camera at the same place sees the same.
+        for port, (relief, station) in zip(udp_ports[len(self.agents):], self.reliefs.items()):
+            mav = ((f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}")
+                   if config.telemetry == "udp" else (self.runs[station].mavlink_in, None))
+            self.runs[relief] = AgentRun(relief, root / "agents" / relief,
+                                         self.runs[station].source_args, *mav)
         self.start_file = root / "start"
         self.start_at: float | None = None
         self._stop = threading.Event()
@@ -306,21 +322,27 @@ class Fleet:
         self.start_file.unlink(missing_ok=True)
         # The telemetry is encoded while the agents start: 50 drones' streams encoded after
         # the start time is set would miss their first frames.
-        for i, agent in enumerate(self.agents):
+        for agent in [*self.agents, *self.reliefs]:
             if self.runs[agent].mavlink_out is not None:
-                thread = threading.Thread(target=self._send_telemetry, args=(i, agent),
+                station = self.reliefs.get(agent, agent)
+                thread = threading.Thread(target=self._send_telemetry,
+                                          args=(self.agents.index(station), agent, station),
                                           name=f"mavlink-{agent}", daemon=True)
                 thread.start()
                 self._threads.append(thread)
         for agent in self.agents:
             (self.runs[agent].out_dir / "ready").unlink(missing_ok=True)
             self.start_agent(agent)
-        wait_until_ready({a: (r.process, r.out_dir) for a, r in self.runs.items()},
+        wait_until_ready({a: (self.runs[a].process, self.runs[a].out_dir) for a in self.agents},
                          self.config.startup_timeout_s)
         self.start_at = time.time() + self.config.start_lead_s
         write_start_time(self.start_file, self.start_at)
         self._started.set()
         return self.start_at
+
+    def start_relief(self, relief: str, join_at_s: float) -> subprocess.Popen:
+        """Start a relief drone's agent, which joins the swarm at data time ``join_at_s``."""
+        return self.start_agent(relief, ("--join-at", repr(join_at_s)))
 
     def connect_via(self, agent: str, peer: str, endpoint: str) -> None:
         """From the next (re)start on, ``agent`` reaches ``peer`` at ``endpoint``."""
@@ -358,8 +380,9 @@ class Fleet:
         run.starts += 1
         return run.process
 
-    def _send_telemetry(self, i: int, agent: str) -> None:
-        poses = self.world.believed_poses[agent]
+    def _send_telemetry(self, i: int, agent: str, station: str) -> None:
+        """Drone ``i``'s telemetry (of ``station``'s poses) to ``agent``'s port."""
+        poses = self.world.believed_poses[station]
         emitter = telemetry_emitter(self.world, i, self.signing_key)
         packets = emitter.packets(poses.t, poses.poses())
         if agent in self.config.telemetry_gaps:
