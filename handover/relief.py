@@ -118,17 +118,19 @@ def relief_and_gap_upstreams(swarm: Swarm, edges: Sequence[Edge],
 
 
 def gap_params(params: HandoverParams, gap_m: float) -> HandoverParams:
-    """The handover parameters across a gap of ``gap_m`` metres: the time gate (through the
-    calibration slack) and the TTL (through the distance to clear) grow by the time to cross
-    it, the longitudinal gate by ``GAP_SPEED_TOLERANCE`` of it, and a candidate at that gate
-    (with the largest lateral cost) still costs less than a new ID."""
+    """The handover parameters across a gap of ``gap_m`` metres: the time gate grows by the
+    time to cross it at the slowest speed a heading is trusted at (an entry's own speed is
+    often not known yet when it is decided; the offer's speed carries its sample across, and
+    the longitudinal gate judges that), the TTL by the distance (its time to clear), the
+    longitudinal gate by ``GAP_SPEED_TOLERANCE`` of it, and a candidate at that gate (with
+    the largest lateral cost) still costs less than a new ID."""
     gate_m = params.longitudinal_gate_m + GAP_SPEED_TOLERANCE * gap_m
     weight = max(0.0, params.new_id_cost - params.lateral_gate) / gate_m
+    crossing_s = gap_m / max(params.heading_min_speed_mps, params.slow_reference_mps)
     return replace(
         params,
-        calibration_slack_m=params.calibration_slack_m + gap_m,
-        max_gap_s=params.max_gap_s + gap_m / max(params.heading_min_speed_mps,
-                                                 params.slow_reference_mps),
+        time_gate_s=params.time_gate_s + crossing_s,
+        max_gap_s=params.max_gap_s + crossing_s,
         ttl_clear_distance_m=params.ttl_clear_distance_m + gap_m,
         longitudinal_gate_m=gate_m,
         longitudinal_weight_per_m=min(params.longitudinal_weight_per_m, weight),
