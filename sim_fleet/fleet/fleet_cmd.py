@@ -153,21 +153,21 @@ def _with_event(world, fleet_config, event):
 
     check_event(event, world.swarm)
     if event.kind == "swap":
-        return replace(fleet_config, reliefs={event.relief: event.station})
+        return replace(fleet_config, reliefs={event.relief: event.station},
+                       relief_join_s={event.relief: _event_time(world, event)})
     return replace(fleet_config, gaps=(event.station,))
 
 
 def _run_event(fleet, event, say) -> None:
-    """Start the relief now, to join the swarm at the event's time (the station leaves by
-    itself once it has handed over); or at that time stop the station (SIGTERM: it leaves
-    cleanly, its token goes)."""
+    """A swap: the relief, started with the others, joins at its time by itself, and the
+    station leaves once it has handed over. A gap: at its time, stop the station (SIGTERM:
+    it leaves cleanly, its token goes)."""
     import signal
 
-    at = _event_time(fleet.world, event)
     if event.kind == "swap":
         say(f"{event.relief} comes to relieve {event.station} at {event.at_s:g} s")
-        fleet.start_relief(event.relief, at)
         return
+    at = _event_time(fleet.world, event)
     threading.Event().wait(max(0.0, fleet.start_at + at / fleet.config.speed - time.time()))
     say(f"{event.station} leaves at {event.at_s:g} s; nobody replaces it")
     fleet.send_signal(event.station, signal.SIGTERM)

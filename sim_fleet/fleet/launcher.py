@@ -76,7 +76,8 @@ class FleetConfig:
     telemetry_gaps: per agent, a span of data time ``(from_s, to_s)`` in which its drone's
     live telemetry sends nothing (a fault: telemetry that stops mid-flight).
     reliefs: relief drone -> the station it may take over (docs/relief.md): in the swarm file,
-    with the station's pose, detections and telemetry, started only by ``start_relief``.
+    with the station's pose, detections and telemetry; relief_join_s: the data time each joins
+    (``agent --join-at``; a relief without one is started by the caller, ``start_agent``).
     gaps: the stations that may be left empty (the swarm file's ``[swarm] gaps``)."""
 
     work_dir: Path
@@ -97,6 +98,7 @@ class FleetConfig:
     mavlink_key: Path | None = None
     telemetry_gaps: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     reliefs: Mapping[str, str] = field(default_factory=dict)
+    relief_join_s: Mapping[str, float] = field(default_factory=dict)
     gaps: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -333,16 +335,14 @@ class Fleet:
         for agent in self.agents:
             (self.runs[agent].out_dir / "ready").unlink(missing_ok=True)
             self.start_agent(agent)
+        for relief, join_at_s in self.config.relief_join_s.items():  # off the network till then
+            self.start_agent(relief, ("--join-at", repr(join_at_s)))
         wait_until_ready({a: (self.runs[a].process, self.runs[a].out_dir) for a in self.agents},
                          self.config.startup_timeout_s)
         self.start_at = time.time() + self.config.start_lead_s
         write_start_time(self.start_file, self.start_at)
         self._started.set()
         return self.start_at
-
-    def start_relief(self, relief: str, join_at_s: float) -> subprocess.Popen:
-        """Start a relief drone's agent, which joins the swarm at data time ``join_at_s``."""
-        return self.start_agent(relief, ("--join-at", repr(join_at_s)))
 
     def connect_via(self, agent: str, peer: str, endpoint: str) -> None:
         """From the next (re)start on, ``agent`` reaches ``peer`` at ``endpoint``."""
