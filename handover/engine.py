@@ -257,7 +257,7 @@ class HandoverEngine:
             edge.source
             for edge, area in zip(self._upstream_edges, self._entry_areas)
             if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
-            and edge_in_use(edge, self.upstreams)
+            and edge_in_use(edge, self.upstreams, self._swarm.reliefs)
         )
         continued = self._identity.start(obs.local_id, s, d, zone, now, entering=bool(upstreams))
         if continued is not None:

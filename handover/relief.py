@@ -83,10 +83,11 @@ def derived_edges(agents: Mapping[str, AgentSpec], edges: Sequence[Edge], zone_i
     return tuple(out)
 
 
-def edge_in_use(edge: Edge, views: Mapping[str, UpstreamView]) -> bool:
-    """Whether a new track may come over ``edge`` now: a relief's once its token is seen, a
-    gap edge once the station it crosses has left (its token lost)."""
-    if edge.kind == "relief":
+def edge_in_use(edge: Edge, views: Mapping[str, UpstreamView],
+                reliefs: Mapping[str, str]) -> bool:
+    """Whether a new track may come over ``edge`` now: from a relief once its token is seen,
+    across a gap once the station it crosses has left (its token lost)."""
+    if edge.source in reliefs:
         return views[edge.source].alive is True
     if edge.kind == "gap":
         station = views.get(edge.via)
