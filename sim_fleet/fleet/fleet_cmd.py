@@ -324,7 +324,7 @@ def run(args: argparse.Namespace) -> int:
             from sim_fleet.fleet.relief_runs import parse_event
 
             try:
-                event = parse_event(kind, getattr(args, kind), args.duration)
+                event = parse_event(kind, getattr(args, kind), args.duration, args.drones)
             except ValueError as e:
                 raise CliError(str(e)) from e
     if args.web is not None:

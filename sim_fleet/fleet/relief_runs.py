@@ -38,8 +38,10 @@ class StationEvent:
         return f"{self.station}r"
 
 
-def parse_event(kind: str, text: str, duration_s: float) -> StationEvent:
-    """``AGENT@T`` of ``--swap`` / ``--gap``; ``ValueError`` naming the bad part."""
+def parse_event(kind: str, text: str, duration_s: float,
+                drones: int | None = None) -> StationEvent:
+    """``AGENT@T`` of ``--swap`` / ``--gap``; ``ValueError`` naming the bad part. The
+    simulated drones are ``uav1`` .. ``uavN`` (``drones``: N, None while not known)."""
     agent, sep, at = text.partition("@")
     try:
         at_s = float(at)
@@ -47,6 +49,11 @@ def parse_event(kind: str, text: str, duration_s: float) -> StationEvent:
         at_s = math.nan
     if not sep or not agent:
         raise ValueError(f"--{kind} {text}: expected AGENT@T (e.g. uav2@60)")
+    number = agent[3:] if agent.startswith("uav") else ""
+    if not (number.isdigit() and number[0] != "0") or (drones is not None
+                                                       and int(number) > drones):
+        known = "uav1 .. uavN" if drones is None else f"uav1 .. uav{drones}"
+        raise ValueError(f"--{kind} {text}: unknown agent {agent!r} (the drones are {known})")
     if not (math.isfinite(at_s) and 0.0 < at_s < duration_s):
         raise ValueError(f"--{kind} {text}: T must be a time inside the run, in (0, "
                          f"{duration_s:g}) s, got {at!r}")

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
+from skyrelay.cli import main
 from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.fleet.fleet_cmd import run_fleet
 from sim_fleet.fleet.launcher import FleetConfig
@@ -17,6 +20,7 @@ WORLD = WorldConfig(scenario="free-flow", duration_s=40.0, seed=3,
 SPEED = 6.0  # 40 s of traffic in under 7 s of wall time
 
 
+@pytest.mark.slow  # about 45 s here: the world, three agents' start, the run, the scoring
 def test_a_relief_takes_over_the_station_and_no_vehicle_in_view_loses_its_id(tmp_path):
     report = run_fleet(WORLD, FleetConfig(tmp_path, speed=SPEED),
                        event=parse_event("swap", "uav2@12", WORLD.duration_s))
@@ -34,6 +38,7 @@ def test_a_relief_takes_over_the_station_and_no_vehicle_in_view_loses_its_id(tmp
     assert report["skyrelay"]["false_handovers"] == 0
 
 
+@pytest.mark.slow  # as long
 def test_a_station_left_empty_is_handed_over_across(tmp_path):
     report = run_fleet(WORLD, FleetConfig(tmp_path, speed=SPEED),
                        event=parse_event("gap", "uav2@8", WORLD.duration_s))
@@ -46,3 +51,17 @@ def test_a_station_left_empty_is_handed_over_across(tmp_path):
         lines = (tmp_path / "agents" / agent / "assignments.jsonl").read_text().splitlines()
         other = "uav3" if agent == "uav1" else "uav1"
         assert any(json.loads(line)["upstream"] == other for line in lines), agent
+
+
+@pytest.mark.parametrize("option, message", [
+    (["--swap", "uav2"], "--swap uav2: expected AGENT@T"),
+    (["--swap", "uav2@0"], "T must be a time inside the run, in (0, 60) s, got '0'"),
+    (["--gap", "uav2@75"], "T must be a time inside the run, in (0, 60) s, got '75'"),
+    (["--gap", "uav2@soon"], "got 'soon'"),
+    (["--swap", "drone2@10"], "unknown agent 'drone2' (the drones are uav1 .. uavN)"),
+    (["--drones", "3", "--gap", "uav4@10"], "unknown agent 'uav4' (the drones are uav1 .. uav3)"),
+])
+def test_bad_swap_and_gap_values_are_one_line_and_exit_code_2(option, message, capsys):
+    assert main(["fleet", "--duration", "60", *option]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
