@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -92,8 +92,13 @@ def _video_detections(video: Path, camera: CameraSpec, gsds: list[float], spec: 
 def gather(fleet: Fleet) -> FleetOutput:
     """What the agents wrote; a relief's assignments are its station's from epoch
     ``RELIEF_EPOCH`` on, and IDs it handed over its station's (its summaries stay its own)."""
-    output = read_output({agent: run.out_dir for agent, run in fleet.runs.items()})
-    reliefs = fleet.reliefs
+    return with_reliefs_merged(read_output({a: run.out_dir for a, run in fleet.runs.items()}),
+                               fleet.reliefs)
+
+
+def with_reliefs_merged(output: FleetOutput, reliefs: Mapping[str, str]) -> FleetOutput:
+    """``output`` with each relief's assignments as its station's, from epoch
+    ``RELIEF_EPOCH`` on, and the IDs it handed over as its station's."""
     for relief, station in reliefs.items():
         output.assignments[station].update(
             {RELIEF_EPOCH + e: items for e, items in output.assignments.pop(relief).items()})
@@ -130,17 +135,20 @@ def read_output(out_dirs: Mapping[str, Path]) -> FleetOutput:
 def fleet_tracks(fleet: Fleet) -> dict[str, DroneTracks]:
     """The local tracks the agents wrote (every epoch, ids shifted as in ``all_gids``; a
     relief's as its station's, from epoch ``RELIEF_EPOCH`` on)."""
-    paths = {agent: [(run.out_dir / "tracks.csv", 0)] for agent, run in fleet.runs.items()
-             if agent not in fleet.reliefs}
-    for relief, station in fleet.reliefs.items():
-        path = fleet.runs[relief].out_dir / "tracks.csv"
-        if path.exists():  # a relief that was never started wrote nothing
-            paths[station].append((path, RELIEF_EPOCH))
-    return {agent: read_tracks(files[0][0], agent, more=files[1:])
-            for agent, files in paths.items()}
+    return {agent: station_tracks(fleet.runs[agent].out_dir, agent, {
+        relief: fleet.runs[relief].out_dir for relief, station in fleet.reliefs.items()
+        if station == agent}) for agent in fleet.agents}
 
 
-def read_tracks(path: Path, agent: str, more: list[tuple[Path, int]] = ()) -> DroneTracks:
+def station_tracks(out_dir: Path, agent: str, reliefs: Mapping[str, Path]) -> DroneTracks:
+    """A station's tracks: its drone's (``out_dir``), then those of the drones that relieved
+    it (their ``--out`` folders) from epoch ``RELIEF_EPOCH`` on."""
+    more = [(d / "tracks.csv", RELIEF_EPOCH) for d in reliefs.values()
+            if (d / "tracks.csv").exists()]  # a relief that never started wrote nothing
+    return read_tracks(out_dir / "tracks.csv", agent, more=more)
+
+
+def read_tracks(path: Path, agent: str, more: Sequence[tuple[Path, int]] = ()) -> DroneTracks:
     """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``), followed by
     the rows of ``more`` files, each ``(path, epoch offset)``."""
     rows = []

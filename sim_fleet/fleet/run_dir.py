@@ -108,7 +108,7 @@ class RunDir:
 
 def open_run(path: Path) -> RunDir:
     """Read a run folder; ``CliError`` naming what is missing or unreadable."""
-    from sim_fleet.fleet.fleet_results import read_output, read_tracks
+    from sim_fleet.fleet.fleet_results import read_output, station_tracks, with_reliefs_merged
 
     path = Path(path)
     manifest_path = path / "run.json"
@@ -127,12 +127,15 @@ def open_run(path: Path) -> RunDir:
     except ConfigError as e:
         raise CliError(str(e)) from e
     dirs = {a: path / "agents" / a for a in manifest["agents"]}
+    relief_dirs = {r: path / "agents" / r for r in swarm.reliefs}  # a swap's (docs/relief.md)
     tracks = {}
     for agent, out_dir in dirs.items():
         try:
-            tracks[agent] = read_tracks(out_dir / "tracks.csv", agent)
+            tracks[agent] = station_tracks(out_dir, agent, {
+                r: d for r, d in relief_dirs.items() if swarm.reliefs[r] == agent})
         except OSError as e:
             raise CliError(f"{out_dir / 'tracks.csv'}: cannot read: {e.strerror or e}") from e
         except (KeyError, ValueError) as e:
             raise CliError(f"{out_dir / 'tracks.csv'}: bad tracks file: {e}") from e
-    return RunDir(path, manifest, swarm, tracks, read_output(dirs))
+    return RunDir(path, manifest, swarm, tracks,
+                  with_reliefs_merged(read_output({**dirs, **relief_dirs}), swarm.reliefs))
