@@ -175,7 +175,10 @@ def _costs(entries: Sequence[Entry], pool: CandidatePool, base: HandoverParams,
             if len(samples):
                 if reframe is not None:
                     samples = reframe(table, samples)
-                costs[:, samples.column] = mode.costs(columns, samples, params)
+                # Each upstream's costs in units of its own new-ID cost, the one the joint
+                # assignment weighs them against.
+                costs[:, samples.column] = mode.costs(columns, samples, params) * (
+                    base.new_id_cost / params.new_id_cost if params is not base else 1.0)
                 costs[~allowed] = math.inf
         blocks.append(costs)
     if len(blocks) == 1:

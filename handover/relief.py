@@ -27,6 +27,10 @@ RELIEF_HANDOFF_S = 20.0
 # How much a vehicle's speed may change (share) while it crosses a gap: it widens the
 # longitudinal gate by this share of the gap's length.
 GAP_SPEED_TOLERANCE = 0.15
+# How much wider (road widths) the lateral gate is across a gap: no overlap aligns the two
+# drones' frames there, and a compass error of 3 deg alone puts a point 100 m from a drone's
+# centre 5 m across the road (0.35 of a 14 m road).
+GAP_LATERAL_SLACK = 0.35
 
 
 def check_stations(agents: Mapping[str, AgentSpec], gaps: Sequence[str]) -> None:
@@ -123,10 +127,12 @@ def gap_params(params: HandoverParams, gap_m: float) -> HandoverParams:
     time to cross it at the slowest speed a heading is trusted at (an entry's own speed is
     often not known yet when it is decided; the offer's speed carries its sample across, and
     the longitudinal gate judges that), the TTL by the distance (its time to clear), the
-    longitudinal gate by ``GAP_SPEED_TOLERANCE`` of it, and a candidate at that gate (with
-    the largest lateral cost) still costs less than a new ID."""
+    longitudinal gate by ``GAP_SPEED_TOLERANCE`` of it and the lateral gate by
+    ``GAP_LATERAL_SLACK``. A lateral error at its gate costs as much as a longitudinal one at
+    its gate, and a candidate at both gates as much as a new ID (``new_id_cost``: matching
+    weighs this upstream's costs in units of it)."""
     gate_m = params.longitudinal_gate_m + GAP_SPEED_TOLERANCE * gap_m
-    weight = max(0.0, params.new_id_cost - params.lateral_gate) / gate_m
+    lateral_gate = params.lateral_gate + GAP_LATERAL_SLACK
     crossing_s = gap_m / max(params.heading_min_speed_mps, params.slow_reference_mps)
     return replace(
         params,
@@ -134,5 +140,7 @@ def gap_params(params: HandoverParams, gap_m: float) -> HandoverParams:
         max_gap_s=params.max_gap_s + crossing_s,
         ttl_clear_distance_m=params.ttl_clear_distance_m + gap_m,
         longitudinal_gate_m=gate_m,
-        longitudinal_weight_per_m=min(params.longitudinal_weight_per_m, weight),
+        lateral_gate=lateral_gate,
+        longitudinal_weight_per_m=lateral_gate / gate_m,
+        new_id_cost=2.0 * lateral_gate,
     )
