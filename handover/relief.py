@@ -29,8 +29,8 @@ RELIEF_HANDOFF_S = 20.0
 GAP_SPEED_TOLERANCE = 0.15
 # How much wider (road widths) the lateral gate is across a gap: no overlap aligns the two
 # drones' frames there, and a compass error of 3 deg alone puts a point 100 m from a drone's
-# centre 5 m across the road (0.35 of a 14 m road).
-GAP_LATERAL_SLACK = 0.35
+# centre 5 m across the road, up to 10 m between two drones (0.6 of a 14 m road: 8.4 m).
+GAP_LATERAL_SLACK = 0.6
 
 
 def check_stations(agents: Mapping[str, AgentSpec], gaps: Sequence[str]) -> None:
