@@ -64,7 +64,8 @@ from agent.telemetry import TelemetryReader
 from handover.camera import NadirCamera, Pose
 from handover.drain import drain_times
 from handover.engine import HandoverEngine
-from handover.messages import Claim, InboxItem, Offer, PeerState, Watermark, WireMessage
+from handover.messages import (
+    Claim, InboxItem, Offer, PeerState, TrackUpdate, Watermark, WireMessage)
 from handover.topology import Swarm
 from protocol.clock_offset import OffsetEstimator, to_local_time
 from protocol.codec import encode
@@ -352,6 +353,8 @@ class AgentProcess:
                 self._relief.peer(item, now)
             elif isinstance(item, Claim):
                 self._relief.claimed(item)
+            elif isinstance(item, (Watermark, TrackUpdate)):
+                self._relief.heard(item.sender, now)
         outbox = self.engine.step(observations, inbox, now)
         # How far the watermark trails the frame: vehicles still waiting for their ID hold it
         # back (max_hold_s at most), and the downstream neighbours wait that much longer.

@@ -39,9 +39,9 @@ def wait_to_join(options: AgentOptions, start_at: float | None, clock: Callable[
 
 class ReliefHandoff:
     """The outgoing side of a relief (docs/relief.md): once the token of a drone that
-    relieves this station is seen, the gids in view then are to be handed to it; the agent
-    leaves when each of them still in view was claimed by it, or ``RELIEF_HANDOFF_S`` data s
-    after the token came."""
+    relieves this station is seen and the drone is heard working, the gids in view then are
+    to be handed to it; the agent leaves when each of them still in view was claimed by it,
+    or ``RELIEF_HANDOFF_S`` data s after it was first heard."""
 
     def __init__(self, agent: str, swarm: Swarm) -> None:
         self._mine = {r for r, station in swarm.reliefs.items() if station == agent}
@@ -59,14 +59,21 @@ class ReliefHandoff:
 
     def peer(self, state: PeerState, now: float) -> None:
         if state.alive and state.agent in self._mine and self.incoming is None:
-            self.incoming, self._since = state.agent, now
+            self.incoming = state.agent
+
+    def heard(self, sender: str, now: float) -> None:
+        """A message of the relief's own (its watermark, its tracks): it is processing frames.
+        The bound runs from then: a relief's start (its resync of a jam's offers) may take
+        many seconds after its token is up."""
+        if sender == self.incoming and math.isnan(self._since):
+            self._since = now
 
     def claimed(self, claim: Claim) -> None:
         if claim.sender == self.incoming:
             self._handed.add(claim.gid)
 
     def done(self, in_view: set[str], now: float) -> bool:
-        if self.incoming is None:
+        if self.incoming is None or math.isnan(self._since):
             return False
         if self._to_hand is None:
             self._to_hand = set(in_view)

@@ -29,7 +29,11 @@ def test_the_outgoing_drone_leaves_once_its_relief_claimed_every_vehicle_still_i
     handoff = ReliefHandoff("uav2", swarm)
     assert handoff.awaited_later == {"uav2r"}
     assert not handoff.done({"uav1-1"}, 10.0)  # no relief seen yet
-    handoff.peer(PeerState("uav2r", True), 10.0)
+    handoff.peer(PeerState("uav2r", True), 9.0)
+    assert not handoff.done({"uav1-1"}, 9.0 + RELIEF_HANDOFF_S)  # not heard working yet
+    handoff.heard("uav3", 9.5)  # another drone's watermark says nothing of the relief
+    assert not handoff.done({"uav1-1"}, 9.0 + RELIEF_HANDOFF_S)
+    handoff.heard("uav2r", 10.0)  # its first watermark: it processes frames
     assert not handoff.done({"uav1-1", "uav1-2", "uav1-3"}, 10.1)
     handoff.claimed(Claim("uav2r", "uav2", "uav1-1", 12.0, 4))
     handoff.claimed(Claim("uav3", "uav2", "uav1-2", 12.0, 9))  # another drone's claim
@@ -42,7 +46,8 @@ def test_the_outgoing_drone_leaves_once_its_relief_claimed_every_vehicle_still_i
 
 def test_the_outgoing_drone_leaves_after_the_bound_if_its_relief_claims_nothing():
     handoff = ReliefHandoff("uav2", parse_swarm(relief_mapping()))
-    handoff.peer(PeerState("uav2r", True), 10.0)
+    handoff.peer(PeerState("uav2r", True), 5.0)
+    handoff.heard("uav2r", 10.0)  # the bound runs from when it is heard working
     assert not handoff.done({"uav1-1"}, 10.0 + RELIEF_HANDOFF_S - 0.1)
     assert handoff.done({"uav1-1"}, 10.0 + RELIEF_HANDOFF_S)
     assert "1 still in view not claimed" in handoff.report()
@@ -53,6 +58,7 @@ def test_other_drones_wait_for_no_relief_at_start_and_never_leave_for_one():
     for agent in ("uav1", "uav3", "uav2r"):
         handoff = ReliefHandoff(agent, swarm)
         handoff.peer(PeerState("uav2r", True), 10.0)
+        handoff.heard("uav2r", 10.0)
         assert handoff.incoming is None and not handoff.done(set(), 99.0)
     assert ReliefHandoff("uav1", swarm).awaited_later == {"uav2r"}
     assert ReliefHandoff("uav2r", swarm).awaited_later == set()
