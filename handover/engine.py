@@ -49,6 +49,7 @@ from handover.messages import (
 from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
+from handover.relief import edge_in_use, flying_upstream, relief_and_gap_upstreams
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -120,11 +121,11 @@ class HandoverEngine:
         self._id_prefix = agent_id if epoch == 0 else f"{agent_id}.{epoch}"
         self._upstream_edges = swarm.upstream_edges(agent_id)
         self._downstream_edges = swarm.downstream_edges(agent_id)
-        self._entry_areas = [e.polygon.buffer(params.entry_margin_m) for e in self._upstream_edges]
+        self._entry_areas = [e.entrance.buffer(params.entry_margin_m) for e in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
-        self._alignments = UpstreamAlignments(swarm.map, {
-            e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
+        self._alignments = UpstreamAlignments(swarm.map, {  # a gap's far side: nothing to align
+            e.source: a for e, a in zip(self._upstream_edges, self._entry_areas) if e.kind != "gap"
         } if params.strategy.aligns_overlaps else {})
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
@@ -134,6 +135,8 @@ class HandoverEngine:
             )
             for edge in self._upstream_edges
         }
+        self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
+                                                    params)
         self._identity = IdentityPolicy(swarm, self._view, params)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
@@ -254,6 +257,7 @@ class HandoverEngine:
             edge.source
             for edge, area in zip(self._upstream_edges, self._entry_areas)
             if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
+            and edge_in_use(edge, self.upstreams, self._swarm.reliefs)
         )
         continued = self._identity.start(obs.local_id, s, d, zone, now, entering=bool(upstreams))
         if continued is not None:
@@ -352,12 +356,14 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        entries = [self._alignments.correct(self._frozen(p), now) for p in pending]
+        entries = [self._alignments.correct(self._frozen(p), now, flying_upstream(
+            p.upstreams, self._swarm.reliefs, self.upstreams)) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
         by_id = {p.local_id: p for p in pending}
-        for match in assign(entries, candidates, self.params, horizon, self._swarm.map):
+        for match in assign(entries, candidates, self.params, horizon, self._swarm.map,
+                            self._gap_params):
             entry = by_id[match.entry.local_id]
             later = window_end + self.params.time_gate_for(entry.speed)
             if match.candidate is None and stage == 1 and later > horizon and not force:
