@@ -1,6 +1,8 @@
 """What an agent writes for whoever gathers its run (the launcher, ``skyrelay export``):
 
     <out>/tracks.csv          one row per confirmed local track and frame (TRACK_COLUMNS);
+                              gid: the ID it showed then, provisional 1 while its entry waited
+                              for the decision (``HandoverEngine.shown_gid``);
                               coasted 1: not seen, its predicted box (``LocalTracks.coasted``);
                               late 1: a new track's first box, written after the next frame's
                               rows, once that frame confirmed it (``LocalTracks.born``)
@@ -23,7 +25,7 @@ from typing import TextIO
 from perception.local_stage import LocalTracks
 
 TRACK_COLUMNS = ("epoch", "frame", "t", "local_id", "gid", "x1", "y1", "x2", "y2", "x", "y",
-                 "speed_mps", "heading_rad", "moving", "coasted", "late")
+                 "speed_mps", "heading_rad", "moving", "coasted", "late", "provisional")
 
 
 class AgentOutputs:
@@ -43,18 +45,20 @@ class AgentOutputs:
         self._frame_before: tuple[int, float] | None = None  # (frame, t) last written
 
     def tracks(self, frame: int, t: float, tracks: LocalTracks,
-               gid_of: Callable[[int], str | None]) -> None:
-        """Write one frame's rows; the tracks born late belong to the frame written before."""
+               shown_gid: Callable[[int], tuple[str | None, bool]]) -> None:
+        """Write one frame's rows, each with the ID its track shows now and whether that is
+        provisional; the tracks born late belong to the frame written before."""
         parts = [((frame, t), 0, 0, tracks.observations, tracks.xyxy),
                  ((frame, t), 1, 0, tracks.coasted, tracks.coasted_xyxy)]
         if self._frame_before is not None:
             parts.append((self._frame_before, 0, 1, tracks.born, tracks.born_xyxy))
         for (row_frame, row_t), coasted, late, rows, boxes in parts:
             for o, box in zip(rows, boxes.tolist()):
+                gid, provisional = shown_gid(o.local_id)
                 self._rows.writerow((
-                    self.epoch, row_frame, repr(row_t), o.local_id, gid_of(o.local_id) or "",
+                    self.epoch, row_frame, repr(row_t), o.local_id, gid or "",
                     *(f"{v:.2f}" for v in box), f"{o.x:.3f}", f"{o.y:.3f}", f"{o.speed:.3f}",
-                    f"{o.heading:.4f}", int(o.moving), coasted, late))
+                    f"{o.heading:.4f}", int(o.moving), coasted, late, int(provisional)))
         self._tracks.flush()  # a killed agent keeps what it wrote
         self._frame_before = frame, t
 

@@ -293,7 +293,7 @@ class AgentProcess:
             tracks = self._stage.step(now, detections, pose)
             self._step(now, tracks.observations)
             # The frame's own time, not this drone's stamp: tracks.csv is scored on it.
-            self._out.tracks(frame.index, frame.t, tracks, self.engine.gid_of)
+            self._out.tracks(frame.index, frame.t, tracks, self.engine.shown_gid)
             self.counts["frames"] += 1
         return now
 

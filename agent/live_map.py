@@ -6,8 +6,9 @@ threads only read, so nothing the loop mutates is shared with them:
 
 - ``vehicles``: the monitor's vehicles in view (one per global ID, ``Monitor.vehicles``), each
   with its drone, ground position, speed, heading, handovers and a trail of its last
-  ``TRAIL_S`` data seconds. ``provisional`` is false for every ID today: agents publish only
-  final IDs; the field is there for the page and API clients once provisional IDs exist.
+  ``TRAIL_S`` data seconds. ``provisional``: its ID is the best guess of a drone whose entry
+  decision is still to come (``handover.provisional``); the decision's ID, when another,
+  follows as a correction.
 - ``drones``: per drone its liveliness (``alive``: true, false or null before any word), the
   wall seconds since its last message (``last_message_age_s``), how far its data time trails
   the swarm's newest (``lag_s``), and from its newest telemetry health message (null before
@@ -159,7 +160,7 @@ class LiveMap:
             s = seen.track
             points = self._history.get(vehicle_key(seen), _History()).points
             vehicles.append({
-                "key": vehicle_key(seen), "gid": s.gid, "provisional": False,
+                "key": vehicle_key(seen), "gid": s.gid, "provisional": bool(s.provisional),
                 "drone": seen.drone, "local_id": s.local_id, "t": seen.t,
                 "x": round(s.x, NDIGITS), "y": round(s.y, NDIGITS),
                 "speed_kmh": round(s.speed * MPS_TO_KMH, NDIGITS),

@@ -8,11 +8,13 @@ A passive Zenoh peer (``protocol.zenoh_bus.SwarmListener``) on ``skyrelay/<swarm
 view (global ID, drone, speed km/h, heading, moving or stopped, handovers so far), redrawn in
 place when stdout is a terminal and cut to its height (the header stays; a last row says how
 many more), and prints the stream of events in data-time order (``EventOrder``): each handover
-(a claim: the downstream drone took the upstream's ID), each drone coming up or going away and
-each drone whose telemetry goes stale or comes back. A vehicle slower than
-``analysis.status.STOPPED_BELOW_KMH`` reads stopped. ``--json`` prints one JSON object per line
-instead: ``{"event": "handover" | "tracks" | "peer" | "telemetry", ...}``. ``--web [HOST:]PORT``
-also serves the live map of the swarm (``agent.web_map``, ``agent.live_map``).
+(a claim: the downstream drone took the upstream's ID), each correction (a vehicle's
+provisional ID, shown from its first frame with a ``?``, was not the one its decision gave),
+each drone coming up or going away and each drone whose telemetry goes stale or comes back. A
+vehicle slower than ``analysis.status.STOPPED_BELOW_KMH`` reads stopped. ``--json`` prints one
+JSON object per line instead: ``{"event": "handover" | "correction" | "tracks" | "peer" |
+"telemetry", ...}``. ``--web [HOST:]PORT`` also serves the live map of the swarm
+(``agent.web_map``, ``agent.live_map``).
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ from typing import TextIO
 from agent.command import CliError
 from analysis.status import status_word
 from handover.geodesy import bearing_deg
-from handover.messages import (Claim, InboxItem, PeerState, TelemetryHealth, TrackState,
-                               TrackUpdate)
+from handover.messages import (Claim, Correction, InboxItem, PeerState, TelemetryHealth,
+                               TrackState, TrackUpdate)
 from handover.topology import Swarm
 
 NAME = "monitor"
@@ -62,6 +64,7 @@ class Monitor:
     def __init__(self) -> None:
         self.latest: dict[str, TrackUpdate] = {}  # per drone
         self.handovers: Counter[str] = Counter()
+        self.corrections = 0
         self.alive: dict[str, bool] = {}
         self.stale: dict[str, bool] = {}  # per drone: its telemetry's newest word
         self.events = 0
@@ -81,6 +84,11 @@ class Monitor:
                 events.append({"event": "handover", "t": item.t, "gid": item.gid,
                                "from": item.receiver, "to": item.sender,
                                "local_id": item.local_id})
+            elif isinstance(item, Correction):
+                self.corrections += 1
+                events.append({"event": "correction", "t": item.t, "drone": item.sender,
+                               "local_id": item.local_id, "from_gid": item.provisional,
+                               "to_gid": item.gid, "t_entry": item.t_entry})
             elif isinstance(item, TelemetryHealth):
                 changed = self.stale.get(item.sender, False) != item.stale
                 self.stale[item.sender] = item.stale
@@ -127,8 +135,9 @@ class Monitor:
             s = seen.track
             bearing = bearing_deg(s.heading)
             kmh = s.speed * MPS_TO_KMH
+            label = f"{s.gid}?" if s.gid and s.provisional else s.gid or "(pending)"
             rows.append(
-                f"{s.gid or '(pending)':<16} {seen.drone:<8} {kmh:6.1f} "
+                f"{label:<16} {seen.drone:<8} {kmh:6.1f} "
                 f"{bearing:5.0f} {COMPASS[round(bearing / 45.0) % 8]:<3} "
                 f"{status_word(kmh, s.moving):<8} {self.handovers[s.gid or '']:9d}")
         if len(shown) < len(vehicles):
@@ -136,7 +145,8 @@ class Monitor:
         drones = " ".join(f"{a}:{'up' if up else 'DOWN'}{',STALE' if self.stale.get(a) else ''}"
                           for a, up in sorted(self.alive.items()))
         total = sum(self.handovers.values())
-        rows.append(f"{len(vehicles)} vehicles in view, {total} handovers; drones {drones}")
+        rows.append(f"{len(vehicles)} vehicles in view (? provisional), {total} handovers, "
+                    f"{self.corrections} corrections; drones {drones}")
         return "\n".join(rows)
 
 
@@ -146,7 +156,8 @@ def vehicle_key(seen: _Seen) -> str:
 
 
 def _vehicle_json(s: TrackState) -> dict:
-    return {"gid": s.gid, "local_id": s.local_id, "x": round(s.x, 2), "y": round(s.y, 2),
+    return {"gid": s.gid, "provisional": bool(s.provisional), "local_id": s.local_id,
+            "x": round(s.x, 2), "y": round(s.y, 2),
             "speed_kmh": round(s.speed * MPS_TO_KMH, 2),
             "heading_deg": round(bearing_deg(s.heading), 1), "moving": s.moving}
 
@@ -156,6 +167,10 @@ def event_line(event: dict) -> str | None:
     if event["event"] == "handover":
         return (f"t={event['t']:9.2f}  handover {event['gid']:<14} {event['from']} -> "
                 f"{event['to']} (local track {event['local_id']})")
+    if event["event"] == "correction":
+        return (f"t={event['t']:9.2f}  correction {event['from_gid']} -> {event['to_gid']} on "
+                f"{event['drone']} (local track {event['local_id']}, entered at "
+                f"t={event['t_entry']:.2f})")
     if event["event"] == "telemetry":
         if not event["changed"]:
             return None

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -49,6 +49,8 @@ from handover.messages import (
 from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
+from handover.pending_entry import PendingEntry
+from handover.provisional import ProvisionalIds
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -69,7 +71,8 @@ class Observation:
 
 @dataclass(frozen=True)
 class Assignment:
-    """A local track got its global ID: handed over from ``upstream``, or minted (``None``)."""
+    """A local track got its global ID: handed over from ``upstream``, or minted (``None``);
+    ``provisional``: the ID it showed until then (``handover.provisional``), if any."""
 
     local_id: int
     gid: str
@@ -77,32 +80,7 @@ class Assignment:
     t_decided: float
     upstream: str | None
     cost: float
-
-
-@dataclass
-class _PendingEntry:
-    """An entry whose attributes settle during its first ``entry_settle_s``."""
-
-    local_id: int
-    t: float
-    s: float
-    d: float
-    y_rel: float
-    segment: int  # the road s, d and y_rel are measured on (its zone's, once settled)
-    upstreams: tuple[str, ...]
-    x: float = 0.0  # where it started, ground m
-    y: float = 0.0
-    narrowed: bool = False  # its upstreams cut to where it came from (``_narrow``)
-    zone: str | None = None
-    heading: float | None = None  # None while no motion estimate exists
-    speed: float | None = None
-
-    def freeze(self, direction: int, frame_heading: float = math.nan,
-               frame_scale_m: float = 1.0) -> Entry:
-        return Entry(
-            self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
-            self.speed, direction, self.upstreams, self.segment, frame_heading, frame_scale_m,
-        )
+    provisional: str | None = None
 
 
 class HandoverEngine:
@@ -136,8 +114,8 @@ class HandoverEngine:
         }
         self._identity = IdentityPolicy(swarm, self._view, params)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
-        self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
-        self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
+        self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
+        self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
         # Entries: the upstreams asked. Towards those its watermark never waits for the
         # entry's ID (``OutgoingBuffers.sample``).
         self._entered_from: dict[int, tuple[str, ...]] = {}
@@ -148,6 +126,7 @@ class HandoverEngine:
                                          swarm.map)
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
+        self._provisional = ProvisionalIds(agent_id, params)
         self.claims_unknown = 0  # claims for gids this agent never offered
 
     # -- public API -------------------------------------------------------------------------
@@ -183,6 +162,14 @@ class HandoverEngine:
     def gid_of(self, local_id: int) -> str | None:
         track = self._identity.tracks.get(local_id)
         return track.gid if track else None
+
+    def shown_gid(self, local_id: int) -> tuple[str | None, bool]:
+        """The ID a track shows now, and whether it is provisional (its entry waits)."""
+        gid = self.gid_of(local_id)
+        if gid is not None:
+            return gid, False
+        provisional = self._provisional.shown(local_id)
+        return provisional, provisional is not None
 
     # -- inbox ------------------------------------------------------------------------------
 
@@ -225,12 +212,14 @@ class HandoverEngine:
         # Python floats and lists up front: indexing numpy arrays per vehicle is slow.
         in_areas = np.stack(inside, axis=1).tolist() if inside else [[]] * len(observations)
         y_rel, segments = where.y_rel.tolist(), where.segment.tolist()
+        started: list[int] = []
         for i, (obs, s, d) in enumerate(zip(observations, where.s.tolist(), where.d.tolist())):
             zone = zones[i]
             if obs.local_id not in self._identity.tracks:
                 zone = self._alignments.entry_zone(obs, s, d, segments[i], zone,
                                                    bool(trusted[i]))
                 self._start_track(obs, s, d, y_rel[i], segments[i], zone, now)
+                started.append(obs.local_id)
             # A continued track seen again takes its ID back from its successor.
             successor = self._identity.seen(obs, zone, now)
             if successor is not None:
@@ -243,6 +232,17 @@ class HandoverEngine:
                 self._outgoing.sample(track.local_id, track.gid, zone, sample, in_areas[i],
                                       track.first_t, segments[i],
                                       self._entered_from.get(obs.local_id, ()))
+        self._guess([self._settling[i] for i in started if i in self._settling], now)
+
+    def _guess(self, pending: list[PendingEntry], now: float) -> None:
+        """The provisional IDs of the entries that began this frame (settled for one frame):
+        a copy of each is frozen, so the decision later sees the entry untouched."""
+        if not pending:
+            return
+        entries = [self._alignments.correct(self._frozen(replace(p)), now) for p in pending]
+        views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
+        self._provisional.guess(entries, CandidatePool.of_views(views), now, self._swarm.map,
+                                self._mint)
 
     def _heading_trusted(self, obs: Observation) -> bool:
         return (obs.heading_known
@@ -264,12 +264,13 @@ class HandoverEngine:
             gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
             return
-        entry = _PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
+        entry = PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
                               y=obs.y)
         self._entered_from[obs.local_id] = upstreams
         self._settling[obs.local_id] = entry
         window = math.floor(now / self.params.joint_window_s)
-        horizon = (window + 1) * self.params.joint_window_s + self.params.time_gate_s
+        horizon = (window + 1) * self.params.joint_window_s \
+            + self.params.first_horizon_after_window_s
         self._pending.setdefault((horizon, window, 1), []).append(entry)
 
     def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
@@ -287,7 +288,7 @@ class HandoverEngine:
         if entry.heading is not None and not entry.narrowed:
             self._narrow(entry)
 
-    def _narrow(self, entry: _PendingEntry) -> None:
+    def _narrow(self, entry: PendingEntry) -> None:
         """On a motion frame, an entry waits only for the upstreams whose view held the spot
         ``entry_backtrack_m`` behind where it started, along its heading: where it came
         from. A road's zones say as much through its edges; a heading sector does not, and
@@ -317,7 +318,7 @@ class HandoverEngine:
             if not force and now < (window + 1) * self.params.joint_window_s \
                     + self.params.entry_settle_s:
                 break
-            by_zone: dict[str | None, list[_PendingEntry]] = {}
+            by_zone: dict[str | None, list[PendingEntry]] = {}
             for entry in self._pending.pop(key):
                 by_zone.setdefault(entry.zone, []).append(entry)
             for zone, entries in by_zone.items():
@@ -345,7 +346,7 @@ class HandoverEngine:
         return False
 
     def _decide(
-        self, pending: list[_PendingEntry], views: list[UpstreamView],
+        self, pending: list[PendingEntry], views: list[UpstreamView],
         key: tuple[float, int, int], now: float, force: bool,
     ) -> list[WireMessage]:
         """Assign a group jointly. An entry left without a candidate waits for a later,
@@ -366,7 +367,7 @@ class HandoverEngine:
                 claims += self._apply(match, entry.d, now)
         return claims
 
-    def _frozen(self, entry: _PendingEntry) -> Entry:
+    def _frozen(self, entry: PendingEntry) -> Entry:
         """The entry as matching sees it, measured in its zone's road: before its zone
         settled it was measured on the nearest one."""
         roads = self._swarm.map
@@ -411,12 +412,15 @@ class HandoverEngine:
         for follower in self._identity.took_id(local_id, gid):
             self._set_gid(follower, gid, t_entry, now, None, 0.0)
         self._outgoing.set_gid(local_id, gid)
-        self._assignments.append(Assignment(local_id, gid, t_entry, now, upstream, cost))
+        provisional = self._provisional.decided(local_id, gid, t_entry, now)
+        self._assignments.append(Assignment(local_id, gid, t_entry, now, upstream, cost,
+                                            provisional))
 
     # -- publication ------------------------------------------------------------------------
 
     def _publish(self, now: float) -> list[WireMessage]:
-        return self._outgoing.publish(now) + self._track_update(now)
+        return (self._outgoing.publish(now) + self._track_update(now)
+                + self._provisional.take_corrections())
 
     def _track_update(self, now: float) -> list[WireMessage]:
         interval = self.params.track_update_interval_s
@@ -424,10 +428,11 @@ class HandoverEngine:
             return []
         self._next_track_update = now + interval
         tracks = tuple(
-            TrackState(t.local_id, t.gid, o.x, o.y, min(o.speed, MAX_SPEED_MPS), o.heading,
-                       o.moving)
+            TrackState(t.local_id, gid, o.x, o.y, min(o.speed, MAX_SPEED_MPS), o.heading,
+                       o.moving, provisional or None)
             for t in self._identity.tracks.values()
             if t.last_t == now and (o := t.observation) is not None
+            for gid, provisional in (self.shown_gid(t.local_id),)
         )
         return [TrackUpdate(self.agent_id, now, tracks)]
 
@@ -435,6 +440,7 @@ class HandoverEngine:
 
     def _prune(self, now: float) -> None:
         for local_id in self._identity.forget(now):
+            self._provisional.forget(local_id)
             self._settling.pop(local_id, None)
             self._entered_from.pop(local_id, None)
         self._outgoing.prune(now, self._identity.tracks)

@@ -90,7 +90,9 @@ class ResyncFloor:
 
 @dataclass(frozen=True)
 class TrackState:
-    """One local track of an agent, with its global ID when it is known."""
+    """One local track of an agent, with the global ID it shows: final, or while its entry
+    waits for the decision a provisional one (``provisional`` True; None, off the wire, when
+    the ID is final or there is none)."""
 
     local_id: int
     gid: str | None
@@ -99,6 +101,7 @@ class TrackState:
     speed: float
     heading: float
     moving: bool
+    provisional: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,20 @@ class TrackUpdate:
     sender: str
     t: float
     tracks: tuple[TrackState, ...] = ()
+
+
+@dataclass(frozen=True)
+class Correction:
+    """Agent ``sender``'s local track ``local_id`` showed the provisional ID ``provisional``
+    from its entry at ``t_entry``; the decision at ``t`` gave it ``gid`` instead (for monitors
+    and exports: no engine reads it)."""
+
+    sender: str
+    t: float
+    local_id: int
+    provisional: str
+    gid: str
+    t_entry: float
 
 
 @dataclass(frozen=True)
@@ -142,6 +159,7 @@ class PeerState:
     alive: bool
 
 
-WireMessage = Offer | Claim | Watermark | TrackUpdate | TelemetryHealth  # what agents publish
-InboxItem = (Offer | Claim | Watermark | TrackUpdate | TelemetryHealth | ResyncFloor
-             | PeerState)
+WireMessage = (Offer | Claim | Watermark | TrackUpdate | TelemetryHealth
+               | Correction)  # what agents publish
+InboxItem = (Offer | Claim | Watermark | TrackUpdate | TelemetryHealth | Correction
+             | ResyncFloor | PeerState)

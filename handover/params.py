@@ -57,6 +57,11 @@ class HandoverParams:
     # sit flat in the config table beside these (``from_mapping``).
     identity: IdentityParams = IdentityParams()
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
+    # skyrelay mode: an entry is first decided against the samples up to this long past its
+    # joint window's end (its settling), not the full time gate; one left without a
+    # candidate then waits for its time gate (its second horizon). fifo and paper wait
+    # for the time gate, as the paper does.
+    first_horizon_s: float = 0.5
     # An upstream's watermark waits for a vehicle's ID at most this long after it first saw
     # the vehicle, then goes on without it (its offer, once the ID is known, counts only for
     # later horizons), so waits do not add up along a chain of drones. Long enough for the
@@ -89,6 +94,11 @@ class HandoverParams:
         if self.max_gap_s < self.time_gate_s:
             raise ValueError(
                 f"handover max_gap_s ({self.max_gap_s!r}) must be >= time_gate_s "
+                f"({self.time_gate_s!r})"
+            )
+        if self.first_horizon_s > self.time_gate_s:
+            raise ValueError(
+                f"handover first_horizon_s ({self.first_horizon_s!r}) must be <= time_gate_s "
                 f"({self.time_gate_s!r})"
             )
         if self.ttl_max_s < self.ttl_static_s:
@@ -147,6 +157,11 @@ class HandoverParams:
     def reenters_tracks(self) -> bool:
         """Re-entry: a track lost standing passes its ID to a new track where it stood."""
         return self.continues_tracks and self.identity.reentry_window_s > 0
+
+    @property
+    def first_horizon_after_window_s(self) -> float:
+        """How long past its joint window's end an entry's first decision waits (data s)."""
+        return self.first_horizon_s if self.strategy.decides_early else self.time_gate_s
 
     def time_gate_for(self, speed_mps: float | None) -> float:
         """Largest allowed gap between the upstream sighting and the entry (the mode's)."""

@@ -35,7 +35,8 @@ refers to); the rows list the fields after those two. The kinds on the wire:
   tracks:
     tracks  tracks      array of at most MAX_TRACKS maps, each with
                         lid (local_id), gid (id or nil), x and y (ground m, |.| < COORD_LIMIT_M),
-                        spd (speed), hdg (heading), mv (moving, bool)
+                        spd (speed), hdg (heading), mv (moving, bool), prov (provisional:
+                        true, or absent when the ID is final)
   telemetry:
     age     pose_age_s  s >= 0, or nil
     rx      rx_age_s    s >= 0, or nil
@@ -45,6 +46,11 @@ refers to); the rows list the fields after those two. The kinds on the wire:
     bad     bad_packets       int in [0, 2**63)
     unsig   unsigned_packets  int in [0, 2**63)
     badsig  bad_signatures    int in [0, 2**63)
+  correction:
+    lid     local_id    int in [0, 2**63)
+    prov    provisional id: the ID it showed until its decision
+    gid     gid         id: the ID the decision gave it
+    te      t_entry     time, and te <= t
   floor (the last reply to a resync, never published):
     to      receiver    id, != sender
     seq     seq         int in [0, 2**63)
@@ -59,8 +65,8 @@ from dataclasses import dataclass
 from dataclasses import fields as dataclass_fields
 from enum import Enum
 
-from handover.messages import (Claim, Offer, ResyncFloor, TelemetryHealth, TrackState,
-                               TrackUpdate, Watermark)
+from handover.messages import (Claim, Correction, Offer, ResyncFloor, TelemetryHealth,
+                               TrackState, TrackUpdate, Watermark)
 from protocol.errors import EncodeError
 from protocol.topics import Topic
 from protocol.wire_fields import MAX_TRACKS, Field, Fields, id_map, records
@@ -154,6 +160,7 @@ _TRACK = (
     Field("speed", "spd", Fields.speed),
     Field("heading", "hdg", Fields.heading),
     Field("moving", "mv", Fields.flag),
+    Field("provisional", "prov", Fields.flag, optional=True),
 )
 
 MESSAGES = MessageRegistry((
@@ -194,6 +201,13 @@ MESSAGES = MessageRegistry((
         Field("unsigned_packets", "unsig", Fields.count),
         Field("bad_signatures", "badsig", Fields.count),
     ), Topic.TELEMETRY, addressed=False, delivery=Delivery.LATEST_WINS),
+    MessageKind(Correction, "correction", (
+        Field("local_id", "lid", Fields.count),
+        Field("provisional", "prov", Fields.ident),
+        Field("gid", "gid", Fields.ident),
+        Field("t_entry", "te", Fields.time_until_t),
+    ), Topic.CORRECTIONS, addressed=False, delivery=Delivery.MUST_ARRIVE,
+        data_times=("t", "t_entry")),
     MessageKind(ResyncFloor, "floor", (
         Field("receiver", "to", Fields.receiver),
         Field("seq", "seq", Fields.count),

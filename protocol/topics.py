@@ -13,6 +13,7 @@ class Topic(StrEnum):
     WATERMARK = "watermark"
     TRACKS = "tracks"
     TELEMETRY = "telemetry"
+    CORRECTIONS = "corrections"
     BUFFER = "buffer"
     CLOCK = "clock"
     ALIVE = "alive"

@@ -369,8 +369,8 @@ def _is_floor(payload: zenoh.ZBytes) -> bool:
 
 
 class SwarmListener:
-    """A passive peer for monitors: every agent's tracks, claims and telemetry health, and all
-    liveliness."""
+    """A passive peer for monitors: every agent's tracks, claims, corrections and telemetry
+    health, and all liveliness."""
 
     def __init__(self, swarm: str, connect: Iterable[str], *, listen: Iterable[str] = (),
                  params: NetworkParams | None = None, base_json5: str | None = None,
@@ -384,6 +384,7 @@ class SwarmListener:
         session.declare_subscriber(keys.all_tracks_key(swarm), on_sample)
         session.declare_subscriber(keys.all_telemetry_key(swarm), on_sample)
         session.declare_subscriber(f"{keys.ROOT}/{swarm}/*/{Topic.CLAIMS}/*", on_sample)
+        session.declare_subscriber(f"{keys.ROOT}/{swarm}/*/{Topic.CORRECTIONS}", on_sample)
         session.liveliness().declare_subscriber(
             keys.all_alive_key(swarm), self._core.liveliness_handler(None, self.alive),
             history=True)
@@ -393,7 +394,8 @@ class SwarmListener:
         return self._core.inbox.stats()
 
     def poll(self) -> list[InboxItem]:
-        """Tracks, claims, telemetry health and liveliness changes since the last call."""
+        """Tracks, claims, corrections, telemetry health and liveliness changes since the last
+        call."""
         self._core.check_open("monitor")
         return self._core.inbox.decoded(None)
 

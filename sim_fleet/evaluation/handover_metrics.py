@@ -12,6 +12,7 @@ ID A gave another vehicle is a false handover, none at all a missed one.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +25,7 @@ from sim_fleet.evaluation.local_tracking import DroneTracks
 from sim_fleet.evaluation.hota import HotaAccumulator, box_iou
 from sim_fleet.evaluation.mot_distances import iou_distance
 from sim_fleet.evaluation.mot_metrics import MotAccumulator, summarize
+from sim_fleet.evaluation.online_ids import ShownIds
 from sim_fleet.evaluation.motformat import MotTable
 from sim_fleet.traffic.trajectories import TrajectoryTable
 from sim_fleet.evaluation.truth_matching import TrackTruth
@@ -198,9 +200,13 @@ def global_mot(
     gt_to_vehicle: dict[str, dict[int, int]],
     gids: dict[str, dict[int, str]],
     n_frames: int,
+    shown: ShownIds | None = None,
+    frame_times: Sequence[float] = (),
 ):
     """IDF1 and CLEAR MOT (a ``MotSummary``) and HOTA (a ``HotaSummary``) over all drones at
-    once, global IDs against vehicle IDs.
+    once, global IDs against vehicle IDs; with ``shown`` (and the ``frame_times``, frame
+    ``k`` at ``frame_times[k - 1]``) also the online IDF1: each frame scored with the ID it
+    showed then (``online_ids``), in a third value (else None).
 
     Frames are taken drone by drone (all of uav1's, then uav2's, ...), so a vehicle's ID
     change from one drone to the next counts as one ID switch, however long it stays in an
@@ -212,6 +218,7 @@ def global_mot(
     the predictions matched to distractors the same way).
     """
     acc, hota = MotAccumulator(), HotaAccumulator()
+    online = MotAccumulator() if shown is not None else None
     agents = sorted(tracks)
     split_gt = {a: _split(gts[a].frame, n_frames) for a in agents}
     split_tr = {a: _split(tracks[a].frame, n_frames) for a in agents}
@@ -234,7 +241,14 @@ def global_mot(
             acc.update(cared, kept, dist[care][:, keep], frame=(agent, k))
             hota.update(cared, kept, box_iou(gt_xywh[agent][g][care],
                                              pred_xywh_all[agent][p][keep]))
-    return summarize(acc), hota.summarize()
+            if online is not None:
+                t = frame_times[k - 1]
+                live = _unique_in_frame([shown.at(agent, int(i), t)
+                                         or f"{agent}-unassigned-{int(i)}"
+                                         for i in tr.track_id[p]])
+                online.update(cared, [i for i, kept_it in zip(live, keep) if kept_it],
+                              dist[care][:, keep], frame=(agent, k))
+    return summarize(acc), hota.summarize(), None if online is None else summarize(online).idf1
 
 
 def _covers(dist: np.ndarray) -> np.ndarray:
@@ -264,7 +278,9 @@ def _split(frames: np.ndarray, n_frames: int) -> list[np.ndarray]:
 
 
 def latency_summary(latencies: list[float]) -> dict[str, float]:
+    """Percentiles of the decision latencies (data s from entry to decision)."""
+    quantiles = (50, 95, 99)
     if not latencies:
-        return {"p50_s": math.nan, "p95_s": math.nan}
+        return {f"p{q}_s": math.nan for q in quantiles}
     values = np.asarray(latencies)
-    return {"p50_s": float(np.percentile(values, 50)), "p95_s": float(np.percentile(values, 95))}
+    return {f"p{q}_s": float(np.percentile(values, q)) for q in quantiles}

@@ -23,6 +23,7 @@ from sim_fleet.evaluation.inprocess import run_in_process
 from sim_fleet.evaluation.parallel import run_jobs
 from sim_fleet.evaluation.local_tracking import DroneTracks, track_drone
 from sim_fleet.evaluation.motformat import MotTable
+from sim_fleet.evaluation.online_ids import ShownIds, corrected_share
 from sim_fleet.evaluation.truth_matching import TrackTruth, match_tracks_to_truth
 from sim_fleet.world import World
 
@@ -94,13 +95,18 @@ def run_method(world: World, stage: LocalStage, method: str,
 def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
     report = score_handovers(world.swarm, stage.truth, result.gids, result.assignments,
                              world.truth)
-    mot, hota = global_mot(
+    # Offline baselines decide with hindsight: no latency, nothing shown live, to speak of.
+    online = result.method in ENGINE_MODES
+    mot, hota, online_idf1 = global_mot(
         stage.tracks, {a: o.gt for a, o in world.outputs.items()},
         {a: o.gt_to_vehicle for a, o in world.outputs.items()}, result.gids, len(world.frame_times),
+        ShownIds(result.assignments) if online else None, [float(t) for t in world.frame_times],
     )
     return {
         "hosr": report.hosr,
         "idf1": mot.idf1,
+        "online_idf1": online_idf1 if online else math.nan,
+        "corrected": corrected_share(result.assignments, result.gids) if online else math.nan,
         "mota": mot.mota,
         **{key.lower(): value for key, value in hota.means().items() if key in HOTA_KEYS},
         "handovers": report.handovers,
@@ -108,8 +114,7 @@ def score(world: World, stage: LocalStage, result: MethodResult) -> dict:
         "missed_handovers": report.missed_handovers,
         "transits": report.transits,
         "id_switches": mot.num_switches,
-        # Offline baselines decide with hindsight: no latency to speak of.
-        "latency": latency_summary(report.latencies_s if result.method in ENGINE_MODES else []),
+        "latency": latency_summary(report.latencies_s if online else []),
         "per_edge": {
             name: {"transits": c.transits, "hosr": c.hosr, "missed": c.missed, "wrong": c.wrong}
             for name, c in report.per_edge.items()

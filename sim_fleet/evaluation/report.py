@@ -18,17 +18,25 @@ def _pct(value) -> str:
         else f"{100 * value:.1f} %"
 
 
+def _seconds(value) -> str:
+    return "n/a" if value is None or math.isnan(value) else f"{value:.2f}"
+
+
 def results_table(results: dict[str, dict]) -> list[str]:
-    """Rows of method x (HOSR, IDF1, MOTA, HOTA, handovers, false, missed), as printed and in
-    markdown; HOTA shows n/a where a result has none."""
-    header = f"{'method':<10} {'HOSR':>8} {'IDF1':>8} {'MOTA':>8} {'HOTA':>8} {'handovers':>10} " \
-             f"{'false':>6} {'missed':>7}"
+    """Rows of method x (HOSR, IDF1, online IDF1, MOTA, HOTA, handovers, false, missed,
+    provisional IDs corrected, decision latency p50 / p99), as printed and in markdown; n/a
+    where a result has none (an offline method has no online view and no latency)."""
+    header = f"{'method':<10} {'HOSR':>8} {'IDF1':>8} {'online':>8} {'MOTA':>8} {'HOTA':>8} " \
+             f"{'handovers':>10} {'false':>6} {'missed':>7} {'corr.':>7} {'p50/p99 s':>11}"
     rows = [header, "-" * len(header)]
     for method, m in results.items():
+        latency = m.get("latency") or {}
         rows.append(
-            f"{method:<10} {_pct(m['hosr']):>8} {_pct(m['idf1']):>8} {_pct(m['mota']):>8} "
-            f"{_pct(m.get('hota')):>8} "
-            f"{m['handovers']:>10} {m['false_handovers']:>6} {m['missed_handovers']:>7}"
+            f"{method:<10} {_pct(m['hosr']):>8} {_pct(m['idf1']):>8} "
+            f"{_pct(m.get('online_idf1')):>8} {_pct(m['mota']):>8} {_pct(m.get('hota')):>8} "
+            f"{m['handovers']:>10} {m['false_handovers']:>6} {m['missed_handovers']:>7} "
+            f"{_pct(m.get('corrected')):>7} "
+            f"{_seconds(latency.get('p50_s')) + '/' + _seconds(latency.get('p99_s')):>11}"
         )
     return rows
 

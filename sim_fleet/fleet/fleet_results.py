@@ -124,10 +124,11 @@ def read_tracks(path: Path, agent: str) -> DroneTracks:
     """An agent's ``tracks.csv`` (every epoch, ids shifted as in ``all_gids``)."""
     with open(path, encoding="utf-8") as f:
         reader = csv.DictReader(f)
-        # Older files end before ``late`` or ``coasted``: their rows were all on time, or all
-        # sightings.
+        # Older files end before ``provisional``, ``late`` or ``coasted``: their IDs were all
+        # final, their rows all on time, or all sightings.
         fields = reader.fieldnames or ()
-        last = next((name for name in ("late", "coasted") if name in fields), "moving")
+        last = next((name for name in ("provisional", "late", "coasted") if name in fields),
+                    "moving")
         rows = [r for r in reader if r.get(last) in ("0", "1")]  # whole rows
     col = {name: np.array([float(r.get(name, 0)) for r in rows]) for name in (
         "epoch", "frame", "t", "local_id", "x1", "y1", "x2", "y2", "x", "y", "speed_mps",

@@ -211,7 +211,7 @@ def test_the_local_stage_gives_the_observations_and_rows_of_track_drone(world, t
             dets = detections_of_frame(out.det, np.flatnonzero(out.det.frame == k + 1))
             got = stage.step(t, dets, poses.pose(k))
             assert got.observations == want.get(t, [])
-            outputs.tracks(k + 1, t, got, lambda local_id: None)
+            outputs.tracks(k + 1, t, got, lambda local_id: (None, False))
         outputs.close()
         # tracks.csv holds track_drone's rows, coasted and late ones included, to its written
         # digits; a late row has the frame and time of the frame before.
