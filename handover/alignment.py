@@ -239,16 +239,18 @@ class UpstreamAlignments:
             return self._roads.zones.ids[z] if z >= 0 else None
         return zone
 
-    def correct(self, entry: Entry, now: float) -> Entry:
+    def correct(self, entry: Entry, now: float, reestimate: bool = True) -> Entry:
         """``entry`` in its one upstream's frame; as it is when it may come from several (a
-        grid's corner), no estimate exists or this mode does not align."""
+        grid's corner), no estimate exists or this mode does not align. ``reestimate``
+        False: with the offset as it stands, so that a look (a provisional ID) changes
+        nothing a decision later sees."""
         edge = self.edges.get(entry.upstreams[0]) if len(entry.upstreams) == 1 else None
         # An entry of no zone (an offset put it on the side of the other direction) is
         # measured on its nearest road: corrected there.
         segment = self._road(entry.zone) if entry.zone else entry.segment
         if edge is None or segment != entry.segment or self._roads.is_motion_frame(segment):
             return entry
-        offset = edge.estimate(now)
+        offset = edge.estimate(now) if reestimate else edge.offset
         if offset is None:
             return entry
         ds, dd = offset.ds, offset.dd(entry.s)

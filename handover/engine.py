@@ -239,7 +239,8 @@ class HandoverEngine:
         a copy of each is frozen, so the decision later sees the entry untouched."""
         if not pending:
             return
-        entries = [self._alignments.correct(self._frozen(replace(p)), now) for p in pending]
+        entries = [self._alignments.correct(self._frozen(replace(p)), now, reestimate=False)
+                   for p in pending]
         views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
         self._provisional.guess(entries, CandidatePool.of_views(views), now, self._swarm.map,
                                 self._mint)
