@@ -7,7 +7,7 @@ import io
 import threading
 
 from agent.monitor import Monitor, table_rows, watch
-from handover.messages import Claim, PeerState, TrackState, TrackUpdate
+from handover.messages import Claim, Correction, PeerState, TrackState, TrackUpdate
 
 
 class ScriptedListener:
@@ -66,3 +66,20 @@ def test_events_print_in_data_time_order_though_claims_arrive_out_of_it():
     times = [float(line[2:].split()[0]) for line in lines if line.startswith("t=")]
     assert times == [12.0, 13.0, 14.0]
     assert len(lines) == 4 and "uav1 went away" in lines[-1]  # at the newest time seen
+
+
+def test_a_provisional_id_is_marked_and_its_correction_printed_in_time_order():
+    monitor = Monitor()
+    guessed = TrackState(6, "uav1-9", 160.0, -1.75, 10.0, 0.0, True, True)
+    batches = [[TrackUpdate("uav2", 10.5, (guessed,))],
+               [Correction("uav2", 11.0, 6, "uav1-9", "uav1-3", 10.0)],
+               [Claim("uav2", "uav1", "uav1-3", 10.0, 6)]]
+    out = io.StringIO()
+    watch(ScriptedListener(batches), monitor, threading.Event(), out=out,
+          duration_s=3.0, clock=StepClock(0.1))
+    lines = [line for line in out.getvalue().splitlines() if line.startswith("t=")]
+    assert "handover uav1-3" in lines[0]
+    assert "correction uav1-9 -> uav1-3 on uav2 (local track 6, entered at t=10.00)" in lines[1]
+    rows = monitor.table().splitlines()
+    assert rows[1].startswith("uav1-9?")
+    assert "1 corrections" in rows[-1]

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from handover.messages import (
     Claim,
+    Correction,
     Offer,
     PeerState,
     ResyncFloor,
@@ -71,7 +72,8 @@ WATERMARK = Watermark("uav1", 10.5, {"uav2": 7, "uav3": 0})
 TRACKS = TrackUpdate("uav1", 10.5, (TrackState(4, "uav1-3", 1.0, -2.0, 13.0, 1.5, True),
                                     TrackState(5, None, 3.0, 4.0, 0.0, 0.0, False)))
 FLOOR = ResyncFloor("uav1", "uav2", 10.5, 7)
-EXAMPLES = [OFFER, CLAIM, WATERMARK, TRACKS, FLOOR]
+CORRECTION = Correction("uav2", 11.0, 42, "uav1-9", "uav1-3", 10.0)
+EXAMPLES = [OFFER, CLAIM, WATERMARK, TRACKS, FLOOR, CORRECTION]
 
 
 def packed(wire: object) -> bytes:
@@ -151,7 +153,8 @@ def test_every_missing_field_is_named(msg: object) -> None:
         (WATERMARK, "seqs", {"uav2": True}, "True"), (WATERMARK, "seqs", {"bad id": 1}, "bad id"),
         (WATERMARK, "seqs", [["uav2", 1]], "[['uav2', 1]]"), (TRACKS, "tracks", {"0": {}}, "'0'"),
         (FLOOR, "seq", -1, "-1"), (FLOOR, "seq", 2**63, str(2**63)), (FLOOR, "to", "uav1", "uav1"),
-        (FLOOR, "t", math.nan, "nan"),
+        (FLOOR, "t", math.nan, "nan"), (CORRECTION, "te", 11.5, "11.5"),
+        (CORRECTION, "prov", "", "''"), (CORRECTION, "lid", -1, "-1"),
     ],
 )
 def test_bad_field_is_rejected_with_its_name_and_value(msg, key, value, shown) -> None:
@@ -160,6 +163,16 @@ def test_bad_field_is_rejected_with_its_name_and_value(msg, key, value, shown) -
     with pytest.raises(DecodeError, match=key) as info:
         decode(packed(wire))
     assert shown in str(info.value)
+
+
+def test_a_tracks_provisional_flag_is_optional_and_checked() -> None:
+    shown = replace(TRACKS, tracks=(replace(TRACKS.tracks[0], provisional=True),))
+    assert decode(encode(shown)) == shown
+    assert all("prov" not in track for track in to_wire(TRACKS)["tracks"])
+    wire = to_wire(shown)
+    wire["tracks"][0]["prov"] = "yes"
+    with pytest.raises(DecodeError, match="prov"):
+        decode(packed(wire))
 
 
 def test_an_offers_published_after_is_optional_and_checked() -> None:

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from handover.messages import (Claim, Offer, ResyncFloor, TelemetryHealth, TrackState,
-                               TrackUpdate, Watermark)
+from handover.messages import (Claim, Correction, Offer, ResyncFloor, TelemetryHealth,
+                               TrackState, TrackUpdate, Watermark)
 from protocol.codec import decode, encode
 
 RECORDED = [
@@ -44,6 +44,15 @@ RECORDED = [
      "8ba17601a16ba974656c656d65747279a466726f6da475617631a174cb4025000000000000a3616765cb3f"
      "d0000000000000a3667073cb402399999999999aa57374616c65c2a66e7374616c6500a362616402a5756e"
      "73696703a662616473696701"),
+    # Recorded when provisional IDs came (issue 17 item 1): a track showing one, and a
+    # correction; a final ID's track state stays as recorded above.
+    (TrackUpdate("uav2", 10.5, (TrackState(6, "uav1-9", 160.0, -1.75, 10.0, 0.0, True, True),)),
+     "85a17601a16ba6747261636b73a466726f6da475617632a174cb4025000000000000a6747261636b739188"
+     "a36c696406a3676964a6756176312d39a178cb4064000000000000a179cbbffc000000000000a3737064cb"
+     "4024000000000000a3686467cb0000000000000000a26d76c3a470726f76c3"),
+    (Correction("uav2", 11.0, 42, "uav1-9", "uav1-3", 10.0),
+     "88a17601a16baa636f7272656374696f6ea466726f6da475617632a174cb4026000000000000a36c69642a"
+     "a470726f76a6756176312d39a3676964a6756176312d33a27465cb4024000000000000"),
 ]
 
 
