@@ -17,7 +17,7 @@ road), ``moving`` (0/1), ``drone`` (whose sighting it is).
 From a run folder every frame of the agents' ``tracks.csv`` is used, with each track's final
 global ID. ``--live`` listens to the agents' track updates over Zenoh (every
 ``track_update_interval_s``, 1 s by default) for ``--duration`` wall seconds and keeps the
-tracks that had a global ID when they were sent.
+tracks that had a final global ID when they were sent (a provisional one may still change).
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ def origin_arg(text: str) -> tuple[float, float, float]:
 
 
 def live_rows(listener, duration_s: float):
-    """Every track with a global ID in the track updates received for ``duration_s``."""
+    """Every track with a final global ID in the track updates received for ``duration_s``."""
     from analysis.global_tracks import TrackRows
     from handover.messages import TrackUpdate
 
@@ -108,7 +108,7 @@ def live_rows(listener, duration_s: float):
             if not isinstance(item, TrackUpdate):
                 continue
             for s in item.tracks:
-                if s.gid:
+                if s.gid and not s.provisional:
                     for key, value in zip(cols, (item.sender, item.t, s.local_id, s.gid, s.x,
                                                  s.y, s.speed, s.heading, s.moving)):
                         cols[key].append(value)
