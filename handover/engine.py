@@ -235,10 +235,7 @@ class HandoverEngine:
         self._guess([self._settling[i] for i in started if i in self._settling], now)
 
     def _guess(self, pending: list[PendingEntry], now: float) -> None:
-        """The provisional IDs of the entries that began this frame (settled for one frame):
-        a copy of each is frozen, so the decision later sees the entry untouched."""
-        if not pending:
-            return
+        """Provisional IDs of the entries begun this frame, from copies (decisions see none)."""
         entries = [self._alignments.correct(self._frozen(replace(p)), now, reestimate=False)
                    for p in pending]
         views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
@@ -258,8 +255,10 @@ class HandoverEngine:
         )
         continued = self._identity.start(obs.local_id, s, d, zone, now, entering=bool(upstreams))
         if continued is not None:
-            if continued.gid is not None:  # else it takes the ID when its leader gets one
+            if continued.gid is not None:  # else it takes the ID when its leader gets one,
                 self._set_gid(obs.local_id, continued.gid, now, now, None, 0.0)
+            else:  # and shows the leader's provisional one until then
+                self._provisional.follow(obs.local_id, continued.leader)
             return
         if not upstreams:
             gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)

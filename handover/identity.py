@@ -111,10 +111,11 @@ class LocalTrack:
 
 @dataclass(frozen=True)
 class Continued:
-    """A new track continues a lost one: it takes ``gid``, or, where that is None, the lost
-    track's ID once it gets one (``IdentityPolicy.took_id`` returns it then)."""
+    """A new track continues lost track ``leader``: it takes ``gid``, or, where that is None,
+    the lost track's ID once it gets one (``IdentityPolicy.took_id`` returns it then)."""
 
     gid: str | None
+    leader: int
 
 
 class IdentityPolicy:
@@ -153,7 +154,7 @@ class IdentityPolicy:
         leader.successor = local_id
         if leader.gid is None:
             self._followers.setdefault(leader.local_id, []).append(local_id)
-        return Continued(leader.gid)
+        return Continued(leader.gid, leader.local_id)
 
     def seen(self, obs: Observation, zone: str | None, now: float) -> int | None:
         """Record a sighting of a started track. A continued track seen again takes its ID

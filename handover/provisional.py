@@ -56,6 +56,11 @@ class ProvisionalIds:
             self._shown[entries[i].local_id] = gid
             in_use.add(gid)
 
+    def follow(self, local_id: int, leader: int) -> None:
+        """A new track continues ``leader``, whose entry still waits: it shows what that shows."""
+        if (gid := self._shown.get(leader)) is not None:
+            self._shown[local_id] = gid
+
     def shown(self, local_id: int) -> str | None:
         return self._shown.get(local_id)
 

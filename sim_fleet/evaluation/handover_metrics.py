@@ -206,7 +206,8 @@ def global_mot(
     """IDF1 and CLEAR MOT (a ``MotSummary``) and HOTA (a ``HotaSummary``) over all drones at
     once, global IDs against vehicle IDs; with ``shown`` (and the ``frame_times``, frame
     ``k`` at ``frame_times[k - 1]``) also the online IDF1: each frame scored with the ID it
-    showed then (``online_ids``), in a third value (else None).
+    showed when it was output (``online_ids``; a late first box with the next frame), in a
+    third value (else None).
 
     Frames are taken drone by drone (all of uav1's, then uav2's, ...), so a vehicle's ID
     change from one drone to the next counts as one ID switch, however long it stays in an
@@ -242,10 +243,12 @@ def global_mot(
             hota.update(cared, kept, box_iou(gt_xywh[agent][g][care],
                                              pred_xywh_all[agent][p][keep]))
             if online is not None:
-                t = frame_times[k - 1]
-                live = _unique_in_frame([shown.at(agent, int(i), t)
-                                         or f"{agent}-unassigned-{int(i)}"
-                                         for i in tr.track_id[p]])
+                # A late first box is output with the next frame's rows, and its ID then.
+                t_now, t_next = frame_times[k - 1], frame_times[min(k, n_frames - 1)]
+                live = _unique_in_frame([
+                    shown.at(agent, int(i), t_next if late else t_now)
+                    or f"{agent}-unassigned-{int(i)}"
+                    for i, late in zip(tr.track_id[p].tolist(), tr.late[p].tolist())])
                 online.update(cared, [i for i, kept_it in zip(live, keep) if kept_it],
                               dist[care][:, keep], frame=(agent, k))
     return summarize(acc), hota.summarize(), None if online is None else summarize(online).idf1
