@@ -20,11 +20,16 @@ Y = EAST_LANES[0]
 SPEED = 10.0
 
 
+def one_track(now: float) -> list[Observation]:
+    """uav2's track 1 of a car from x 150.5 at 10 s."""
+    return [Observation(1, 150.5 + SPEED * (now - 10.0), Y, SPEED, 0.0)] if now >= 10.0 else []
+
+
 def uav2_alone(params: HandoverParams, offers: list[tuple[str, float, float]],
-               entry_t: float = 10.0) -> tuple[list, list, list]:
+               tracks=one_track) -> tuple[list, list, list]:
     """uav2 alone, fed uav1's offers ``(gid, t, x)`` of cars in the first lane at 10 m/s, a
-    watermark every frame, and one track of its own from x 150.5 at ``entry_t``; returns the
-    (t, gid, provisional) its track updates showed, its corrections and its assignments."""
+    watermark every frame, and its own ``tracks(now)``; returns the (t, gid, provisional)
+    its track updates showed, its corrections and its assignments."""
     topology = swarm()
     engine = HandoverEngine("uav2", topology, replace(params, track_update_interval_s=FRAME_S))
     y_rel = float(topology.road.y_rel(Y))
@@ -38,9 +43,7 @@ def uav2_alone(params: HandoverParams, offers: list[tuple[str, float, float]],
                 inbox.append(Offer("uav1", "uav2", sent, gid, "eastbound", t, t, x, y_rel,
                                    SPEED, 0.0))
         inbox.append(Watermark("uav1", now, {"uav2": sent}))
-        seen = [Observation(1, 150.5 + SPEED * (now - entry_t), Y, SPEED, 0.0)] \
-            if now >= entry_t else []
-        for message in engine.step(seen, inbox, now):
+        for message in engine.step(tracks(now), inbox, now):
             if isinstance(message, TrackUpdate):
                 shown += [(message.t, s.gid, bool(s.provisional)) for s in message.tracks]
             elif isinstance(message, Correction):
@@ -83,6 +86,20 @@ def test_with_no_candidate_the_provisional_id_is_the_one_it_would_be_minted():
     assert shown[0] == (10.0, "uav2-1", True)
     assert (assignment.gid, assignment.provisional) == ("uav2-1", "uav2-1")
     assert corrections == []
+
+
+def test_a_track_continuing_a_waiting_entry_shows_its_guess_and_is_corrected_with_it():
+    """uav2 loses track 1 after 0.3 s and continues it as track 2 before the decision."""
+    def broken(now: float) -> list[Observation]:
+        local_id = 1 if now < 10.35 else 2
+        return [replace(o, local_id=local_id) for o in one_track(now)]
+
+    shown, corrections, assignments = uav2_alone(HandoverParams(), [BEHIND, OWN_LATE], broken)
+    assert (10.4, "uav1-9", True) in [(round(t, 6), g, p) for t, g, p in shown]
+    assert {(a.local_id, a.gid, a.provisional) for a in assignments} == {
+        (1, "uav1-1", "uav1-9"), (2, "uav1-1", "uav1-9")}
+    assert sorted((c.local_id, c.provisional, c.gid) for c in corrections) == [
+        (1, "uav1-9", "uav1-1"), (2, "uav1-9", "uav1-1")]
 
 
 @pytest.mark.parametrize("first_horizon_s", [0.5, 3.0])

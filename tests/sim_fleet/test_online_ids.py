@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -62,6 +63,19 @@ def test_frames_before_any_id_count_as_an_id_of_their_own():
                               ShownIds(assignments), TIMES)
     assert online == 0.5
     assert math.isnan(corrected_share(assignments, {"uav2": {7: "uav1-1"}}))
+
+
+def test_a_late_first_box_is_scored_with_the_id_it_was_output_with():
+    """The track's first box (frame 1) is output with frame 2's rows, once the engine gave
+    it its ID on frame 2."""
+    tracks, gts, vehicles = one_car()
+    late = tracks["uav2"].late.copy()
+    late[0] = True
+    tracks = {"uav2": replace(tracks["uav2"], late=late)}
+    assignments = {"uav2": [Assignment(7, "uav2-7", 0.1, 0.1, None, 0.0)]}
+    _, _, online = global_mot(tracks, gts, vehicles, {"uav2": {7: "uav2-7"}}, FRAMES,
+                              ShownIds(assignments), TIMES)
+    assert online == 1.0
 
 
 def test_shown_ids_follow_every_assignment_of_a_track():
