@@ -58,10 +58,13 @@ class HandoverParams:
     identity: IdentityParams = IdentityParams()
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
     # skyrelay mode: an entry is first decided against the samples up to this long past its
-    # joint window's end (its settling), not the full time gate; one left without a
-    # candidate then waits for its time gate (its second horizon). fifo and paper wait
-    # for the time gate, as the paper does.
-    first_horizon_s: float = 0.5
+    # joint window's end; one left without a candidate then waits for its time gate (its
+    # second horizon). fifo and paper always wait for the time gate, as the paper does.
+    # 0.5 (the entry's settling) decides in 0.8 s at p50, but moves the overlap alignment's
+    # estimates (made at decisions) early enough that in the 300 s congestion run (seed 11)
+    # uav2 locks onto a lane-wide false offset from uav1: HOSR 99.7 -> 77.9 %. Until the
+    # alignment estimates on a schedule of its own, the default stays at the time gate.
+    first_horizon_s: float = 3.0
     # An upstream's watermark waits for a vehicle's ID at most this long after it first saw
     # the vehicle, then goes on without it (its offer, once the ID is known, counts only for
     # later horizons), so waits do not add up along a chain of drones. Long enough for the

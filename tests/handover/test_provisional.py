@@ -55,6 +55,7 @@ def uav2_alone(params: HandoverParams, offers: list[tuple[str, float, float]],
 # all uav2 knows on the entry's first frame; the entering car's own offer comes 0.2 s later
 # (uav1 lost it behind a truck until then), and fits exactly.
 BEHIND = ("uav1-9", 9.0, 150.5 - 6.0 - SPEED * 1.0)
+EARLY = HandoverParams(first_horizon_s=0.5)  # decided within about a second
 OWN_LATE = ("uav1-1", 10.2, 152.5)
 
 
@@ -69,7 +70,7 @@ def test_a_vehicle_shows_the_best_candidate_from_its_first_frame_until_its_decis
 
 
 def test_a_wrong_first_guess_is_corrected_by_the_decision_and_published():
-    shown, corrections, (assignment,) = uav2_alone(HandoverParams(), [BEHIND, OWN_LATE])
+    shown, corrections, (assignment,) = uav2_alone(EARLY, [BEHIND, OWN_LATE])
     assert shown[0] == (10.0, "uav1-9", True)  # the only candidate on the first frame
     assert (assignment.gid, assignment.provisional, assignment.upstream) == (
         "uav1-1", "uav1-9", "uav1")
@@ -117,7 +118,8 @@ def test_the_first_decision_waits_for_first_horizon_s_in_skyrelay_mode_only():
         _, _, (a,) = uav2_alone(HandoverParams(**changes), [("uav1-1", 9.5, 145.5)])
         return round(a.t_decided - a.t_entry, 1)
 
-    assert latency() == 1.0  # window end 10.5 plus 0.5 s
+    assert latency() == 3.5  # window end 10.5 plus the time gate (the default)
+    assert latency(first_horizon_s=0.5) == 1.0
     assert latency(first_horizon_s=2.0) == 2.5
     assert latency(mode="paper") == latency(mode="paper", first_horizon_s=0.0) == 3.5
 
@@ -134,7 +136,7 @@ def test_two_cars_through_three_engines_show_ids_from_their_first_frames():
     trackers = ideal_trackers(topology)
     cars = [cruise(i, 0.0, 100.3 - 12.0 * i, 460.0, Y, 12.0) for i in range(2)]
     times = np.round(np.arange(0.0, 35.0, FRAME_S), 6)
-    run = run_in_process(topology, HandoverParams(), times,
+    run = run_in_process(topology, HandoverParams(first_horizon_s=0.5), times,
                          lambda agent, t: trackers[agent].observe(cars, t))
     for agent in ("uav2", "uav3"):
         entries = [a for a in run.assignments[agent] if a.upstream is not None]
