@@ -8,10 +8,11 @@ in-process simulator and in unit tests.
 Determinism under network delay rests on three rules:
 - offers carry samples taken in data time, published once the vehicle's ID is known;
 - an entry is decided only once every upstream's watermark has passed its horizon (entry
-  window end + ``time_gate_s``) and every numbered offer up to that watermark has arrived
-  (or lies under a resync's ``ResyncFloor``), or the upstream is gone, or
-  ``max_hold_s + max_wait_s`` has passed (the network's bound, ``max_wait_s``, past the
-  longest an upstream's watermark waits for a vehicle's ID, ``max_hold_s``);
+  window end + ``first_horizon_s``, skyrelay mode, or ``time_gate_s``) and every numbered
+  offer up to that watermark has arrived (or lies under a resync's ``ResyncFloor``), or the
+  upstream is gone, or ``max_hold_s + max_wait_s`` has passed (the network's bound,
+  ``max_wait_s``, past the longest an upstream's watermark waits for a vehicle's ID,
+  ``max_hold_s``);
 - entry groups (a joint window, first or second stage) are decided in order of their
   horizon, against samples up to that horizon; an entry with no candidate at the first
   stage waits for a second, speed-dependent horizon (a slow vehicle, a misaligned overlap).

@@ -327,7 +327,8 @@ def test_the_monitor_command_prints_handovers_and_vehicles_as_json(buses, capsys
     assert {"event": "handover", "t": 2.0, "gid": "uav1-3", "from": "uav1", "to": "uav2",
             "local_id": 7} in events
     (tracks,) = [e for e in events if e["event"] == "tracks"]
-    assert tracks["vehicles"] == [{"gid": "uav1-3", "local_id": 7, "x": 1.0, "y": 2.0,
+    assert tracks["vehicles"] == [{"gid": "uav1-3", "provisional": False, "local_id": 7,
+                                   "x": 1.0, "y": 2.0,
                                    "speed_kmh": 36.0, "heading_deg": 90.0, "moving": True}]
     assert {e["agent"] for e in events if e["event"] == "peer"} == {"uav1", "uav2", "uav3"}
 
