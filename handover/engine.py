@@ -270,8 +270,7 @@ class HandoverEngine:
         self._entered_from[obs.local_id] = upstreams
         self._settling[obs.local_id] = entry
         window = math.floor(now / self.params.joint_window_s)
-        horizon = (window + 1) * self.params.joint_window_s \
-            + self.params.first_horizon_after_window_s
+        horizon = (window + 1) * self.params.joint_window_s + self.params.first_wait_s
         self._pending.setdefault((horizon, window, 1), []).append(entry)
 
     def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:

@@ -162,7 +162,7 @@ class HandoverParams:
         return self.continues_tracks and self.identity.reentry_window_s > 0
 
     @property
-    def first_horizon_after_window_s(self) -> float:
+    def first_wait_s(self) -> float:
         """How long past its joint window's end an entry's first decision waits (data s)."""
         return self.first_horizon_s if self.strategy.decides_early else self.time_gate_s
 
