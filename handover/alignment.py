@@ -239,10 +239,13 @@ class UpstreamAlignments:
             return self._roads.zones.ids[z] if z >= 0 else None
         return zone
 
-    def correct(self, entry: Entry, now: float, upstream: str | None = None) -> Entry:
+    def correct(self, entry: Entry, now: float, upstream: str | None = None,
+                reestimate: bool = True) -> Entry:
         """``entry`` in its one upstream's frame (or ``upstream``'s, of several that are one
         place: a station and its relief); as it is when it may come from several (a grid's
-        corner), no estimate exists or this mode does not align."""
+        corner), no estimate exists or this mode does not align. ``reestimate`` False: with
+        the offset as it stands, so that a look (a provisional ID) changes nothing a decision
+        later sees."""
         if upstream is None and len(entry.upstreams) == 1:
             upstream = entry.upstreams[0]
         edge = self.edges.get(upstream) if upstream is not None else None
@@ -251,7 +254,7 @@ class UpstreamAlignments:
         segment = self._road(entry.zone) if entry.zone else entry.segment
         if edge is None or segment != entry.segment or self._roads.is_motion_frame(segment):
             return entry
-        offset = edge.estimate(now)
+        offset = edge.estimate(now) if reestimate else edge.offset
         if offset is None:
             return entry
         ds, dd = offset.ds, offset.dd(entry.s)

@@ -57,6 +57,15 @@ class HandoverParams:
     # sit flat in the config table beside these (``from_mapping``).
     identity: IdentityParams = IdentityParams()
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
+    # skyrelay mode: an entry is first decided against the samples up to this long past its
+    # joint window's end; one left without a candidate then waits for its time gate (its
+    # second horizon). fifo and paper always wait for the time gate, as the paper does.
+    # 0.5 (the entry's settling) decides in 0.8 s at p50, but moves the overlap alignment's
+    # estimates (made at decisions) early enough that in the 300 s congestion run (seed 11)
+    # uav2 locks onto a lane-wide false offset from uav1: HOSR 99.7 -> 77.9 %. Until the
+    # alignment estimates on a schedule of its own, the default stays at the time gate.
+    # Never past the time gate: a file that shortens the gate shortens this with it.
+    first_horizon_s: float = 3.0
     # An upstream's watermark waits for a vehicle's ID at most this long after it first saw
     # the vehicle, then goes on without it (its offer, once the ID is known, counts only for
     # later horizons), so waits do not add up along a chain of drones. Long enough for the
@@ -147,6 +156,13 @@ class HandoverParams:
     def reenters_tracks(self) -> bool:
         """Re-entry: a track lost standing passes its ID to a new track where it stood."""
         return self.continues_tracks and self.identity.reentry_window_s > 0
+
+    @property
+    def first_wait_s(self) -> float:
+        """How long past its joint window's end an entry's first decision waits (data s)."""
+        if self.strategy.decides_early:
+            return min(self.first_horizon_s, self.time_gate_s)
+        return self.time_gate_s
 
     def time_gate_for(self, speed_mps: float | None) -> float:
         """Largest allowed gap between the upstream sighting and the entry (the mode's)."""

@@ -155,10 +155,11 @@ def read_tracks(path: Path, agent: str, more: Sequence[tuple[Path, int]] = ()) -
     for file, offset in [(path, 0), *more]:
         with open(file, encoding="utf-8") as f:
             reader = csv.DictReader(f)
-            # Older files end before ``late`` or ``coasted``: their rows were all on time, or
-            # all sightings.
+            # Older files end before ``provisional``, ``late`` or ``coasted``: their IDs were
+            # all final, their rows all on time, or all sightings.
             fields = reader.fieldnames or ()
-            last = next((name for name in ("late", "coasted") if name in fields), "moving")
+            last = next((name for name in ("provisional", "late", "coasted") if name in fields),
+                        "moving")
             rows += [{**r, "epoch": str(int(r["epoch"]) + offset)} if offset else r
                      for r in reader if r.get(last) in ("0", "1")]  # whole rows
     col = {name: np.array([float(r.get(name, 0)) for r in rows]) for name in (
