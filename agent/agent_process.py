@@ -12,11 +12,13 @@ long as neighbours stay within ``max_wait_s`` of data time of each other: keep `
 no observations at the times of ``handover.drain.drain_times``, as the in-process reference
 does, then flushes.
 
-At start the agent opens the journal (a restart gets the next engine epoch and keeps the
-pending offers and sequence numbers of the previous run), waits for its neighbours'
-liveliness, asks each live upstream for its buffer (resync: its pending offers, then a floor
-telling the engine which older sequence numbers are not coming) and republishes its own
-restored offers. A launcher can then hold every agent at a barrier (``start_file``): each says it is
+At start the agent opens the journal (a restart gets the next engine epoch, keeps the
+pending offers and sequence numbers of the previous run, and its new tracks take back the
+IDs of the journaled ones where those should be: ``handover/identity.py``, *Restart*), waits
+for its neighbours' liveliness, asks each live upstream for its buffer (resync: its pending
+offers, then a floor telling the engine which older sequence numbers are not coming) and
+republishes its own restored offers. A launcher can then hold every agent at a barrier
+(``start_file``): each says it is
 ready, and all start at the time the launcher writes. A frame due more than ``max_late_s`` ago
 is skipped: a restarted or stalled agent resumes at the present (at 4x, 1 s of wall time is
 4 s of data, inside the watermark's bound), and frames before its first pose sample on GPS
@@ -50,6 +52,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from agent.agent_outputs import AgentOutputs
+from agent.agent_stats import STATS_FILE, StatsLog
 from agent.bad_messages import BadMessageReport
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
@@ -71,6 +74,7 @@ PEER_POLL_S = 0.1  # how often a stop request is checked while waiting for the n
 START_POLL_S = 0.02  # how often the start file is looked for
 LOGGED_ERRORS = 20  # bad messages logged one by one; the rest are only counted
 KEPT_WATERMARK_LAGS = 100_000  # the newest watermark lags kept: a run's worth at 10 Hz
+TRACK_SNAPSHOT_S = 0.5  # data s between the journal's track snapshots (what a restart loses)
 
 
 @dataclass(frozen=True)
@@ -90,7 +94,9 @@ class AgentOptions:
     clock_offset_s: error of this agent's data clock (s): a replay stamps frame ``t`` as
     ``t + clock_offset_s`` (fault injection: a drone without GPS time).
     clock_sync: probe the neighbours' clocks (every ``clock_probe_s`` wall s) and correct the
-    times of their messages by the estimated offset."""
+    times of their messages by the estimated offset.
+    stats_every_s: write ``<out>/stats.jsonl`` every this many wall s (``agent.agent_stats``;
+    None: never)."""
 
     speed: float | None = 1.0
     start_at_unix_s: float | None = None
@@ -105,6 +111,7 @@ class AgentOptions:
     clock_offset_s: float = 0.0
     clock_sync: bool = False
     clock_probe_s: float = 0.5
+    stats_every_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
@@ -117,6 +124,9 @@ class AgentOptions:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"agent {name} must be finite and >= 0 s, got {value!r}")
+        if self.stats_every_s is not None and not (
+                math.isfinite(self.stats_every_s) and self.stats_every_s > 0):
+            raise ValueError(f"agent stats_every_s must be > 0 s, got {self.stats_every_s!r}")
         if not self.max_late_s >= 0:  # inf allowed, NaN not
             raise ValueError(f"agent max_late_s must be >= 0 s, got {self.max_late_s!r}")
 
@@ -148,12 +158,16 @@ class AgentProcess:
                                  identity=self.params.identity)
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch,
-                                     restored=self.journal.state)
+                                     restored=self.journal.state, journaled=self.journal.tracks)
+        self._journaled_gids = {j.gid for j in self.journal.tracks}
+        self._next_snapshot = -math.inf
+        self._stats = StatsLog(out_dir / STATS_FILE, self.options.stats_every_s, clock)
         self._out = AgentOutputs(out_dir, self.journal.epoch)
         self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_bad": 0,
                        "encode_errors": 0, "decode_errors_logged": 0, "assignments": 0,
                        "handovers": 0, "resynced_offers": 0, "republished_offers": 0,
-                       "reconnects": 0, "reconnect_resynced_offers": 0, "clock_probes": 0}
+                       "reconnects": 0, "reconnect_resynced_offers": 0, "clock_probes": 0,
+                       "taken_back": 0}
         self._seen_down: set[str] = set()  # neighbours whose liveliness went away
         self._offsets = {peer: OffsetEstimator() for peer in self._neighbours()}
         self._next_probe = -math.inf
@@ -216,7 +230,8 @@ class AgentProcess:
                     bus.publish(offer)
                     self.counts["republished_offers"] += 1
             self._log(f"restart {self.journal.epoch}: {self.journal.restored} pending offers "
-                      f"restored, {self.counts['resynced_offers']} resynced from upstream")
+                      f"restored, {len(self.journal.tracks)} tracks journaled, "
+                      f"{self.counts['resynced_offers']} resynced from upstream")
         self._feed.check_start()
         now = self._clock()
         self._log(f"ready at {now:.3f} ({now - self._created:.2f} s): neighbours up "
@@ -338,6 +353,10 @@ class AgentProcess:
         self._publish(outbox)
         self._collect()
         self.journal.retire(self.engine.take_retired(), now)
+        if now >= self._next_snapshot:
+            self._next_snapshot = now + TRACK_SNAPSHOT_S
+            self.journal.snapshot(self.engine.last_seen())
+        self._stats.step(self, now, len(inbox))
 
     def _peer_changed(self, state: PeerState) -> None:
         """An upstream back after it went away: ask for what it published meanwhile."""
@@ -381,6 +400,7 @@ class AgentProcess:
             self._out.assignment(a)
             self.counts["assignments"] += 1
             self.counts["handovers"] += a.upstream is not None
+            self.counts["taken_back"] += a.gid in self._journaled_gids
 
     def _log_errors(self) -> None:
         self._bad.poll(self.bus)
@@ -407,6 +427,7 @@ class AgentProcess:
             "pending_offers": self.journal.pending_count,
             "restored_offers": self.journal.restored,
             "journal_bad_lines": self.journal.bad_lines,
+            "journaled_tracks": len(self.journal.tracks),
             "telemetry": self._feed.summary() or None,
         }
 

@@ -1,19 +1,26 @@
-"""The journal of an agent's outgoing state: a restarted agent loses no pending offer.
+"""The journal of an agent's outgoing state and tracks: a restarted agent loses no pending
+offer, and takes its vehicles back.
 
 The engine decides what is pending; the journal only persists it, in an append-only JSON-lines
 file under the agent's state folder. Every offer is written (and flushed to the OS, so a kill -9
 cannot lose it) before it is published; every offer the engine retires (claimed or expired,
-``HandoverEngine.take_retired``) is written when the engine says so. Lines, in wire-map form
+``HandoverEngine.take_retired``) is written when the engine says so; the last sighting of every
+track with an ID (``HandoverEngine.last_seen``) is written as a snapshot now and then (the
+agent's ``TRACK_SNAPSHOT_S``), each replacing the one before. Lines, offers in wire-map form
 (``protocol.codec.to_wire``)::
 
     {"start": 2}                         the agent's start number (its engine epoch)
     {"seq": {"uav2": 41}}                last sequence number used per downstream neighbour
     {"offer": {...wire map...}}          an offer as published
     {"retired": {"to": "uav2", "gid": "uav1-7"}}   uav1-7 is no longer pending for uav2
+    {"tracks": [["uav1-9", t, x, y, speed, heading, zone], ...]}   the latest snapshot
 
-On open the file is replayed and compacted to the pending offers. The journal then:
-- gives the next start number (``epoch``) and the previous run's outgoing state (``state``:
-  sequence numbers and pending offers), both for ``HandoverEngine(epoch=..., restored=...)``;
+On open the file is replayed and compacted to the pending offers and the latest snapshot, and
+it is compacted again whenever ``compact_bytes`` were appended since: its size does not grow
+with the run's length. The journal then:
+- gives the next start number (``epoch``), the previous run's outgoing state (``state``:
+  sequence numbers and pending offers) and its tracks (``tracks``), for
+  ``HandoverEngine(epoch=..., restored=..., journaled=...)``;
 - answers resync queries with ``answer(peer)`` (thread-safe: Zenoh's threads call it): the
   pending offers to ``peer``, then a ``ResyncFloor`` with the last sequence number used for it,
   both read under one lock, so the floor never covers an offer that is pending and not in the
@@ -25,39 +32,45 @@ A line that does not parse (a torn write) is skipped and counted in ``bad_lines`
 from __future__ import annotations
 
 import json
+import math
 import os
 import threading
 from collections import OrderedDict
 from pathlib import Path
 
+from handover.identity import LastSeen
 from handover.messages import Offer, ResyncFloor
 from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
 from protocol.codec import DecodeError, from_wire, to_wire
 
 JOURNAL_FILE = "outgoing.jsonl"
+COMPACT_BYTES = 1 << 20  # appended since the last compaction: then the file is rewritten
 
 
 class OutgoingJournal:
     def __init__(self, state_dir: str | Path, agent: str, params: HandoverParams, *,
-                 compact_every_lines: int = 20_000, fsync: bool = False) -> None:
-        """``compact_every_lines``: rewrite the file after this many appends (bounded size).
+                 compact_bytes: int = COMPACT_BYTES, fsync: bool = False) -> None:
+        """``compact_bytes``: rewrite the file once this much was appended (bounded size).
         ``fsync``: also force every line to disk (power loss, not only a crash)."""
         self.path = Path(state_dir) / JOURNAL_FILE
         self.agent = agent
         self._params = params
-        self._compact_every = compact_every_lines
+        self._compact_bytes = compact_bytes
         self._fsync = fsync
         self._lock = threading.Lock()
         self._pending: dict[str, OrderedDict[str, list[Offer]]] = {}
         self._last_seq: dict[str, int] = {}
+        self._tracks: list[list] = []  # the latest snapshot's rows
+        self.compactions = 0  # since this open, the one at open included
         self._now = 0.0  # the newest data time this journal was told (s), for floors
         self.bad_lines = 0
         self.epoch = self._replay()
         self.state = OutgoingState(dict(self._last_seq), tuple(
             o for offers in self._pending.values() for samples in offers.values() for o in samples))
         self.restored = sum(len(offers) for offers in self._pending.values())  # (peer, gid)
-        self._appended = 0
+        self.tracks = tuple(LastSeen(*row) for row in self._tracks)
+        self._appended = 0  # bytes since the last compaction
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self._compact()
 
@@ -81,6 +94,8 @@ class OutgoingJournal:
                         self._add(self._offer(record["offer"]))
                     elif "retired" in record:
                         self._drop(str(record["retired"]["to"]), str(record["retired"]["gid"]))
+                    elif "tracks" in record:
+                        self._tracks = [_track_row(row) for row in record["tracks"]]
                     else:
                         self.bad_lines += 1
                 except (ValueError, TypeError, KeyError, AttributeError, DecodeError):
@@ -101,10 +116,13 @@ class OutgoingJournal:
             for offers in self._pending.values():
                 for samples in offers.values():
                     f.writelines(json.dumps({"offer": to_wire(o)}) + "\n" for o in samples)
+            if self._tracks:
+                f.write(json.dumps({"tracks": self._tracks}) + "\n")
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.path)
         self._appended = 0
+        self.compactions += 1
         return open(self.path, "a", encoding="utf-8")  # kept open for appends
 
     # -- state --------------------------------------------------------------------------
@@ -128,12 +146,13 @@ class OutgoingJournal:
         return [o for samples in self._pending.get(peer, {}).values() for o in samples]
 
     def _append(self, record: dict) -> None:
-        self._file.write(json.dumps(record) + "\n")
+        line = json.dumps(record) + "\n"
+        self._file.write(line)
         self._file.flush()
         if self._fsync:
             os.fsync(self._file.fileno())
-        self._appended += 1
-        if self._appended >= self._compact_every:
+        self._appended += len(line)
+        if self._appended >= self._compact_bytes:
             self._file.close()
             self._file = self._compact()
 
@@ -153,6 +172,12 @@ class OutgoingJournal:
                 if gid in self._pending.get(peer, {}):
                     self._drop(peer, gid)
                     self._append({"retired": {"to": peer, "gid": gid}})
+
+    def snapshot(self, tracks: list[LastSeen]) -> None:
+        """The last sightings of the tracks with an ID now; replaces the previous snapshot."""
+        with self._lock:
+            self._tracks = [[j.gid, j.t, j.x, j.y, j.speed, j.heading, j.zone] for j in tracks]
+            self._append({"tracks": self._tracks})
 
     def pending(self, peer: str) -> list[Offer]:
         """Every sample of the offers to ``peer`` that were not claimed or expired."""
@@ -174,3 +199,13 @@ class OutgoingJournal:
         with self._lock:
             if not self._file.closed:
                 self._file.close()
+
+
+def _track_row(row: object) -> list:
+    """A snapshot row checked: ``[gid, t, x, y, speed, heading, zone]`` (ValueError if not)."""
+    gid, *numbers, zone = row  # a row of another shape raises ValueError or TypeError
+    values = [float(v) for v in numbers]
+    if not (isinstance(gid, str) and isinstance(zone, str) and len(values) == 5
+            and all(map(math.isfinite, values))):
+        raise ValueError(f"not a journaled track: {row!r}")
+    return [gid, *values, zone]

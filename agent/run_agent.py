@@ -91,6 +91,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds to wait at start for the neighbours (default 10)")
     parser.add_argument("--footprint-tolerance", type=float, default=5.0, metavar="M",
                         help="how far (m) an overlap may reach outside a footprint (default 5)")
+    parser.add_argument("--stats-every", type=float, metavar="S",
+                        help="write <out>/stats.jsonl every S wall seconds: memory, journal, "
+                        "buffers, message counters (long runs; default never)")
     parser.add_argument("--no-drain", action="store_true",
                         help="stop at the last frame instead of letting pending entries resolve")
     parser.add_argument("--clock-sync", action="store_true",
@@ -248,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
             telemetry_epoch_s=args.telemetry_epoch or 0.0, max_late_s=args.max_late,
             peer_wait_s=args.peer_wait, drain=not args.no_drain,
             clock_offset_s=args.clock_offset, clock_sync=args.clock_sync,
-            pose=_pose_params(args, settings))
+            stats_every_s=args.stats_every, pose=_pose_params(args, settings))
     except ValueError as e:
         raise CliError(str(e)) from e
     bus_factory = _bus_factory(swarm, args)

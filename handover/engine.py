@@ -17,9 +17,9 @@ Determinism under network delay rests on three rules:
   stage waits for a second, speed-dependent horizon (a slow vehicle, a misaligned overlap).
 Minted IDs come from the local track ID (``uav2-17``), not from a counter, so they do not
 depend on the order in which decisions happen. A local track that breaks and restarts where
-the old one should be (same zone, lane and predicted position) keeps the old ID, and a new
-track where one was lost standing takes its ID (``handover/identity.py``, which keeps the
-engine's record of its local tracks).
+the old one should be (same zone, lane and predicted position) keeps the old ID; a new track
+where one was lost standing, or after a restart where a journaled one should be, takes its ID
+(``handover/identity.py``, which keeps the engine's record of its local tracks).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numpy as np
 import shapely
 
 from handover.alignment import UpstreamAlignments
-from handover.identity import IdentityPolicy
+from handover.identity import IdentityPolicy, LastSeen
 from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
     MAX_SPEED_MPS,
@@ -108,10 +108,11 @@ class _PendingEntry:
 class HandoverEngine:
     def __init__(
         self, agent_id: str, swarm: Swarm, params: HandoverParams, epoch: int = 0,
-        restored: OutgoingState | None = None,
+        restored: OutgoingState | None = None, journaled: tuple[LastSeen, ...] = (),
     ) -> None:
         """``epoch``: this agent's start number (minted IDs of a restart cannot collide with
-        the ones before it); ``restored``: its outgoing state at the end of the previous run."""
+        the ones before it); ``restored``: its outgoing state at the end of the previous run;
+        ``journaled``: its tracks' last sightings then (``last_seen``), to take back."""
         if agent_id not in swarm.agents:
             raise ValueError(f"agent {agent_id!r} is not in swarm {swarm.name!r}")
         self.agent_id = agent_id
@@ -134,7 +135,7 @@ class HandoverEngine:
             )
             for edge in self._upstream_edges
         }
-        self._identity = IdentityPolicy(swarm, self._view, params)
+        self._identity = IdentityPolicy(swarm, self._view, params, journaled)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
         self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
@@ -179,6 +180,10 @@ class HandoverEngine:
         """``(downstream, gid)`` of the offers claimed or expired since the last call: what the
         agent's journal drops from the outgoing state it persists."""
         return self._outgoing.take_retired()
+
+    def last_seen(self) -> list[LastSeen]:
+        """The last sighting of every track with an ID: what a restart takes back."""
+        return self._identity.last_seen()
 
     def gid_of(self, local_id: int) -> str | None:
         track = self._identity.tracks.get(local_id)

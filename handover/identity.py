@@ -31,6 +31,13 @@ Three stages meet here, and their rules live together because each leans on the 
   ID of a track lost standing (at most ``reentry_max_speed_mps``) at most
   ``reentry_window_s`` before it started, within ``reentry_along_m`` along the road and a
   lane across, if no track seen since holds that ID (the vehicle drove on).
+- **Restart**: an agent killed and restarted keeps its live tracks' last ground state and ID
+  in its journal (``LastSeen``); a new track of the restarted engine that no continuation
+  takes takes the ID of a journaled track of its zone seen at most ``restart_window_s``
+  before, whose constant-velocity prediction is still in view, closer than
+  ``continuation_lateral_m`` across the road and ``continuation_along_m`` plus
+  ``continuation_along_s`` seconds of its travel plus ``restart_speed_error_mps`` per second
+  of the outage along it (the nearest along; each journaled ID is taken once).
 
 ``IdentityPolicy`` holds the engine's record of its local tracks and answers its questions
 (which ID a new track continues, what a track that came back costs its successor, which
@@ -77,6 +84,12 @@ class IdentityParams:
     refound_off_course_m: float = 1.5
     refound_off_course_mps: float = 0.5
     young_track_s: float = 1.0  # a track lost before it was seen this long is never re-found
+    # Restart: a restarted agent's new track takes the ID of a track of its journal seen at
+    # most this long before (data s) ...
+    restart_window_s: float = 30.0
+    # ... predicted at constant velocity to within the continuation gates, along the road
+    # plus this much per second since (a speed error grows with the outage).
+    restart_speed_error_mps: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -110,6 +123,19 @@ class LocalTrack:
 
 
 @dataclass(frozen=True)
+class LastSeen:
+    """A track's last sighting with its global ID, as an agent's journal keeps it."""
+
+    gid: str
+    t: float  # data s
+    x: float
+    y: float
+    speed: float  # m/s
+    heading: float  # radians
+    zone: str
+
+
+@dataclass(frozen=True)
 class Continued:
     """A new track continues a lost one: it takes ``gid``, or, where that is None, the lost
     track's ID once it gets one (``IdentityPolicy.took_id`` returns it then)."""
@@ -120,7 +146,9 @@ class Continued:
 class IdentityPolicy:
     """One engine's local tracks, continued, flickering and re-entered by the rules above."""
 
-    def __init__(self, swarm: Swarm, view: shapely.Geometry, params: HandoverParams) -> None:
+    def __init__(self, swarm: Swarm, view: shapely.Geometry, params: HandoverParams,
+                 journaled: tuple[LastSeen, ...] = ()) -> None:
+        """``journaled``: the tracks of the previous run of this agent (a restart)."""
         self._swarm = swarm
         self._view = view  # the drone's calibrated footprint
         self._edge = shapely.boundary(view)
@@ -136,6 +164,7 @@ class IdentityPolicy:
         self._tracks: dict[int, LocalTrack] = {}
         self._parked: dict[int, LocalTrack] = {}  # forgotten tracks lost standing, by local ID
         self._followers: dict[int, list[int]] = {}  # leader waiting for its ID -> its successors
+        self._journaled = {j.gid: j for j in journaled}  # not taken back yet, by ID
 
     @property
     def tracks(self) -> Mapping[int, LocalTrack]:
@@ -149,7 +178,8 @@ class IdentityPolicy:
         self._tracks[local_id] = LocalTrack(local_id, now, now)
         leader = self._leader_for(s, d, zone, now, entering)
         if leader is None:
-            return None
+            back = self._taken_back(s, d, zone, now)
+            return None if back is None else Continued(back)
         leader.successor = local_id
         if leader.gid is None:
             self._followers.setdefault(leader.local_id, []).append(local_id)
@@ -177,6 +207,7 @@ class IdentityPolicy:
         track = self._tracks.get(local_id)
         if track is not None:
             track.gid = gid
+        self._journaled.pop(gid, None)  # that vehicle is found (a handover, a take-back)
         return self._followers.pop(local_id, [])
 
     def reentered(self, local_id: int, t_start: float, s: float, d: float,
@@ -202,7 +233,20 @@ class IdentityPolicy:
                 self._parked[local_id] = track
         for local_id in [i for i, t in self._parked.items() if now - t.last_t > self._parked_s]:
             del self._parked[local_id]
+        for gid in [g for g, j in self._journaled.items()
+                    if now - j.t > self._p.restart_window_s]:
+            del self._journaled[gid]
         return gone
+
+    def last_seen(self) -> list[LastSeen]:
+        """What a restart needs to take its vehicles back: every track with an ID and a
+        motion estimate, at its last sighting, and the journaled ones not taken back yet."""
+        live = [LastSeen(t.gid, t.last_t, o.x, o.y, o.speed, o.heading, t.zone)
+                for t in self._tracks.values()
+                if t.gid is not None and t.zone is not None and (o := t.observation) is not None
+                and o.heading_known]
+        held = {j.gid for j in live}
+        return live + [j for j in self._journaled.values() if j.gid not in held]
 
     # -- rules ------------------------------------------------------------------------------
 
@@ -257,6 +301,35 @@ class IdentityPolicy:
         if edge_m < p.continuation_edge_m and last.speed > 0 and not entering:
             return [moved, (last.x, last.y, p.continuation_edge_along_m)]
         return [moved]
+
+    def _taken_back(self, s: float, d: float, zone: str | None, now: float) -> str | None:
+        """The ID of the journaled track that a new track at ``(s, d)`` is (the rule above),
+        taken out of the journaled ones; None if none is."""
+        p = self._p
+        if zone is None or not self._journaled:
+            return None
+        near = [j for j in self._journaled.values()
+                if j.zone == zone and 0 < now - j.t <= p.restart_window_s]
+        if not near:
+            return None
+        age = np.array([now - j.t for j in near])
+        speed = np.array([j.speed for j in near])
+        heading = np.array([j.heading for j in near])
+        seen = np.array([(j.x, j.y) for j in near])
+        due = seen + (speed * age)[:, None] * np.column_stack([np.cos(heading), np.sin(heading)])
+        # In view, or out of it by no more than the sighting was (drift at the frame edge).
+        out_m = shapely.distance(self._view, shapely.points(due))
+        in_view = out_m <= shapely.distance(self._view, shapely.points(seen))
+        s_due, d_due = self._swarm.map.frame_of(zone).to_road(due)
+        along = np.abs(s - s_due)
+        limit = (p.continuation_along_m + p.continuation_along_s * speed
+                 + p.restart_speed_error_mps * age)
+        fits = in_view & (np.abs(d - d_due) < p.continuation_lateral_m) & (along < limit)
+        if not fits.any():
+            return None
+        best = near[int(np.argmin(np.where(fits, along, np.inf)))]
+        del self._journaled[best.gid]
+        return best.gid
 
     def _flickered(self, successor: int, obs: Observation, now: float) -> bool:
         latest = self._tracks.get(successor)

@@ -179,6 +179,25 @@ def _gids_of_a_break(params: HandoverParams, lost_s: float, along_m: float = 0.0
     return engine.gid_of(1), engine.gid_of(2)
 
 
+def _gids_after_a_restart(params: HandoverParams, gap_s: float, along_m: float = 0.0,
+                          across_m: float = 0.0, speed: float = 10.0,
+                          new_ids: tuple[int, ...] = (2,)) -> tuple[str, ...]:
+    """Car 1 drives east in uav1's view for 1 s and gets its ID; uav1 is killed, and its
+    restart (an engine given the journal's last sightings) sees new track 2 start ``gap_s``
+    later, ``along_m`` ahead of where the car should be by then and ``across_m`` beside it
+    (and ``new_ids`` beyond 2 at the same spot). The new engine's own IDs stay ``uav1-<n>``
+    here, so that a new ID reads ``uav1-2``."""
+    y = EAST_LANES[0]
+    before = HandoverEngine("uav1", swarm(), params)
+    for k in range(10):
+        before.step([Observation(1, 40.0 + speed * 0.1 * k, y, speed, 0.0)], [], 10.0 + 0.1 * k)
+    after = HandoverEngine("uav1", swarm(), params, journaled=tuple(before.last_seen()))
+    due_x = 40.0 + speed * (0.9 + gap_s)
+    after.step([Observation(i, due_x + along_m, y + across_m, speed, 0.0) for i in new_ids],
+               [], 10.9 + gap_s)
+    return (before.gid_of(1), *(after.gid_of(i) for i in new_ids))
+
+
 def _with(**identity) -> HandoverParams:
     """The default parameters but ``identity``'s, set as a swarm file's flat keys."""
     return HandoverParams.from_mapping(identity)
@@ -208,6 +227,9 @@ CASES = {
     "reentry_along_m": (
         lambda p: _standing_then_new_track("uav1", 60.0, lost_s=5.0, new_x=64.0, params=p),
         3.0),
+    "restart_window_s": (lambda p: _gids_after_a_restart(p, gap_s=12.0, speed=2.0), 10.0),
+    "restart_speed_error_mps": (lambda p: _gids_after_a_restart(p, gap_s=5.0, along_m=10.0),
+                                0.0),
 }
 
 
@@ -246,3 +268,28 @@ def test_a_re_found_track_changed_vehicles_past_its_off_course_allowance():
 def test_the_young_track_rule_counts_frames_at_the_frame_rate():
     assert IdentityParams().young_frames(10.0) == 10
     assert IdentityParams(young_track_s=0.5).young_frames(30.0) == 15
+
+
+def test_a_restarted_agent_takes_its_vehicles_back_where_they_should_be():
+    # 5 s after its last sighting at 10 m/s, 50 m on: the gate along the road is 6 m + 0.3 s
+    # of travel + 1 m/s of the outage (14 m), across it 1.5 m.
+    assert _gids_after_a_restart(HandoverParams(), gap_s=5.0) == CONTINUED
+    assert _gids_after_a_restart(HandoverParams(), gap_s=5.0, along_m=-13.0) == CONTINUED
+    assert _gids_after_a_restart(HandoverParams(), gap_s=5.0, along_m=15.0) == NEW_ID
+    assert _gids_after_a_restart(HandoverParams(), gap_s=5.0, across_m=2.0) == NEW_ID
+
+
+def test_a_journaled_id_is_taken_back_once_and_not_from_out_of_view():
+    # Two new tracks where the car should be: the first takes its ID, the second is another.
+    assert _gids_after_a_restart(HandoverParams(), gap_s=5.0, new_ids=(2, 3)) == (
+        "uav1-1", "uav1-1", "uav1-3")
+    # At 15 m/s for 10 s the car is past uav1's edge (x 200): whatever starts at 195 is
+    # another vehicle, though within the gate along the road.
+    assert _gids_after_a_restart(HandoverParams(), gap_s=10.0, speed=15.0,
+                                 along_m=-8.5) == NEW_ID
+
+
+def test_without_a_journal_nothing_is_taken_back():
+    engine = HandoverEngine("uav1", swarm(), HandoverParams())
+    engine.step([Observation(2, 99.0, EAST_LANES[0], 10.0, 0.0)], [], 15.9)
+    assert engine.gid_of(2) == "uav1-2" and engine.last_seen()[0].gid == "uav1-2"

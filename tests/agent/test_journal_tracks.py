@@ -1,0 +1,62 @@
+"""The journal's track snapshots and its compaction: a long run's journal stays small, and a
+restart after any number of compactions restores the same state."""
+
+from __future__ import annotations
+
+import json
+
+from agent.journal import JOURNAL_FILE, OutgoingJournal
+from handover.identity import LastSeen
+from handover.messages import Offer
+from handover.params import HandoverParams
+
+
+def offer(seq: int, gid: str, t: float) -> Offer:
+    return Offer("uav1", "uav2", seq, gid, "eastbound", t, t, 170.0, -0.3, 12.0, 0.0)
+
+
+def sightings(t: float, n: int = 20) -> list[LastSeen]:
+    return [LastSeen(f"uav1-{i}", t, 40.0 + i, -1.75, 12.5, 0.01, "eastbound") for i in range(n)]
+
+
+def test_a_restart_after_many_compactions_restores_the_same_state(tmp_path):
+    params = HandoverParams()
+    journal = OutgoingJournal(tmp_path, "uav1", params, compact_bytes=20_000)
+    sizes = []
+    for k in range(2000):  # 200 s of data at 10 Hz: offers, their claims, snapshots
+        t = 0.1 * k
+        journal.record(offer(k + 1, f"uav1-{k}", t))
+        if k >= 3:
+            journal.retire([("uav2", f"uav1-{k - 3}")], t)  # claimed 0.3 s later
+        journal.snapshot(sightings(t))
+        sizes.append((tmp_path / JOURNAL_FILE).stat().st_size)
+    state = (journal.state, journal.pending("uav2"), journal.compactions)
+    journal.close()
+    assert state[2] > 50  # compacted itself all along
+    assert max(sizes[1000:]) <= max(sizes[:1000]) <= 20_000 + 4_000  # no growth with length
+    restarted = OutgoingJournal(tmp_path, "uav1", params)
+    # What was pending (the last three offers) and the last snapshot, as written.
+    assert restarted.pending("uav2") == [offer(k + 1, f"uav1-{k}", 0.1 * k)
+                                         for k in (1997, 1998, 1999)]
+    assert restarted.state.last_seq == {"uav2": 2000}
+    assert restarted.tracks == tuple(sightings(0.1 * 1999))
+    restarted.close()
+    # A restart of the restart (compacted at open, no appends) restores the same again.
+    third = OutgoingJournal(tmp_path, "uav1", params)
+    assert third.tracks == tuple(sightings(0.1 * 1999)) and third.restored == 3
+    third.close()
+
+
+def test_a_bad_snapshot_is_counted_and_the_one_before_kept(tmp_path):
+    journal = OutgoingJournal(tmp_path, "uav1", HandoverParams())
+    journal.snapshot(sightings(5.0, n=2))
+    journal.close()
+    with open(tmp_path / JOURNAL_FILE, "a", encoding="utf-8") as f:
+        f.write(json.dumps({"tracks": [["uav1-0", 6.0, 1.0, 2.0, "fast", 0.0, "eastbound"]]})
+                + "\n")
+        f.write(json.dumps({"tracks": [["uav1-0", 6.0, 1.0, 2.0, float("nan"), 0.0, "e"]]})
+                + "\n")
+        f.write('{"tracks": [["uav1-0", 6.0, 1.0')  # torn by a kill -9 mid-write
+    restarted = OutgoingJournal(tmp_path, "uav1", HandoverParams())
+    assert restarted.bad_lines == 3 and restarted.tracks == tuple(sightings(5.0, n=2))
+    restarted.close()
