@@ -13,7 +13,9 @@ agent's ``TRACK_SNAPSHOT_S``), each replacing the one before. Lines, offers in w
     {"seq": {"uav2": 41}}                last sequence number used per downstream neighbour
     {"offer": {...wire map...}}          an offer as published
     {"retired": {"to": "uav2", "gid": "uav1-7"}}   uav1-7 is no longer pending for uav2
-    {"tracks": [["uav1-9", t, x, y, speed, heading, zone], ...]}   the latest snapshot
+    {"tracks": [["uav1-9", t, x, y, speed, heading, zone, null], ...]}   the latest snapshot
+                                         (a track still waiting for its ID: null, then its
+                                         entry, ``ENTRY_FIELDS``, in place of null)
 
 On open the file is replayed and compacted to the pending offers and the latest snapshot, and
 it is compacted again whenever ``compact_bytes`` were appended since: its size does not grow
@@ -36,8 +38,10 @@ import math
 import os
 import threading
 from collections import OrderedDict
+from dataclasses import astuple
 from pathlib import Path
 
+from handover.entries import PendingEntry
 from handover.identity import LastSeen
 from handover.messages import Offer, ResyncFloor
 from handover.outgoing import OutgoingState
@@ -61,7 +65,8 @@ class OutgoingJournal:
         self._lock = threading.Lock()
         self._pending: dict[str, OrderedDict[str, list[Offer]]] = {}
         self._last_seq: dict[str, int] = {}
-        self._tracks: list[list] = []  # the latest snapshot's rows
+        self._tracks: list[list] = []  # the latest snapshot's rows, as written
+        self._last_seen: list[LastSeen] = []  # ... and as read
         self.compactions = 0  # since this open, the one at open included
         self._now = 0.0  # the newest data time this journal was told (s), for floors
         self.bad_lines = 0
@@ -69,7 +74,7 @@ class OutgoingJournal:
         self.state = OutgoingState(dict(self._last_seq), tuple(
             o for offers in self._pending.values() for samples in offers.values() for o in samples))
         self.restored = sum(len(offers) for offers in self._pending.values())  # (peer, gid)
-        self.tracks = tuple(LastSeen(*row) for row in self._tracks)
+        self.tracks = tuple(self._last_seen)
         self._appended = 0  # bytes since the last compaction
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self._compact()
@@ -95,7 +100,8 @@ class OutgoingJournal:
                     elif "retired" in record:
                         self._drop(str(record["retired"]["to"]), str(record["retired"]["gid"]))
                     elif "tracks" in record:
-                        self._tracks = [_track_row(row) for row in record["tracks"]]
+                        self._last_seen = [_parse_track(row) for row in record["tracks"]]
+                        self._tracks = record["tracks"]
                     else:
                         self.bad_lines += 1
                 except (ValueError, TypeError, KeyError, AttributeError, DecodeError):
@@ -176,7 +182,7 @@ class OutgoingJournal:
     def snapshot(self, tracks: list[LastSeen]) -> None:
         """The last sightings of the tracks with an ID now; replaces the previous snapshot."""
         with self._lock:
-            self._tracks = [[j.gid, j.t, j.x, j.y, j.speed, j.heading, j.zone] for j in tracks]
+            self._tracks = [_track_row(j) for j in tracks]
             self._append({"tracks": self._tracks})
 
     def pending(self, peer: str) -> list[Offer]:
@@ -201,11 +207,37 @@ class OutgoingJournal:
                 self._file.close()
 
 
-def _track_row(row: object) -> list:
-    """A snapshot row checked: ``[gid, t, x, y, speed, heading, zone]`` (ValueError if not)."""
-    gid, *numbers, zone = row  # a row of another shape raises ValueError or TypeError
-    values = [float(v) for v in numbers]
-    if not (isinstance(gid, str) and isinstance(zone, str) and len(values) == 5
-            and all(map(math.isfinite, values))):
+
+ENTRY_FIELDS = ("t", "s", "d", "y_rel", "segment", "upstreams", "x", "y", "narrowed", "zone",
+                "heading", "speed")  # a journaled entry's row (``PendingEntry`` less its id)
+
+
+def _track_row(j: LastSeen) -> list:
+    entry = None if j.entry is None else list(astuple(j.entry)[1:])  # JSON: tuples as lists
+    return [j.gid, j.t, j.x, j.y, j.speed, j.heading, j.zone, entry]
+
+
+def _parse_track(row: object) -> LastSeen:
+    """A snapshot row checked (ValueError or TypeError if it is not one)."""
+    gid, t, x, y, speed, heading, zone, entry = row
+    values = [float(v) for v in (t, x, y, speed, heading)]
+    if not (all(map(math.isfinite, values)) and isinstance(zone, str)
+            and (isinstance(gid, str) or gid is None and entry is not None)):
         raise ValueError(f"not a journaled track: {row!r}")
-    return [gid, *values, zone]
+    return LastSeen(gid, *values, zone, None if entry is None else _parse_entry(entry))
+
+
+def _parse_entry(row: list) -> PendingEntry:
+    fields = dict(zip(ENTRY_FIELDS, row, strict=True))
+    upstreams = fields.pop("upstreams")
+    if not (isinstance(upstreams, list) and all(isinstance(u, str) for u in upstreams)
+            and isinstance(fields["narrowed"], bool)
+            and (fields["zone"] is None or isinstance(fields["zone"], str))):
+        raise ValueError(f"not a journaled entry: {row!r}")
+    numbers = {k: float(fields[k]) for k in ("t", "s", "d", "y_rel", "x", "y")}
+    optional = {k: None if fields[k] is None else float(fields[k]) for k in ("heading", "speed")}
+    given = [*numbers.values(), *(v for v in optional.values() if v is not None)]
+    if not all(map(math.isfinite, given)):
+        raise ValueError(f"not a journaled entry: {row!r}")
+    return PendingEntry(0, segment=int(fields["segment"]), upstreams=tuple(upstreams),
+                        narrowed=fields["narrowed"], zone=fields["zone"], **numbers, **optional)

@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
 
 from handover.alignment import UpstreamAlignments
+from handover.entries import PendingEntry
 from handover.identity import IdentityPolicy, LastSeen
 from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
@@ -79,32 +80,6 @@ class Assignment:
     cost: float
 
 
-@dataclass
-class _PendingEntry:
-    """An entry whose attributes settle during its first ``entry_settle_s``."""
-
-    local_id: int
-    t: float
-    s: float
-    d: float
-    y_rel: float
-    segment: int  # the road s, d and y_rel are measured on (its zone's, once settled)
-    upstreams: tuple[str, ...]
-    x: float = 0.0  # where it started, ground m
-    y: float = 0.0
-    narrowed: bool = False  # its upstreams cut to where it came from (``_narrow``)
-    zone: str | None = None
-    heading: float | None = None  # None while no motion estimate exists
-    speed: float | None = None
-
-    def freeze(self, direction: int, frame_heading: float = math.nan,
-               frame_scale_m: float = 1.0) -> Entry:
-        return Entry(
-            self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
-            self.speed, direction, self.upstreams, self.segment, frame_heading, frame_scale_m,
-        )
-
-
 class HandoverEngine:
     def __init__(
         self, agent_id: str, swarm: Swarm, params: HandoverParams, epoch: int = 0,
@@ -137,8 +112,8 @@ class HandoverEngine:
         }
         self._identity = IdentityPolicy(swarm, self._view, params, journaled)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
-        self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
-        self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
+        self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
+        self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
         # Entries: the upstreams asked. Towards those its watermark never waits for the
         # entry's ID (``OutgoingBuffers.sample``).
         self._entered_from: dict[int, tuple[str, ...]] = {}
@@ -182,8 +157,10 @@ class HandoverEngine:
         return self._outgoing.take_retired()
 
     def last_seen(self) -> list[LastSeen]:
-        """The last sighting of every track with an ID: what a restart takes back."""
-        return self._identity.last_seen()
+        """The last sighting of every track with an ID or an entry waiting for its decision:
+        what a restart takes back."""
+        return self._identity.last_seen(
+            {e.local_id: e for group in self._pending.values() for e in group})
 
     def gid_of(self, local_id: int) -> str | None:
         track = self._identity.tracks.get(local_id)
@@ -265,15 +242,24 @@ class HandoverEngine:
             if continued.gid is not None:  # else it takes the ID when its leader gets one
                 self._set_gid(obs.local_id, continued.gid, now, now, None, 0.0)
             return
-        if not upstreams:
+        back = self._identity.take_back(s, d, zone, now)  # after a restart only
+        if back is not None and back.gid is not None:
+            self._set_gid(obs.local_id, back.gid, now, now, None, 0.0)
+        elif back is not None:  # decided as the entry it was before the restart
+            self._pend(replace(back.entry, local_id=obs.local_id))
+        elif not upstreams:
             gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
-            return
-        entry = _PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
-                              y=obs.y)
-        self._entered_from[obs.local_id] = upstreams
-        self._settling[obs.local_id] = entry
-        window = math.floor(now / self.params.joint_window_s)
+        else:
+            entry = PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
+                                 y=obs.y)
+            self._settling[obs.local_id] = entry
+            self._pend(entry)
+
+    def _pend(self, entry: PendingEntry) -> None:
+        """Queue an entry for its first decision, at the horizon of its joint window."""
+        self._entered_from[entry.local_id] = entry.upstreams
+        window = math.floor(entry.t / self.params.joint_window_s)
         horizon = (window + 1) * self.params.joint_window_s + self.params.time_gate_s
         self._pending.setdefault((horizon, window, 1), []).append(entry)
 
@@ -292,7 +278,7 @@ class HandoverEngine:
         if entry.heading is not None and not entry.narrowed:
             self._narrow(entry)
 
-    def _narrow(self, entry: _PendingEntry) -> None:
+    def _narrow(self, entry: PendingEntry) -> None:
         """On a motion frame, an entry waits only for the upstreams whose view held the spot
         ``entry_backtrack_m`` behind where it started, along its heading: where it came
         from. A road's zones say as much through its edges; a heading sector does not, and
@@ -322,7 +308,7 @@ class HandoverEngine:
             if not force and now < (window + 1) * self.params.joint_window_s \
                     + self.params.entry_settle_s:
                 break
-            by_zone: dict[str | None, list[_PendingEntry]] = {}
+            by_zone: dict[str | None, list[PendingEntry]] = {}
             for entry in self._pending.pop(key):
                 by_zone.setdefault(entry.zone, []).append(entry)
             for zone, entries in by_zone.items():
@@ -350,7 +336,7 @@ class HandoverEngine:
         return False
 
     def _decide(
-        self, pending: list[_PendingEntry], views: list[UpstreamView],
+        self, pending: list[PendingEntry], views: list[UpstreamView],
         key: tuple[float, int, int], now: float, force: bool,
     ) -> list[WireMessage]:
         """Assign a group jointly. An entry left without a candidate waits for a later,
@@ -371,7 +357,7 @@ class HandoverEngine:
                 claims += self._apply(match, entry.d, now)
         return claims
 
-    def _frozen(self, entry: _PendingEntry) -> Entry:
+    def _frozen(self, entry: PendingEntry) -> Entry:
         """The entry as matching sees it, measured in its zone's road: before its zone
         settled it was measured on the nearest one."""
         roads = self._swarm.map

@@ -32,12 +32,14 @@ Three stages meet here, and their rules live together because each leans on the 
   ``reentry_window_s`` before it started, within ``reentry_along_m`` along the road and a
   lane across, if no track seen since holds that ID (the vehicle drove on).
 - **Restart**: an agent killed and restarted keeps its live tracks' last ground state and ID
-  in its journal (``LastSeen``); a new track of the restarted engine that no continuation
-  takes takes the ID of a journaled track of its zone seen at most ``restart_window_s``
-  before, whose constant-velocity prediction is still in view, closer than
-  ``continuation_lateral_m`` across the road and ``continuation_along_m`` plus
-  ``continuation_along_s`` seconds of its travel plus ``restart_speed_error_mps`` per second
-  of the outage along it (the nearest along; each journaled ID is taken once).
+  in its journal (``LastSeen``), or, for a track still waiting for its handover decision,
+  its entry. A new track of the restarted engine that no continuation takes is the
+  journaled track of its zone seen at most ``restart_window_s`` before whose
+  constant-velocity prediction is still in view, closer than ``continuation_lateral_m``
+  across the road and ``continuation_along_m`` plus ``continuation_along_s`` seconds of its
+  travel plus ``restart_speed_error_mps`` per second of the outage along it (the nearest
+  along; each journaled track is taken once): it takes that one's ID, or is decided as its
+  entry (``take_back``).
 
 ``IdentityPolicy`` holds the engine's record of its local tracks and answers its questions
 (which ID a new track continues, what a track that came back costs its successor, which
@@ -56,6 +58,7 @@ import numpy as np
 import shapely
 
 if TYPE_CHECKING:  # the swarm's parameters hold IdentityParams: no import at run time
+    from handover.entries import PendingEntry
     from handover.topology import Swarm
     from handover.engine import Observation
     from handover.params import HandoverParams
@@ -124,15 +127,17 @@ class LocalTrack:
 
 @dataclass(frozen=True)
 class LastSeen:
-    """A track's last sighting with its global ID, as an agent's journal keeps it."""
+    """A track's last sighting with its global ID, or the entry whose decision will give it
+    one (then ``gid`` is None), as an agent's journal keeps it."""
 
-    gid: str
+    gid: str | None
     t: float  # data s
     x: float
     y: float
     speed: float  # m/s
     heading: float  # radians
     zone: str
+    entry: PendingEntry | None = None
 
 
 @dataclass(frozen=True)
@@ -164,7 +169,7 @@ class IdentityPolicy:
         self._tracks: dict[int, LocalTrack] = {}
         self._parked: dict[int, LocalTrack] = {}  # forgotten tracks lost standing, by local ID
         self._followers: dict[int, list[int]] = {}  # leader waiting for its ID -> its successors
-        self._journaled = {j.gid: j for j in journaled}  # not taken back yet, by ID
+        self._journaled = list(journaled)  # not taken back yet
 
     @property
     def tracks(self) -> Mapping[int, LocalTrack]:
@@ -178,8 +183,7 @@ class IdentityPolicy:
         self._tracks[local_id] = LocalTrack(local_id, now, now)
         leader = self._leader_for(s, d, zone, now, entering)
         if leader is None:
-            back = self._taken_back(s, d, zone, now)
-            return None if back is None else Continued(back)
+            return None
         leader.successor = local_id
         if leader.gid is None:
             self._followers.setdefault(leader.local_id, []).append(local_id)
@@ -207,7 +211,8 @@ class IdentityPolicy:
         track = self._tracks.get(local_id)
         if track is not None:
             track.gid = gid
-        self._journaled.pop(gid, None)  # that vehicle is found (a handover, a take-back)
+        # That vehicle is found (a handover, a take-back): no other track may take it back.
+        self._journaled = [j for j in self._journaled if j.gid != gid]
         return self._followers.pop(local_id, [])
 
     def reentered(self, local_id: int, t_start: float, s: float, d: float,
@@ -233,20 +238,20 @@ class IdentityPolicy:
                 self._parked[local_id] = track
         for local_id in [i for i, t in self._parked.items() if now - t.last_t > self._parked_s]:
             del self._parked[local_id]
-        for gid in [g for g, j in self._journaled.items()
-                    if now - j.t > self._p.restart_window_s]:
-            del self._journaled[gid]
+        self._journaled = [j for j in self._journaled
+                           if now - j.t <= self._p.restart_window_s]
         return gone
 
-    def last_seen(self) -> list[LastSeen]:
-        """What a restart needs to take its vehicles back: every track with an ID and a
-        motion estimate, at its last sighting, and the journaled ones not taken back yet."""
-        live = [LastSeen(t.gid, t.last_t, o.x, o.y, o.speed, o.heading, t.zone)
+    def last_seen(self, entries: Mapping[int, PendingEntry]) -> list[LastSeen]:
+        """What a restart needs to take its vehicles back: every track with a motion
+        estimate and an ID, or with its entry among ``entries`` (by local ID), at its last
+        sighting; and the journaled ones not taken back yet."""
+        live = [LastSeen(t.gid, t.last_t, o.x, o.y, o.speed, o.heading, t.zone,
+                         None if t.gid is not None else entries[t.local_id])
                 for t in self._tracks.values()
-                if t.gid is not None and t.zone is not None and (o := t.observation) is not None
-                and o.heading_known]
-        held = {j.gid for j in live}
-        return live + [j for j in self._journaled.values() if j.gid not in held]
+                if (t.gid is not None or t.local_id in entries) and t.zone is not None
+                and (o := t.observation) is not None and o.heading_known]
+        return live + self._journaled
 
     # -- rules ------------------------------------------------------------------------------
 
@@ -302,13 +307,13 @@ class IdentityPolicy:
             return [moved, (last.x, last.y, p.continuation_edge_along_m)]
         return [moved]
 
-    def _taken_back(self, s: float, d: float, zone: str | None, now: float) -> str | None:
-        """The ID of the journaled track that a new track at ``(s, d)`` is (the rule above),
-        taken out of the journaled ones; None if none is."""
+    def take_back(self, s: float, d: float, zone: str | None, now: float) -> LastSeen | None:
+        """The journaled track that a new track starting at ``(s, d)`` is (the *Restart*
+        rule above), taken out of the journaled ones; None if none is."""
         p = self._p
         if zone is None or not self._journaled:
             return None
-        near = [j for j in self._journaled.values()
+        near = [j for j in self._journaled
                 if j.zone == zone and 0 < now - j.t <= p.restart_window_s]
         if not near:
             return None
@@ -328,8 +333,8 @@ class IdentityPolicy:
         if not fits.any():
             return None
         best = near[int(np.argmin(np.where(fits, along, np.inf)))]
-        del self._journaled[best.gid]
-        return best.gid
+        self._journaled.remove(best)
+        return best
 
     def _flickered(self, successor: int, obs: Observation, now: float) -> bool:
         latest = self._tracks.get(successor)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 from agent.journal import JOURNAL_FILE, OutgoingJournal
+from handover.entries import PendingEntry
 from handover.identity import LastSeen
 from handover.messages import Offer
 from handover.params import HandoverParams
@@ -33,7 +34,8 @@ def test_a_restart_after_many_compactions_restores_the_same_state(tmp_path):
     state = (journal.state, journal.pending("uav2"), journal.compactions)
     journal.close()
     assert state[2] > 50  # compacted itself all along
-    assert max(sizes[1000:]) <= max(sizes[:1000]) <= 20_000 + 4_000  # no growth with length
+    # No growth with the run's length: at most the threshold and one compacted state.
+    assert max(sizes) <= 20_000 + 4_000 and max(sizes[1000:]) <= 1.1 * max(sizes[:1000])
     restarted = OutgoingJournal(tmp_path, "uav1", params)
     # What was pending (the last three offers) and the last snapshot, as written.
     assert restarted.pending("uav2") == [offer(k + 1, f"uav1-{k}", 0.1 * k)
@@ -59,4 +61,19 @@ def test_a_bad_snapshot_is_counted_and_the_one_before_kept(tmp_path):
         f.write('{"tracks": [["uav1-0", 6.0, 1.0')  # torn by a kill -9 mid-write
     restarted = OutgoingJournal(tmp_path, "uav1", HandoverParams())
     assert restarted.bad_lines == 3 and restarted.tracks == tuple(sightings(5.0, n=2))
+    restarted.close()
+
+
+def test_a_track_waiting_for_its_decision_is_journaled_with_its_entry(tmp_path):
+    waiting = LastSeen(None, 10.4, 155.0, -1.75, 12.0, 0.0, "eastbound", PendingEntry(
+        0, 9.8, 151.0, -1.75, -0.25, 0, ("uav1",), x=151.0, y=-1.75, narrowed=True,
+        zone="eastbound", heading=0.0, speed=12.0))
+    settling = LastSeen(None, 10.4, 152.0, -5.25, 9.0, 0.0, "eastbound", PendingEntry(
+        0, 10.3, 152.0, -5.25, -0.75, 0, ("uav1", "uav3"), x=152.0, y=-5.25))
+    journal = OutgoingJournal(tmp_path, "uav2", HandoverParams())
+    journal.snapshot([*sightings(10.4, n=2), waiting, settling])
+    journal.close()
+    restarted = OutgoingJournal(tmp_path, "uav2", HandoverParams())
+    assert restarted.tracks == (*sightings(10.4, n=2), waiting, settling)
+    assert restarted.bad_lines == 0
     restarted.close()

@@ -117,6 +117,20 @@ def test_kill_9_of_any_agent_costs_only_the_vehicles_in_transit(reference, tmp_p
 
 
 @pytest.mark.slow
+def test_a_restarted_agent_takes_back_the_ids_of_the_vehicles_still_in_view(reference, tmp_path):
+    # At half real time, kill -9 for 0.5 s: the restart (imports, Zenoh, resync: 2 to 10 s
+    # of wall time on a loaded machine) sees again some of what uav2 saw (120 m of view at
+    # 13 m/s), and its new tracks take the journaled IDs back by position.
+    result = run(reference, Fault("kill", at_s=8.0, down_s=0.5, kill="uav2"), tmp_path,
+                 speed=0.5)
+    assert all(code == 0 for code in result.codes.values())
+    restarted = result.summaries["uav2"][-1]
+    assert restarted["epoch"] == 1 and restarted["journaled_tracks"] >= 3
+    assert restarted["taken_back"] >= 3
+    assert result.lost_outside == 0 and result.offers_lost == 0
+
+
+@pytest.mark.slow
 def test_telemetry_that_stops_mid_flight_costs_only_the_vehicles_in_transit(reference, tmp_path):
     result = run(reference, Fault("mute", at_s=8.0, mute="uav2", mute_s=10.0), tmp_path)
     assert all(code == 0 for code in result.codes.values())

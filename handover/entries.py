@@ -1,0 +1,36 @@
+"""An entry waiting for its handover decision: a new track that began in an upstream's
+overlap, whose attributes settle over its first frames (``HandoverEngine``), and which a
+restarted agent's journal keeps so that its successor is decided as the entry it was."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from handover.matching import Entry
+
+
+@dataclass
+class PendingEntry:
+    """An entry whose attributes settle during its first ``entry_settle_s``."""
+
+    local_id: int
+    t: float
+    s: float
+    d: float
+    y_rel: float
+    segment: int  # the road s, d and y_rel are measured on (its zone's, once settled)
+    upstreams: tuple[str, ...]
+    x: float = 0.0  # where it started, ground m
+    y: float = 0.0
+    narrowed: bool = False  # its upstreams cut to where it came from (``_narrow``)
+    zone: str | None = None
+    heading: float | None = None  # None while no motion estimate exists
+    speed: float | None = None
+
+    def freeze(self, direction: int, frame_heading: float = math.nan,
+               frame_scale_m: float = 1.0) -> Entry:
+        return Entry(
+            self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
+            self.speed, direction, self.upstreams, self.segment, frame_heading, frame_scale_m,
+        )
