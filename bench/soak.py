@@ -37,6 +37,8 @@ from sim_fleet.traffic.trajectories import write_trajectory_csv
 from sim_fleet.world import WorldConfig, build_world
 
 FOOTPRINT_M, OVERLAP_M = 120.0, 40.0
+# Agents read hours of detections and telemetry before they are ready: minutes when loaded.
+STARTUP_S = 900.0
 FLAT_SHARE = 0.10  # |slope| x 1 h within this share of the mean over the last half ...
 FLAT_FLOOR = 1.0  # ... or within this (counts whose mean is about 0)
 
@@ -144,7 +146,7 @@ def run_soak(hours: float, speed: float, every_s: float, seed: int, work: Path,
     world = build_world(WorldConfig(duration_s=duration, seed=seed, drones=3,
                                     overlap_m=OVERLAP_M, trajectories=csv_path))
     built = time.time()
-    config = FleetConfig(work / "fleet", speed=speed,
+    config = FleetConfig(work / "fleet", speed=speed, startup_timeout_s=STARTUP_S,
                          common_args=("--stats-every", repr(float(every_s))))
     say(f"soak: world built in {built - t0:.0f} s; three agents at {speed:g}x "
         f"(about {duration / speed / 60:.0f} min)")
