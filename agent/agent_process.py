@@ -159,15 +159,13 @@ class AgentProcess:
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch,
                                      restored=self.journal.state, journaled=self.journal.tracks)
-        self._journaled_gids = {j.gid for j in self.journal.tracks}
         self._next_snapshot = -math.inf
         self._stats = StatsLog(out_dir / STATS_FILE, self.options.stats_every_s, clock)
         self._out = AgentOutputs(out_dir, self.journal.epoch)
         self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_bad": 0,
                        "encode_errors": 0, "decode_errors_logged": 0, "assignments": 0,
                        "handovers": 0, "resynced_offers": 0, "republished_offers": 0,
-                       "reconnects": 0, "reconnect_resynced_offers": 0, "clock_probes": 0,
-                       "taken_back": 0}
+                       "reconnects": 0, "reconnect_resynced_offers": 0, "clock_probes": 0}
         self._seen_down: set[str] = set()  # neighbours whose liveliness went away
         self._offsets = {peer: OffsetEstimator() for peer in self._neighbours()}
         self._next_probe = -math.inf
@@ -351,9 +349,11 @@ class AgentProcess:
         # back (max_hold_s at most), and the downstream neighbours wait that much longer.
         self._watermark_lags.extend(now - m.t for m in outbox if isinstance(m, Watermark))
         self._publish(outbox)
-        self._collect()
+        decided = self._collect()
         self.journal.retire(self.engine.take_retired(), now)
-        if now >= self._next_snapshot:
+        # Also at once when IDs were decided: an entry journaled as waiting whose offer this
+        # run claimed would find no offer after a restart.
+        if now >= self._next_snapshot or decided:
             self._next_snapshot = now + TRACK_SNAPSHOT_S
             self.journal.snapshot(self.engine.last_seen())
         self._stats.step(self, now, len(inbox))
@@ -395,12 +395,14 @@ class AgentProcess:
                 self.journal.record(msg)
             self.bus.publish(msg)
 
-    def _collect(self) -> None:
-        for a in self.engine.take_assignments():
+    def _collect(self) -> int:
+        """Write the engine's new assignments; returns how many there were."""
+        taken = self.engine.take_assignments()
+        for a in taken:
             self._out.assignment(a)
             self.counts["assignments"] += 1
             self.counts["handovers"] += a.upstream is not None
-            self.counts["taken_back"] += a.gid in self._journaled_gids
+        return len(taken)
 
     def _log_errors(self) -> None:
         self._bad.poll(self.bus)
@@ -427,7 +429,7 @@ class AgentProcess:
             "pending_offers": self.journal.pending_count,
             "restored_offers": self.journal.restored,
             "journal_bad_lines": self.journal.bad_lines,
-            "journaled_tracks": len(self.journal.tracks),
+            "journaled_tracks": len(self.journal.tracks), "taken_back": self.engine.taken_back,
             "telemetry": self._feed.summary() or None,
         }
 

@@ -125,6 +125,7 @@ class HandoverEngine:
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self.claims_unknown = 0  # claims for gids this agent never offered
+        self.taken_back = 0  # new tracks that were journaled ones (``journaled``)
 
     # -- public API -------------------------------------------------------------------------
 
@@ -243,6 +244,7 @@ class HandoverEngine:
                 self._set_gid(obs.local_id, continued.gid, now, now, None, 0.0)
             return
         back = self._identity.take_back(s, d, zone, now)  # after a restart only
+        self.taken_back += back is not None
         if back is not None and back.gid is not None:
             self._set_gid(obs.local_id, back.gid, now, now, None, 0.0)
         elif back is not None:  # decided as the entry it was before the restart

@@ -251,7 +251,9 @@ class IdentityPolicy:
                 for t in self._tracks.values()
                 if (t.gid is not None or t.local_id in entries) and t.zone is not None
                 and (o := t.observation) is not None and o.heading_known]
-        return live + self._journaled
+        # One per ID, the latest: a broken track's successor carries its ID on.
+        latest = {j.gid: j for j in sorted(live, key=lambda j: j.t) if j.gid is not None}
+        return [*latest.values(), *(j for j in live if j.gid is None), *self._journaled]
 
     # -- rules ------------------------------------------------------------------------------
 

@@ -47,14 +47,17 @@ def _restart_while_waiting(journaled: bool, resume_t: float = 16.5) -> dict[str,
             after.step([Observation(1, x, y, SPEED, 0.0)], news, t)
     assignments = {a.local_id: a for a in after.take_assignments()}
     return {"uav1": upstream_gid, "before": before.gid_of(5), "after": after.gid_of(1),
-            "from": assignments[1].upstream if 1 in assignments else None}
+            "from": assignments[1].upstream if 1 in assignments else None,
+            "taken back": after.taken_back}
 
 
 def test_a_vehicle_waiting_for_its_decision_at_the_crash_keeps_its_upstream_id():
     got = _restart_while_waiting(journaled=True)
-    assert got == {"uav1": "uav1-1", "before": None, "after": "uav1-1", "from": "uav1"}
+    assert got == {"uav1": "uav1-1", "before": None, "after": "uav1-1", "from": "uav1",
+                   "taken back": 1}
 
 
 def test_without_the_journal_the_same_vehicle_gets_a_new_id():
     got = _restart_while_waiting(journaled=False)
-    assert got == {"uav1": "uav1-1", "before": None, "after": "uav2.1-1", "from": None}
+    assert got == {"uav1": "uav1-1", "before": None, "after": "uav2.1-1", "from": None,
+                   "taken back": 0}
