@@ -178,12 +178,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--plot", type=Path, metavar="PNG")
     parser.add_argument("--json", type=Path, metavar="OUT", help="the stats lines and facts")
+    parser.add_argument("--work", type=Path, metavar="DIR",
+                        help="keep the run (agents' logs, journals, stats) in DIR (default: a "
+                        "temporary folder, deleted)")
     args = parser.parse_args(argv)
     if not (args.hours > 0 and args.speed > 0 and args.every > 0):
         parser.error(f"--hours, --speed and --every must be > 0, got {args.hours!r}, "
                      f"{args.speed!r}, {args.every!r}")
-    with tempfile.TemporaryDirectory(prefix="skyrelay-bench-soak-") as tmp:
-        stats, facts = run_soak(args.hours, args.speed, args.every, args.seed, Path(tmp))
+    if args.work is not None:
+        args.work.mkdir(parents=True, exist_ok=True)
+        stats, facts = run_soak(args.hours, args.speed, args.every, args.seed, args.work)
+    else:
+        with tempfile.TemporaryDirectory(prefix="skyrelay-bench-soak-") as tmp:
+            stats, facts = run_soak(args.hours, args.speed, args.every, args.seed, Path(tmp))
     per_agent = {a: columns(lines) for a, lines in stats.items()}
     rows = summarise(per_agent)
     print(f"soak: 3 drones, {args.hours:g} h of free-flow traffic at {args.speed:g}x "
