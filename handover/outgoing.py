@@ -117,7 +117,12 @@ class OutgoingBuffers:
         for edge in self._edges:
             key = (local_id, edge.target)
             if key in self._offers:
-                self._offers[key].gid = gid
+                offer = self._offers[key]
+                # A track whose ID changed (a continued track came back) offers under the new
+                # one: what went out under the old one is pending no more (the journal).
+                if offer.gid not in (None, gid) and offer.sent and not offer.claimed:
+                    self._retired.append((edge.target, offer.gid))
+                offer.gid = gid
                 self._by_gid[edge.target, gid] = key
 
     def claim(self, claimant: str, gid: str) -> bool:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handover.engine import Assignment, HandoverEngine
+from handover.engine import Assignment, HandoverEngine, Observation
 from handover.messages import Claim, Offer, PeerState, ResyncFloor, Watermark
 from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
@@ -92,3 +92,21 @@ def test_a_restored_offer_is_claimed_or_expires_by_the_engines_rule_and_is_retir
     assert not [m for m in outbox if isinstance(m, Offer)]
     (watermark,) = [m for m in outbox if isinstance(m, Watermark)]
     assert watermark.last_seq == {"uav2": 7}
+
+
+def test_an_offer_whose_track_changed_its_id_is_retired_under_the_old_one():
+    # Track 2 continues track 1 in uav1's offer area and offers under its ID; track 1 comes
+    # back, takes it, and track 2 gets a new one: the old ID's offer is pending no more.
+    topology, params = swarm(), HandoverParams()
+    engine = HandoverEngine("uav1", topology, params)
+    y = EAST_LANES[0]
+    for k in range(5):
+        engine.step([Observation(1, 160.0 + 1.2 * k, y, 12.0, 0.0)], [], 10.0 + 0.1 * k)
+    offered = engine.step([Observation(2, 166.0, y, 12.0, 0.0)], [], 10.6)
+    offered += engine.step([Observation(2, 167.2, y, 12.0, 0.0)], [], 10.7)
+    assert {(m.gid, m.t) for m in offered if isinstance(m, Offer)} >= {("uav1-1", 10.6)}
+    assert engine.take_retired() == []
+    engine.step([Observation(1, 175.0, y - 3.5, 12.0, 0.0), Observation(2, 168.4, y, 12.0, 0.0)],
+                [], 10.8)
+    assert engine.gid_of(1) == "uav1-1" and engine.gid_of(2) == "uav1-2"
+    assert engine.take_retired() == [("uav2", "uav1-1")]
