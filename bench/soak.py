@@ -12,8 +12,10 @@ step took in, and the bus's counters, whose differences give the message rates (
 of data time).
 
 Flat: over the last half of the run (the last hour of two), the least-squares slope of each
-series, times an hour, is within ``FLAT_SHARE`` of its mean there (``FLAT_FLOOR`` for series
-whose mean is near zero). The table gives, per series, the mean over the first and the last
+series, times an hour, is within ``FLAT_SHARE`` of its mean there or within its standard
+deviation there (a trend smaller than the series' own noise: the journal saws between a few
+KB and ``agent.journal.COMPACT_BYTES``, traffic comes in bursts), and at least
+``FLAT_FLOOR``. The table gives, per series, the mean over the first and the last
 half (all agents pooled; RSS per agent is the largest), the slope per hour and whether it is
 flat; ``--plot`` draws every agent's series against data time.
 """
@@ -39,8 +41,8 @@ from sim_fleet.world import WorldConfig, build_world
 FOOTPRINT_M, OVERLAP_M = 120.0, 40.0
 # Agents read hours of detections and telemetry before they are ready: minutes when loaded.
 STARTUP_S = 900.0
-FLAT_SHARE = 0.10  # |slope| x 1 h within this share of the mean over the last half ...
-FLAT_FLOOR = 1.0  # ... or within this (counts whose mean is about 0)
+FLAT_SHARE = 0.10  # |slope| x 1 h within this share of the mean over the last half, or
+FLAT_FLOOR = 1.0  # ... its standard deviation there, or this (counts about 0)
 
 # series name -> its label (the rates are differences of the bus counters)
 SERIES = {
@@ -82,7 +84,8 @@ def slope_per_hour(t_h: np.ndarray, values: np.ndarray) -> float:
 
 def summarise(per_agent: dict[str, dict[str, np.ndarray]]) -> list[dict]:
     """Per series: first-half and last-half means, the last half's slope per hour (the
-    steepest agent's), and whether every agent's is flat."""
+    steepest agent's), and whether every agent's is flat (agents that stopped before the
+    last half are left out)."""
     end_h = max(float(np.nanmax(c["t_h"])) for c in per_agent.values())
     half_h = end_h / 2
     rows = []
@@ -90,13 +93,16 @@ def summarise(per_agent: dict[str, dict[str, np.ndarray]]) -> list[dict]:
         first, last, slopes, flat = [], [], [], True
         for c in per_agent.values():
             early, late = c["t_h"] < half_h, c["t_h"] >= half_h
-            first.append(np.nanmean(c[name][early]) if early.any() else np.nan)
-            mean_late = np.nanmean(c[name][late]) if late.any() else np.nan
+            if not late.any():  # an agent that stopped early: judged by the others
+                continue
+            first.append(np.nanmean(c[name][early]))
+            mean_late = np.nanmean(c[name][late])
             last.append(mean_late)
             slope = slope_per_hour(c["t_h"][late], c[name][late])
             slopes.append(slope)
-            flat &= bool(abs(slope) <= max(FLAT_SHARE * abs(mean_late), FLAT_FLOOR))
-        pool = max if name == "rss_mb" else np.nanmean
+            noise = float(np.nanstd(c[name][late]))
+            flat &= bool(abs(slope) <= max(FLAT_SHARE * abs(mean_late), noise, FLAT_FLOOR))
+        pool = np.nanmax if name == "rss_mb" else np.nanmean
         rows.append({"series": name, "label": label, "first": float(pool(first)),
                      "last": float(pool(last)),
                      "slope_per_h": max(slopes, key=lambda s: abs(s) if np.isfinite(s) else -1),
