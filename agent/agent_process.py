@@ -12,11 +12,13 @@ long as neighbours stay within ``max_wait_s`` of data time of each other: keep `
 no observations at the times of ``handover.drain.drain_times``, as the in-process reference
 does, then flushes.
 
-At start the agent opens the journal (a restart gets the next engine epoch and keeps the
-pending offers and sequence numbers of the previous run), waits for its neighbours'
-liveliness, asks each live upstream for its buffer (resync: its pending offers, then a floor
-telling the engine which older sequence numbers are not coming) and republishes its own
-restored offers. A launcher can then hold every agent at a barrier (``start_file``): each says it is
+At start the agent opens the journal (a restart gets the next engine epoch, keeps the
+pending offers and sequence numbers of the previous run, and its new tracks take back the
+IDs of the journaled ones where those should be: ``handover/identity.py``, *Restart*), waits
+for its neighbours' liveliness, asks each live upstream for its buffer (resync: its pending
+offers, then a floor telling the engine which older sequence numbers are not coming) and
+republishes its own restored offers. A launcher can then hold every agent at a barrier
+(``start_file``): each says it is
 ready, and all start at the time the launcher writes. A frame due more than ``max_late_s`` ago
 is skipped: a restarted or stalled agent resumes at the present (at 4x, 1 s of wall time is
 4 s of data, inside the watermark's bound), and frames before its first pose sample on GPS
@@ -54,6 +56,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from agent.agent_outputs import AgentOutputs
+from agent.agent_stats import STATS_FILE, StatsLog
 from agent.bad_messages import BadMessageReport
 from agent.frames import Frame, FrameSource
 from agent.journal import OutgoingJournal
@@ -77,6 +80,7 @@ PEER_POLL_S = 0.1  # how often a stop request is checked while waiting for the n
 START_POLL_S = 0.02  # how often the start file is looked for
 LOGGED_ERRORS = 20  # bad messages logged one by one; the rest are only counted
 KEPT_WATERMARK_LAGS = 100_000  # the newest watermark lags kept: a run's worth at 10 Hz
+TRACK_SNAPSHOT_S = 0.5  # data s between the journal's track snapshots (what a restart loses)
 
 
 @dataclass(frozen=True)
@@ -98,7 +102,9 @@ class AgentOptions:
     clock_sync: probe the neighbours' clocks (every ``clock_probe_s`` wall s) and correct the
     times of their messages by the estimated offset.
     join_at_s: a relief drone's agent stays off the network until this data time
-    (``agent.relief_handoff.wait_to_join``)."""
+    (``agent.relief_handoff.wait_to_join``).
+    stats_every_s: write ``<out>/stats.jsonl`` every this many wall s (``agent.agent_stats``;
+    None: never)."""
 
     speed: float | None = 1.0
     start_at_unix_s: float | None = None
@@ -114,6 +120,7 @@ class AgentOptions:
     clock_sync: bool = False
     clock_probe_s: float = 0.5
     join_at_s: float | None = None
+    stats_every_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
@@ -126,6 +133,9 @@ class AgentOptions:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"agent {name} must be finite and >= 0 s, got {value!r}")
+        if self.stats_every_s is not None and not (
+                math.isfinite(self.stats_every_s) and self.stats_every_s > 0):
+            raise ValueError(f"agent stats_every_s must be > 0 s, got {self.stats_every_s!r}")
         if not self.max_late_s >= 0:  # inf allowed, NaN not
             raise ValueError(f"agent max_late_s must be >= 0 s, got {self.max_late_s!r}")
         if self.join_at_s is not None and not math.isfinite(self.join_at_s):
@@ -159,7 +169,9 @@ class AgentProcess:
                                  identity=self.params.identity)
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch,
-                                     restored=self.journal.state)
+                                     restored=self.journal.state, journaled=self.journal.tracks)
+        self._next_snapshot = -math.inf
+        self._stats = StatsLog(out_dir / STATS_FILE, self.options.stats_every_s, clock)
         self._out = AgentOutputs(out_dir, self.journal.epoch)
         self.counts = {"frames": 0, "frames_skipped_late": 0, "frames_bad": 0,
                        "encode_errors": 0, "decode_errors_logged": 0, "assignments": 0,
@@ -230,7 +242,8 @@ class AgentProcess:
                     bus.publish(offer)
                     self.counts["republished_offers"] += 1
             self._log(f"restart {self.journal.epoch}: {self.journal.restored} pending offers "
-                      f"restored, {self.counts['resynced_offers']} resynced from upstream")
+                      f"restored, {len(self.journal.tracks)} tracks journaled, "
+                      f"{self.counts['resynced_offers']} resynced from upstream")
         self._feed.check_start()
         now = self._clock()
         self._log(f"ready at {now:.3f} ({now - self._created:.2f} s): neighbours up "
@@ -360,8 +373,14 @@ class AgentProcess:
         # back (max_hold_s at most), and the downstream neighbours wait that much longer.
         self._watermark_lags.extend(now - m.t for m in outbox if isinstance(m, Watermark))
         self._publish(outbox)
-        self._collect()
+        decided = self._collect()
         self.journal.retire(self.engine.take_retired(), now)
+        # Also at once when IDs were decided: an entry journaled as waiting whose offer this
+        # run claimed would find no offer after a restart.
+        if now >= self._next_snapshot or decided:
+            self._next_snapshot = now + TRACK_SNAPSHOT_S
+            self.journal.snapshot(self.engine.last_seen())
+        self._stats.step(self, now, len(inbox))
 
     def _peer_changed(self, state: PeerState) -> None:
         """An upstream back after it went away: ask for what it published meanwhile."""
@@ -400,11 +419,14 @@ class AgentProcess:
                 self.journal.record(msg)
             self.bus.publish(msg)
 
-    def _collect(self) -> None:
-        for a in self.engine.take_assignments():
+    def _collect(self) -> int:
+        """Write the engine's new assignments; returns how many there were."""
+        taken = self.engine.take_assignments()
+        for a in taken:
             self._out.assignment(a)
             self.counts["assignments"] += 1
             self.counts["handovers"] += a.upstream is not None
+        return len(taken)
 
     def _log_errors(self) -> None:
         self._bad.poll(self.bus)
@@ -431,6 +453,7 @@ class AgentProcess:
             "pending_offers": self.journal.pending_count,
             "restored_offers": self.journal.restored,
             "journal_bad_lines": self.journal.bad_lines,
+            "journaled_tracks": len(self.journal.tracks), "taken_back": self.engine.taken_back,
             "telemetry": self._feed.summary() or None,
             "relieved_by": self._relieved_by,
         }

@@ -18,9 +18,9 @@ Determinism under network delay rests on three rules:
   stage waits for a second, speed-dependent horizon (a slow vehicle, a misaligned overlap).
 Minted IDs come from the local track ID (``uav2-17``), not from a counter, so they do not
 depend on the order in which decisions happen. A local track that breaks and restarts where
-the old one should be (same zone, lane and predicted position) keeps the old ID, and a new
-track where one was lost standing takes its ID (``handover/identity.py``, which keeps the
-engine's record of its local tracks).
+the old one should be (same zone, lane and predicted position) keeps the old ID; a new track
+where one was lost standing, or after a restart where a journaled one should be, takes its ID
+(``handover/identity.py``, which keeps the engine's record of its local tracks).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import numpy as np
 import shapely
 
 from handover.alignment import UpstreamAlignments
-from handover.identity import IdentityPolicy
+from handover.identity import IdentityPolicy, LastSeen
 from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
     MAX_SPEED_MPS,
@@ -88,10 +88,11 @@ class Assignment:
 class HandoverEngine:
     def __init__(
         self, agent_id: str, swarm: Swarm, params: HandoverParams, epoch: int = 0,
-        restored: OutgoingState | None = None,
+        restored: OutgoingState | None = None, journaled: tuple[LastSeen, ...] = (),
     ) -> None:
         """``epoch``: this agent's start number (minted IDs of a restart cannot collide with
-        the ones before it); ``restored``: its outgoing state at the end of the previous run."""
+        the ones before it); ``restored``: its outgoing state at the end of the previous run;
+        ``journaled``: its tracks' last sightings then (``last_seen``), to take back."""
         if agent_id not in swarm.agents:
             raise ValueError(f"agent {agent_id!r} is not in swarm {swarm.name!r}")
         self.agent_id = agent_id
@@ -116,7 +117,7 @@ class HandoverEngine:
         }
         self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
                                                     params)
-        self._identity = IdentityPolicy(swarm, self._view, params)
+        self._identity = IdentityPolicy(swarm, self._view, params, journaled)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
         self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
@@ -132,6 +133,7 @@ class HandoverEngine:
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self._provisional = ProvisionalIds(agent_id, params)
         self.claims_unknown = 0  # claims for gids this agent never offered
+        self.taken_back = 0  # new tracks that were journaled ones (``journaled``)
 
     # -- public API -------------------------------------------------------------------------
 
@@ -162,6 +164,12 @@ class HandoverEngine:
         """``(downstream, gid)`` of the offers claimed or expired since the last call: what the
         agent's journal drops from the outgoing state it persists."""
         return self._outgoing.take_retired()
+
+    def last_seen(self) -> list[LastSeen]:
+        """The last sighting of every track with an ID or an entry waiting for its decision:
+        what a restart takes back."""
+        return self._identity.last_seen(
+            {e.local_id: e for group in self._pending.values() for e in group})
 
     def gid_of(self, local_id: int) -> str | None:
         track = self._identity.tracks.get(local_id)
@@ -268,15 +276,25 @@ class HandoverEngine:
             else:  # and shows the leader's provisional one until then
                 self._provisional.follow(obs.local_id, continued.leader)
             return
-        if not upstreams:
+        back = self._identity.take_back(s, d, zone, now)  # after a restart only
+        self.taken_back += back is not None
+        if back is not None and back.gid is not None:
+            self._set_gid(obs.local_id, back.gid, now, now, None, 0.0)
+        elif back is not None:  # decided as the entry it was before the restart
+            self._pend(replace(back.entry, local_id=obs.local_id))
+        elif not upstreams:
             gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
-            return
-        entry = PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
-                              y=obs.y)
-        self._entered_from[obs.local_id] = upstreams
-        self._settling[obs.local_id] = entry
-        window = math.floor(now / self.params.joint_window_s)
+        else:
+            entry = PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
+                                 y=obs.y)
+            self._settling[obs.local_id] = entry
+            self._pend(entry)
+
+    def _pend(self, entry: PendingEntry) -> None:
+        """Queue an entry for its first decision, at the horizon of its joint window."""
+        self._entered_from[entry.local_id] = entry.upstreams
+        window = math.floor(entry.t / self.params.joint_window_s)
         horizon = (window + 1) * self.params.joint_window_s + self.params.first_wait_s
         self._pending.setdefault((horizon, window, 1), []).append(entry)
 

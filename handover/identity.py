@@ -31,6 +31,15 @@ Three stages meet here, and their rules live together because each leans on the 
   ID of a track lost standing (at most ``reentry_max_speed_mps``) at most
   ``reentry_window_s`` before it started, within ``reentry_along_m`` along the road and a
   lane across, if no track seen since holds that ID (the vehicle drove on).
+- **Restart**: an agent killed and restarted keeps its live tracks' last ground state and ID
+  in its journal (``LastSeen``), or, for a track still waiting for its handover decision,
+  its entry. A new track of the restarted engine that no continuation takes is the
+  journaled track of its zone seen at most ``restart_window_s`` before whose
+  constant-velocity prediction is still in view, closer than ``continuation_lateral_m``
+  across the road and ``continuation_along_m`` plus ``continuation_along_s`` seconds of its
+  travel plus ``restart_speed_error_mps`` per second of the outage along it (the nearest
+  along; each journaled track is taken once): it takes that one's ID, or is decided as its
+  entry (``take_back``).
 
 ``IdentityPolicy`` holds the engine's record of its local tracks and answers its questions
 (which ID a new track continues, what a track that came back costs its successor, which
@@ -49,6 +58,7 @@ import numpy as np
 import shapely
 
 if TYPE_CHECKING:  # the swarm's parameters hold IdentityParams: no import at run time
+    from handover.pending_entry import PendingEntry
     from handover.topology import Swarm
     from handover.engine import Observation
     from handover.params import HandoverParams
@@ -77,6 +87,12 @@ class IdentityParams:
     refound_off_course_m: float = 1.5
     refound_off_course_mps: float = 0.5
     young_track_s: float = 1.0  # a track lost before it was seen this long is never re-found
+    # Restart: a restarted agent's new track takes the ID of a track of its journal seen at
+    # most this long before (data s) ...
+    restart_window_s: float = 30.0
+    # ... predicted at constant velocity to within the continuation gates, along the road
+    # plus this much per second since (a speed error grows with the outage).
+    restart_speed_error_mps: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -110,6 +126,21 @@ class LocalTrack:
 
 
 @dataclass(frozen=True)
+class LastSeen:
+    """A track's last sighting with its global ID, or the entry whose decision will give it
+    one (then ``gid`` is None), as an agent's journal keeps it."""
+
+    gid: str | None
+    t: float  # data s
+    x: float
+    y: float
+    speed: float  # m/s
+    heading: float  # radians
+    zone: str
+    entry: PendingEntry | None = None
+
+
+@dataclass(frozen=True)
 class Continued:
     """A new track continues lost track ``leader``: it takes ``gid``, or, where that is None,
     the lost track's ID once it gets one (``IdentityPolicy.took_id`` returns it then)."""
@@ -121,7 +152,9 @@ class Continued:
 class IdentityPolicy:
     """One engine's local tracks, continued, flickering and re-entered by the rules above."""
 
-    def __init__(self, swarm: Swarm, view: shapely.Geometry, params: HandoverParams) -> None:
+    def __init__(self, swarm: Swarm, view: shapely.Geometry, params: HandoverParams,
+                 journaled: tuple[LastSeen, ...] = ()) -> None:
+        """``journaled``: the tracks of the previous run of this agent (a restart)."""
         self._swarm = swarm
         self._view = view  # the drone's calibrated footprint
         self._edge = shapely.boundary(view)
@@ -137,6 +170,7 @@ class IdentityPolicy:
         self._tracks: dict[int, LocalTrack] = {}
         self._parked: dict[int, LocalTrack] = {}  # forgotten tracks lost standing, by local ID
         self._followers: dict[int, list[int]] = {}  # leader waiting for its ID -> its successors
+        self._journaled = list(journaled)  # not taken back yet
 
     @property
     def tracks(self) -> Mapping[int, LocalTrack]:
@@ -178,6 +212,8 @@ class IdentityPolicy:
         track = self._tracks.get(local_id)
         if track is not None:
             track.gid = gid
+        # That vehicle is found (a handover, a take-back): no other track may take it back.
+        self._journaled = [j for j in self._journaled if j.gid != gid]
         return self._followers.pop(local_id, [])
 
     def reentered(self, local_id: int, t_start: float, s: float, d: float,
@@ -203,7 +239,22 @@ class IdentityPolicy:
                 self._parked[local_id] = track
         for local_id in [i for i, t in self._parked.items() if now - t.last_t > self._parked_s]:
             del self._parked[local_id]
+        self._journaled = [j for j in self._journaled
+                           if now - j.t <= self._p.restart_window_s]
         return gone
+
+    def last_seen(self, entries: Mapping[int, PendingEntry]) -> list[LastSeen]:
+        """What a restart needs to take its vehicles back: every track with a motion
+        estimate and an ID, or with its entry among ``entries`` (by local ID), at its last
+        sighting; and the journaled ones not taken back yet."""
+        live = [LastSeen(t.gid, t.last_t, o.x, o.y, o.speed, o.heading, t.zone,
+                         None if t.gid is not None else entries[t.local_id])
+                for t in self._tracks.values()
+                if (t.gid is not None or t.local_id in entries) and t.zone is not None
+                and (o := t.observation) is not None and o.heading_known]
+        # One per ID, the latest: a broken track's successor carries its ID on.
+        latest = {j.gid: j for j in sorted(live, key=lambda j: j.t) if j.gid is not None}
+        return [*latest.values(), *(j for j in live if j.gid is None), *self._journaled]
 
     # -- rules ------------------------------------------------------------------------------
 
@@ -258,6 +309,35 @@ class IdentityPolicy:
         if edge_m < p.continuation_edge_m and last.speed > 0 and not entering:
             return [moved, (last.x, last.y, p.continuation_edge_along_m)]
         return [moved]
+
+    def take_back(self, s: float, d: float, zone: str | None, now: float) -> LastSeen | None:
+        """The journaled track that a new track starting at ``(s, d)`` is (the *Restart*
+        rule above), taken out of the journaled ones; None if none is."""
+        p = self._p
+        if zone is None or not self._journaled:
+            return None
+        near = [j for j in self._journaled
+                if j.zone == zone and 0 < now - j.t <= p.restart_window_s]
+        if not near:
+            return None
+        age = np.array([now - j.t for j in near])
+        speed = np.array([j.speed for j in near])
+        heading = np.array([j.heading for j in near])
+        seen = np.array([(j.x, j.y) for j in near])
+        due = seen + (speed * age)[:, None] * np.column_stack([np.cos(heading), np.sin(heading)])
+        # In view, or out of it by no more than the sighting was (drift at the frame edge).
+        out_m = shapely.distance(self._view, shapely.points(due))
+        in_view = out_m <= shapely.distance(self._view, shapely.points(seen))
+        s_due, d_due = self._swarm.map.frame_of(zone).to_road(due)
+        along = np.abs(s - s_due)
+        limit = (p.continuation_along_m + p.continuation_along_s * speed
+                 + p.restart_speed_error_mps * age)
+        fits = in_view & (np.abs(d - d_due) < p.continuation_lateral_m) & (along < limit)
+        if not fits.any():
+            return None
+        best = near[int(np.argmin(np.where(fits, along, np.inf)))]
+        self._journaled.remove(best)
+        return best
 
     def _flickered(self, successor: int, obs: Observation, now: float) -> bool:
         latest = self._tracks.get(successor)

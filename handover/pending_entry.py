@@ -1,4 +1,6 @@
-"""An entry waiting for its decision: a new track that started near an upstream overlap."""
+"""An entry waiting for its handover decision: a new track that began in an upstream's
+overlap, whose attributes settle over its first frames (``HandoverEngine``), and which a
+restarted agent's journal keeps so that its successor is decided as the entry it was."""
 
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ class PendingEntry:
     upstreams: tuple[str, ...]
     x: float = 0.0  # where it started, ground m
     y: float = 0.0
-    narrowed: bool = False  # its upstreams cut to where it came from (``HandoverEngine._narrow``)
+    narrowed: bool = False  # its upstreams cut to where it came from (``_narrow``)
     zone: str | None = None
     heading: float | None = None  # None while no motion estimate exists
     speed: float | None = None
