@@ -25,7 +25,6 @@ from __future__ import annotations
 import bisect
 import math
 import zlib
-from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -54,13 +53,16 @@ INLIER_DD_M = 0.75
 MIN_VEHICLES = 1  # fewer vehicles' pairs agreeing: no estimate, no correction ...
 MIN_INLIERS = 2  # ... nor with fewer pairs
 MAX_PAIRS = 240  # the most recent pairs the estimate looks at (bounded work)
-SLOPES = np.linspace(-0.15, 0.15, 13)  # lateral shift per metre along the road (rad)
-REESTIMATE_S = 2.0  # data seconds between two estimates
+SLOPES = np.array([0.0])  # np.linspace(-0.15, 0.15, 13)  # lateral shift per metre along the road (rad)
+REESTIMATE_S = 2.0  # data seconds between two checkpoints (estimates)
+# Estimates kept for decisions of earlier horizons (another zone's group, decided later).
+CHECKPOINTS_KEPT = 60
 # A shift smaller than this is left alone: it is within the estimate's own noise (boxes,
 # ground sampling), and exact poses then give exactly the decisions they gave before.
 DEADBAND_M = 0.3
 LOCK_VEHICLES = 3  # an estimate agreed by this many vehicles is followed, not searched again:
 FOLLOW_M = 2.0  # later estimates use only pairs this close to it (the biases wander slowly)
+RECENT_VEHICLES = 4  # ... unless none of these last vehicles agrees with it
 
 
 @dataclass(frozen=True)
@@ -79,19 +81,30 @@ class Offset:
 
 
 class EdgeAlignment:
-    """The relative bias of one upstream neighbour, from its offers and own observations."""
+    """The relative bias of one upstream neighbour, from its offers and own observations.
+
+    Every estimate is a function of data time only, so the agents of a fleet give the
+    decisions of the in-process run whatever order the offers arrive in: the estimate for a
+    decision at horizon ``H`` is the one of checkpoint ``t_k = floor(H / REESTIMATE_S)
+    REESTIMATE_S``, fitted on the pairs of samples up to ``t_k`` published before ``t_k``
+    (``Offer.published_after``). A decision at ``H`` waits until its upstream is complete up
+    to ``H``, so every such sample is here by then, in either run; each checkpoint follows the
+    one before it (``LOCK_VEHICLES``), the chain computed in checkpoint order and kept."""
 
     def __init__(self) -> None:
         self._own_t: list[float] = []  # frame times with observations, ascending
         # t -> (road, heading, s, d) of each own observation
         self._own: dict[float, list[tuple[int, float, float, float]]] = {}
-        self._waiting: list[tuple] = []  # offer samples to pair: t, road, heading, s, d, code
-        self._seen: deque[tuple[str, float]] = deque(maxlen=4096)  # (gid, t) already taken
-        # t, s own, ds, dd, the offered vehicle's code
-        self._pairs: deque[tuple[float, float, float, float, int]] = deque()
-        self.offset: Offset | None = None
-        self._estimated_at = -math.inf
-        self._new_pairs = False
+        # offer samples to pair: t, road, heading, s, d, code, published after
+        self._waiting: list[tuple] = []
+        self._seen: set[tuple[str, float]] = set()  # (gid, t) already taken
+        self._seen_pruned_at = -math.inf
+        # t, s own, ds, dd, the offered vehicle's code, the sample's published_after
+        self._pairs: list[tuple[float, float, float, float, int, float]] = []
+        self._checkpoints: dict[int, Offset | None] = {}  # k -> the estimate at k REESTIMATE_S
+        self._last_k: int | None = None
+        self._first_k = 0  # checkpoints before it had no pairs
+        self.offset: Offset | None = None  # the latest checkpoint's estimate
 
     def observe(self, now: float, rows: list[tuple[int, float, float, float]]) -> None:
         """This drone's observations in the overlap at ``now``: road, heading, s, d. Pairs
@@ -105,46 +118,80 @@ class EdgeAlignment:
             del self._own[self._own_t.pop(0)]
         self._pair(now)
 
-    def offer(self, gid: str, t: float, road: int, heading: float, s: float,
-              d: float) -> None:
+    def offer(self, gid: str, t: float, road: int, heading: float, s: float, d: float,
+              published_after: float = -math.inf) -> None:
         """One offer sample of the upstream (its own frame); a repeated one counts once."""
         if (gid, t) not in self._seen:
-            self._seen.append((gid, t))
-            self._waiting.append((t, road, heading, s, d, zlib.crc32(gid.encode())))
+            self._seen.add((gid, t))
+            self._waiting.append((t, road, heading, s, d, zlib.crc32(gid.encode()),
+                                  published_after))
 
     def _pair(self, now: float) -> None:
         """Pair the waiting samples that own observations can now answer."""
         later = []
         for item in self._waiting:
-            t, road, heading, s, d, code = item
+            t, road, heading, s, d, code, after = item
             if t > now:
                 later.append(item)
                 continue
             k = bisect.bisect_left(self._own_t, t - PAIR_DT_S)
             if k < len(self._own_t) and abs(self._own_t[k] - t) <= PAIR_DT_S:
                 own = self._own[self._own_t[k]]
-                self._pairs.extend((t, so, so - s, do - d, code) for g, h, so, do in own
+                self._pairs.extend((t, so, so - s, do - d, code, after) for g, h, so, do in own
                                    if g == road and math.cos(h - heading) >= SAME_WAY_COS
                                    and abs(so - s) <= PAIR_DS_M and abs(do - d) <= PAIR_DD_M)
-                self._new_pairs = True
         self._waiting = later
-        while self._pairs and self._pairs[0][0] < now - WINDOW_S:
-            self._pairs.popleft()
+        if now - self._seen_pruned_at > HISTORY_S:  # a sample this old pairs with nothing
+            self._seen_pruned_at = now
+            self._seen = {key for key in self._seen if key[1] >= now - HISTORY_S}
 
-    def estimate(self, now: float) -> Offset | None:
-        """The offset most recent pairs agree on (once there is one, re-estimated at most
-        every ``REESTIMATE_S``), or None while too few agree."""
-        if self._new_pairs and (self.offset is None or now - self._estimated_at >= REESTIMATE_S):
-            self._estimated_at, self._new_pairs = now, False
-            pairs = np.array(list(self._pairs)).reshape(-1, 5)
-            locked = self.offset is not None and self.offset.vehicles >= LOCK_VEHICLES
-            if locked:  # a queue's regular gaps must not pull it a car length away
-                near = ((np.abs(pairs[:, 2] - self.offset.ds) <= FOLLOW_M)
-                        & (np.abs(pairs[:, 3] - self.offset.dd(pairs[:, 1])) <= FOLLOW_M))
-                pairs = pairs[near]
-            fitted = fit_offset(pairs[-MAX_PAIRS:])
-            self.offset = fitted if fitted is not None or not locked else self.offset
-        return self.offset
+    def estimate_for(self, horizon: float, now: float) -> Offset | None:
+        """The estimate of the checkpoint at or before ``horizon`` (None while too few
+        pairs agree), once every sample up to ``horizon`` is here."""
+        self._pair(now)
+        k = math.floor(horizon / REESTIMATE_S)
+        if k in self._checkpoints:
+            return self._checkpoints[k]
+        if self._last_k is not None and k < self._last_k:  # before the first pair, or long ago
+            return None if k < self._first_k else self._checkpoints[min(self._checkpoints)]
+        pairs = np.array(sorted(self._pairs)).reshape(-1, 6)  # arrival order does not count
+        if self._last_k is None:  # no checkpoint before the first pair has any
+            self._first_k = min(k, math.floor(pairs[0, 0] / REESTIMATE_S)) if len(pairs) else k
+            self._last_k = self._first_k - 1
+        previous = self._checkpoints.get(self._last_k)
+        for j in range(self._last_k + 1, k + 1):
+            t_j = j * REESTIMATE_S
+            chosen = pairs[(pairs[:, 0] <= t_j) & (pairs[:, 0] > t_j - WINDOW_S)
+                           & (pairs[:, 5] < t_j)]
+            previous = self._checkpoints[j] = follow(previous, chosen[-MAX_PAIRS:])
+        self._last_k, self.offset = k, previous
+        for old in [j for j in self._checkpoints if j < k - CHECKPOINTS_KEPT]:
+            del self._checkpoints[old]
+        # Later checkpoints look only at pairs after this one's window.
+        self._pairs = [p for p in self._pairs if p[0] > k * REESTIMATE_S - WINDOW_S]
+        return previous
+
+
+def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
+    """The estimate of ``pairs`` (rows as ``fit_offset``'s, oldest first), near
+    ``previous`` once that was agreed by ``LOCK_VEHICLES``: a queue's regular gaps must not
+    pull it a car length away. Once none of the last ``RECENT_VEHICLES`` vehicles has a pair
+    near it, the offset moved (a drone corrected its own pose,
+    ``handover.road_calibration``): the one ``LOCK_VEHICLES`` agree on elsewhere."""
+    locked = previous is not None and previous.vehicles >= LOCK_VEHICLES
+    if len(pairs) == 0:
+        return previous if locked else None
+    if not locked:
+        return fit_offset(pairs)
+    near = ((np.abs(pairs[:, 2] - previous.ds) <= FOLLOW_M)
+            & (np.abs(pairs[:, 3] - previous.dd(pairs[:, 1])) <= FOLLOW_M))
+    _, last = np.unique(pairs[::-1, 4], return_index=True)  # each vehicle's latest pair
+    recent = np.isin(pairs[:, 4], pairs[::-1, 4][np.sort(last)[:RECENT_VEHICLES]])
+    if not (near & recent).any():
+        moved = fit_offset(pairs[~near])
+        return moved if moved is not None and moved.vehicles >= LOCK_VEHICLES else previous
+    fitted = fit_offset(pairs[near])
+    return previous if fitted is None else fitted
 
 
 def fit_offset(pairs: np.ndarray) -> Offset | None:
@@ -214,41 +261,24 @@ class UpstreamAlignments:
                  float(where.d[r])) for r in rows if observations[r].heading_known])
 
     def offer(self, upstream: str, gid: str, t: float, zone: str, s: float, y_rel: float,
-              heading: float) -> None:
+              heading: float, published_after: float | None) -> None:
         edge = self.edges.get(upstream)
         if edge is not None and (segment := self._road(zone)) is not None:
-            edge.offer(gid, t, segment, heading, s, y_rel * self._roads.frame(segment).width_m)
+            after = -math.inf if published_after is None else published_after
+            edge.offer(gid, t, segment, heading, s,
+                       y_rel * self._roads.frame(segment).lateral_scale_m, after)
 
-    def entry_zone(self, obs: Observation, s: float, d: float, segment: int,
-                   zone: str | None, trusted: bool) -> str | None:
-        """A new track's zone where its upstream would put it: on its first frame a track
-        has no heading, and a side of the road decides its zone, which a lateral offset of a
-        lane's width gets wrong (then it would not even wait for its upstream)."""
-        if self._roads.is_motion_frame(segment):
-            return zone
-        for upstream, area in self._areas.items():
-            offset = self.edges[upstream].offset
-            if offset is None or not shapely.contains_xy(area, obs.x, obs.y):
-                continue
-            dd = offset.dd(s)
-            if abs(dd) < DEADBAND_M:
-                return zone
-            xy = self._roads.frame(segment).to_ground(s - offset.ds, d - dd)
-            where = self._roads.locate(xy, np.array([obs.heading]), np.array([trusted]))
-            z = int(where.zone[0])
-            return self._roads.zones.ids[z] if z >= 0 else None
-        return zone
-
-    def correct(self, entry: Entry, now: float) -> Entry:
-        """``entry`` in its one upstream's frame; as it is when it may come from several (a
-        grid's corner), no estimate exists or this mode does not align."""
+    def correct(self, entry: Entry, horizon: float, now: float) -> Entry:
+        """``entry``, decided at ``horizon``, in its one upstream's frame; as it is when it
+        may come from several (a grid's corner), no estimate exists or this mode does not
+        align."""
         edge = self.edges.get(entry.upstreams[0]) if len(entry.upstreams) == 1 else None
         # An entry of no zone (an offset put it on the side of the other direction) is
         # measured on its nearest road: corrected there.
         segment = self._road(entry.zone) if entry.zone else entry.segment
         if edge is None or segment != entry.segment or self._roads.is_motion_frame(segment):
             return entry
-        offset = edge.estimate(now)
+        offset = edge.estimate_for(horizon, now)
         if offset is None:
             return entry
         ds, dd = offset.ds, offset.dd(entry.s)
@@ -256,4 +286,4 @@ class UpstreamAlignments:
         if ds == dd == 0.0:
             return entry
         return replace(entry, s=entry.s - ds,
-                       y_rel=entry.y_rel - dd / self._roads.frame(segment).width_m)
+                       y_rel=entry.y_rel - dd / self._roads.frame(segment).lateral_scale_m)

@@ -49,6 +49,7 @@ from handover.messages import (
 from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
+from handover.road_calibration import RoadCalibration
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -126,6 +127,10 @@ class HandoverEngine:
         self._alignments = UpstreamAlignments(swarm.map, {
             e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
         } if params.strategy.aligns_overlaps else {})
+        pose = swarm.agents[agent_id].pose
+        self._calibration = RoadCalibration(swarm.map, (pose.x, pose.y),
+                                            params.heading_min_speed_mps
+                                            ) if params.strategy.aligns_overlaps else None
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {
@@ -158,6 +163,8 @@ class HandoverEngine:
         """Consume the inbox, observe the current tracks at ``now``, return what to publish."""
         for item in inbox:
             self._receive(item)
+        if self._calibration is not None:  # its own yaw and lateral error taken out first
+            observations = self._calibration.correct(observations, now)
         self._observe(observations, now)
         outbox: list[WireMessage] = self._decide_ready(now, force=False)
         outbox += self._publish(now)
@@ -192,7 +199,7 @@ class HandoverEngine:
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_offer(item)
                 self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
-                                       item.y_rel, item.heading)
+                                       item.y_rel, item.heading, item.published_after)
         elif isinstance(item, Watermark):
             view = self.upstreams.get(item.sender)
             if view is not None:
@@ -228,8 +235,6 @@ class HandoverEngine:
         for i, (obs, s, d) in enumerate(zip(observations, where.s.tolist(), where.d.tolist())):
             zone = zones[i]
             if obs.local_id not in self._identity.tracks:
-                zone = self._alignments.entry_zone(obs, s, d, segments[i], zone,
-                                                   bool(trusted[i]))
                 self._start_track(obs, s, d, y_rel[i], segments[i], zone, now)
             # A continued track seen again takes its ID back from its successor.
             successor = self._identity.seen(obs, zone, now)
@@ -352,7 +357,7 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        entries = [self._alignments.correct(self._frozen(p), now) for p in pending]
+        entries = [self._alignments.correct(self._frozen(p), horizon, now) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []

@@ -1,0 +1,200 @@
+"""A drone's own yaw and lateral error, read from the traffic on its roads: no neighbour needed.
+
+A compass bias turns everything a drone projects about the drone: every vehicle's measured
+heading is the true one plus the bias, and vehicles drive along their road, so the median of
+the measured headings against the road's direction of travel is the drone's yaw error. A GNSS
+bias shifts everything: on a two-way road the two opposing streams straddle the centreline,
+so the point halfway between their inner edges (each stream's lane nearest the other) is
+where the drone puts the centreline, and its offset the drone's own lateral error there
+(after the yaw is taken out, the same all along the footprint).
+
+Both are estimated from this drone's own observations of the last ``WINDOW_S`` at fixed data
+times (every ``ESTIMATE_EVERY_S``), so the same frames give the same correction in the fleet
+and in process, and from the first vehicles on, before any neighbour's offer arrives. Each
+observation is then moved by them before anything else sees it: its zone (a side of the
+road), its offers, its entry. Without evidence, nothing is moved: the yaw needs
+``MIN_VEHICLES`` moving vehicles within ``MAX_HEADING_OFF_RAD`` of their road's direction;
+the lateral offset a road with one zone on each side going opposite ways (never a one-way
+road, a motion frame or a zone of either side), ``MIN_VEHICLES`` on each side, and a gap
+between the streams that looks like two lanes' half-widths, not a median or an empty lane
+(``MIN_GAP_M`` to ``MAX_GAP_M``). A correction under its deadband (the estimate's own noise)
+is left alone, so exact poses give the decisions they gave before. The along-road part of a
+GNSS bias is not visible from the road itself; the neighbours' alignment
+(``handover.alignment``) measures it, and what is left across the road.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from handover.messages import MAX_SPEED_MPS
+from handover.road_network import RoadMap
+
+if TYPE_CHECKING:  # the engine imports this module
+    from handover.engine import Observation
+
+WINDOW_S = 120.0  # observations kept for the estimates (the GNSS bias wanders over minutes)
+SAMPLE_EVERY_S = 0.5  # one sample per track and half data second: a queue does not outvote a road
+ESTIMATE_EVERY_S = 2.0
+MAX_SAMPLES = 20_000  # bounded state: the oldest go first
+MIN_VEHICLES = 3  # distinct vehicles behind an estimate (per stream for the lateral one): one odd one is outvoted
+MAX_HEADING_OFF_RAD = math.radians(15.0)  # a heading further off: turning, not following
+# Each stream's inner edge: the quantile of its lateral positions nearest the other stream.
+INNER_QUANTILE = 0.05
+# The gap between the two inner edges: two half lanes (3.5 m lanes give 2.5-3.5 m, the
+# noise of the positions taken off); wider is a median strip or an empty inner lane, whose
+# middle is no centreline; narrower, streams that overlap.
+MIN_GAP_M = 1.0
+MAX_GAP_M = 5.0
+YAW_DEADBAND_RAD = math.radians(0.3)  # 0.5 m at 100 m from the drone
+LATERAL_DEADBAND_M = 0.5
+
+
+@dataclass(frozen=True)
+class PoseCorrection:
+    """What to take out of this drone's ground positions: ``yaw`` (rad, measured minus true)
+    about ``pivot``, then per road segment index the lateral offset (m, measured minus true)."""
+
+    yaw: float
+    pivot: tuple[float, float]
+    lateral: dict[int, float]
+
+    @property
+    def moves(self) -> bool:
+        return self.yaw != 0.0 or bool(self.lateral)
+
+
+def two_way_segments(roads: RoadMap) -> dict[int, int]:
+    """Segment index -> the direction of its right-hand zone, for each road segment with one
+    zone on each side of the centreline going opposite ways."""
+    out = {}
+    for g in range(len(roads.network.segments)):
+        if roads.is_motion_frame(g):
+            continue
+        zones = [z for z in roads.zones if roads.segment_index(z.id) == g]
+        right = [z for z in zones if z.side == -1]
+        left = [z for z in zones if z.side == 1]
+        if (len(right) == len(left) == 1 and not any(z.side == 0 for z in zones)
+                and right[0].direction == -left[0].direction):
+            out[g] = right[0].direction
+    return out
+
+
+def _along_road(roads: RoadMap, xy: np.ndarray, heading: np.ndarray):
+    """Where each point lies (``Location``), its heading off its road's direction of travel
+    (rad, either way along the road), and whether it travels towards increasing ``s``."""
+    where = roads.locate(xy, heading, np.ones(len(xy), dtype=bool))
+    tangent = np.array([roads.frame(g).tangent_heading(float(s))
+                        for g, s in zip(where.segment.tolist(), where.s.tolist())])
+    off = np.angle(np.exp(1j * (heading - tangent)))
+    forward = np.abs(off) <= math.pi / 2
+    off = np.where(forward, off, np.angle(np.exp(1j * (off - math.pi))))
+    return where, off, forward
+
+
+def rotate(xy: np.ndarray, heading: np.ndarray, angle: float,
+           pivot: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Points and headings turned by ``angle`` (rad, anticlockwise) about ``pivot``."""
+    if angle == 0.0:
+        return xy, heading
+    c, s = math.cos(angle), math.sin(angle)
+    rel = xy - np.asarray(pivot)
+    turned = np.column_stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]])
+    return turned + np.asarray(pivot), heading + angle
+
+
+def estimate_correction(roads: RoadMap, pivot: tuple[float, float], vehicle: np.ndarray,
+                        xy: np.ndarray, heading: np.ndarray,
+                        two_way: dict[int, int]) -> PoseCorrection:
+    """The correction of moving vehicles' samples (``vehicle`` ids, ground ``xy``, measured
+    ``heading``): the median heading off the road, then each two-way road's centreline as
+    its two streams put it; each part zero without enough evidence or under its deadband."""
+    yaw = 0.0
+    if len(xy):
+        where, off, _ = _along_road(roads, xy, heading)
+        along = (np.abs(off) <= MAX_HEADING_OFF_RAD) & ~np.isin(
+            where.segment, [g for g in range(len(roads.network.segments))
+                            if roads.is_motion_frame(g)])
+        if len(np.unique(vehicle[along])) >= MIN_VEHICLES:
+            median = float(np.median(off[along]))
+            yaw = median if abs(median) >= YAW_DEADBAND_RAD else 0.0
+    lateral = {}
+    if two_way and len(xy):
+        xy, heading = rotate(xy, heading, -yaw, pivot)
+        where, off, forward = _along_road(roads, xy, heading)
+        for g, right_direction in two_way.items():
+            on = (where.segment == g) & (np.abs(off) <= MAX_HEADING_OFF_RAD)
+            right = on & (forward == (right_direction > 0))
+            left = on & ~right
+            if min(len(np.unique(vehicle[right])), len(np.unique(vehicle[left]))) < MIN_VEHICLES:
+                continue
+            inner_right = float(np.quantile(where.d[right], 1.0 - INNER_QUANTILE))
+            inner_left = float(np.quantile(where.d[left], INNER_QUANTILE))
+            centre = (inner_left + inner_right) / 2.0
+            if MIN_GAP_M <= inner_left - inner_right <= MAX_GAP_M \
+                    and abs(centre) >= LATERAL_DEADBAND_M:
+                lateral[g] = centre
+    return PoseCorrection(yaw, pivot, lateral)
+
+
+def apply(roads: RoadMap, correction: PoseCorrection,
+          observations: list[Observation], trusted: np.ndarray) -> list[Observation]:
+    """``observations`` with the correction taken out of their positions and headings."""
+    if not correction.moves or not observations:
+        return observations
+    xy = np.array([[o.x, o.y] for o in observations], dtype=float)
+    heading = np.array([o.heading for o in observations], dtype=float)
+    xy, heading = rotate(xy, heading, -correction.yaw, correction.pivot)
+    if correction.lateral:
+        where = roads.locate(xy, heading, trusted)
+        for g, offset in correction.lateral.items():
+            rows = where.segment == g
+            if rows.any():
+                xy[rows] = roads.frame(g).to_ground(where.s[rows], where.d[rows] - offset)
+    return [replace(o, x=float(p[0]), y=float(p[1]), heading=float(h))
+            for o, p, h in zip(observations, xy.tolist(), heading.tolist())]
+
+
+class RoadCalibration:
+    """One drone's running correction: samples its moving tracks, re-estimates at fixed data
+    times, moves every observation."""
+
+    def __init__(self, roads: RoadMap, pivot: tuple[float, float],
+                 heading_min_speed_mps: float) -> None:
+        self._roads = roads
+        self._pivot = pivot
+        self._min_speed = heading_min_speed_mps
+        self._two_way = two_way_segments(roads)
+        self._samples: deque[tuple[float, int, float, float, float]] = deque(maxlen=MAX_SAMPLES)
+        self._sampled: dict[int, int] = {}  # local id -> the data second of its last sample
+        self._estimated_k: int | None = None
+        self.correction = PoseCorrection(0.0, pivot, {})
+
+    def correct(self, observations: list[Observation], now: float) -> list[Observation]:
+        """Record ``observations`` (as measured) and return them corrected."""
+        trusted = np.array([o.heading_known and self._min_speed <= o.speed <= MAX_SPEED_MPS
+                            for o in observations], dtype=bool)
+        second = math.floor(now / SAMPLE_EVERY_S)
+        for o, ok in zip(observations, trusted.tolist()):
+            if ok and self._sampled.get(o.local_id) != second:
+                self._sampled[o.local_id] = second
+                self._samples.append((now, o.local_id, o.x, o.y, o.heading))
+        k = math.floor(now / ESTIMATE_EVERY_S)
+        if k != self._estimated_k:
+            self._estimated_k = k
+            self._estimate(now)
+        return apply(self._roads, self.correction, observations, trusted)
+
+    def _estimate(self, now: float) -> None:
+        while self._samples and self._samples[0][0] < now - WINDOW_S:
+            self._samples.popleft()
+        oldest = math.floor((now - WINDOW_S) / SAMPLE_EVERY_S)
+        self._sampled = {i: s for i, s in self._sampled.items() if s >= oldest}
+        rows = np.array(self._samples, dtype=float).reshape(-1, 5)
+        self.correction = estimate_correction(self._roads, self._pivot, rows[:, 1], rows[:, 2:4],
+                                              rows[:, 4], self._two_way)
