@@ -53,7 +53,6 @@ INLIER_DD_M = 0.75
 MIN_VEHICLES = 1  # fewer vehicles' pairs agreeing: no estimate, no correction ...
 MIN_INLIERS = 2  # ... nor with fewer pairs
 MAX_PAIRS = 240  # the most recent pairs the estimate looks at (bounded work)
-SLOPES = np.array([0.0])  # np.linspace(-0.15, 0.15, 13)  # lateral shift per metre along the road (rad)
 REESTIMATE_S = 2.0  # data seconds between two checkpoints (estimates)
 # Estimates kept for decisions of earlier horizons (another zone's group, decided later).
 CHECKPOINTS_KEPT = 60
@@ -104,6 +103,7 @@ class EdgeAlignment:
         self._checkpoints: dict[int, Offset | None] = {}  # k -> the estimate at k REESTIMATE_S
         self._last_k: int | None = None
         self._first_k = 0  # checkpoints before it had no pairs
+        self._restarts: list[float] = []  # data times this drone moved its own frame
         self.offset: Offset | None = None  # the latest checkpoint's estimate
 
     def observe(self, now: float, rows: list[tuple[int, float, float, float]]) -> None:
@@ -145,6 +145,11 @@ class EdgeAlignment:
             self._seen_pruned_at = now
             self._seen = {key for key in self._seen if key[1] >= now - HISTORY_S}
 
+    def restart(self, t: float) -> None:
+        """From data time ``t`` this drone measures in another frame (it corrected its own
+        pose): checkpoints from then on learn from pairs from then on only."""
+        self._restarts.append(t)
+
     def estimate_for(self, horizon: float, now: float) -> Offset | None:
         """The estimate of the checkpoint at or before ``horizon`` (None while too few
         pairs agree), once every sample up to ``horizon`` is here."""
@@ -161,13 +166,18 @@ class EdgeAlignment:
         previous = self._checkpoints.get(self._last_k)
         for j in range(self._last_k + 1, k + 1):
             t_j = j * REESTIMATE_S
-            chosen = pairs[(pairs[:, 0] <= t_j) & (pairs[:, 0] > t_j - WINDOW_S)
+            since = max([r for r in self._restarts if r <= t_j], default=-math.inf)
+            if since > t_j - REESTIMATE_S:
+                previous = None  # nothing to follow across a restart
+            chosen = pairs[(pairs[:, 0] <= t_j) & (pairs[:, 0] > max(t_j - WINDOW_S, since))
                            & (pairs[:, 5] < t_j)]
             previous = self._checkpoints[j] = follow(previous, chosen[-MAX_PAIRS:])
         self._last_k, self.offset = k, previous
         for old in [j for j in self._checkpoints if j < k - CHECKPOINTS_KEPT]:
             del self._checkpoints[old]
-        # Later checkpoints look only at pairs after this one's window.
+        # Later checkpoints look only at pairs after this one's window or its last restart.
+        since = max([r for r in self._restarts if r <= k * REESTIMATE_S], default=-math.inf)
+        self._restarts = [r for r in self._restarts if r >= since]
         self._pairs = [p for p in self._pairs if p[0] > k * REESTIMATE_S - WINDOW_S]
         return previous
 
@@ -196,10 +206,13 @@ def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
 
 def fit_offset(pairs: np.ndarray) -> Offset | None:
     """The offset of ``pairs`` (rows: t, s own, ds, dd, vehicle code) most vehicles share:
-    for each slope the cluster of (ds, dd - slope (s - s0)) with pairs of the most distinct
-    offered vehicles (a queue's spacing repeats one pair per vehicle, each at its own gap;
-    the true offset is the same for all), the best one refined by least squares on its
-    inliers; None under ``MIN_VEHICLES`` or ``MIN_INLIERS``."""
+    the cluster of (ds, dd) with pairs of the most distinct offered vehicles (a queue's
+    spacing repeats one pair per vehicle, each at its own gap; the true offset is the same
+    for all), refined by least squares on its inliers, a lateral slope included where they
+    spread along the road; None under ``MIN_VEHICLES`` or ``MIN_INLIERS``. The cluster is
+    searched for a shift only: each drone takes its own yaw out first
+    (``handover.road_calibration``), and a search over slopes also fitted lines through
+    pairs of before and after such a correction."""
     if len(pairs) < MIN_INLIERS:
         return None
     s, ds, dd = pairs[:, 1], pairs[:, 2], pairs[:, 3]
@@ -207,19 +220,13 @@ def fit_offset(pairs: np.ndarray) -> Offset | None:
     one_hot = np.zeros((len(pairs), int(vehicle.max()) + 1), dtype=np.float32)
     one_hot[np.arange(len(pairs)), vehicle] = 1.0
     s0 = float(np.median(s))
-    close_ds = np.abs(ds[:, None] - ds[None, :]) <= INLIER_DS_M
-    best = (0, 0.0, 0)  # score, slope, centre pair
-    for slope in sorted(SLOPES.tolist(), key=abs):  # ties go to the smaller slope
-        r = dd - slope * (s - s0)
-        near = (close_ds & (np.abs(r[:, None] - r[None, :]) <= INLIER_DD_M)).astype(np.float32)
-        score = ((near @ one_hot) > 0.0).sum(axis=1) * len(pairs) + near.sum(axis=1)
-        i = int(np.argmax(score))
-        if score[i] > best[0]:
-            best = (int(score[i]), slope, i)
-    score, slope, i = best
-    if score // len(pairs) < MIN_VEHICLES:
+    near = ((np.abs(ds[:, None] - ds[None, :]) <= INLIER_DS_M)
+            & (np.abs(dd[:, None] - dd[None, :]) <= INLIER_DD_M)).astype(np.float32)
+    score = ((near @ one_hot) > 0.0).sum(axis=1) * len(pairs) + near.sum(axis=1)
+    i = int(np.argmax(score))
+    if score[i] // len(pairs) < MIN_VEHICLES:
         return None
-    a, b, centre_ds = dd[i] - slope * (s[i] - s0), slope, ds[i]
+    a, b, centre_ds = dd[i], 0.0, ds[i]
     for _ in range(2):  # refine on the pairs near the current line
         inliers = ((np.abs(ds - centre_ds) <= INLIER_DS_M)
                    & (np.abs(dd - a - b * (s - s0)) <= INLIER_DD_M))
@@ -259,6 +266,12 @@ class UpstreamAlignments:
             self.edges[upstream].observe(now, [
                 (int(where.segment[r]), observations[r].heading, float(where.s[r]),
                  float(where.d[r])) for r in rows if observations[r].heading_known])
+
+    def restart(self, t: float) -> None:
+        """This drone corrected its own pose at data time ``t``: its pairs from before are in
+        another frame."""
+        for edge in self.edges.values():
+            edge.restart(t)
 
     def offer(self, upstream: str, gid: str, t: float, zone: str, s: float, y_rel: float,
               heading: float, published_after: float | None) -> None:

@@ -165,6 +165,8 @@ class HandoverEngine:
             self._receive(item)
         if self._calibration is not None:  # its own yaw and lateral error taken out first
             observations = self._calibration.correct(observations, now)
+            if self._calibration.moved_at == now:
+                self._alignments.restart(now)
         self._observe(observations, now)
         outbox: list[WireMessage] = self._decide_ready(now, force=False)
         outbox += self._publish(now)

@@ -42,7 +42,8 @@ WINDOW_S = 120.0  # observations kept for the estimates (the GNSS bias wanders o
 SAMPLE_EVERY_S = 0.5  # one sample per track and half data second: a queue does not outvote a road
 ESTIMATE_EVERY_S = 2.0
 MAX_SAMPLES = 20_000  # bounded state: the oldest go first
-MIN_VEHICLES = 3  # distinct vehicles behind an estimate (per stream for the lateral one): one odd one is outvoted
+# Distinct vehicles behind an estimate (per stream for the lateral one): one odd one is outvoted.
+MIN_VEHICLES = 3
 MAX_HEADING_OFF_RAD = math.radians(15.0)  # a heading further off: turning, not following
 # Each stream's inner edge: the quantile of its lateral positions nearest the other stream.
 INNER_QUANTILE = 0.05
@@ -174,6 +175,8 @@ class RoadCalibration:
         self._sampled: dict[int, int] = {}  # local id -> the data second of its last sample
         self._estimated_k: int | None = None
         self.correction = PoseCorrection(0.0, pivot, {})
+        self.moved_at = -math.inf  # data time the correction last moved past a deadband
+        self._moved_from = self.correction
 
     def correct(self, observations: list[Observation], now: float) -> list[Observation]:
         """Record ``observations`` (as measured) and return them corrected."""
@@ -198,3 +201,12 @@ class RoadCalibration:
         rows = np.array(self._samples, dtype=float).reshape(-1, 5)
         self.correction = estimate_correction(self._roads, self._pivot, rows[:, 1], rows[:, 2:4],
                                               rows[:, 4], self._two_way)
+        if moved(self._moved_from, self.correction):
+            self.moved_at, self._moved_from = now, self.correction
+
+
+def moved(before: PoseCorrection, after: PoseCorrection) -> bool:
+    """Whether ``after`` moves positions by more than a deadband from where ``before`` did."""
+    return abs(after.yaw - before.yaw) >= YAW_DEADBAND_RAD or any(
+        abs(after.lateral.get(g, 0.0) - before.lateral.get(g, 0.0)) >= LATERAL_DEADBAND_M
+        for g in {*before.lateral, *after.lateral})

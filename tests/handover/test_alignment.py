@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -9,10 +10,12 @@ import pytest
 
 from handover.alignment import EdgeAlignment, fit_offset
 from handover.params import HandoverParams
+from handover.road_calibration import rotate
+from protocol.memory_bus import InMemoryNetwork
 from sim_fleet.evaluation.inprocess import run_in_process
 from sim_fleet.traffic.scripted import cruise, ideal_trackers
 
-from corridor import EAST_LANES, FRAME_S, swarm, vehicle_gids
+from corridor import EAST_LANES, FRAME_S, WEST_LANES, swarm, vehicle_gids
 
 
 def pairs_of(true_ds: float, a: float, b: float, rng: np.random.Generator) -> np.ndarray:
@@ -59,31 +62,105 @@ def test_offer_samples_pair_with_own_observations_at_their_time_and_heading():
         edge.offer("uav1-1", t, 0, 0.05, 160.0 + 10.0 * k, -5.25)
         edge.offer("uav1-1", t, 0, 0.05, 160.0 + 10.0 * k, -5.25)  # delivered twice: once
     edge.observe(20.0, [])
-    offset = edge.estimate(20.0)
+    offset = edge.estimate_for(20.0, 20.0)
     assert offset is not None and offset.inliers == 5
     assert (offset.ds, offset.dd(180.0)) == pytest.approx((3.0, 2.0), abs=1e-9)
 
 
-def biased_run(params: HandoverParams, shift_xy: tuple[float, float]):
-    """An eastbound platoon on the outer lane; uav2 sees everything ``shift_xy`` (m) off."""
+def queue_samples(rng: np.random.Generator):
+    """Own observations (t, rows) and offer samples (gid, t, s, d, published_after) of a
+    slow eastbound queue, 7.5 m apart, seen 2.5 m further and 1.5 m left by this drone."""
+    own, offers = [], []
+    for k in range(120):
+        t = round(k * 0.5, 6)
+        rows = []
+        for car in range(12):
+            s = 150.0 + 2.0 * t - 7.5 * car
+            if 150.0 <= s <= 200.0:
+                noise = rng.normal(0, 0.1, 2)
+                rows.append((0, 0.0, s + 2.5 + noise[0], -1.75 + 1.5 + noise[1]))
+                if k % 2 == 0:
+                    offers.append((f"uav1-{car}", t, s, -1.75, -np.inf if car % 3 else t - 1.0))
+        own.append((t, rows))
+    return own, offers
+
+
+def test_estimates_depend_on_data_time_not_on_the_order_offers_arrive_in():
+    own, offers = queue_samples(np.random.default_rng(2))
+
+    def run(delivery: str) -> list:
+        edge, rng, estimates = EdgeAlignment(), np.random.default_rng(9), []
+        pending = list(offers)
+        for t, rows in own:
+            if delivery == "at once":
+                due = [o for o in pending if o[1] <= t]
+            else:  # up to 3 s late, shuffled, some twice
+                due = [o for o in pending if o[1] <= t - rng.uniform(0.0, 3.0)]
+                due = [*due, *due[: len(due) // 3]]
+                rng.shuffle(due)
+            for o in due:
+                edge.offer(o[0], o[1], 0, 0.0, o[2], o[3], o[4])
+            pending = [o for o in pending if o not in due]
+            edge.observe(t, rows)
+            if t >= 4.0 and t % 2.0 == 0.0:  # a decision whose upstream is complete to t - 3
+                estimates.append(edge.estimate_for(t - 3.0, t))
+        return estimates
+
+    at_once, late = run("at once"), run("late")
+    assert at_once == late
+    found = [e for e in at_once if e is not None]
+    assert len(found) > 20
+    assert found[-1].ds == pytest.approx(2.5, abs=0.15)
+    assert found[-1].dd(175.0) == pytest.approx(1.5, abs=0.15)
+
+
+def biased_run(params: HandoverParams, shift_xy: tuple[float, float], yaw_deg: float = 0.0,
+               network: InMemoryNetwork | None = None, both_ways: bool = False):
+    """An eastbound platoon on the outer lane (and a westbound one on the inner lane); uav2
+    sees everything turned by ``yaw_deg`` about itself and ``shift_xy`` (m) off."""
     topology = swarm()
     trackers = ideal_trackers(topology)
     cars = [cruise(i, 0.0, -20.0 - 25.0 * i, 520.0, EAST_LANES[1], 12.0) for i in range(6)]
+    if both_ways:
+        cars += [cruise(10 + i, 0.0, 520.0 + 20.0 * i, -20.0, WEST_LANES[0], 14.0)
+                 for i in range(6)]
+    pivot = (topology.agents["uav2"].pose.x, topology.agents["uav2"].pose.y)
 
     def observe(agent, t):
         seen = trackers[agent].observe(cars, t)
-        if agent != "uav2":
+        if agent != "uav2" or not seen:
             return seen
-        return [replace(o, x=o.x + shift_xy[0], y=o.y + shift_xy[1]) for o in seen]
+        xy, heading = rotate(np.array([[o.x, o.y] for o in seen]),
+                             np.array([o.heading for o in seen]), math.radians(yaw_deg), pivot)
+        return [replace(o, x=x + shift_xy[0], y=y + shift_xy[1], heading=h)
+                for o, (x, y), h in zip(seen, xy.tolist(), heading.tolist())]
 
     times = np.round(np.arange(0.0, 75.0, FRAME_S), 6)
-    run = run_in_process(topology, params, times, observe)
-    return vehicle_gids(run, {a: tr.truth for a, tr in trackers.items()})
+    run = run_in_process(topology, params, times, observe, network)
+    return vehicle_gids(run, {a: tr.truth for a, tr in trackers.items()}), run
 
 
 def test_a_drone_3_m_off_keeps_every_id_only_with_the_alignment():
     shift = (2.0, 3.0)  # past the lateral gate (2.1 m), not past the centreline
-    aligned = biased_run(HandoverParams(), shift)
+    aligned, _ = biased_run(HandoverParams(), shift)
     assert all(len(ids) == 1 for ids in aligned.values()), aligned
-    plain = biased_run(HandoverParams(mode="paper"), shift)
+    plain, _ = biased_run(HandoverParams(mode="paper"), shift)
     assert sum(len(ids) > 1 for ids in plain.values()) >= 5, plain
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_with_a_drone_off_the_ids_and_costs_do_not_depend_on_the_network(seed):
+    # uav2 turned 2.5 degrees and 1.5 m off: its own correction and its alignment with both
+    # neighbours learn from offers that arrive late, reordered and twice.
+    network = InMemoryNetwork(delay_s=0.5, jitter_s=1.0, duplicate_prob=0.3, reorder=True,
+                              rng=np.random.default_rng(seed))
+    ids, run = biased_run(HandoverParams(), (1.0, 1.5), 2.5, both_ways=True)
+    delayed_ids, delayed = biased_run(HandoverParams(), (1.0, 1.5), 2.5, network, both_ways=True)
+    assert delayed_ids == ids
+    # Once uav2 has seen three cars each way (its own correction), every car keeps its ID.
+    assert all(len(ids[v]) == 1 for v in (3, 4, 5, 13, 14, 15)), ids
+    def costs(swarm_run):
+        return {a: [(x.local_id, x.gid, x.cost) for x in items]
+                for a, items in swarm_run.assignments.items()}
+
+    assert costs(delayed) == costs(run)

@@ -1,0 +1,99 @@
+"""A drone's own yaw and lateral error from its roads' traffic (handover/road_calibration.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from handover.road import RoadFrame
+from handover.road_calibration import estimate_correction, rotate, two_way_segments
+from handover.road_network import RoadMap, RoadNetwork
+from handover.zones import Zone, ZoneSet
+
+from corridor import EAST_LANES, WEST_LANES, swarm
+
+PIVOT = (250.0, 0.0)
+
+
+def traffic(rng: np.random.Generator, east: int, west: int, east_lanes=EAST_LANES,
+            west_lanes=WEST_LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vehicles sampled every 0.5 s across a footprint 200-300 m: ids, ground xy, headings
+    (true), each in a lane of its direction, 0.2 m of lateral and 1 degree of heading noise;
+    one eastbound vehicle in ten changes lanes (4 degrees off the road, either way)."""
+    ids, xy, heading = [], [], []
+    for v in range(east + west):
+        eastbound = v < east
+        lanes = east_lanes if eastbound else west_lanes
+        y = lanes[v % len(lanes)]
+        turn = math.radians(4.0 if v % 20 == 9 else -4.0) if eastbound and v % 10 == 9 else 0.0
+        for k in range(12):
+            x = 150.0 + 17.0 * k + rng.normal(0, 1.0) if eastbound else 350.0 - 17.0 * k
+            ids.append(v)
+            xy.append((x, y + rng.normal(0, 0.2)))
+            heading.append((0.0 if eastbound else math.pi) + turn + rng.normal(0, math.radians(1)))
+    return np.array(ids, float), np.array(xy), np.array(heading)
+
+
+def measured(xy, heading, yaw: float, shift: tuple[float, float]):
+    """What a drone with a compass off by ``yaw`` (rad) and a GNSS off by ``shift`` sees."""
+    turned, h = rotate(xy, heading, yaw, PIVOT)
+    return turned + np.array(shift), h
+
+
+@pytest.mark.parametrize("yaw_deg, shift", [(2.5, (1.2, -1.4)), (-3.0, (-0.5, 2.0)),
+                                            (1.0, (0.0, 0.8))])
+def test_a_known_yaw_and_lateral_error_is_recovered(yaw_deg, shift):
+    roads = swarm().map
+    ids, xy, heading = traffic(np.random.default_rng(3), 20, 20)
+    seen_xy, seen_h = measured(xy, heading, math.radians(yaw_deg), shift)
+    correction = estimate_correction(roads, PIVOT, ids, seen_xy, seen_h, two_way_segments(roads))
+    assert math.degrees(correction.yaw) == pytest.approx(yaw_deg, abs=0.25)
+    # The centreline as this drone puts it: the shift across the road, and the rotation's
+    # own about the pivot (none at the pivot itself).
+    assert correction.lateral[0] == pytest.approx(shift[1], abs=0.3)
+
+
+def test_exact_poses_give_no_correction():
+    roads = swarm().map
+    ids, xy, heading = traffic(np.random.default_rng(4), 20, 20)
+    correction = estimate_correction(roads, PIVOT, ids, xy, heading, two_way_segments(roads))
+    assert correction.yaw == 0.0 and correction.lateral == {}
+    assert not correction.moves
+
+
+def test_too_few_vehicles_give_no_estimate():
+    roads = swarm().map
+    for east, west, yaw_found in ((1, 1, False), (2, 2, True)):  # 3 vehicles, 3 per stream
+        ids, xy, heading = traffic(np.random.default_rng(5), east, west)
+        seen_xy, seen_h = measured(xy, heading, math.radians(3.0), (0.0, 2.0))
+        correction = estimate_correction(roads, PIVOT, ids, seen_xy, seen_h,
+                                         two_way_segments(roads))
+        assert (correction.yaw != 0.0) == yaw_found and correction.lateral == {}
+
+
+def test_one_direction_gives_the_yaw_but_no_lateral_estimate():
+    roads = swarm().map
+    ids, xy, heading = traffic(np.random.default_rng(6), 20, 0)
+    seen_xy, seen_h = measured(xy, heading, math.radians(2.0), (0.0, 2.0))
+    correction = estimate_correction(roads, PIVOT, ids, seen_xy, seen_h, two_way_segments(roads))
+    assert math.degrees(correction.yaw) == pytest.approx(2.0, abs=0.25)
+    assert correction.lateral == {}
+
+
+def test_an_empty_inner_lane_or_a_median_gives_no_lateral_estimate():
+    # Eastbound all on the outer lane: the streams' gap is 7 m, its middle no centreline.
+    roads = swarm().map
+    ids, xy, heading = traffic(np.random.default_rng(7), 20, 20, east_lanes=(EAST_LANES[1],))
+    seen_xy, seen_h = measured(xy, heading, 0.0, (0.0, 2.0))
+    assert estimate_correction(roads, PIVOT, ids, seen_xy, seen_h,
+                               two_way_segments(roads)).lateral == {}
+
+
+def test_a_one_way_road_has_no_two_way_segment():
+    frame = RoadFrame(np.array([[0.0, 0.0], [500.0, 0.0]]), 10.5)
+    one_way = RoadMap(RoadNetwork.corridor(frame), ZoneSet((Zone("east", 0, 1),)))
+    assert two_way_segments(one_way) == {}
+    assert two_way_segments(swarm().map) == {0: 1}  # the corridor: eastbound on the right
+
