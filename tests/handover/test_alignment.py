@@ -159,8 +159,9 @@ def test_with_a_drone_off_the_ids_and_costs_do_not_depend_on_the_network(seed):
     assert delayed_ids == ids
     # Once uav2 has seen three cars each way (its own correction), every car keeps its ID.
     assert all(len(ids[v]) == 1 for v in (3, 4, 5, 13, 14, 15)), ids
-    def costs(swarm_run):
-        return {a: [(x.local_id, x.gid, x.cost) for x in items]
+    def costs(swarm_run):  # decided in another order under delay, but the same way (the
+        # offers' order, which is arrival, changes the sums' last bits)
+        return {a: sorted((x.local_id, x.gid, round(x.cost, 9)) for x in items)
                 for a, items in swarm_run.assignments.items()}
 
     assert costs(delayed) == costs(run)
