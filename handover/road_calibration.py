@@ -45,8 +45,7 @@ MAX_SAMPLES = 20_000  # bounded state: the oldest go first
 # Distinct vehicles behind an estimate (per stream for the lateral one): one odd one is outvoted.
 MIN_VEHICLES = 3
 MAX_HEADING_OFF_RAD = math.radians(15.0)  # a heading further off: turning, not following
-# Each stream's inner edge: the quantile of its lateral positions nearest the other stream.
-INNER_QUANTILE = 0.05
+LANE_M = 0.75  # two vehicles' median lateral positions this close: the same lane
 # The gap between the two inner edges: two half lanes (3.5 m lanes give 2.5-3.5 m, the
 # noise of the positions taken off); wider is a median strip or an empty inner lane, whose
 # middle is no centreline; narrower, streams that overlap.
@@ -130,17 +129,39 @@ def estimate_correction(roads: RoadMap, pivot: tuple[float, float], vehicle: np.
         where, off, forward = _along_road(roads, xy, heading)
         for g, right_direction in two_way.items():
             on = (where.segment == g) & (np.abs(off) <= MAX_HEADING_OFF_RAD)
-            right = on & (forward == (right_direction > 0))
-            left = on & ~right
-            if min(len(np.unique(vehicle[right])), len(np.unique(vehicle[left]))) < MIN_VEHICLES:
+            right, left = _lanes(vehicle[on], where.d[on], forward[on] == (right_direction > 0))
+            if min(len(right), len(left)) < MIN_VEHICLES:
                 continue
-            inner_right = float(np.quantile(where.d[right], 1.0 - INNER_QUANTILE))
-            inner_left = float(np.quantile(where.d[left], INNER_QUANTILE))
+            inner_right, inner_left = _inner_lane(right, 1.0), _inner_lane(left, -1.0)
             centre = (inner_left + inner_right) / 2.0
             if MIN_GAP_M <= inner_left - inner_right <= MAX_GAP_M \
                     and abs(centre) >= LATERAL_DEADBAND_M:
                 lateral[g] = centre
     return PoseCorrection(yaw, pivot, lateral)
+
+
+def _lanes(vehicle: np.ndarray, d: np.ndarray,
+           right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each vehicle's median lateral position, for the right-hand and the left-hand stream:
+    a vehicle of one sample, or whose samples go both ways, counts in neither."""
+    out: tuple[list[float], list[float]] = ([], [])
+    for v in np.unique(vehicle):
+        mine = vehicle == v
+        share = float(right[mine].mean())
+        if mine.sum() >= 2 and share in (0.0, 1.0):
+            out[0 if share == 1.0 else 1].append(float(np.median(d[mine])))
+    return np.array(out[0]), np.array(out[1])
+
+
+def _inner_lane(medians: np.ndarray, inward: float) -> float:
+    """The lane of a stream nearest the other, which lies towards ``inward`` (+1: greater
+    ``d``): the median furthest that way that another vehicle's shares within ``LANE_M``
+    (one vehicle off its lane, or wrongly headed, does not move it); the stream's median if
+    none does."""
+    for m in np.sort(medians)[::-1] if inward > 0 else np.sort(medians):
+        if (np.abs(medians - m) <= LANE_M).sum() >= 2:
+            return float(m)
+    return float(np.median(medians))
 
 
 def apply(roads: RoadMap, correction: PoseCorrection,
