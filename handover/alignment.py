@@ -2,22 +2,20 @@
 
 Every drone projects its detections with the pose it believes: a GNSS bias of a metre or two
 shifts all its ground positions, a compass bias of a few degrees turns them about the drone
-(at 80 m from it, 3 degrees move a vehicle 4 m sideways). Two neighbours then put the same
-vehicle at different points of their overlap, and the handover's gates (a lateral gate of
-2 m) refuse the true match. The same vehicle must stand at the same ground point in both
-views: each offer sample of an upstream neighbour is paired with this drone's own
-observations at the same time in that overlap, and the offset that most pairs share is the
-relative bias. Along the road it is one shift (``ds``); across it, a shift that changes
-linearly along the road (``dd = a + b (s - s0)``: the two yaw biases turn the footprints
-against each other). Pairs of different vehicles scatter; those of the same vehicle agree.
+(at 80 m from it, 3 degrees move a vehicle 4 m sideways). Each drone first takes out what
+the road itself shows of its own error (``handover.road_calibration``: its yaw, and on a
+two-way road its lateral offset); what is left between two neighbours, the GNSS bias along
+the road above all, this module measures. The same vehicle must stand at the same ground
+point in both views: each offer sample of an upstream neighbour is paired with this drone's
+own observations at the same time in that overlap, and the offset that most pairs share is
+the relative bias: one shift along the road (``ds``), one across it, linear along the road
+where the pairs spread (``dd = a + b (s - s0)``). Pairs of different vehicles scatter;
+those of the same vehicle agree.
 
-The estimate uses the pairs of the last ``WINDOW_S`` (the biases wander over minutes), and
-``UpstreamAlignments.correct`` moves an entry into its upstream's frame before it is matched.
-What it cannot mend: a zone is a side of the road, and a drone whose own lateral error passes
-a lane's distance from the centreline (a 3 degree compass bias, 80 m out) puts vehicles on
-the wrong side, where no correction of the entry reaches them (docs/poses.md). Roads only:
-on a motion frame (traffic of any shape) ``s`` is no road coordinate, and nothing is
-corrected.
+The estimate uses the pairs of the last ``WINDOW_S`` (the biases wander over minutes), at
+data-time checkpoints (``EdgeAlignment``), and ``UpstreamAlignments.correct`` moves an entry
+into its upstream's frame before it is matched. Roads only: on a motion frame (traffic of
+any shape) ``s`` is no road coordinate, and nothing is corrected.
 """
 
 from __future__ import annotations

@@ -127,10 +127,9 @@ class HandoverEngine:
         self._alignments = UpstreamAlignments(swarm.map, {
             e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
         } if params.strategy.aligns_overlaps else {})
-        pose = swarm.agents[agent_id].pose
-        self._calibration = RoadCalibration(swarm.map, (pose.x, pose.y),
-                                            params.heading_min_speed_mps
-                                            ) if params.strategy.aligns_overlaps else None
+        pivot = (swarm.agents[agent_id].pose.x, swarm.agents[agent_id].pose.y)
+        self._calibration = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps)
+                             if params.strategy.aligns_overlaps else None)
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {

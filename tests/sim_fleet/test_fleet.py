@@ -46,9 +46,9 @@ class Reference:
 
 @pytest.fixture(scope="module")
 def reference() -> Reference:
-    # Exact poses: with pose errors the agents' IDs are not yet the in-process run's (the
-    # alignment learns from offers in arrival order; docs/poses.md).
-    world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, pose_error=EXACT))
+    # The default pose errors: every estimate of the alignment is a function of data time,
+    # so the agents give the in-process run's IDs with them too (docs/poses.md).
+    world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0))
     stage = local_stage(world)
     return Reference(world, stage, run_method(world, stage, "skyrelay"))
 
@@ -152,7 +152,7 @@ def test_in_frames_mode_the_agents_detect_their_videos_as_the_in_process_run(tmp
     # Rendered MP4 per drone -> each agent's own ONNX detector -> ByteTrack -> handover over
     # Zenoh, against the same videos detected in process. Half real time leaves the agents'
     # detectors (one thread each) room on two cores.
-    world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3, pose_error=EXACT)
+    world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3)
     report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5, mode="frames"))
     assert report["settings"]["mode"] == "frames" and report["settings"]["detector"] == "bundled"
     frames = round(world_config.duration_s * FRAME_RATE_HZ)

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.fleet.faults import Fault, bound_s, run_fault
 from sim_fleet.evaluation.harness import LocalStage, MethodResult, local_stage, run_method, score
 from sim_fleet.traffic.lane_traffic import free_flow, road_length_for
@@ -35,10 +34,10 @@ def reference(tmp_path_factory) -> Reference:
     path = tmp_path_factory.mktemp("traffic") / "traffic.csv"
     write_trajectory_csv(free_flow(road_length_for(3, 120.0, 40.0), 30.0,
                                    np.random.default_rng(0)), path)
-    # Exact poses: the faults' bounds are the in-process run's IDs, which the agents match
-    # exactly only without pose errors (docs/poses.md).
+    # The default pose errors: the faults' bounds are the in-process run's IDs, which the
+    # agents match with them too (every estimate a function of data time, docs/poses.md).
     world = build_world(WorldConfig(duration_s=30.0, drones=3, overlap_m=40.0,
-                                    trajectories=path, pose_error=PoseErrorParams.none()))
+                                    trajectories=path))
     stage = local_stage(world)
     return Reference(world, stage, run_method(world, stage, "skyrelay"))
 
