@@ -59,7 +59,7 @@ CHECKPOINTS_KEPT = 60
 DEADBAND_M = 0.3
 LOCK_VEHICLES = 3  # an estimate agreed by this many vehicles is followed, not searched again:
 FOLLOW_M = 2.0  # later estimates use only pairs this close to it (the biases wander slowly)
-RECENT_VEHICLES = 6  # ... unless more of these last vehicles agree on another offset
+RECENT_VEHICLES = 4  # ... unless none of these last vehicles agrees with it
 
 
 @dataclass(frozen=True)
@@ -183,9 +183,9 @@ class EdgeAlignment:
 def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
     """The estimate of ``pairs`` (rows as ``fit_offset``'s, oldest first), near
     ``previous`` once that was agreed by ``LOCK_VEHICLES``: a queue's regular gaps must not
-    pull it a car length away. Where more of the last ``RECENT_VEHICLES`` vehicles agree on
-    an offset away from it than near it, the offset moved (a drone corrected its own pose,
-    ``handover.road_calibration``): that one (a queue's gap gets as many as the truth)."""
+    pull it a car length away. Once none of the last ``RECENT_VEHICLES`` vehicles has a pair
+    near it, the offset moved (a drone corrected its own pose,
+    ``handover.road_calibration``): the one ``LOCK_VEHICLES`` agree on elsewhere."""
     locked = previous is not None and previous.vehicles >= LOCK_VEHICLES
     if len(pairs) == 0:
         return previous if locked else None
@@ -195,10 +195,9 @@ def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
             & (np.abs(pairs[:, 3] - previous.dd(pairs[:, 1])) <= FOLLOW_M))
     _, last = np.unique(pairs[::-1, 4], return_index=True)  # each vehicle's latest pair
     recent = np.isin(pairs[:, 4], pairs[::-1, 4][np.sort(last)[:RECENT_VEHICLES]])
-    away, here = fit_offset(pairs[recent & ~near]), fit_offset(pairs[recent & near])
-    if away is not None and away.vehicles >= LOCK_VEHICLES \
-            and away.vehicles > (here.vehicles if here is not None else 0):
-        return fit_offset(pairs[~near]) or away
+    if not (near & recent).any():
+        moved = fit_offset(pairs[~near])
+        return moved if moved is not None and moved.vehicles >= LOCK_VEHICLES else previous
     fitted = fit_offset(pairs[near])
     return previous if fitted is None else fitted
 
