@@ -55,7 +55,8 @@ def test_each_scenario_runs_end_to_end_and_skyrelay_hands_over(scenario):
 
 @pytest.mark.slow
 def test_with_the_default_pose_errors_the_alignment_keeps_the_handovers():
-    # Measured 98.9 % (93 transits); skyrelay without the alignment 0 % (docs/poses.md).
+    # Measured 97.8 % (93 transits; 98.9 % before the drones corrected their own poses);
+    # skyrelay without the alignment 0 % (docs/poses.md).
     world = build_world(WorldConfig(scenario="free-flow", duration_s=300.0, seed=11))
     assert not world.config.pose_error.is_none
     sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
