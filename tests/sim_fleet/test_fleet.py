@@ -53,6 +53,16 @@ def reference() -> Reference:
     return Reference(world, stage, run_method(world, stage, "skyrelay"))
 
 
+@pytest.fixture(scope="module")
+def exact_reference() -> Reference:
+    # Exact poses: a restarted agent learns its own pose correction and its alignment again
+    # (neither is journaled), so with pose errors vehicles just after its restart may lose
+    # their IDs too, not only those in transit during the outage (docs/poses.md).
+    world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, pose_error=EXACT))
+    stage = local_stage(world)
+    return Reference(world, stage, run_method(world, stage, "skyrelay"))
+
+
 def bad_payloads(swarm: str) -> list[tuple[str, bytes]]:
     """What a faulty or hostile peer might put on uav2's keys."""
     offers = f"skyrelay/{swarm}/uav1/offers/uav2"
@@ -163,7 +173,8 @@ def test_in_frames_mode_the_agents_detect_their_videos_as_the_in_process_run(tmp
     assert report["parity"] == 1.0
 
 
-def test_kill_9_of_the_middle_agent_loses_no_pending_offer(reference, tmp_path):
+def test_kill_9_of_the_middle_agent_loses_no_pending_offer(exact_reference, tmp_path):
+    reference = exact_reference
     world = reference.world
     kill_t, restart_t = 8.0, 9.0  # data time
     speed = KILL_SPEED
