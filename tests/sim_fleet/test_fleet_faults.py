@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from sim_fleet.drones.pose_error import PoseErrorParams
 from sim_fleet.fleet.faults import Fault, bound_s, run_fault
 from sim_fleet.evaluation.harness import LocalStage, MethodResult, local_stage, run_method, score
 from sim_fleet.traffic.lane_traffic import free_flow, road_length_for
@@ -29,17 +30,30 @@ class Reference:
     result: MethodResult
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> Reference:
+def build_reference(tmp_path_factory, pose_error: PoseErrorParams | None = None) -> Reference:
     path = tmp_path_factory.mktemp("traffic") / "traffic.csv"
     write_trajectory_csv(free_flow(road_length_for(3, 120.0, 40.0), 30.0,
                                    np.random.default_rng(0)), path)
-    # The default pose errors: the faults' bounds are the in-process run's IDs, which the
-    # agents match with them too (every estimate a function of data time, docs/poses.md).
+    extra = {} if pose_error is None else {"pose_error": pose_error}
     world = build_world(WorldConfig(duration_s=30.0, drones=3, overlap_m=40.0,
-                                    trajectories=path))
+                                    trajectories=path, **extra))
     stage = local_stage(world)
     return Reference(world, stage, run_method(world, stage, "skyrelay"))
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Reference:
+    # The default pose errors: the faults' bounds are the in-process run's IDs, which the
+    # agents match with them too (every estimate a function of data time, docs/poses.md).
+    return build_reference(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def exact_reference(tmp_path_factory) -> Reference:
+    # Exact poses: a restarted agent learns its own pose correction and its alignment again
+    # (neither is journaled), so with pose errors vehicles just after its restart may lose
+    # their IDs too, not only those in transit (docs/poses.md).
+    return build_reference(tmp_path_factory, PoseErrorParams.none())
 
 
 def run(reference: Reference, fault: Fault, tmp_path, speed: float = SPEED):
@@ -105,8 +119,9 @@ def test_clock_offsets_are_estimated_by_probes_and_corrected(reference, tmp_path
 
 @pytest.mark.slow
 @pytest.mark.parametrize("agent", ["uav1", "uav2", "uav3"])
-def test_kill_9_of_any_agent_costs_only_the_vehicles_in_transit(reference, tmp_path, agent):
-    result = run(reference, Fault("kill", at_s=8.0, down_s=2.0, kill=agent), tmp_path,
+def test_kill_9_of_any_agent_costs_only_the_vehicles_in_transit(exact_reference, tmp_path,
+                                                                agent):
+    result = run(exact_reference, Fault("kill", at_s=8.0, down_s=2.0, kill=agent), tmp_path,
                  speed=3.0)
     assert all(code == 0 for code in result.codes.values())
     assert result.restarts == 1 and result.summaries[agent][-1]["epoch"] == 1
