@@ -53,6 +53,7 @@ from handover.params import HandoverParams
 from handover.pending_entry import PendingEntry
 from handover.provisional import ProvisionalIds
 from handover.relief import edge_in_use, flying_upstream, relief_and_gap_upstreams
+from handover.road_calibration import RoadCalibration
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -107,6 +108,9 @@ class HandoverEngine:
         self._alignments = UpstreamAlignments(swarm.map, {  # a gap's far side: nothing to align
             e.source: a for e, a in zip(self._upstream_edges, self._entry_areas) if e.kind != "gap"
         } if params.strategy.aligns_overlaps else {})
+        pivot = (swarm.agents[agent_id].pose.x, swarm.agents[agent_id].pose.y)
+        self._calibration = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps)
+                             if params.strategy.aligns_overlaps else None)
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {
@@ -143,6 +147,10 @@ class HandoverEngine:
         """Consume the inbox, observe the current tracks at ``now``, return what to publish."""
         for item in inbox:
             self._receive(item)
+        if self._calibration is not None:  # its own yaw and lateral error taken out first
+            observations = self._calibration.correct(observations, now)
+            if self._calibration.moved_at == now:
+                self._alignments.restart(now)
         self._observe(observations, now)
         outbox: list[WireMessage] = self._decide_ready(now, force=False)
         outbox += self._publish(now)
@@ -191,7 +199,7 @@ class HandoverEngine:
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_offer(item)
                 self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
-                                       item.y_rel, item.heading)
+                                       item.y_rel, item.heading, item.published_after)
         elif isinstance(item, Watermark):
             view = self.upstreams.get(item.sender)
             if view is not None:
@@ -228,8 +236,6 @@ class HandoverEngine:
         for i, (obs, s, d) in enumerate(zip(observations, where.s.tolist(), where.d.tolist())):
             zone = zones[i]
             if obs.local_id not in self._identity.tracks:
-                zone = self._alignments.entry_zone(obs, s, d, segments[i], zone,
-                                                   bool(trusted[i]))
                 self._start_track(obs, s, d, y_rel[i], segments[i], zone, now)
                 started.append(obs.local_id)
             # A continued track seen again takes its ID back from its successor.
@@ -248,8 +254,8 @@ class HandoverEngine:
 
     def _guess(self, pending: list[PendingEntry], now: float) -> None:
         """Provisional IDs of the entries begun this frame, from copies (decisions see none)."""
-        entries = [self._alignments.correct(self._frozen(replace(p)), now, self._flying(p),
-                                            reestimate=False) for p in pending]
+        entries = [self._alignments.correct(self._frozen(replace(p)), None, now, self._flying(p))
+                   for p in pending]
         views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
         self._provisional.guess(entries, CandidatePool.of_views(views), now, self._swarm.map,
                                 self._mint)
@@ -378,7 +384,7 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        entries = [self._alignments.correct(self._frozen(p), now, self._flying(p))
+        entries = [self._alignments.correct(self._frozen(p), horizon, now, self._flying(p))
                    for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s

@@ -46,8 +46,18 @@ class Reference:
 
 @pytest.fixture(scope="module")
 def reference() -> Reference:
-    # Exact poses: with pose errors the agents' IDs are not yet the in-process run's (the
-    # alignment learns from offers in arrival order; docs/poses.md).
+    # The default pose errors: every estimate of the alignment is a function of data time,
+    # so the agents give the in-process run's IDs with them too (docs/poses.md).
+    world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0))
+    stage = local_stage(world)
+    return Reference(world, stage, run_method(world, stage, "skyrelay"))
+
+
+@pytest.fixture(scope="module")
+def exact_reference() -> Reference:
+    # Exact poses: a restarted agent learns its own pose correction and its alignment again
+    # (neither is journaled), so with pose errors vehicles just after its restart may lose
+    # their IDs too, not only those in transit during the outage (docs/poses.md).
     world = build_world(WorldConfig(scenario="overtaking", duration_s=30.0, pose_error=EXACT))
     stage = local_stage(world)
     return Reference(world, stage, run_method(world, stage, "skyrelay"))
@@ -152,6 +162,8 @@ def test_in_frames_mode_the_agents_detect_their_videos_as_the_in_process_run(tmp
     # Rendered MP4 per drone -> each agent's own ONNX detector -> ByteTrack -> handover over
     # Zenoh, against the same videos detected in process. Half real time leaves the agents'
     # detectors (one thread each) room on two cores.
+    # Exact poses: with the default errors this run's parity is 0.5 (docs/poses.md: not
+    # the alignment, whose estimates are data-time checkpoints; the cause is not found).
     world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3, pose_error=EXACT)
     report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5, mode="frames"))
     assert report["settings"]["mode"] == "frames" and report["settings"]["detector"] == "bundled"
@@ -163,7 +175,8 @@ def test_in_frames_mode_the_agents_detect_their_videos_as_the_in_process_run(tmp
     assert report["parity"] == 1.0
 
 
-def test_kill_9_of_the_middle_agent_loses_no_pending_offer(reference, tmp_path):
+def test_kill_9_of_the_middle_agent_loses_no_pending_offer(exact_reference, tmp_path):
+    reference = exact_reference
     world = reference.world
     kill_t, restart_t = 8.0, 9.0  # data time
     speed = KILL_SPEED
