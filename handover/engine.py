@@ -32,6 +32,7 @@ import numpy as np
 import shapely
 
 from handover.alignment import UpstreamAlignments
+from handover.ground_alignment import GroundAlignments
 from handover.identity import IdentityPolicy
 from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
@@ -123,9 +124,12 @@ class HandoverEngine:
         self._entry_areas = [e.polygon.buffer(params.entry_margin_m) for e in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
-        self._alignments = UpstreamAlignments(swarm.map, {
-            e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
-        } if params.strategy.aligns_overlaps else {})
+        # One road: aligned in its frame; a map of several roads or motion frames: in the
+        # ground plane (handover.ground_alignment).
+        in_ground = GroundAlignments.applies(swarm.map)
+        aligned = {e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
+                   } if params.strategy.aligns_overlaps else {}
+        self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned)
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {
@@ -134,6 +138,7 @@ class HandoverEngine:
             )
             for edge in self._upstream_edges
         }
+        self._ground = GroundAlignments(swarm.map, aligned if in_ground else {}, self.upstreams)
         self._identity = IdentityPolicy(swarm, self._view, params)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
@@ -193,6 +198,7 @@ class HandoverEngine:
                 view.ingest_offer(item)
                 self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
                                        item.y_rel, item.heading)
+                self._ground.offer(item)
         elif isinstance(item, Watermark):
             view = self.upstreams.get(item.sender)
             if view is not None:
@@ -219,6 +225,7 @@ class HandoverEngine:
         trusted = np.array([self._heading_trusted(o) for o in observations], dtype=bool)
         where = self._swarm.map.locate(xy, heading, trusted)
         self._alignments.observe(now, observations, xy, where)
+        self._ground.observe(now, observations, xy)
         ids = self._swarm.zones.ids
         zones = [ids[z] if z >= 0 else None for z in where.zone.tolist()]
         inside = self._outgoing.inside(xy)
@@ -357,7 +364,8 @@ class HandoverEngine:
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
         by_id = {p.local_id: p for p in pending}
-        for match in assign(entries, candidates, self.params, horizon, self._swarm.map):
+        for match in assign(entries, candidates, self.params, horizon, self._swarm.map,
+                            self._ground.shift_for(horizon)):
             entry = by_id[match.entry.local_id]
             later = window_end + self.params.time_gate_for(entry.speed)
             if match.candidate is None and stage == 1 and later > horizon and not force:

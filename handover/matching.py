@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -19,6 +20,9 @@ from handover.offer_table import S, Y_REL, OfferTable, SampleGroups
 from handover.offers import InboundOffer, UpstreamView
 from handover.params import HandoverParams
 from handover.road_network import RoadMap
+
+if TYPE_CHECKING:  # it imports Entry's module users
+    from handover.ground_alignment import OfferShift
 
 _GATED = 1e9  # cost of a forbidden pair in the joint assignment
 # Fewer offers than this are costed without the pre-filter: it would cost more than it saves.
@@ -106,7 +110,7 @@ def pair_cost(entry: Entry, candidate: Candidate, params: HandoverParams, horizo
 
 def pair_costs(
     entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams, horizon: float,
-    roads: RoadMap | None = None,
+    roads: RoadMap | None = None, shift: OfferShift | None = None,
 ) -> np.ndarray:
     """``(E, C)``: the cost of each entry taking each candidate, ``inf`` where a gate (zone,
     upstream, time, direction, lateral, longitudinal) rejects it. Of many offers, only those
@@ -114,15 +118,16 @@ def pair_costs(
 
     Without ``roads`` an entry takes offers of its own zone only; with them, also of the
     zones with a movement into its zone (``RoadMap.accepts``), their samples carried into
-    its zone's road frame."""
+    its zone's road frame. ``shift`` moves each upstream's samples into this drone's frame
+    first (``handover.ground_alignment``)."""
     if roads is not None and any(len(roads.accepts(e.zone or None)) > 1 for e in entries):
-        return _across_zones(entries, pool, params, horizon, roads)
+        return _across_zones(entries, pool, params, horizon, roads, shift)
     return _costs(entries, pool, params, horizon, lambda table: table.zone_columns(
-        [e.zone for e in entries]))
+        [e.zone for e in entries]), shift=shift)
 
 
 def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams,
-                  horizon: float, roads: RoadMap) -> np.ndarray:
+                  horizon: float, roads: RoadMap, shift: OfferShift | None) -> np.ndarray:
     """``pair_costs`` where some entry may take offers of other zones: the entries of each
     zone and road costed apart, in that road's frame."""
     costs = np.empty((len(entries), len(pool)))
@@ -147,12 +152,13 @@ def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: Handove
                                 fields)
 
         costs[rows] = _costs([entries[i] for i in rows], pool, params, horizon, allowed,
-                             reframe, prefilter=False)
+                             reframe, prefilter=False, shift=shift)
     return costs
 
 
 def _costs(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams,
-           horizon: float, zone_columns, reframe=None, prefilter: bool = True) -> np.ndarray:
+           horizon: float, zone_columns, reframe=None, prefilter: bool = True,
+           shift: OfferShift | None = None) -> np.ndarray:
     mode = params.strategy
     columns = EntryColumns.of(entries, params)
     blocks = []
@@ -162,11 +168,14 @@ def _costs(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams
         from_here = np.array([[upstream in e.upstreams] for e in entries])
         if len(table) and from_here.any():
             allowed = zone_columns(table) & from_here
+            moved = shift is not None and shift.moves(upstream)
             # The pre-filter's window in s holds in the offers' own frame only.
-            if prefilter and len(table) >= PREFILTER_MIN_OFFERS:
+            if prefilter and not moved and len(table) >= PREFILTER_MIN_OFFERS:
                 allowed &= mode.may_pass(columns, table.bounds(), params)
             samples = table.samples(horizon, allowed.any(axis=0))
             if len(samples):
+                if moved:
+                    samples = shift.apply(upstream, table, samples)
                 if reframe is not None:
                     samples = reframe(table, samples)
                 costs[:, samples.column] = mode.costs(columns, samples, params)
@@ -183,15 +192,17 @@ def assign(
     params: HandoverParams,
     horizon: float,
     roads: RoadMap | None = None,
+    shift: OfferShift | None = None,
 ) -> list[Match]:
     """Decide a batch of entries: jointly in ``skyrelay`` mode, else one by one in time order
-    (``roads``: which other zones' offers an entry may take, ``pair_costs``)."""
+    (``roads``: which other zones' offers an entry may take; ``shift``: the upstreams' offers
+    moved into this drone's frame; ``pair_costs``)."""
     if not isinstance(candidates, CandidatePool):
         candidates = CandidatePool.of(candidates)
     entries = sorted(entries, key=lambda e: (e.t, e.local_id))
     if not entries:
         return []
-    costs = pair_costs(entries, candidates, params, horizon, roads)
+    costs = pair_costs(entries, candidates, params, horizon, roads, shift)
     if params.strategy.joint:
         return _joint(entries, candidates, costs, params.new_id_cost)
     return _sequential(entries, candidates, costs)
