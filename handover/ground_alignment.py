@@ -206,9 +206,7 @@ class GroundAlignment:
         while self._waiting:
             # The first quantum at which a waiting sample counts: taken at or before it, and
             # published before the watermark passed it.
-            q = min(max(math.ceil(t / REESTIMATE_S) * REESTIMATE_S,
-                        (math.floor(after / REESTIMATE_S) + 1) * REESTIMATE_S)
-                    for t, after, *_ in self._waiting)
+            q = min(_counts_from(t, after) for t, after, *_ in self._waiting)
             q = max(q, self._learnt_until + REESTIMATE_S)
             if q > last:
                 break
@@ -249,6 +247,15 @@ class GroundAlignment:
         fitted = fit_transform(pairs[-MAX_PAIRS:], prior if locked else None)
         self.transform = fitted if fitted is not None or not locked else prior
         self._history.append((self._learnt_until, self.transform))
+
+
+def _counts_from(t: float, published_after: float) -> float:
+    """The first quantum a sample counts for: not before its time, and after the watermark
+    its sender had passed when it sent it."""
+    q = math.ceil(t / REESTIMATE_S) * REESTIMATE_S
+    if math.isfinite(published_after):
+        q = max(q, (math.floor(published_after / REESTIMATE_S) + 1) * REESTIMATE_S)
+    return q
 
 
 class GroundAlignments:
