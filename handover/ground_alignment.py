@@ -7,11 +7,12 @@ of any shape) has no road at all. Here the same evidence, pairs of an upstream's
 and this drone's own observation at the same time in their overlap, is read in ground
 coordinates. To first order the two drones' pose errors differ by a rigid transform of the
 ground plane: a shift from the two GNSS biases, a turn from the two compass biases (about the
-drones: in the overlap, a turn and a further shift), a small scale from the barometers. The
-transform most pairs agree on (counted in distinct offered vehicles, as the road-frame version
-counts them: pairs of different vehicles scatter, those of one vehicle agree) is found over a
-grid of angles, refined by least squares on its inliers, and moves the upstream's offer
-samples into this drone's frame before an entry is costed against them.
+drones: in the overlap, a turn and a further shift), a small scale from the barometers, which
+is not estimated (``_refined`` says why). The transform most pairs agree on (counted in
+distinct offered vehicles, as the road-frame version counts them: pairs of different vehicles
+scatter, those of one vehicle agree) is found over a grid of angles, refined by least
+squares on its inliers, and moves the upstream's offer samples into this drone's frame before
+an entry is costed against them.
 
 Determinism: the estimate a decision uses is a function of data time only. Pairs are learnt
 in quanta of ``REESTIMATE_S`` of data: at quantum ``q`` the samples that count for a horizon
@@ -38,7 +39,6 @@ from handover.alignment import (
     LOCK_VEHICLES,
     MAX_PAIRS,
     MIN_INLIERS,
-    MIN_VEHICLES,
     PAIR_DT_S,
     REESTIMATE_S,
     SAME_WAY_COS,
@@ -60,29 +60,30 @@ INLIER_M = 1.0  # pairs this close to the transform are the same vehicle
 # Relative turns looked for (two compasses): 2 degrees apart, a pair 25 m from the overlap's
 # centre is at most 0.45 m off its nearest angle, inside INLIER_M.
 ANGLES = np.deg2rad(np.arange(-8.0, 8.5, 2.0))
-MIN_SPREAD_M = 5.0  # a turn needs inliers spread over the overlap ...
-SCALE_SPREAD_M = 20.0  # ... a scale more so
-MAX_SCALE_ERROR = 0.03  # a barometer's metre at 100 m is 1 %
+MIN_SPREAD_M = 5.0  # a turn needs inliers spread over the overlap
+# A turn smaller than this is none: exact poses give estimates up to 0.4 degrees (boxes,
+# ground sampling), which 50 m out would move a sample past DEADBAND_M.
+ANGLE_DEADBAND = math.radians(0.5)
 HISTORY_S = WINDOW_S + 60.0  # own observations kept while pairs are still learnt
+# In the plane two pairs of different vehicles agree by chance more often than along one
+# road: a vehicle counts only with ``MIN_INLIERS`` pairs of its own that agree (at different
+# times), and an estimate needs two such vehicles. Exact poses then never get a false one.
+MIN_VEHICLES = 2
 
 
 @dataclass(frozen=True)
 class GroundTransform:
-    """Own ground point of an upstream's ``p``: ``centre + scale R(angle) (p - centre) +
-    shift``."""
+    """Own ground point of an upstream's ``p``: ``centre + R(angle) (p - centre) + shift``."""
 
     angle: float
-    scale: float
     shift: tuple[float, float]
     centre: tuple[float, float]
     inliers: int
     vehicles: int
 
     def apply(self, xy: np.ndarray) -> np.ndarray:
-        c, s = math.cos(self.angle) * self.scale, math.sin(self.angle) * self.scale
         rel = np.asarray(xy, dtype=float).reshape(-1, 2) - self.centre
-        turned = np.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]], axis=1)
-        return turned + self.centre + self.shift
+        return _turn(rel, self.angle) + self.centre + self.shift
 
 
 def _turn(xy: np.ndarray, angle: float) -> np.ndarray:
@@ -108,11 +109,12 @@ def fit_transform(pairs: np.ndarray, prior: GroundTransform | None = None
             return None
         fitted = _refined(up[inliers], own[inliers], fitted)
     inliers = np.hypot(*(fitted.apply(up) - own).T) <= INLIER_M
-    vehicles = len(np.unique(pairs[inliers, 5]))
-    if inliers.sum() < MIN_INLIERS or vehicles < MIN_VEHICLES:
+    _, per_vehicle = np.unique(pairs[inliers, 5], return_counts=True)
+    vehicles = int((per_vehicle >= MIN_INLIERS).sum())
+    if vehicles < MIN_VEHICLES:
         return None
-    return GroundTransform(fitted.angle, fitted.scale, fitted.shift, fitted.centre,
-                           int(inliers.sum()), vehicles)
+    return GroundTransform(fitted.angle, fitted.shift, fitted.centre, int(inliers.sum()),
+                           vehicles)
 
 
 def _voted(pairs: np.ndarray) -> GroundTransform | None:
@@ -128,7 +130,7 @@ def _voted(pairs: np.ndarray) -> GroundTransform | None:
         near = ((np.abs(shift[:, None, 0] - shift[None, :, 0]) <= INLIER_M)
                 & (np.abs(shift[:, None, 1] - shift[None, :, 1]) <= INLIER_M)
                 ).astype(np.float32)
-        score = ((near @ one_hot) > 0.0).sum(axis=1) * len(pairs) + near.sum(axis=1)
+        score = ((near @ one_hot) >= MIN_INLIERS).sum(axis=1) * len(pairs) + near.sum(axis=1)
         i = int(np.argmax(score))
         if score[i] > best[0]:
             best = (int(score[i]), angle, i)
@@ -136,26 +138,25 @@ def _voted(pairs: np.ndarray) -> GroundTransform | None:
     if score // len(pairs) < MIN_VEHICLES:
         return None
     shift = own[i] - centre - _turn(up[i : i + 1] - centre, angle)[0]
-    return GroundTransform(angle, 1.0, (float(shift[0]), float(shift[1])),
+    return GroundTransform(angle, (float(shift[0]), float(shift[1])),
                            (float(centre[0]), float(centre[1])), 0, 0)
 
 
 def _refined(up: np.ndarray, own: np.ndarray, start: GroundTransform) -> GroundTransform:
-    """Least squares on inliers: the angle (and scale) only where they spread far enough to
-    tell a turn from a shift, else the angle found so far."""
+    """Least squares on inliers: the angle only where they spread far enough to tell a turn
+    from a shift, else the angle found so far. No scale: a barometer's metre is 0.7 % at
+    150 m, and with exact poses the fitted scale already strayed up to 0.8 % (noise as large
+    as the effect)."""
     centre = np.array(start.centre)
     a, b = up - centre, own - centre
     a0, b0 = a - a.mean(axis=0), b - b.mean(axis=0)
-    spread = float(np.ptp(b, axis=0).max())
-    angle, scale = start.angle, 1.0
-    if spread > MIN_SPREAD_M:
+    angle = start.angle
+    if float(np.ptp(b, axis=0).max()) > MIN_SPREAD_M:
         angle = math.atan2(float((a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]).sum()),
                            float((a0 * b0).sum()))
-    if spread > SCALE_SPREAD_M:
-        scale = float((_turn(a0, angle) * b0).sum() / (a0**2).sum())
-        scale = min(max(scale, 1.0 - MAX_SCALE_ERROR), 1.0 + MAX_SCALE_ERROR)
-    shift = b.mean(axis=0) - scale * _turn(a.mean(axis=0)[None, :], angle)[0]
-    return GroundTransform(angle, scale, (float(shift[0]), float(shift[1])), start.centre, 0, 0)
+    angle = 0.0 if abs(angle) < ANGLE_DEADBAND else angle
+    shift = b.mean(axis=0) - _turn(a.mean(axis=0)[None, :], angle)[0]
+    return GroundTransform(angle, (float(shift[0]), float(shift[1])), start.centre, 0, 0)
 
 
 class GroundAlignment:
@@ -294,7 +295,14 @@ class GroundAlignments:
             return
         segment = self._roads.segment_index(offer.zone)
         frame = self._roads.frame(segment)
-        (x, y), = frame.to_ground(offer.s, offer.y_rel * frame.lateral_scale_m)
+        d = offer.y_rel * frame.lateral_scale_m
+        # A refresh after a turn is measured on the offer's first road, far off it, where
+        # road coordinates do not lead back to the ground point (outside a bend, every point
+        # nearest its corner has the same s): off its carriageway, it is no evidence.
+        if not self._roads.is_motion_frame(segment) and (
+                abs(d) > frame.width_m or not 0.0 <= offer.s <= frame.length_m):
+            return
+        (x, y), = frame.to_ground(offer.s, d)
         after = -math.inf if offer.published_after is None else offer.published_after
         edge.offer(offer.gid, offer.t, after, float(x), float(y), offer.heading)
 

@@ -150,12 +150,12 @@ def test_offers_are_moved_into_the_own_frame_and_a_move_under_the_deadband_is_no
     for t, s in ((10.0, 100.0), (11.0, 110.0)):
         table.add_sample("uav1-1", OfferSample(t, s, -0.25, 10.0, 0.0))
     samples = table.samples(20.0, np.array([True]))
-    shifted = GroundTransform(0.0, 1.0, (2.0, 1.4), (100.0, 0.0), 10, 3)
+    shifted = GroundTransform(0.0, (2.0, 1.4), (100.0, 0.0), 10, 3)
     moved = OfferShift(roads, {"uav1": shifted}).apply("uav1", table, samples)
     scale = roads.frame(0).lateral_scale_m
     assert moved.fields[1].tolist() == pytest.approx([102.0, 112.0])
     assert moved.fields[2].tolist() == pytest.approx([-0.25 + 1.4 / scale] * 2)
-    tiny = GroundTransform(0.0, 1.0, (0.2, 0.1), (100.0, 0.0), 10, 3)
+    tiny = GroundTransform(0.0, (0.2, 0.1), (100.0, 0.0), 10, 3)
     kept = OfferShift(roads, {"uav1": tiny}).apply("uav1", table, samples)
     assert np.array_equal(kept.fields, samples.fields)
     assert OfferShift(roads, {}).apply("uav1", table, samples) is samples
