@@ -75,12 +75,15 @@ def test_no_estimate_from_too_little_evidence():
                                  np.arange(6)])
     assert fit_transform(strangers) is None  # pairs that agree on nothing
     assert fit_transform(strangers[:1]) is None  # one pair
+    one_vehicle = pairs_of(3.0, (2.0, -1.5), rng)
+    assert fit_transform(one_vehicle[one_vehicle[:, 5] == 0]) is None  # agreeing with itself
     assert GroundAlignment().at(100.0) is None  # nothing learnt
 
 
 def samples_of(angle_deg: float, shift: tuple[float, float], seed: int):
     """Own frames and offer samples (gid, t, published_after, x, y, heading) of 6 vehicles
-    crossing an overlap 0.1 s apart each, 1 s between samples; vehicle 5's ID came late."""
+    crossing an overlap 3 s apart, 1 s between samples; vehicles 4 and 5 got their IDs late
+    (their samples were published after the watermark had passed 20.5 s)."""
     to_own = truth(angle_deg, shift)
     rng = np.random.default_rng(seed)
     own: dict[float, list] = {}
@@ -90,7 +93,7 @@ def samples_of(angle_deg: float, shift: tuple[float, float], seed: int):
             t = round(3.0 * v + k, 1)
             x, y = to_own(up)
             own.setdefault(t, []).append((float(x), float(y), heading))
-            after = 20.5 if v == 5 else -math.inf
+            after = 20.5 if v >= 4 else -math.inf
             offers.append((f"uav1-{v}", t, after, float(up[0]), float(up[1]), heading))
     return own, offers
 
@@ -125,10 +128,10 @@ def test_estimates_depend_on_data_time_only_not_on_arrival_order():
 
 def test_a_late_sample_counts_only_from_the_quantum_after_its_watermark():
     own, offers = samples_of(0.0, (3.0, 0.0), seed=3)
-    late = [o for o in offers if o[0] == "uav1-5"]
+    late = [o for o in offers if o[0] in ("uav1-4", "uav1-5")]
     edge = GroundAlignment()
     for t in sorted(own):
-        edge.observe(t, own[t] if t >= 15.0 else [])  # only vehicle 5 is seen
+        edge.observe(t, own[t] if t >= 12.0 else [])  # only vehicles 4 and 5 are seen
     for o in late:
         edge.offer(*o)
     first_counted = (math.floor(late[0][2] / REESTIMATE_S) + 1) * REESTIMATE_S
