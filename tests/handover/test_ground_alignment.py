@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,9 +12,15 @@ from handover.alignment import REESTIMATE_S
 from handover.ground_alignment import GroundAlignment, GroundTransform, OfferShift, fit_transform
 from handover.offer_table import OfferTable
 from handover.offers import InboundOffer, OfferSample
+from handover.params import HandoverParams
 from handover.road import RoadFrame
 from handover.road_network import RoadMap, RoadNetwork
 from handover.zones import Zone, ZoneSet
+from protocol.memory_bus import InMemoryNetwork
+from sim_fleet.evaluation.inprocess import run_in_process
+from sim_fleet.traffic.scripted import cruise, ideal_trackers
+
+from corridor import EAST_LANES, FRAME_S, swarm, vehicle_gids
 
 DRONE = np.array([40.0, 50.0])  # the compass bias turns the ground about the drone
 
@@ -162,3 +169,52 @@ def test_offers_are_moved_into_the_own_frame_and_a_move_under_the_deadband_is_no
     kept = OfferShift(roads, {"uav1": tiny}).apply("uav1", table, samples)
     assert np.array_equal(kept.fields, samples.fields)
     assert OfferShift(roads, {}).apply("uav1", table, samples) is samples
+
+
+def two_road_swarm():
+    """deploy/'s corridor with a second road far from every view: a map of several roads,
+    where the ground alignment stands in for the road-frame one."""
+    corridor = swarm()
+    spur = RoadFrame(np.array([[0.0, 400.0], [100.0, 400.0]]), 14.0)
+    zones = ZoneSet((*corridor.zones.zones, Zone("spur-e", -1, 1, "spur"),
+                     Zone("spur-w", 1, -1, "spur")),
+                    corridor.zones.lateral_deadband_m, corridor.zones.cos_min)
+    roads = RoadNetwork({**corridor.roads.segments, "spur": spur})
+    return replace(corridor, roads=roads, zones=zones)
+
+
+def biased_run(params: HandoverParams, network: InMemoryNetwork | None = None):
+    """An eastbound platoon on the outer lane; uav2 sees the ground turned 2 degrees about
+    itself and shifted (2 m, -1 m): 2.6 m sideways 75 m out, past the lateral gate."""
+    topology = two_road_swarm()
+    trackers = ideal_trackers(topology)
+    cars = [cruise(i, 0.0, -20.0 - 25.0 * i, 520.0, EAST_LANES[1], 12.0) for i in range(6)]
+    pose = topology.agents["uav2"].pose
+    centre = np.array([pose.x, pose.y])
+    c, s = math.cos(math.radians(2.0)), math.sin(math.radians(2.0))
+
+    def observe(agent, t):
+        seen = trackers[agent].observe(cars, t)
+        if agent != "uav2":
+            return seen
+        moved = []
+        for o in seen:
+            x, y = o.x - centre[0], o.y - centre[1]
+            moved.append(replace(o, x=centre[0] + c * x - s * y + 2.0,
+                                 y=centre[1] + s * x + c * y - 1.0,
+                                 heading=o.heading + math.radians(2.0)))
+        return moved
+
+    times = np.round(np.arange(0.0, 75.0, FRAME_S), 6)
+    run = run_in_process(topology, params, times, observe, network)
+    return vehicle_gids(run, {a: tr.truth for a, tr in trackers.items()})
+
+
+def test_on_a_map_of_roads_a_turned_drone_keeps_every_id_whatever_the_network_does():
+    aligned = biased_run(HandoverParams())
+    assert all(len(ids) == 1 for ids in aligned.values()), aligned
+    plain = biased_run(HandoverParams(mode="paper"))
+    assert sum(len(ids) > 1 for ids in plain.values()) >= 5, plain
+    network = InMemoryNetwork(delay_s=0.4, jitter_s=0.6, duplicate_prob=0.2, reorder=True,
+                              rng=np.random.default_rng(11))
+    assert biased_run(HandoverParams(), network) == aligned
