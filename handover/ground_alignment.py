@@ -218,8 +218,9 @@ class GroundAlignment:
         ready = sorted(item for item in self._waiting if item[0] <= q and item[1] < q)
         self._waiting = [item for item in self._waiting if not (item[0] <= q and item[1] < q)]
         self._learnt_until = q
-        new = [self._paired(item) for item in ready]
-        rows = [row for pairs in new for row in pairs]
+        # A sample that counts only now, older than the window, is dropped as it would be
+        # had it come in time.
+        rows = [row for item in ready if item[0] >= q - WINDOW_S for row in self._paired(item)]
         old = self._pairs[self._pairs[:, 0] >= q - WINDOW_S]
         self._seen = {key: t for key, t in self._seen.items() if t >= q - WINDOW_S}
         if not rows:
