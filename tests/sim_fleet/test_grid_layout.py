@@ -119,6 +119,17 @@ def test_real_intersection_trajectories_run_in_a_grid_and_skyrelay_beats_the_pap
     assert sky["idf1"] > paper["idf1"]
 
 
+@pytest.mark.slow
+def test_with_the_default_pose_errors_the_ground_alignment_keeps_the_grid_s_handovers(uavdt):
+    # The whole sequence, as `eval --trajectories`: 82.1 % with the default errors against
+    # 85.7 % with exact poses; 75.0 % before the ground alignment (docs/poses.md).
+    world = build_world(WorldConfig(trajectories=uavdt, duration_s=600.0))
+    assert not world.config.pose_error.is_none
+    sky = evaluate(world, ("skyrelay",), workers=1)["skyrelay"].metrics
+    assert sky["transits"] >= 20
+    assert sky["hosr"] >= 0.8
+
+
 def test_eval_on_a_real_intersection_with_the_corridor_flags_runs(uavdt, capsys):
     # Before road networks this stopped with a traceback: the corridor could not hold it.
     assert cli(["eval", "--trajectories", str(uavdt), "--drones", "3", "--overlap", "30",
