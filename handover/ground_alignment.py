@@ -67,7 +67,8 @@ ANGLE_DEADBAND = math.radians(0.5)
 HISTORY_S = WINDOW_S + 60.0  # own observations kept while pairs are still learnt
 # In the plane two pairs of different vehicles agree by chance more often than along one
 # road: a vehicle counts only with ``MIN_INLIERS`` pairs of its own that agree (at different
-# times), and an estimate needs two such vehicles. Exact poses then never get a false one.
+# times), and an estimate needs two such vehicles (with one pair each, exact poses got an
+# 11 m estimate from two strangers; a queue's gap still wins at times, docs/poses.md).
 MIN_VEHICLES = 2
 
 
