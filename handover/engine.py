@@ -33,6 +33,7 @@ import numpy as np
 import shapely
 
 from handover.alignment import UpstreamAlignments
+from handover.ground_alignment import GroundAlignments
 from handover.identity import IdentityPolicy, LastSeen
 from handover.matching import CandidatePool, Entry, Match, assign
 from handover.messages import (
@@ -105,12 +106,17 @@ class HandoverEngine:
         self._entry_areas = [e.entrance.buffer(params.entry_margin_m) for e in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
-        self._alignments = UpstreamAlignments(swarm.map, {  # a gap's far side: nothing to align
-            e.source: a for e, a in zip(self._upstream_edges, self._entry_areas) if e.kind != "gap"
-        } if params.strategy.aligns_overlaps else {})
+        # One road: aligned in its frame, after each drone's own error is taken out of its
+        # observations from the road (handover.road_calibration); a map of several roads or
+        # motion frames: in the ground plane (handover.ground_alignment). A gap's far side:
+        # nothing to align.
+        in_ground = GroundAlignments.applies(swarm.map)
+        aligned = {e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
+                   if e.kind != "gap"} if params.strategy.aligns_overlaps else {}
+        self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned)
         pivot = (swarm.agents[agent_id].pose.x, swarm.agents[agent_id].pose.y)
         self._calibration = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps)
-                             if params.strategy.aligns_overlaps else None)
+                             if params.strategy.aligns_overlaps and not in_ground else None)
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {
@@ -121,6 +127,7 @@ class HandoverEngine:
         }
         self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
                                                     params)
+        self._ground = GroundAlignments(swarm.map, aligned if in_ground else {}, self.upstreams)
         self._identity = IdentityPolicy(swarm, self._view, params, journaled)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
@@ -200,6 +207,7 @@ class HandoverEngine:
                 view.ingest_offer(item)
                 self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
                                        item.y_rel, item.heading, item.published_after)
+                self._ground.offer(item)
         elif isinstance(item, Watermark):
             view = self.upstreams.get(item.sender)
             if view is not None:
@@ -226,6 +234,7 @@ class HandoverEngine:
         trusted = np.array([self._heading_trusted(o) for o in observations], dtype=bool)
         where = self._swarm.map.locate(xy, heading, trusted)
         self._alignments.observe(now, observations, xy, where)
+        self._ground.observe(now, observations, xy)
         ids = self._swarm.zones.ids
         zones = [ids[z] if z >= 0 else None for z in where.zone.tolist()]
         inside = self._outgoing.inside(xy)
@@ -258,7 +267,7 @@ class HandoverEngine:
                    for p in pending]
         views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
         self._provisional.guess(entries, CandidatePool.of_views(views), now, self._swarm.map,
-                                self._mint)
+                                self._mint, self._ground.shift_now())
 
     def _flying(self, pending: PendingEntry) -> str | None:
         return flying_upstream(pending.upstreams, self._swarm.reliefs, self.upstreams)
@@ -391,7 +400,7 @@ class HandoverEngine:
         claims: list[WireMessage] = []
         by_id = {p.local_id: p for p in pending}
         for match in assign(entries, candidates, self.params, horizon, self._swarm.map,
-                            self._gap_params):
+                            self._gap_params, self._ground.shift_for(horizon)):
             entry = by_id[match.entry.local_id]
             later = window_end + self.params.time_gate_for(entry.speed)
             if match.candidate is None and stage == 1 and later > horizon and not force:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -19,6 +20,9 @@ from handover.offer_table import S, Y_REL, OfferTable, SampleGroups
 from handover.offers import InboundOffer, UpstreamView
 from handover.params import HandoverParams
 from handover.road_network import RoadMap
+
+if TYPE_CHECKING:  # it imports Entry's module users
+    from handover.ground_alignment import OfferShift
 
 _GATED = 1e9  # cost of a forbidden pair in the joint assignment
 # Fewer offers than this are costed without the pre-filter: it would cost more than it saves.
@@ -107,6 +111,7 @@ def pair_cost(entry: Entry, candidate: Candidate, params: HandoverParams, horizo
 def pair_costs(
     entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams, horizon: float,
     roads: RoadMap | None = None, upstream_params: Mapping[str, HandoverParams] | None = None,
+    shift: OfferShift | None = None,
 ) -> np.ndarray:
     """``(E, C)``: the cost of each entry taking each candidate, ``inf`` where a gate (zone,
     upstream, time, direction, lateral, longitudinal) rejects it. Of many offers, only those
@@ -115,17 +120,18 @@ def pair_costs(
     Without ``roads`` an entry takes offers of its own zone only; with them, also of the
     zones with a movement into its zone (``RoadMap.accepts``), their samples carried into
     its zone's road frame. ``upstream_params``: other parameters for some upstreams' offers
-    (across a gap, ``handover.relief.gap_params``)."""
+    (across a gap, ``handover.relief.gap_params``). ``shift`` moves each upstream's samples
+    into this drone's frame first (``handover.ground_alignment``)."""
     by_upstream = upstream_params or {}
     if roads is not None and any(len(roads.accepts(e.zone or None)) > 1 for e in entries):
-        return _across_zones(entries, pool, params, horizon, roads, by_upstream)
+        return _across_zones(entries, pool, params, horizon, roads, by_upstream, shift)
     return _costs(entries, pool, params, horizon, lambda table: table.zone_columns(
-        [e.zone for e in entries]), by_upstream=by_upstream)
+        [e.zone for e in entries]), by_upstream=by_upstream, shift=shift)
 
 
 def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: HandoverParams,
-                  horizon: float, roads: RoadMap,
-                  by_upstream: Mapping[str, HandoverParams]) -> np.ndarray:
+                  horizon: float, roads: RoadMap, by_upstream: Mapping[str, HandoverParams],
+                  shift: OfferShift | None) -> np.ndarray:
     """``pair_costs`` where some entry may take offers of other zones: the entries of each
     zone and road costed apart, in that road's frame."""
     costs = np.empty((len(entries), len(pool)))
@@ -150,13 +156,14 @@ def _across_zones(entries: Sequence[Entry], pool: CandidatePool, params: Handove
                                 fields)
 
         costs[rows] = _costs([entries[i] for i in rows], pool, params, horizon, allowed,
-                             reframe, prefilter=False, by_upstream=by_upstream)
+                             reframe, prefilter=False, by_upstream=by_upstream, shift=shift)
     return costs
 
 
 def _costs(entries: Sequence[Entry], pool: CandidatePool, base: HandoverParams,
            horizon: float, zone_columns, reframe=None, prefilter: bool = True,
-           by_upstream: Mapping[str, HandoverParams] | None = None) -> np.ndarray:
+           by_upstream: Mapping[str, HandoverParams] | None = None,
+           shift: OfferShift | None = None) -> np.ndarray:
     mode = base.strategy
     base_columns = EntryColumns.of(entries, base)
     blocks = []
@@ -168,11 +175,14 @@ def _costs(entries: Sequence[Entry], pool: CandidatePool, base: HandoverParams,
         from_here = np.array([[upstream in e.upstreams] for e in entries])
         if len(table) and from_here.any():
             allowed = zone_columns(table) & from_here
+            moved = shift is not None and shift.moves(upstream)
             # The pre-filter's window in s holds in the offers' own frame only.
-            if prefilter and len(table) >= PREFILTER_MIN_OFFERS:
+            if prefilter and not moved and len(table) >= PREFILTER_MIN_OFFERS:
                 allowed &= mode.may_pass(columns, table.bounds(), params)
             samples = table.samples(horizon, allowed.any(axis=0))
             if len(samples):
+                if moved:
+                    samples = shift.apply(upstream, table, samples)
                 if reframe is not None:
                     samples = reframe(table, samples)
                 # Each upstream's costs in units of its own new-ID cost, the one the joint
@@ -193,16 +203,18 @@ def assign(
     horizon: float,
     roads: RoadMap | None = None,
     upstream_params: Mapping[str, HandoverParams] | None = None,
+    shift: OfferShift | None = None,
 ) -> list[Match]:
     """Decide a batch of entries: jointly in ``skyrelay`` mode, else one by one in time order
     (``roads``: which other zones' offers an entry may take; ``upstream_params``: other
-    parameters for some upstreams' offers; ``pair_costs``)."""
+    parameters for some upstreams' offers; ``shift``: the upstreams' offers moved into this
+    drone's frame; ``pair_costs``)."""
     if not isinstance(candidates, CandidatePool):
         candidates = CandidatePool.of(candidates)
     entries = sorted(entries, key=lambda e: (e.t, e.local_id))
     if not entries:
         return []
-    costs = pair_costs(entries, candidates, params, horizon, roads, upstream_params)
+    costs = pair_costs(entries, candidates, params, horizon, roads, upstream_params, shift)
     if params.strategy.joint:
         return _joint(entries, candidates, costs, params.new_id_cost)
     return _sequential(entries, candidates, costs)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from handover.matching import CandidatePool, Entry, pair_costs
 from handover.messages import Correction
 from handover.params import HandoverParams
 from handover.road_network import RoadMap
+
+if TYPE_CHECKING:
+    from handover.ground_alignment import OfferShift
 
 
 class ProvisionalIds:
@@ -33,12 +37,13 @@ class ProvisionalIds:
         self._corrections: list[Correction] = []
 
     def guess(self, entries: Sequence[Entry], pool: CandidatePool, now: float, roads: RoadMap,
-              minted: Callable[[int], str]) -> None:
+              minted: Callable[[int], str], shift: OfferShift | None = None) -> None:
         """Give each new entry (as matching sees it) its provisional ID, from the samples up to
-        ``now``; entries in time order, each skipping the IDs already shown."""
+        ``now`` (moved through ``shift``, the ground alignment as last learnt); entries in time
+        order, each skipping the IDs already shown."""
         if not entries:
             return
-        costs = pair_costs(entries, pool, self._params, now, roads)
+        costs = pair_costs(entries, pool, self._params, now, roads, shift=shift)
         # A joint decision never takes a candidate dearer than a new ID.
         worst = self._params.new_id_cost if self._params.strategy.joint else math.inf
         in_use = set(self._shown.values())
