@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from handover.agreement import AgreementChecks, Check, IdOrigin, wins
 from handover.alignment import UpstreamAlignments
 from handover.identity import IdentityPolicy
 from handover.matching import CandidatePool, Entry, Match, assign
@@ -146,6 +147,10 @@ class HandoverEngine:
             shapely.prepare(view)
         self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored,
                                          swarm.map)
+        interval = params.agreement_interval_s if params.strategy.agrees else 0.0
+        self._agreement = AgreementChecks(self._upstream_edges, interval,
+                                          params.time_gate_s, params.offer_margin_m)
+        self._origins: dict[str, IdOrigin] = {}  # per ID this agent holds (``agreement``)
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self.claims_unknown = 0  # claims for gids this agent never offered
@@ -160,6 +165,7 @@ class HandoverEngine:
             self._receive(item)
         self._observe(observations, now)
         outbox: list[WireMessage] = self._decide_ready(now, force=False)
+        outbox += self._decide_checks(now, force=False)
         outbox += self._publish(now)
         self._prune(now)
         return outbox
@@ -167,6 +173,7 @@ class HandoverEngine:
     def flush(self, now: float) -> list[WireMessage]:
         """Decide every pending entry now (end of a run), and publish what is left."""
         outbox: list[WireMessage] = self._decide_ready(now, force=True)
+        outbox += self._decide_checks(now, force=True)
         return outbox + self._publish(now)
 
     def take_assignments(self) -> list[Assignment]:
@@ -236,6 +243,8 @@ class HandoverEngine:
             if successor is not None:
                 self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
             self._settle_entry(obs, zone, now)
+            if self._agreement.enabled:
+                self._schedule_checks(obs, s, d, y_rel[i], segments[i], zone, now)
             # An offer needs the vehicle's motion, and one no vehicle could have is a glitch.
             if obs.heading_known and obs.speed <= MAX_SPEED_MPS:
                 track = self._identity.tracks[obs.local_id]
@@ -255,7 +264,8 @@ class HandoverEngine:
             for edge, area in zip(self._upstream_edges, self._entry_areas)
             if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
         )
-        continued = self._identity.start(obs.local_id, s, d, zone, now, entering=bool(upstreams))
+        continued = self._identity.start(obs.local_id, s, d, zone, now, bool(upstreams),
+                                         (obs.x, obs.y))
         if continued is not None:
             if continued.gid is not None:  # else it takes the ID when its leader gets one
                 self._set_gid(obs.local_id, continued.gid, now, now, None, 0.0)
@@ -301,6 +311,19 @@ class HandoverEngine:
         entry.upstreams = tuple(u for u in entry.upstreams
                                 if shapely.contains_xy(self._upstream_views[u], x, y))
         self._entered_from[entry.local_id] = entry.upstreams
+
+    def _schedule_checks(self, obs: Observation, s: float, d: float, y_rel: float,
+                         segment: int, zone: str | None, now: float) -> None:
+        gid = self._identity.tracks[obs.local_id].gid
+        if gid is None:
+            return
+        for upstream in self._agreement.due(obs.local_id, obs.x, obs.y, zone,
+                                            self._origins[gid], now):
+            known = obs.heading_known
+            entry = _PendingEntry(
+                obs.local_id, now, s, d, y_rel, segment, (upstream,), obs.x, obs.y, True, zone,
+                obs.heading if self._heading_trusted(obs) else None, obs.speed if known else None)
+            self._agreement.schedule(Check(obs.local_id, gid, upstream, entry), now)
 
     # -- decisions --------------------------------------------------------------------------
 
@@ -363,8 +386,37 @@ class HandoverEngine:
             if match.candidate is None and stage == 1 and later > horizon and not force:
                 self._pending.setdefault((later, window, 2), []).append(entry)
             else:
-                claims += self._apply(match, entry.d, now)
+                claims += self._apply(match, entry.d, now, horizon)
         return claims
+
+    def _decide_checks(self, now: float, force: bool) -> list[WireMessage]:
+        """Decide the agreement checks whose upstream allows (``handover/agreement.py``)."""
+        claims: list[WireMessage] = []
+        for horizon, upstream, checks in self._agreement.ready(
+                lambda u, h: self.upstreams[u].complete_until(h), now, force,
+                self.params.longest_wait_s):
+            checks = [c for c in checks if self.gid_of(c.local_id) == c.gid]
+            entries = [self._alignments.correct(self._frozen(c.entry), now) for c in checks]
+            by_id = {c.local_id: c for c in checks}
+            pool = CandidatePool.of_views([self.upstreams[upstream]])
+            for match in assign(entries, pool, self.params, horizon, self._swarm.map):
+                if match.candidate is not None:
+                    claims += self._adopt(by_id[match.entry.local_id], match, now)
+        return claims
+
+    def _adopt(self, check: Check, match: Match, now: float) -> list[WireMessage]:
+        """Every track of ``check``'s ID takes the matched offer's, if that one wins."""
+        offer, origin = match.candidate.offer, self._origins[check.gid]
+        if (offer.gid == check.gid or origin.weighed(check.upstream, offer)
+                or not wins(offer.t_first, check.upstream, origin, self.agent_id)):
+            return []
+        self.upstreams[check.upstream].take(offer.gid, now)
+        self._origins[offer.gid] = IdOrigin(offer.t_first, check.upstream)
+        for track in [t for t in self._identity.tracks.values() if t.gid == check.gid]:
+            self._set_gid(track.local_id, offer.gid, track.first_t, now, check.upstream,
+                          match.cost)
+            self._outgoing.republish(track.local_id)
+        return [Claim(self.agent_id, check.upstream, offer.gid, check.entry.t, check.local_id)]
 
     def _frozen(self, entry: _PendingEntry) -> Entry:
         """The entry as matching sees it, measured in its zone's road: before its zone
@@ -384,14 +436,17 @@ class HandoverEngine:
         return entry.freeze(direction, float(frame.tangent_heading(entry.s)),
                             frame.lateral_scale_m)
 
-    def _apply(self, match: Match, d: float, now: float) -> list[WireMessage]:
+    def _apply(self, match: Match, d: float, now: float, horizon: float) -> list[WireMessage]:
         """Give the entry its candidate's ID, or a new one (``d``: its lateral offset, m)."""
         entry = match.entry
         if match.candidate is None:
             gid = self._reentry_or_mint(entry.local_id, entry.t, entry.s, d, entry.zone)
+            self._origins.setdefault(gid, IdOrigin(entry.t, None, entry.upstreams,
+                                                   horizon))
             self._set_gid(entry.local_id, gid, entry.t, now, None, 0.0)
             return []
         gid, upstream = match.candidate.offer.gid, match.candidate.upstream
+        self._origins.setdefault(gid, IdOrigin(match.candidate.offer.t_first, upstream))
         self.upstreams[upstream].take(gid, now)
         self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
         return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
@@ -408,6 +463,7 @@ class HandoverEngine:
     def _set_gid(
         self, local_id: int, gid: str, t_entry: float, now: float, upstream: str | None, cost: float
     ) -> None:
+        self._origins.setdefault(gid, IdOrigin(t_entry))
         for follower in self._identity.took_id(local_id, gid):
             self._set_gid(follower, gid, t_entry, now, None, 0.0)
         self._outgoing.set_gid(local_id, gid)
@@ -437,6 +493,9 @@ class HandoverEngine:
         for local_id in self._identity.forget(now):
             self._settling.pop(local_id, None)
             self._entered_from.pop(local_id, None)
+        if len(self._origins) > 2 * len(self._identity.tracks) + 1000:  # bounded state
+            held = self._identity.gids()
+            self._origins = {g: o for g, o in self._origins.items() if g in held}
         self._outgoing.prune(now, self._identity.tracks)
         keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.longest_wait_s
         for view in self.upstreams.values():

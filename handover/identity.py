@@ -143,14 +143,19 @@ class IdentityPolicy:
         return MappingProxyType(self._tracks)
 
     def start(self, local_id: int, s: float, d: float, zone: str | None, now: float,
-              entering: bool) -> Continued | None:
-        """Record a new track at ``(s, d)``; it continues the recently lost track it starts
-        where that one should be, if any. ``entering``: it starts in an upstream overlap."""
+              entering: bool, xy: tuple[float, float] | None = None) -> Continued | None:
+        """Record a new track at ``(s, d)`` (ground ``xy``); it continues the recently lost
+        track it starts where that one should be, if any. ``entering``: it starts in an
+        upstream overlap. A track of no zone yet (no heading on a road whose zones do not
+        follow its sides, or on a motion frame) is measured in each lost track's zone."""
         self._tracks[local_id] = LocalTrack(local_id, now, now)
-        leader = self._leader_for(s, d, zone, now, entering)
+        leader = self._leader_for(s, d, zone, now, entering, xy)
         if leader is None:
             return None
         leader.successor = local_id
+        # The vehicle was first seen when its leader was: a chain of tracks waiting for one
+        # ID holds a watermark back no longer than one track would (``max_hold_s``).
+        self._tracks[local_id].first_t = leader.first_t
         if leader.gid is None:
             self._followers.setdefault(leader.local_id, []).append(local_id)
         return Continued(leader.gid)
@@ -190,6 +195,10 @@ class IdentityPolicy:
         stood.successor = local_id
         return stood.gid
 
+    def gids(self) -> set[str]:
+        """The IDs of the tracks held, and of those parked for re-entry."""
+        return {t.gid for t in [*self._tracks.values(), *self._parked.values()] if t.gid}
+
     def forget(self, now: float) -> list[int]:
         """Forget the tracks unseen for ``track_forget_s``, and return their IDs; remember
         those lost standing with an ID for re-entry, as long as a new track may need them."""
@@ -207,12 +216,13 @@ class IdentityPolicy:
     # -- rules ------------------------------------------------------------------------------
 
     def _leader_for(self, s: float, d: float, zone: str | None, now: float,
-                    entering: bool) -> LocalTrack | None:
+                    entering: bool, at: tuple[float, float] | None) -> LocalTrack | None:
         p = self._p
-        if not self._continues or zone is None:
+        if not self._continues or zone is None and at is None:
             return None
         lost = [t for t in self._tracks.values()
-                if t.successor is None and t.observation is not None and t.zone == zone
+                if t.successor is None and t.observation is not None and t.zone is not None
+                and (zone is None or t.zone == zone)
                 and 0 < now - t.last_t <= p.continuation_window_s]
         if not lost:
             return None
@@ -228,15 +238,17 @@ class IdentityPolicy:
                                                            edge_m[i])]
         xy = np.array([(x, y) for _, x, y, _ in predictions])
         out_m = shapely.distance(self._view, shapely.points(xy)).tolist()
-        s_pred, d_pred = (v.tolist() for v in self._swarm.map.frame_of(zone).to_road(xy))
+        zones = [zone or lost[i].zone for i, *_ in predictions]
+        s_pred, d_pred, s_new, d_new = self._in_frames(xy, zones, s, d,
+                                                       None if zone else at)
         best, best_key = None, (True, math.inf)
         for k, (i, _, _, along_limit) in enumerate(predictions):
             if out_m[k] > sighting_out_m[i]:
                 continue
             last, age = seen[i], now - lost[i].last_t
-            along, across = abs(s - s_pred[k]), abs(d - d_pred[k])
+            along, across = abs(s_new[k] - s_pred[k]), abs(d_new[k] - d_pred[k])
             if not last.heading_known:  # a stub: its along is a bound, forward only
-                forward = self._swarm.zones.direction_of(zone) * (s - s_pred[k])
+                forward = self._swarm.zones.direction_of(zones[k]) * (s_new[k] - s_pred[k])
                 along = max(0.0, -forward)
                 if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
                     continue
@@ -244,6 +256,21 @@ class IdentityPolicy:
             if across < p.continuation_lateral_m and along < along_limit and key < best_key:
                 best, best_key = lost[i], key
         return best
+
+    def _in_frames(self, xy: np.ndarray, zones: list[str], s: float, d: float,
+                   at: tuple[float, float] | None) -> tuple[list[float], ...]:
+        """``xy`` (K, 2) each in its zone's road frame, and the new track there: ``(s, d)``,
+        or with ``at`` (its zone unknown) that ground point measured in each frame."""
+        k = len(zones)
+        s_pred, d_pred, s_new, d_new = np.empty(k), np.empty(k), np.full(k, s), np.full(k, d)
+        for zone in set(zones):
+            rows = np.array([z == zone for z in zones])
+            frame = self._swarm.map.frame_of(zone)
+            s_pred[rows], d_pred[rows] = frame.to_road(xy[rows])
+            if at is not None:
+                (s_at,), (d_at,) = frame.to_road(np.array([at]))
+                s_new[rows], d_new[rows] = s_at, d_at
+        return s_pred.tolist(), d_pred.tolist(), s_new.tolist(), d_new.tolist()
 
     def _predictions(self, last: Observation, age: float, entering: bool, edge_m: float
                      ) -> list[tuple[float, float, float]]:

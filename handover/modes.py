@@ -60,6 +60,7 @@ class HandoverMode:
     refreshes = False  # offers resampled while the vehicle is in the overlap
     continues_tracks = False  # a broken local track passes its ID to its successor
     aligns_overlaps = False  # entries moved into the upstream's frame (handover.alignment)
+    agrees = False  # drones that see a vehicle at once agree on its ID (handover.agreement)
 
     def time_gate_for(self, params: HandoverParams, speed_mps: float | None) -> float:
         """Largest allowed gap between the upstream sighting and the entry."""
@@ -126,6 +127,7 @@ class SkyrelayMode(HandoverMode):
     refreshes = True
     continues_tracks = True
     aligns_overlaps = True
+    agrees = True
 
     def time_gate_for(self, params, speed_mps):
         """A slow vehicle may need long to cover the calibration error of the overlap

@@ -120,6 +120,14 @@ class OutgoingBuffers:
                 self._offers[key].gid = gid
                 self._by_gid[edge.target, gid] = key
 
+    def republish(self, local_id: int) -> None:
+        """The track's ID changed (``handover/agreement.py``): publish its offers again
+        under it, and refresh them even where a downstream took the old one."""
+        for edge in self._edges:
+            offer = self._offers.get((local_id, edge.target))
+            if offer is not None:
+                offer.sent, offer.claimed = 0, False
+
     def claim(self, claimant: str, gid: str) -> bool:
         """``claimant`` took ``gid``: stop refreshing it (idempotent). False if never offered."""
         key = self._by_gid.get((claimant, gid))

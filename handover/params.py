@@ -57,6 +57,9 @@ class HandoverParams:
     # sit flat in the config table beside these (``from_mapping``).
     identity: IdentityParams = IdentityParams()
     joint_window_s: float = 0.5  # entries in the same window are assigned jointly
+    # A track with an ID standing in the overlap of an upstream its ID did not come from is
+    # checked against that upstream's offers this often (skyrelay only; 0: never).
+    agreement_interval_s: float = 1.0
     # An upstream's watermark waits for a vehicle's ID at most this long after it first saw
     # the vehicle, then goes on without it (its offer, once the ID is known, counts only for
     # later horizons), so waits do not add up along a chain of drones. Long enough for the
