@@ -267,6 +267,9 @@ class HandoverEngine:
         continued = self._identity.start(obs.local_id, s, d, zone, now, bool(upstreams),
                                          (obs.x, obs.y))
         if continued is not None:
+            # Its leader's upstreams: towards them its watermark does not wait for it either.
+            if continued.leader in self._entered_from:
+                self._entered_from[obs.local_id] = self._entered_from[continued.leader]
             if continued.gid is not None:  # else it takes the ID when its leader gets one
                 self._set_gid(obs.local_id, continued.gid, now, now, None, 0.0)
             return

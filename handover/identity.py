@@ -115,6 +115,7 @@ class Continued:
     track's ID once it gets one (``IdentityPolicy.took_id`` returns it then)."""
 
     gid: str | None
+    leader: int = -1  # the lost track's local ID
 
 
 class IdentityPolicy:
@@ -158,7 +159,7 @@ class IdentityPolicy:
         self._tracks[local_id].first_t = leader.first_t
         if leader.gid is None:
             self._followers.setdefault(leader.local_id, []).append(local_id)
-        return Continued(leader.gid)
+        return Continued(leader.gid, leader.local_id)
 
     def seen(self, obs: Observation, zone: str | None, now: float) -> int | None:
         """Record a sighting of a started track. A continued track seen again takes its ID
