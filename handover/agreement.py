@@ -1,30 +1,33 @@
 """Agreement between drones that see a vehicle at once (``skyrelay`` mode).
 
 Where several views meet (a junction, a grid of drones), a vehicle stands in more than one
-upstream overlap at a time, but its entry asked only the upstreams of the spot where its
-track began. Two neighbours may then give it two IDs, and every later handover of it counts
-as wrong on some edge. So, while a track with an ID stands in the overlap of an upstream its
-ID did not come from (nor was asked for, if it was minted), it is checked against that
-upstream's offers once every ``agreement_interval_s``: the checks of a window are matched
-jointly to the upstream's offers, as entries are (the same gates and costs), and decided
-once the upstream's watermark passed their horizon, so the outcome is a function of data
-time only.
+upstream overlap at a time, but its entry was decided against the offers of the moment it
+began. Two neighbours may then give it two IDs, and every later handover of it counts as
+wrong on some edge. So, while a track with an ID stands in the overlap of an upstream its ID
+did not come from, it is checked against that upstream's offers once every
+``agreement_interval_s``: the checks of a window are matched jointly to the upstream's
+offers, as entries are (the same gates and costs), and decided once the upstream's
+watermark passed their horizon, so the outcome is a function of data time only. An ID this
+agent minted after asking an upstream is checked there too, against the offers that came
+too late for that decision only.
 
-A matched offer with another ID wins by one rule every drone computes from data alone:
-the earliest first sighting in an overlap (``Offer.t_first``; for an ID this agent minted,
-its track's first sighting), ties by drone order. The losing ID is replaced on every local
-track of this agent that holds it, and its offers downstream are published again under the
-winning one.
+A matched offer with another ID wins by one rule every drone computes from data alone: the
+earliest first sighting in an overlap (``Offer.t_first``; for an ID this agent minted, its
+track's first sighting), ties by drone order. The engine then gives the winning ID to every
+local track that held the losing one, and publishes their offers downstream again under it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from typing import Any
 
 import shapely
 
+from handover.offers import InboundOffer
+from handover.params import HandoverParams
 from handover.topology import Edge
 
 
@@ -32,24 +35,22 @@ from handover.topology import Edge
 class IdOrigin:
     """Where this agent's copy of an ID came from: the first sighting it counts from, the
     upstream it was taken from (never checked against again), and for an ID minted after
-    asking upstreams, those and the decision's horizon: their offers visible by then were
-    weighed once, and only those that came later count."""
+    asking upstreams, those and the decision's horizon."""
 
     first_t: float
     source: str | None = None
     asked: tuple[str, ...] = ()
     horizon: float = -math.inf
 
-    def weighed(self, upstream: str, offer) -> bool:
-        """Whether the decision that minted this ID already weighed ``offer`` of
-        ``upstream`` (an ``InboundOffer``)."""
+    def weighed(self, upstream: str, offer: InboundOffer) -> bool:
+        """Whether the decision that minted this ID already weighed ``offer``."""
         return upstream in self.asked and bool(offer.samples_until(self.horizon))
 
 
 @dataclass
 class Check:
     """One local track checked against one upstream's offers in one window; ``entry`` is
-    the engine's record of the track's state then (an entry's)."""
+    the engine's record of the track's state then, as of an entry's."""
 
     local_id: int
     gid: str
@@ -57,41 +58,38 @@ class Check:
     entry: Any
 
 
-def wins(offer_first_t: float, upstream: str, origin: IdOrigin, me: str) -> bool:
-    """Whether an upstream's ID, first sighted at ``offer_first_t``, replaces this agent's
-    (``origin``): the earliest first sighting wins, ties by drone order."""
-    return (offer_first_t, upstream) < (origin.first_t, me)
-
-
 class AgreementChecks:
-    """The pending checks of one agent, grouped by (horizon, window, upstream)."""
+    """One agent's checks and the origins of the IDs it holds."""
 
-    def __init__(self, edges: tuple[Edge, ...], interval_s: float, time_gate_s: float,
-                 margin_m: float) -> None:
-        """``edges``: this agent's upstream edges; ``margin_m``: how far outside an overlap
-        its upstream still offers a vehicle (``offer_margin_m``)."""
+    def __init__(self, agent_id: str, edges: tuple[Edge, ...], params: HandoverParams
+                 ) -> None:
+        """``edges``: the agent's upstream edges; only a mode that ``agrees`` checks."""
+        self._me = agent_id
         self._edges = edges
-        # Where the upstream offers the vehicle: both views see it there.
-        self._areas = [e.polygon.buffer(margin_m) for e in edges]
+        # Where an upstream offers a vehicle: both views see it there.
+        self._areas = [e.polygon.buffer(params.offer_margin_m) for e in edges]
         for area in self._areas:
             shapely.prepare(area)
-        self._interval_s = interval_s
-        self._time_gate_s = time_gate_s
+        self._interval_s = params.agreement_interval_s if params.strategy.agrees else 0.0
+        self._time_gate_s = params.time_gate_s
         self._pending: dict[tuple[float, int, str], list[Check]] = {}
         self._scheduled: set[tuple[int, str, int]] = set()  # (local_id, upstream, window)
+        self._origins: dict[str, IdOrigin] = {}
 
-    @property
-    def enabled(self) -> bool:
-        return self._interval_s > 0
+    def record(self, gid: str, origin: IdOrigin) -> None:
+        """Where ``gid`` came from, the first time this agent gives it to a track."""
+        self._origins.setdefault(gid, origin)
 
-    def due(self, local_id: int, x: float, y: float, zone: str | None, origin: IdOrigin,
+    def due(self, local_id: int, gid: str | None, x: float, y: float, zone: str | None,
             now: float) -> list[str]:
-        """The upstreams a track at ``(x, y)`` in ``zone`` is to be checked against now: it
-        stands in their overlap, its ID did not come from them, and it has no check against
-        them yet in ``now``'s window."""
-        window = math.floor(now / self._interval_s)
+        """The upstreams a track of ``gid`` at ``(x, y)`` in ``zone`` is checked against
+        now: it stands in their overlap, its ID did not come from them, and it has no check
+        against them yet in ``now``'s window."""
+        if self._interval_s <= 0 or gid is None:
+            return []
+        window, source = math.floor(now / self._interval_s), self._origins[gid].source
         return [e.source for e, area in zip(self._edges, self._areas)
-                if zone in e.zones and e.source != origin.source
+                if zone in e.zones and e.source != source
                 and (local_id, e.source, window) not in self._scheduled
                 and shapely.contains_xy(area, x, y)]
 
@@ -101,12 +99,11 @@ class AgreementChecks:
         horizon = (window + 1) * self._interval_s + self._time_gate_s
         self._pending.setdefault((horizon, window, check.upstream), []).append(check)
 
-    def ready(self, complete_until, now: float, force: bool, longest_wait_s: float
-              ) -> list[tuple[float, str, list[Check]]]:
+    def ready(self, complete_until: Callable[[str, float], bool], now: float, force: bool,
+              longest_wait_s: float) -> list[tuple[float, str, list[Check]]]:
         """The groups that may be decided now, in horizon order, taken out of the pending
-        ones: their upstream is complete up to their horizon (``complete_until(upstream,
-        horizon)``), or ``longest_wait_s`` passed, or ``force``. An upstream's later
-        groups wait behind its first that may not (horizon order per upstream)."""
+        ones: their upstream is complete up to their horizon, or ``longest_wait_s`` passed,
+        or ``force``. An upstream's later groups wait behind its first that may not."""
         out, blocked = [], set()
         for key in sorted(self._pending):
             horizon, window, upstream = key
@@ -120,3 +117,21 @@ class AgreementChecks:
             self._scheduled -= {(c.local_id, upstream, window) for c in checks}
             out.append((horizon, upstream, checks))
         return out
+
+    def wins(self, check: Check, offer: InboundOffer) -> bool:
+        """Whether the matched ``offer`` replaces the ID ``check``'s track holds: it is
+        another, the minting decision did not weigh it, and it was sighted first (ties:
+        the upstream earlier in drone order); if so, it is recorded as taken."""
+        origin = self._origins[check.gid]
+        if (offer.gid == check.gid or origin.weighed(check.upstream, offer)
+                or (offer.t_first, check.upstream) >= (origin.first_t, self._me)):
+            return False
+        self._origins[offer.gid] = IdOrigin(offer.t_first, check.upstream)
+        return True
+
+    def prune(self, held: Callable[[], Collection[str]], tracks: int) -> None:
+        """Forget the origins of IDs no track holds any more, once they outnumber the
+        ``tracks`` held (bounded state; ``held`` lists the IDs still held)."""
+        if len(self._origins) > 2 * tracks + 1000:
+            still = set(held())
+            self._origins = {g: o for g, o in self._origins.items() if g in still}

@@ -31,10 +31,10 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from handover.agreement import AgreementChecks, Check, IdOrigin, wins
+from handover.agreement import AgreementChecks, Check, IdOrigin
 from handover.alignment import UpstreamAlignments
 from handover.identity import IdentityPolicy
-from handover.matching import CandidatePool, Entry, Match, assign
+from handover.matching import CandidatePool, Match, assign
 from handover.messages import (
     MAX_SPEED_MPS,
     Claim,
@@ -50,6 +50,7 @@ from handover.messages import (
 from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
+from handover.pending import PendingEntry
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -78,32 +79,6 @@ class Assignment:
     t_decided: float
     upstream: str | None
     cost: float
-
-
-@dataclass
-class _PendingEntry:
-    """An entry whose attributes settle during its first ``entry_settle_s``."""
-
-    local_id: int
-    t: float
-    s: float
-    d: float
-    y_rel: float
-    segment: int  # the road s, d and y_rel are measured on (its zone's, once settled)
-    upstreams: tuple[str, ...]
-    x: float = 0.0  # where it started, ground m
-    y: float = 0.0
-    narrowed: bool = False  # its upstreams cut to where it came from (``_narrow``)
-    zone: str | None = None
-    heading: float | None = None  # None while no motion estimate exists
-    speed: float | None = None
-
-    def freeze(self, direction: int, frame_heading: float = math.nan,
-               frame_scale_m: float = 1.0) -> Entry:
-        return Entry(
-            self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
-            self.speed, direction, self.upstreams, self.segment, frame_heading, frame_scale_m,
-        )
 
 
 class HandoverEngine:
@@ -137,8 +112,8 @@ class HandoverEngine:
         }
         self._identity = IdentityPolicy(swarm, self._view, params)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
-        self._pending: dict[tuple[float, int, int], list[_PendingEntry]] = {}
-        self._settling: dict[int, _PendingEntry] = {}  # entries still within entry_settle_s
+        self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
+        self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
         # Entries: the upstreams asked. Towards those its watermark never waits for the
         # entry's ID (``OutgoingBuffers.sample``).
         self._entered_from: dict[int, tuple[str, ...]] = {}
@@ -147,10 +122,7 @@ class HandoverEngine:
             shapely.prepare(view)
         self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored,
                                          swarm.map)
-        interval = params.agreement_interval_s if params.strategy.agrees else 0.0
-        self._agreement = AgreementChecks(self._upstream_edges, interval,
-                                          params.time_gate_s, params.offer_margin_m)
-        self._origins: dict[str, IdOrigin] = {}  # per ID this agent holds (``agreement``)
+        self._agreement = AgreementChecks(agent_id, self._upstream_edges, params)
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self.claims_unknown = 0  # claims for gids this agent never offered
@@ -243,8 +215,7 @@ class HandoverEngine:
             if successor is not None:
                 self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
             self._settle_entry(obs, zone, now)
-            if self._agreement.enabled:
-                self._schedule_checks(obs, s, d, y_rel[i], segments[i], zone, now)
+            self._schedule_checks(obs, s, d, y_rel[i], segments[i], zone, now)
             # An offer needs the vehicle's motion, and one no vehicle could have is a glitch.
             if obs.heading_known and obs.speed <= MAX_SPEED_MPS:
                 track = self._identity.tracks[obs.local_id]
@@ -274,10 +245,10 @@ class HandoverEngine:
                 self._set_gid(obs.local_id, continued.gid, now, now, None, 0.0)
             return
         if not upstreams:
-            gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)
+            gid = self._reentry_or_mint(obs.local_id, now, s, d, zone, (obs.x, obs.y))
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
             return
-        entry = _PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
+        entry = PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
                               y=obs.y)
         self._entered_from[obs.local_id] = upstreams
         self._settling[obs.local_id] = entry
@@ -300,7 +271,7 @@ class HandoverEngine:
         if entry.heading is not None and not entry.narrowed:
             self._narrow(entry)
 
-    def _narrow(self, entry: _PendingEntry) -> None:
+    def _narrow(self, entry: PendingEntry) -> None:
         """On a motion frame, an entry waits only for the upstreams whose view held the spot
         ``entry_backtrack_m`` behind where it started, along its heading: where it came
         from. A road's zones say as much through its edges; a heading sector does not, and
@@ -318,12 +289,9 @@ class HandoverEngine:
     def _schedule_checks(self, obs: Observation, s: float, d: float, y_rel: float,
                          segment: int, zone: str | None, now: float) -> None:
         gid = self._identity.tracks[obs.local_id].gid
-        if gid is None:
-            return
-        for upstream in self._agreement.due(obs.local_id, obs.x, obs.y, zone,
-                                            self._origins[gid], now):
+        for upstream in self._agreement.due(obs.local_id, gid, obs.x, obs.y, zone, now):
             known = obs.heading_known
-            entry = _PendingEntry(
+            entry = PendingEntry(
                 obs.local_id, now, s, d, y_rel, segment, (upstream,), obs.x, obs.y, True, zone,
                 obs.heading if self._heading_trusted(obs) else None, obs.speed if known else None)
             self._agreement.schedule(Check(obs.local_id, gid, upstream, entry), now)
@@ -343,7 +311,7 @@ class HandoverEngine:
             if not force and now < (window + 1) * self.params.joint_window_s \
                     + self.params.entry_settle_s:
                 break
-            by_zone: dict[str | None, list[_PendingEntry]] = {}
+            by_zone: dict[str | None, list[PendingEntry]] = {}
             for entry in self._pending.pop(key):
                 by_zone.setdefault(entry.zone, []).append(entry)
             for zone, entries in by_zone.items():
@@ -371,14 +339,14 @@ class HandoverEngine:
         return False
 
     def _decide(
-        self, pending: list[_PendingEntry], views: list[UpstreamView],
+        self, pending: list[PendingEntry], views: list[UpstreamView],
         key: tuple[float, int, int], now: float, force: bool,
     ) -> list[WireMessage]:
         """Assign a group jointly. An entry left without a candidate waits for a later,
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        entries = [self._alignments.correct(self._frozen(p), now) for p in pending]
+        entries = [self._alignments.correct(p.frozen(self._swarm.map), now) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
@@ -389,7 +357,7 @@ class HandoverEngine:
             if match.candidate is None and stage == 1 and later > horizon and not force:
                 self._pending.setdefault((later, window, 2), []).append(entry)
             else:
-                claims += self._apply(match, entry.d, now, horizon)
+                claims += self._apply(match, entry, now, horizon)
         return claims
 
     def _decide_checks(self, now: float, force: bool) -> list[WireMessage]:
@@ -399,65 +367,42 @@ class HandoverEngine:
                 lambda u, h: self.upstreams[u].complete_until(h), now, force,
                 self.params.longest_wait_s):
             checks = [c for c in checks if self.gid_of(c.local_id) == c.gid]
-            entries = [self._alignments.correct(self._frozen(c.entry), now) for c in checks]
+            entries = [self._alignments.correct(c.entry.frozen(self._swarm.map), now)
+                       for c in checks]
             by_id = {c.local_id: c for c in checks}
             pool = CandidatePool.of_views([self.upstreams[upstream]])
             for match in assign(entries, pool, self.params, horizon, self._swarm.map):
-                if match.candidate is not None:
-                    claims += self._adopt(by_id[match.entry.local_id], match, now)
+                check = by_id[match.entry.local_id]
+                if not match.candidate or not self._agreement.wins(check, match.candidate.offer):
+                    continue
+                # Every track of the losing ID takes the winning one, and offers it again.
+                gid = match.candidate.offer.gid
+                self.upstreams[upstream].take(gid, now)
+                for track in [t for t in self._identity.tracks.values() if t.gid == check.gid]:
+                    self._set_gid(track.local_id, gid, track.first_t, now, upstream, match.cost)
+                    self._outgoing.republish(track.local_id)
+                claims.append(Claim(self.agent_id, upstream, gid, check.entry.t, check.local_id))
         return claims
 
-    def _adopt(self, check: Check, match: Match, now: float) -> list[WireMessage]:
-        """Every track of ``check``'s ID takes the matched offer's, if that one wins."""
-        offer, origin = match.candidate.offer, self._origins[check.gid]
-        if (offer.gid == check.gid or origin.weighed(check.upstream, offer)
-                or not wins(offer.t_first, check.upstream, origin, self.agent_id)):
-            return []
-        self.upstreams[check.upstream].take(offer.gid, now)
-        self._origins[offer.gid] = IdOrigin(offer.t_first, check.upstream)
-        for track in [t for t in self._identity.tracks.values() if t.gid == check.gid]:
-            self._set_gid(track.local_id, offer.gid, track.first_t, now, check.upstream,
-                          match.cost)
-            self._outgoing.republish(track.local_id)
-        return [Claim(self.agent_id, check.upstream, offer.gid, check.entry.t, check.local_id)]
-
-    def _frozen(self, entry: _PendingEntry) -> Entry:
-        """The entry as matching sees it, measured in its zone's road: before its zone
-        settled it was measured on the nearest one."""
-        roads = self._swarm.map
-        if entry.zone is not None:
-            segment = roads.segment_index(entry.zone)
-            if segment != entry.segment:
-                (s,), (y_rel,) = roads.reframe([entry.segment], [entry.s], [entry.y_rel],
-                                               segment)
-                entry.s, entry.y_rel, entry.segment = float(s), float(y_rel), segment
-                entry.d = entry.y_rel * roads.frame_of(entry.zone).lateral_scale_m
-        direction = self._swarm.zones.direction_of(entry.zone) if entry.zone else 0
-        if not roads.is_motion_frame(entry.segment):
-            return entry.freeze(direction)
-        frame = roads.frame(entry.segment)
-        return entry.freeze(direction, float(frame.tangent_heading(entry.s)),
-                            frame.lateral_scale_m)
-
-    def _apply(self, match: Match, d: float, now: float, horizon: float) -> list[WireMessage]:
-        """Give the entry its candidate's ID, or a new one (``d``: its lateral offset, m)."""
+    def _apply(self, match: Match, pending: PendingEntry, now: float, horizon: float
+               ) -> list[WireMessage]:
+        """Give the entry its candidate's ID, or a new one."""
         entry = match.entry
         if match.candidate is None:
-            gid = self._reentry_or_mint(entry.local_id, entry.t, entry.s, d, entry.zone)
-            self._origins.setdefault(gid, IdOrigin(entry.t, None, entry.upstreams,
-                                                   horizon))
+            gid = self._reentry_or_mint(entry.local_id, entry.t, entry.s, pending.d, entry.zone,
+                                        (pending.x, pending.y))
+            self._agreement.record(gid, IdOrigin(entry.t, None, entry.upstreams, horizon))
             self._set_gid(entry.local_id, gid, entry.t, now, None, 0.0)
             return []
         gid, upstream = match.candidate.offer.gid, match.candidate.upstream
-        self._origins.setdefault(gid, IdOrigin(match.candidate.offer.t_first, upstream))
+        self._agreement.record(gid, IdOrigin(match.candidate.offer.t_first, upstream))
         self.upstreams[upstream].take(gid, now)
         self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
         return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
 
-    def _reentry_or_mint(
-        self, local_id: int, t_start: float, s: float, d: float, zone: str | None
-    ) -> str:
-        gid = self._identity.reentered(local_id, t_start, s, d, zone)
+    def _reentry_or_mint(self, local_id: int, t_start: float, s: float, d: float,
+                         zone: str | None, xy: tuple[float, float]) -> str:
+        gid = self._identity.reentered(local_id, t_start, s, d, zone, xy)
         return self._mint(local_id) if gid is None else gid
 
     def _mint(self, local_id: int) -> str:
@@ -466,7 +411,7 @@ class HandoverEngine:
     def _set_gid(
         self, local_id: int, gid: str, t_entry: float, now: float, upstream: str | None, cost: float
     ) -> None:
-        self._origins.setdefault(gid, IdOrigin(t_entry))
+        self._agreement.record(gid, IdOrigin(t_entry))
         for follower in self._identity.took_id(local_id, gid):
             self._set_gid(follower, gid, t_entry, now, None, 0.0)
         self._outgoing.set_gid(local_id, gid)
@@ -496,9 +441,7 @@ class HandoverEngine:
         for local_id in self._identity.forget(now):
             self._settling.pop(local_id, None)
             self._entered_from.pop(local_id, None)
-        if len(self._origins) > 2 * len(self._identity.tracks) + 1000:  # bounded state
-            held = self._identity.gids()
-            self._origins = {g: o for g, o in self._origins.items() if g in held}
+        self._agreement.prune(self._identity.gids, len(self._identity.tracks))
         self._outgoing.prune(now, self._identity.tracks)
         keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.longest_wait_s
         for view in self.upstreams.values():

@@ -186,11 +186,12 @@ class IdentityPolicy:
         return self._followers.pop(local_id, [])
 
     def reentered(self, local_id: int, t_start: float, s: float, d: float,
-                  zone: str | None) -> str | None:
+                  zone: str | None, xy: tuple[float, float] | None = None) -> str | None:
         """The ID of the track lost standing where new track ``local_id``, started at
-        ``t_start`` at ``(s, d)``, now stands (the nearest along the road), if any; the new
-        track continues it."""
-        stood = self._stood_at(local_id, t_start, s, d, zone)
+        ``t_start`` at ``(s, d)`` (ground ``xy``), now stands (the nearest along the road), if
+        any; the new track continues it. Of no zone (a standing vehicle has no heading), it
+        is measured in each lost track's zone."""
+        stood = self._stood_at(local_id, t_start, s, d, zone, xy)
         if stood is None:
             return None
         stood.successor = local_id
@@ -297,9 +298,9 @@ class IdentityPolicy:
                 and math.hypot(last.x - obs.x, last.y - obs.y) < p.continuation_lateral_m)
 
     def _stood_at(self, local_id: int, t_start: float, s: float, d: float,
-                  zone: str | None) -> LocalTrack | None:
+                  zone: str | None, at: tuple[float, float] | None) -> LocalTrack | None:
         p = self._p
-        if not self._reenters or zone is None:
+        if not self._reenters or zone is None and at is None:
             return None
         # A track seen since the new one started holds its ID: that one is the vehicle.
         live = {t.gid for t in self._tracks.values()
@@ -308,13 +309,17 @@ class IdentityPolicy:
         for track in [*self._parked.values(), *self._tracks.values()]:
             last = track.observation
             if (last is None or track.gid is None or track.gid in live
-                    or track.successor is not None or track.zone != zone
+                    or track.successor is not None or track.zone is None
+                    or zone is not None and track.zone != zone
                     or not 0 < t_start - track.last_t <= p.reentry_window_s
                     or last.speed > p.reentry_max_speed_mps):
                 continue
-            frame = self._swarm.map.frame_of(zone)
-            (s_last,), (d_last,) = frame.to_road(np.array([[last.x, last.y]]))
-            along = abs(s - s_last)
-            if abs(d - d_last) < p.continuation_lateral_m and along < best_along:
+            frame = self._swarm.map.frame_of(zone or track.zone)
+            (s_last, s_new), (d_last, d_new) = frame.to_road(
+                np.array([[last.x, last.y], at if zone is None else (0.0, 0.0)]))
+            if zone is not None:
+                s_new, d_new = s, d
+            along = abs(s_new - s_last)
+            if abs(d_new - d_last) < p.continuation_lateral_m and along < best_along:
                 best, best_along = track, along
         return best

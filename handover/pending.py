@@ -1,0 +1,51 @@
+"""An entry waiting for its decision, as the engine records it while it settles."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from handover.matching import Entry
+from handover.road_network import RoadMap
+
+
+@dataclass
+class PendingEntry:
+    """An entry whose attributes settle during its first ``entry_settle_s``."""
+
+    local_id: int
+    t: float
+    s: float
+    d: float
+    y_rel: float
+    segment: int  # the road s, d and y_rel are measured on (its zone's, once settled)
+    upstreams: tuple[str, ...]
+    x: float = 0.0  # where it started, ground m
+    y: float = 0.0
+    narrowed: bool = False  # its upstreams cut to where it came from (``_narrow``)
+    zone: str | None = None
+    heading: float | None = None  # None while no motion estimate exists
+    speed: float | None = None
+
+    def freeze(self, direction: int, frame_heading: float = math.nan,
+               frame_scale_m: float = 1.0) -> Entry:
+        return Entry(
+            self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
+            self.speed, direction, self.upstreams, self.segment, frame_heading, frame_scale_m,
+        )
+
+    def frozen(self, roads: RoadMap) -> Entry:
+        """The entry as matching sees it, measured in its zone's road: before its zone
+        settled it was measured on the nearest one."""
+        if self.zone is not None:
+            segment = roads.segment_index(self.zone)
+            if segment != self.segment:
+                (s,), (y_rel,) = roads.reframe([self.segment], [self.s], [self.y_rel], segment)
+                self.s, self.y_rel, self.segment = float(s), float(y_rel), segment
+                self.d = self.y_rel * roads.frame_of(self.zone).lateral_scale_m
+        direction = roads.zones.direction_of(self.zone) if self.zone else 0
+        if not roads.is_motion_frame(self.segment):
+            return self.freeze(direction)
+        frame = roads.frame(self.segment)
+        return self.freeze(direction, float(frame.tangent_heading(self.s)),
+                           frame.lateral_scale_m)
