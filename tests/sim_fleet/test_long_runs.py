@@ -44,8 +44,8 @@ def test_ten_minutes_of_the_jam_keep_handovers_and_identities():
 
 
 # Road networks (sim_fleet.traffic.map_scenarios), exact poses, 300 s of seed 5: skyrelay HOSR
-# at least (measured 90.1 %, 93.4 %; the paper's method 68.5 %, 32.7 %).
-NETWORK_FLOORS = {"intersection": 0.87, "roundabout": 0.90}
+# at least (measured 92.1 %, 94.3 %; the paper's method 68.5 %, 32.7 %).
+NETWORK_FLOORS = {"intersection": 0.90, "roundabout": 0.92}
 
 
 @pytest.mark.parametrize("scenario", sorted(NETWORK_FLOORS))
