@@ -15,7 +15,10 @@ Three stages meet here, and their rules live together because each leans on the 
   ``continuation_window_s`` ago whose prediction is still in view (or out of view by no more
   than its last sighting was: drift), closer than ``continuation_lateral_m`` across the road
   and ``continuation_along_m`` plus ``continuation_along_s`` seconds of its travel along it;
-  it takes that track's ID (or the ID it gets, if it still waits for one).
+  it takes that track's ID (or the ID it gets, if it still waits for one), and counts from
+  its first sighting. A new track of no zone yet (no heading on its first frame, on a road
+  whose zone lies either side of it: a map's, a motion frame) is measured in each lost
+  track's zone; so is a re-entry's.
   - Stubs: a track seen once has no speed; it may have driven on at up to
     ``continuation_unknown_speed_mps`` in its zone's direction, so its distance along the road
     is only a bound, and a track whose motion is known ranks before it.
