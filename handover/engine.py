@@ -32,10 +32,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import shapely
 
+from handover.agreement import AgreementChecks, Check, IdOrigin
 from handover.alignment import UpstreamAlignments
 from handover.ground_alignment import GroundAlignments
 from handover.identity import IdentityPolicy, LastSeen
-from handover.matching import CandidatePool, Entry, Match, assign
+from handover.matching import CandidatePool, Match, assign
 from handover.messages import (
     MAX_SPEED_MPS,
     Claim,
@@ -140,6 +141,7 @@ class HandoverEngine:
             shapely.prepare(view)
         self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored,
                                          swarm.map)
+        self._agreement = AgreementChecks(agent_id, self._upstream_edges, params)
         self._next_track_update = -math.inf
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self._provisional = ProvisionalIds(agent_id, params)
@@ -160,6 +162,7 @@ class HandoverEngine:
                 self._alignments.restart(now)
         self._observe(observations, now)
         outbox: list[WireMessage] = self._decide_ready(now, force=False)
+        outbox += self._decide_checks(now, force=False)
         outbox += self._publish(now)
         self._prune(now)
         return outbox
@@ -167,6 +170,7 @@ class HandoverEngine:
     def flush(self, now: float) -> list[WireMessage]:
         """Decide every pending entry now (end of a run), and publish what is left."""
         outbox: list[WireMessage] = self._decide_ready(now, force=True)
+        outbox += self._decide_checks(now, force=True)
         return outbox + self._publish(now)
 
     def take_assignments(self) -> list[Assignment]:
@@ -252,6 +256,7 @@ class HandoverEngine:
             if successor is not None:
                 self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
             self._settle_entry(obs, zone, now)
+            self._schedule_checks(obs, s, d, y_rel[i], segments[i], zone, now)
             # An offer needs the vehicle's motion, and one no vehicle could have is a glitch.
             if obs.heading_known and obs.speed <= MAX_SPEED_MPS:
                 track = self._identity.tracks[obs.local_id]
@@ -263,7 +268,8 @@ class HandoverEngine:
 
     def _guess(self, pending: list[PendingEntry], now: float) -> None:
         """Provisional IDs of the entries begun this frame, from copies (decisions see none)."""
-        entries = [self._alignments.correct(self._frozen(replace(p)), None, now, self._flying(p))
+        entries = [self._alignments.correct(replace(p).frozen(self._swarm.map), None, now,
+                                            self._flying(p))
                    for p in pending]
         views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
         self._provisional.guess(entries, CandidatePool.of_views(views), now, self._swarm.map,
@@ -284,8 +290,12 @@ class HandoverEngine:
             if (zone is None or zone in edge.zones) and shapely.contains_xy(area, obs.x, obs.y)
             and edge_in_use(edge, self.upstreams, self._swarm.reliefs)
         )
-        continued = self._identity.start(obs.local_id, s, d, zone, now, entering=bool(upstreams))
+        continued = self._identity.start(obs.local_id, s, d, zone, now, bool(upstreams),
+                                         (obs.x, obs.y))
         if continued is not None:
+            # Its leader's upstreams: towards them its watermark does not wait for it either.
+            if continued.leader in self._entered_from:
+                self._entered_from[obs.local_id] = self._entered_from[continued.leader]
             if continued.gid is not None:  # else it takes the ID when its leader gets one,
                 self._set_gid(obs.local_id, continued.gid, now, now, None, 0.0)
             else:  # and shows the leader's provisional one until then
@@ -298,7 +308,7 @@ class HandoverEngine:
         elif back is not None:  # decided as the entry it was before the restart
             self._pend(replace(back.entry, local_id=obs.local_id))
         elif not upstreams:
-            gid = self._reentry_or_mint(obs.local_id, now, s, d, zone)
+            gid = self._reentry_or_mint(obs.local_id, now, s, d, zone, (obs.x, obs.y))
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
         else:
             entry = PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
@@ -342,6 +352,16 @@ class HandoverEngine:
         entry.upstreams = tuple(u for u in entry.upstreams
                                 if shapely.contains_xy(self._upstream_views[u], x, y))
         self._entered_from[entry.local_id] = entry.upstreams
+
+    def _schedule_checks(self, obs: Observation, s: float, d: float, y_rel: float,
+                         segment: int, zone: str | None, now: float) -> None:
+        gid = self._identity.tracks[obs.local_id].gid
+        for upstream in self._agreement.due(obs.local_id, gid, obs.x, obs.y, zone, now):
+            known = obs.heading_known
+            entry = PendingEntry(
+                obs.local_id, now, s, d, y_rel, segment, (upstream,), obs.x, obs.y, True, zone,
+                obs.heading if self._heading_trusted(obs) else None, obs.speed if known else None)
+            self._agreement.schedule(Check(obs.local_id, gid, upstream, entry), now)
 
     # -- decisions --------------------------------------------------------------------------
 
@@ -393,7 +413,8 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        entries = [self._alignments.correct(self._frozen(p), horizon, now, self._flying(p))
+        roads = self._swarm.map
+        entries = [self._alignments.correct(p.frozen(roads), horizon, now, self._flying(p))
                    for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
@@ -406,43 +427,53 @@ class HandoverEngine:
             if match.candidate is None and stage == 1 and later > horizon and not force:
                 self._pending.setdefault((later, window, 2), []).append(entry)
             else:
-                claims += self._apply(match, entry.d, now)
+                claims += self._apply(match, entry, now, horizon)
         return claims
 
-    def _frozen(self, entry: PendingEntry) -> Entry:
-        """The entry as matching sees it, measured in its zone's road: before its zone
-        settled it was measured on the nearest one."""
-        roads = self._swarm.map
-        if entry.zone is not None:
-            segment = roads.segment_index(entry.zone)
-            if segment != entry.segment:
-                (s,), (y_rel,) = roads.reframe([entry.segment], [entry.s], [entry.y_rel],
-                                               segment)
-                entry.s, entry.y_rel, entry.segment = float(s), float(y_rel), segment
-                entry.d = entry.y_rel * roads.frame_of(entry.zone).lateral_scale_m
-        direction = self._swarm.zones.direction_of(entry.zone) if entry.zone else 0
-        if not roads.is_motion_frame(entry.segment):
-            return entry.freeze(direction)
-        frame = roads.frame(entry.segment)
-        return entry.freeze(direction, float(frame.tangent_heading(entry.s)),
-                            frame.lateral_scale_m)
+    def _decide_checks(self, now: float, force: bool) -> list[WireMessage]:
+        """Decide the agreement checks whose upstream allows (``handover/agreement.py``)."""
+        claims: list[WireMessage] = []
+        for horizon, upstream, checks in self._agreement.ready(
+                lambda u, h: self.upstreams[u].complete_until(h), now, force,
+                self.params.longest_wait_s):
+            checks = [c for c in checks if self.gid_of(c.local_id) == c.gid]
+            entries = [self._alignments.correct(c.entry.frozen(self._swarm.map), horizon, now)
+                       for c in checks]
+            by_id = {c.local_id: c for c in checks}
+            pool = CandidatePool.of_views([self.upstreams[upstream]])
+            for match in assign(entries, pool, self.params, horizon, self._swarm.map,
+                                self._gap_params, self._ground.shift_for(horizon)):
+                check = by_id[match.entry.local_id]
+                if not match.candidate or not self._agreement.wins(check, match.candidate.offer):
+                    continue
+                # Every track of the losing ID takes the winning one, and offers it again.
+                gid = match.candidate.offer.gid
+                self.upstreams[upstream].take(gid, now)
+                for track in [t for t in self._identity.tracks.values() if t.gid == check.gid]:
+                    self._set_gid(track.local_id, gid, track.first_t, now, upstream, match.cost)
+                    self._outgoing.republish(track.local_id)
+                claims.append(Claim(self.agent_id, upstream, gid, check.entry.t, check.local_id))
+        return claims
 
-    def _apply(self, match: Match, d: float, now: float) -> list[WireMessage]:
-        """Give the entry its candidate's ID, or a new one (``d``: its lateral offset, m)."""
+    def _apply(self, match: Match, pending: PendingEntry, now: float, horizon: float
+               ) -> list[WireMessage]:
+        """Give the entry its candidate's ID, or a new one."""
         entry = match.entry
         if match.candidate is None:
-            gid = self._reentry_or_mint(entry.local_id, entry.t, entry.s, d, entry.zone)
+            gid = self._reentry_or_mint(entry.local_id, entry.t, entry.s, pending.d, entry.zone,
+                                        (pending.x, pending.y))
+            self._agreement.record(gid, IdOrigin(entry.t, None, entry.upstreams, horizon))
             self._set_gid(entry.local_id, gid, entry.t, now, None, 0.0)
             return []
         gid, upstream = match.candidate.offer.gid, match.candidate.upstream
+        self._agreement.record(gid, IdOrigin(match.candidate.offer.t_first, upstream))
         self.upstreams[upstream].take(gid, now)
         self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
         return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
 
-    def _reentry_or_mint(
-        self, local_id: int, t_start: float, s: float, d: float, zone: str | None
-    ) -> str:
-        gid = self._identity.reentered(local_id, t_start, s, d, zone)
+    def _reentry_or_mint(self, local_id: int, t_start: float, s: float, d: float,
+                         zone: str | None, xy: tuple[float, float]) -> str:
+        gid = self._identity.reentered(local_id, t_start, s, d, zone, xy)
         return self._mint(local_id) if gid is None else gid
 
     def _mint(self, local_id: int) -> str:
@@ -451,6 +482,7 @@ class HandoverEngine:
     def _set_gid(
         self, local_id: int, gid: str, t_entry: float, now: float, upstream: str | None, cost: float
     ) -> None:
+        self._agreement.record(gid, IdOrigin(t_entry))
         for follower in self._identity.took_id(local_id, gid):
             self._set_gid(follower, gid, t_entry, now, None, 0.0)
         self._outgoing.set_gid(local_id, gid)
@@ -485,6 +517,7 @@ class HandoverEngine:
             self._provisional.forget(local_id)
             self._settling.pop(local_id, None)
             self._entered_from.pop(local_id, None)
+        self._agreement.prune(self._identity.gids, len(self._identity.tracks))
         self._outgoing.prune(now, self._identity.tracks)
         keep_s = self.params.ttl_max_s + self.params.time_gate_s + self.params.longest_wait_s
         for view in self.upstreams.values():

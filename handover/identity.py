@@ -15,7 +15,10 @@ Three stages meet here, and their rules live together because each leans on the 
   ``continuation_window_s`` ago whose prediction is still in view (or out of view by no more
   than its last sighting was: drift), closer than ``continuation_lateral_m`` across the road
   and ``continuation_along_m`` plus ``continuation_along_s`` seconds of its travel along it;
-  it takes that track's ID (or the ID it gets, if it still waits for one).
+  it takes that track's ID (or the ID it gets, if it still waits for one), and counts from
+  its first sighting. A new track of no zone yet (no heading on its first frame, on a road
+  whose zone lies either side of it: a map's, a motion frame) is measured in each lost
+  track's zone; so is a re-entry's.
   - Stubs: a track seen once has no speed; it may have driven on at up to
     ``continuation_unknown_speed_mps`` in its zone's direction, so its distance along the road
     is only a bound, and a track whose motion is known ranks before it.
@@ -178,14 +181,19 @@ class IdentityPolicy:
         return MappingProxyType(self._tracks)
 
     def start(self, local_id: int, s: float, d: float, zone: str | None, now: float,
-              entering: bool) -> Continued | None:
-        """Record a new track at ``(s, d)``; it continues the recently lost track it starts
-        where that one should be, if any. ``entering``: it starts in an upstream overlap."""
+              entering: bool, xy: tuple[float, float] | None = None) -> Continued | None:
+        """Record a new track at ``(s, d)`` (ground ``xy``); it continues the recently lost
+        track it starts where that one should be, if any. ``entering``: it starts in an
+        upstream overlap. A track of no zone yet (no heading on a road whose zones do not
+        follow its sides, or on a motion frame) is measured in each lost track's zone."""
         self._tracks[local_id] = LocalTrack(local_id, now, now)
-        leader = self._leader_for(s, d, zone, now, entering)
+        leader = self._leader_for(s, d, zone, now, entering, xy)
         if leader is None:
             return None
         leader.successor = local_id
+        # The vehicle was first seen when its leader was: a chain of tracks waiting for one
+        # ID holds a watermark back no longer than one track would (``max_hold_s``).
+        self._tracks[local_id].first_t = leader.first_t
         if leader.gid is None:
             self._followers.setdefault(leader.local_id, []).append(local_id)
         return Continued(leader.gid, leader.local_id)
@@ -217,15 +225,20 @@ class IdentityPolicy:
         return self._followers.pop(local_id, [])
 
     def reentered(self, local_id: int, t_start: float, s: float, d: float,
-                  zone: str | None) -> str | None:
+                  zone: str | None, xy: tuple[float, float] | None = None) -> str | None:
         """The ID of the track lost standing where new track ``local_id``, started at
-        ``t_start`` at ``(s, d)``, now stands (the nearest along the road), if any; the new
-        track continues it."""
-        stood = self._stood_at(local_id, t_start, s, d, zone)
+        ``t_start`` at ``(s, d)`` (ground ``xy``), now stands (the nearest along the road), if
+        any; the new track continues it. Of no zone (a standing vehicle has no heading), it
+        is measured in each lost track's zone."""
+        stood = self._stood_at(local_id, t_start, s, d, zone, xy)
         if stood is None:
             return None
         stood.successor = local_id
         return stood.gid
+
+    def gids(self) -> set[str]:
+        """The IDs of the tracks held, and of those parked for re-entry."""
+        return {t.gid for t in [*self._tracks.values(), *self._parked.values()] if t.gid}
 
     def forget(self, now: float) -> list[int]:
         """Forget the tracks unseen for ``track_forget_s``, and return their IDs; remember
@@ -259,12 +272,13 @@ class IdentityPolicy:
     # -- rules ------------------------------------------------------------------------------
 
     def _leader_for(self, s: float, d: float, zone: str | None, now: float,
-                    entering: bool) -> LocalTrack | None:
+                    entering: bool, at: tuple[float, float] | None) -> LocalTrack | None:
         p = self._p
-        if not self._continues or zone is None:
+        if not self._continues or zone is None and at is None:
             return None
         lost = [t for t in self._tracks.values()
-                if t.successor is None and t.observation is not None and t.zone == zone
+                if t.successor is None and t.observation is not None and t.zone is not None
+                and (zone is None or t.zone == zone)
                 and 0 < now - t.last_t <= p.continuation_window_s]
         if not lost:
             return None
@@ -280,15 +294,17 @@ class IdentityPolicy:
                                                            edge_m[i])]
         xy = np.array([(x, y) for _, x, y, _ in predictions])
         out_m = shapely.distance(self._view, shapely.points(xy)).tolist()
-        s_pred, d_pred = (v.tolist() for v in self._swarm.map.frame_of(zone).to_road(xy))
+        zones = [zone or lost[i].zone for i, *_ in predictions]
+        s_pred, d_pred, s_new, d_new = self._in_frames(xy, zones, s, d,
+                                                       None if zone else at)
         best, best_key = None, (True, math.inf)
         for k, (i, _, _, along_limit) in enumerate(predictions):
             if out_m[k] > sighting_out_m[i]:
                 continue
             last, age = seen[i], now - lost[i].last_t
-            along, across = abs(s - s_pred[k]), abs(d - d_pred[k])
+            along, across = abs(s_new[k] - s_pred[k]), abs(d_new[k] - d_pred[k])
             if not last.heading_known:  # a stub: its along is a bound, forward only
-                forward = self._swarm.zones.direction_of(zone) * (s - s_pred[k])
+                forward = self._swarm.zones.direction_of(zones[k]) * (s_new[k] - s_pred[k])
                 along = max(0.0, -forward)
                 if forward >= p.continuation_along_m + age * p.continuation_unknown_speed_mps:
                     continue
@@ -296,6 +312,21 @@ class IdentityPolicy:
             if across < p.continuation_lateral_m and along < along_limit and key < best_key:
                 best, best_key = lost[i], key
         return best
+
+    def _in_frames(self, xy: np.ndarray, zones: list[str], s: float, d: float,
+                   at: tuple[float, float] | None) -> tuple[list[float], ...]:
+        """``xy`` (K, 2) each in its zone's road frame, and the new track there: ``(s, d)``,
+        or with ``at`` (its zone unknown) that ground point measured in each frame."""
+        k = len(zones)
+        s_pred, d_pred, s_new, d_new = np.empty(k), np.empty(k), np.full(k, s), np.full(k, d)
+        for zone in set(zones):
+            rows = np.array([z == zone for z in zones])
+            frame = self._swarm.map.frame_of(zone)
+            s_pred[rows], d_pred[rows] = frame.to_road(xy[rows])
+            if at is not None:
+                (s_at,), (d_at,) = frame.to_road(np.array([at]))
+                s_new[rows], d_new[rows] = s_at, d_at
+        return s_pred.tolist(), d_pred.tolist(), s_new.tolist(), d_new.tolist()
 
     def _predictions(self, last: Observation, age: float, entering: bool, edge_m: float
                      ) -> list[tuple[float, float, float]]:
@@ -350,9 +381,9 @@ class IdentityPolicy:
                 and math.hypot(last.x - obs.x, last.y - obs.y) < p.continuation_lateral_m)
 
     def _stood_at(self, local_id: int, t_start: float, s: float, d: float,
-                  zone: str | None) -> LocalTrack | None:
+                  zone: str | None, at: tuple[float, float] | None) -> LocalTrack | None:
         p = self._p
-        if not self._reenters or zone is None:
+        if not self._reenters or zone is None and at is None:
             return None
         # A track seen since the new one started holds its ID: that one is the vehicle.
         live = {t.gid for t in self._tracks.values()
@@ -361,13 +392,17 @@ class IdentityPolicy:
         for track in [*self._parked.values(), *self._tracks.values()]:
             last = track.observation
             if (last is None or track.gid is None or track.gid in live
-                    or track.successor is not None or track.zone != zone
+                    or track.successor is not None or track.zone is None
+                    or zone is not None and track.zone != zone
                     or not 0 < t_start - track.last_t <= p.reentry_window_s
                     or last.speed > p.reentry_max_speed_mps):
                 continue
-            frame = self._swarm.map.frame_of(zone)
-            (s_last,), (d_last,) = frame.to_road(np.array([[last.x, last.y]]))
-            along = abs(s - s_last)
-            if abs(d - d_last) < p.continuation_lateral_m and along < best_along:
+            frame = self._swarm.map.frame_of(zone or track.zone)
+            (s_last, s_new), (d_last, d_new) = frame.to_road(
+                np.array([[last.x, last.y], at if zone is None else (0.0, 0.0)]))
+            if zone is not None:
+                s_new, d_new = s, d
+            along = abs(s_new - s_last)
+            if abs(d_new - d_last) < p.continuation_lateral_m and along < best_along:
                 best, best_along = track, along
         return best

@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass
 
 from handover.matching import Entry
+from handover.road_network import RoadMap
 
 
 @dataclass
@@ -34,3 +35,19 @@ class PendingEntry:
             self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
             self.speed, direction, self.upstreams, self.segment, frame_heading, frame_scale_m,
         )
+
+    def frozen(self, roads: RoadMap) -> Entry:
+        """The entry as matching sees it, measured in its zone's road: before its zone
+        settled it was measured on the nearest one."""
+        if self.zone is not None:
+            segment = roads.segment_index(self.zone)
+            if segment != self.segment:
+                (s,), (y_rel,) = roads.reframe([self.segment], [self.s], [self.y_rel], segment)
+                self.s, self.y_rel, self.segment = float(s), float(y_rel), segment
+                self.d = self.y_rel * roads.frame_of(self.zone).lateral_scale_m
+        direction = roads.zones.direction_of(self.zone) if self.zone else 0
+        if not roads.is_motion_frame(self.segment):
+            return self.freeze(direction)
+        frame = roads.frame(self.segment)
+        return self.freeze(direction, float(frame.tangent_heading(self.s)),
+                           frame.lateral_scale_m)
