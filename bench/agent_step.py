@@ -25,7 +25,8 @@ from agent.config import load_swarm_file
 from perception.local_stage import LocalStage
 from bench.markdown import markdown_table
 from handover.camera import NadirCamera
-from handover.engine import HandoverEngine, Observation
+from handover.engine import HandoverEngine
+from handover.records import Observation
 from handover.params import HandoverParams
 from perception.detections import Detections
 from perception.drone_tracker import drone_video_tracker

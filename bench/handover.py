@@ -23,7 +23,8 @@ import numpy as np
 from agent.config import load_swarm_file
 from bench.markdown import markdown_table
 from bench.reference_costs import reference_costs
-from handover.engine import HandoverEngine, Observation
+from handover.engine import HandoverEngine
+from handover.records import Observation
 from handover.matching import Candidate, CandidatePool, Entry, pair_costs
 from handover.messages import Offer, Watermark
 from handover.offers import UpstreamView

@@ -35,7 +35,7 @@ from handover.road_network import Location, RoadMap
 from handover.matching import Entry
 
 if TYPE_CHECKING:  # the engine imports this module
-    from handover.engine import Observation
+    from handover.records import Observation
 
 WINDOW_S = 120.0  # pairs kept for the estimate
 HISTORY_S = 30.0  # own observations kept for offers that arrive late

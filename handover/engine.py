@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import shapely
@@ -54,38 +54,12 @@ from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
 from handover.pending_entry import PendingEntry
 from handover.provisional import ProvisionalIds
+from handover.records import Assignment, Observation
 from handover.relief import edge_in_use, flying_upstream, relief_and_gap_upstreams
 from handover.road_calibration import RoadCalibration
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
-
-
-@dataclass(frozen=True)
-class Observation:
-    """One confirmed local track at the current frame, in the ground frame."""
-
-    local_id: int
-    x: float
-    y: float
-    speed: float  # m/s
-    heading: float  # radians, atan2(dy, dx)
-    moving: bool = True
-    heading_known: bool = True  # False on a track's first frame, before any motion estimate
-
-
-@dataclass(frozen=True)
-class Assignment:
-    """A local track got its global ID: handed over from ``upstream``, or minted (``None``);
-    ``provisional``: the ID it showed until then (``handover.provisional``), if any."""
-
-    local_id: int
-    gid: str
-    t_entry: float
-    t_decided: float
-    upstream: str | None
-    cost: float
-    provisional: str | None = None
 
 
 class HandoverEngine:

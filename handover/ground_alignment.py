@@ -48,7 +48,7 @@ from handover.offer_table import HEADING, S, Y_REL, OfferTable, SampleGroups
 from handover.road_network import RoadMap
 
 if TYPE_CHECKING:  # the engine imports this module
-    from handover.engine import Observation
+    from handover.records import Observation
     from handover.messages import Offer
     from handover.offers import UpstreamView
 

@@ -63,7 +63,7 @@ import shapely
 if TYPE_CHECKING:  # the swarm's parameters hold IdentityParams: no import at run time
     from handover.pending_entry import PendingEntry
     from handover.topology import Swarm
-    from handover.engine import Observation
+    from handover.records import Observation
     from handover.params import HandoverParams
 
 

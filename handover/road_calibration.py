@@ -36,7 +36,7 @@ from handover.messages import MAX_SPEED_MPS
 from handover.road_network import RoadMap
 
 if TYPE_CHECKING:  # the engine imports this module
-    from handover.engine import Observation
+    from handover.records import Observation
 
 WINDOW_S = 120.0  # observations kept for the estimates (the GNSS bias wanders over minutes)
 SAMPLE_EVERY_S = 0.5  # one sample per track and half data second: a queue does not outvote a road

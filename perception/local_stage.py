@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from handover.camera import CameraSpec, NadirCamera, Pose
-from handover.engine import Observation
+from handover.records import Observation
 from handover.identity import IdentityParams
 from perception.bytetrack import ByteTrackParams, TrackSet
 from perception.drone_tracker import drone_video_tracker

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.config import load_swarm_file
-from handover.engine import Assignment
+from handover.records import Assignment
 from handover.params import HandoverParams
 from protocol.memory_bus import InMemoryNetwork
 from sim_fleet.evaluation.inprocess import run_in_process

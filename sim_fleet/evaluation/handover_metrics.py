@@ -19,7 +19,7 @@ import numpy as np
 import shapely
 from scipy.optimize import linear_sum_assignment
 
-from handover.engine import Assignment
+from handover.records import Assignment
 from handover.topology import Swarm
 from sim_fleet.evaluation.local_tracking import DroneTracks
 from sim_fleet.evaluation.hota import HotaAccumulator, box_iou

@@ -16,7 +16,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import partial
 
-from handover.engine import Assignment
+from handover.records import Assignment
 from handover.params import HandoverParams
 from sim_fleet.evaluation.handover_metrics import global_mot, latency_summary, score_handovers
 from sim_fleet.evaluation.inprocess import run_in_process

@@ -11,7 +11,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 from handover.drain import drain_times
-from handover.engine import Assignment, HandoverEngine, Observation
+from handover.engine import HandoverEngine
+from handover.records import Assignment, Observation
 from handover.messages import Watermark
 from handover.params import HandoverParams
 from handover.topology import Swarm

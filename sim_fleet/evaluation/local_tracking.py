@@ -19,7 +19,7 @@ import numpy as np
 
 from perception.local_stage import LocalStage
 from handover.camera import CameraSpec
-from handover.engine import Observation
+from handover.records import Observation
 from handover.identity import IdentityParams
 from perception.bytetrack import ByteTrackParams
 from perception.detections import Detections

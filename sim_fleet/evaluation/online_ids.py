@@ -13,7 +13,7 @@ import bisect
 import math
 from collections.abc import Mapping, Sequence
 
-from handover.engine import Assignment
+from handover.records import Assignment
 
 
 class ShownIds:

@@ -16,7 +16,7 @@ import numpy as np
 import shapely
 
 from handover.camera import CameraSpec, NadirCamera
-from handover.engine import Assignment
+from handover.records import Assignment
 from sim_fleet.evaluation.local_tracking import DroneTracks
 from sim_fleet.render.frames import NadirRenderer, RenderStyle
 from sim_fleet.world import World

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from handover.camera import CameraSpec
-from handover.engine import Assignment
+from handover.records import Assignment
 from sim_fleet.evaluation.harness import LocalStage
 from sim_fleet.fleet.launcher import EPOCH_TRACK_STRIDE, Fleet
 from sim_fleet.fleet.relief_runs import RELIEF_EPOCH

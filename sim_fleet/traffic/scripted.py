@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
-from handover.engine import Observation
+from handover.records import Observation
 from handover.topology import Swarm
 
 STOPPED_BELOW_MPS = 0.5

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handover.engine import HandoverEngine, Observation
+from handover.engine import HandoverEngine
+from handover.records import Observation
 from handover.identity import IdentityParams
 from handover.params import HandoverParams
 

@@ -8,7 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from handover.engine import HandoverEngine, Observation
+from handover.engine import HandoverEngine
+from handover.records import Observation
 from handover.messages import Claim, Offer, Watermark
 from handover.params import HandoverParams
 from handover.swarm_file import parse_swarm

@@ -8,7 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from handover.engine import HandoverEngine, Observation
+from handover.engine import HandoverEngine
+from handover.records import Observation
 from handover.messages import Correction, Offer, TrackUpdate, Watermark
 from handover.params import HandoverParams
 from sim_fleet.evaluation.inprocess import run_in_process

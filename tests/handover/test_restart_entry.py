@@ -4,7 +4,8 @@ upstream's offers, instead of getting a new ID deep in the view."""
 
 from __future__ import annotations
 
-from handover.engine import HandoverEngine, Observation
+from handover.engine import HandoverEngine
+from handover.records import Observation
 from handover.messages import Offer, Watermark
 from handover.params import HandoverParams
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from handover.engine import Assignment, HandoverEngine, Observation
+from handover.engine import HandoverEngine
+from handover.records import Assignment, Observation
 from handover.messages import Claim, Offer, PeerState, ResyncFloor, Watermark
 from handover.outgoing import OutgoingState
 from handover.params import HandoverParams

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from handover.engine import Assignment
+from handover.records import Assignment
 from sim_fleet.evaluation.handover_metrics import global_mot, latency_summary
 from sim_fleet.evaluation.local_tracking import DroneTracks
 from sim_fleet.evaluation.motformat import MotTable

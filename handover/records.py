@@ -1,0 +1,33 @@
+"""What goes into a handover engine and what comes out: a confirmed local track at one frame,
+and the global ID a local track got."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One confirmed local track at the current frame, in the ground frame."""
+
+    local_id: int
+    x: float
+    y: float
+    speed: float  # m/s
+    heading: float  # radians, atan2(dy, dx)
+    moving: bool = True
+    heading_known: bool = True  # False on a track's first frame, before any motion estimate
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """A local track got its global ID: handed over from ``upstream``, or minted (``None``);
+    ``provisional``: the ID it showed until then (``handover.provisional``), if any."""
+
+    local_id: int
+    gid: str
+    t_entry: float
+    t_decided: float
+    upstream: str | None
+    cost: float
+    provisional: str | None = None
