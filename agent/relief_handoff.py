@@ -13,7 +13,7 @@ from handover.relief import RELIEF_HANDOFF_S
 from handover.topology import Swarm
 
 if TYPE_CHECKING:
-    from agent.agent_process import AgentOptions
+    from agent.agent_options import AgentOptions
 
 START_POLL_S = 0.02  # how often the launcher's start file is looked for
 

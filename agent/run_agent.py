@@ -237,7 +237,8 @@ def _pose_params(args, settings):
 
 
 def run(args: argparse.Namespace) -> int:
-    from agent.agent_process import AgentOptions, AgentProcess
+    from agent.agent_options import AgentOptions
+    from agent.agent_process import AgentProcess
     from agent.frames import VideoSource
     from agent.pose_feed import TelemetryStartError
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-from agent.agent_process import AgentOptions
+from agent.agent_options import AgentOptions
 from agent.relief_handoff import ReliefHandoff, wait_to_join
 from handover.messages import Claim, PeerState
 from handover.relief import RELIEF_HANDOFF_S
