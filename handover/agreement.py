@@ -24,6 +24,7 @@ from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import shapely
 
 from handover.offers import InboundOffer
@@ -80,18 +81,25 @@ class AgreementChecks:
         """Where ``gid`` came from, the first time this agent gives it to a track."""
         self._origins.setdefault(gid, origin)
 
-    def due(self, local_id: int, gid: str | None, x: float, y: float, zone: str | None,
+    def inside(self, xy: np.ndarray) -> list[list[bool]]:
+        """Per ground point ``(N, 2)``, whether it lies in each upstream edge's overlap (one
+        call per edge for the whole frame, not one per vehicle)."""
+        if self._interval_s <= 0 or not self._areas or not len(xy):
+            return [[]] * len(xy)
+        return np.stack([shapely.contains_xy(a, xy[:, 0], xy[:, 1]) for a in self._areas],
+                        axis=1).tolist()
+
+    def due(self, local_id: int, gid: str | None, inside: list[bool], zone: str | None,
             now: float) -> list[str]:
-        """The upstreams a track of ``gid`` at ``(x, y)`` in ``zone`` is checked against
-        now: it stands in their overlap, its ID did not come from them, and it has no check
-        against them yet in ``now``'s window."""
+        """The upstreams a track of ``gid`` in ``zone``, inside the overlaps ``inside`` says
+        (``inside``'s row for it), is checked against now: it stands in their overlap, its ID
+        did not come from them, and it has no check against them yet in ``now``'s window."""
         if self._interval_s <= 0 or gid is None:
             return []
         window, source = math.floor(now / self._interval_s), self._origins[gid].source
-        return [e.source for e, area in zip(self._edges, self._areas)
-                if zone in e.zones and e.source != source
-                and (local_id, e.source, window) not in self._scheduled
-                and shapely.contains_xy(area, x, y)]
+        return [e.source for e, within in zip(self._edges, inside)
+                if within and zone in e.zones and e.source != source
+                and (local_id, e.source, window) not in self._scheduled]
 
     def schedule(self, check: Check, now: float) -> None:
         window = math.floor(now / self._interval_s)

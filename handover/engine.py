@@ -218,6 +218,7 @@ class HandoverEngine:
         inside = self._outgoing.inside(xy)
         # Python floats and lists up front: indexing numpy arrays per vehicle is slow.
         in_areas = np.stack(inside, axis=1).tolist() if inside else [[]] * len(observations)
+        in_overlaps = self._agreement.inside(xy)
         y_rel, segments = where.y_rel.tolist(), where.segment.tolist()
         started: list[int] = []
         for i, (obs, s, d) in enumerate(zip(observations, where.s.tolist(), where.d.tolist())):
@@ -230,7 +231,7 @@ class HandoverEngine:
             if successor is not None:
                 self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
             self._settle_entry(obs, zone, now)
-            self._schedule_checks(obs, s, d, y_rel[i], segments[i], zone, now)
+            self._schedule_checks(obs, s, d, y_rel[i], segments[i], zone, in_overlaps[i], now)
             # An offer needs the vehicle's motion, and one no vehicle could have is a glitch.
             if obs.heading_known and obs.speed <= MAX_SPEED_MPS:
                 track = self._identity.tracks[obs.local_id]
@@ -328,9 +329,10 @@ class HandoverEngine:
         self._entered_from[entry.local_id] = entry.upstreams
 
     def _schedule_checks(self, obs: Observation, s: float, d: float, y_rel: float,
-                         segment: int, zone: str | None, now: float) -> None:
+                         segment: int, zone: str | None, in_overlaps: list[bool],
+                         now: float) -> None:
         gid = self._identity.tracks[obs.local_id].gid
-        for upstream in self._agreement.due(obs.local_id, gid, obs.x, obs.y, zone, now):
+        for upstream in self._agreement.due(obs.local_id, gid, in_overlaps, zone, now):
             known = obs.heading_known
             entry = PendingEntry(
                 obs.local_id, now, s, d, y_rel, segment, (upstream,), obs.x, obs.y, True, zone,

@@ -18,6 +18,12 @@ class Observation:
     moving: bool = True
     heading_known: bool = True  # False on a track's first frame, before any motion estimate
 
+    def moved(self, x: float, y: float, heading: float) -> Observation:
+        """This observation at another place and heading (``dataclasses.replace`` is ~10x
+        slower, and a corrected frame moves every vehicle in view)."""
+        return Observation(self.local_id, x, y, self.speed, heading, self.moving,
+                           self.heading_known)
+
 
 @dataclass(frozen=True)
 class Assignment:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -89,8 +89,10 @@ def _along_road(roads: RoadMap, xy: np.ndarray, heading: np.ndarray):
     """Where each point lies (``Location``), its heading off its road's direction of travel
     (rad, either way along the road), and whether it travels towards increasing ``s``."""
     where = roads.locate(xy, heading, np.ones(len(xy), dtype=bool))
-    tangent = np.array([roads.frame(g).tangent_heading(float(s))
-                        for g, s in zip(where.segment.tolist(), where.s.tolist())])
+    tangent = np.empty(len(xy))
+    for g in np.unique(where.segment).tolist():
+        rows = where.segment == g
+        tangent[rows] = roads.frame(g).tangent_heading(where.s[rows])
     off = np.angle(np.exp(1j * (heading - tangent)))
     forward = np.abs(off) <= math.pi / 2
     off = np.where(forward, off, np.angle(np.exp(1j * (off - math.pi))))
@@ -178,8 +180,7 @@ def apply(roads: RoadMap, correction: PoseCorrection,
             rows = where.segment == g
             if rows.any():
                 xy[rows] = roads.frame(g).to_ground(where.s[rows], where.d[rows] - offset)
-    return [replace(o, x=float(p[0]), y=float(p[1]), heading=float(h))
-            for o, p, h in zip(observations, xy.tolist(), heading.tolist())]
+    return [o.moved(x, y, h) for o, (x, y), h in zip(observations, xy.tolist(), heading.tolist())]
 
 
 class RoadCalibration:
