@@ -30,7 +30,9 @@ class AgentOptions:
     join_at_s: a relief drone's agent stays off the network until this data time
     (``agent.relief_handoff.wait_to_join``).
     stats_every_s: write ``<out>/stats.jsonl`` every this many wall s (``agent.agent_stats``;
-    None: never)."""
+    None: never).
+    roads_only: the detector looks only where the road map has roads, placed in each frame
+    by its pose (``perception.road_regions``; the detector spec's ``view=roads``)."""
 
     speed: float | None = 1.0
     start_at_unix_s: float | None = None
@@ -47,6 +49,7 @@ class AgentOptions:
     clock_probe_s: float = 0.5
     join_at_s: float | None = None
     stats_every_s: float | None = None
+    roads_only: bool = False
 
     def __post_init__(self) -> None:
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):

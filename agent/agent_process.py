@@ -64,6 +64,7 @@ from agent.journal import OutgoingJournal
 from agent.relief_handoff import ReliefHandoff, wait_to_join
 from agent.pose_feed import PoseFeed, PoseState
 from perception.local_stage import LocalStage
+from perception.road_regions import road_area, road_regions
 from agent.telemetry import TelemetryReader
 from handover.camera import NadirCamera, Pose
 from handover.drain import drain_times
@@ -99,6 +100,7 @@ class AgentProcess:
         self.params = swarm.handover
         self._bus_factory = bus_factory
         self._detect = detect
+        self._road_area = road_area(swarm.map) if self.options.roads_only else None
         self._clock = clock
         self._created = clock()
         self._log = log or (lambda line: print(f"{agent_id}: {line}", file=sys.stderr, flush=True))
@@ -292,10 +294,12 @@ class AgentProcess:
         camera = self._stage.camera
         # A stream smaller than the calibrated camera (1080p of a 4K camera): boxes to camera px.
         scale = camera.scale_from(image.shape[1], image.shape[0])
-        # The frame's GSD from this pose's altitude: the detector scales it to its model's.
-        gsd = NadirCamera(camera, pose).gsd_m * scale
-        return self._detect(cv2.cvtColor(image, cv2.COLOR_BGR2RGB),
-                            gsd_m_per_px=gsd).scaled(scale)
+        # The frame's GSD from this pose's altitude: the detector scales it to its model's,
+        # and looks where the pose puts the roads.
+        view = NadirCamera(camera, pose)
+        regions = road_regions(self._road_area, view, (image.shape[1], image.shape[0]))
+        return self._detect(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), gsd_m_per_px=view.gsd_m * scale,
+                            regions=regions).scaled(scale)
 
     def _step(self, now: float, observations: list) -> None:
         inbox: list[InboxItem] = self.bus.receive(now)

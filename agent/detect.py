@@ -121,7 +121,7 @@ def _gsd_rule(args):
 
 
 def _tiles(text: str | None):
-    from perception.onnx_detector import TileGrid
+    from perception.gsd_scale import TileGrid
 
     if text is None:
         return None

@@ -166,10 +166,10 @@ def _frames(swarm, args):
 
     if args.detections:
         try:
-            return DetectionReplay(args.detections, args.frame_times), None
+            return DetectionReplay(args.detections, args.frame_times), None, False
         except FrameSourceError as e:
             raise CliError(str(e)) from e
-    from perception.factory import make_detector  # only the video path needs a detector
+    from perception.factory import looks_at_roads, make_detector  # the video path only
 
     named = detector_spec(swarm, args.id, args.swarm)
     spec = args.detector or named or "bundled"
@@ -180,7 +180,7 @@ def _frames(swarm, args):
     except (ValueError, OSError) as e:
         raise CliError(f"{where} {spec}: {e}") from e
     try:
-        return VideoSource(args.video, frame_times=args.frame_times), detect
+        return VideoSource(args.video, frame_times=args.frame_times), detect, looks_at_roads(spec)
     except FrameSourceError as e:
         raise CliError(str(e)) from e
 
@@ -261,7 +261,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise CliError(str(e)) from e
     bus_factory = _bus_factory(swarm, args)
-    frames, detect = _frames(swarm, args)
+    frames, detect, roads_only = _frames(swarm, args)
+    options = replace(options, roads_only=roads_only)
     telemetry = _telemetry(swarm, args, args.mavlink_key or settings.key_file)
     video_epoch_s = getattr(telemetry, "video_epoch_s", None)
     if args.telemetry_epoch is None and video_epoch_s is not None:

@@ -31,7 +31,8 @@ from perception.bytetrack import ByteTrack, ByteTrackParams
 from perception.detections import Detections
 from perception.factory import BUNDLED_MODEL
 from perception.kinematics import KinematicsEstimator, box_ground_points
-from perception.onnx_detector import DetectorParams, OnnxDetector, TileGrid
+from perception.onnx_detector import DetectorParams, OnnxDetector
+from perception.gsd_scale import TileGrid
 from sim_fleet.render.training_set import TrainingSetConfig, sample_frame
 
 SEED = 4242  # not a training seed

@@ -8,7 +8,10 @@ options after ``;``, the same as ``skyrelay detect``'s flags::
 
 ``classes``: which model classes are which vehicles (``perception.class_map``); ``gsd``: the
 ground sampling distance (m per pixel) the model was trained at; ``names``: a names file
-replacing the model's class names (a path relative to the working directory).
+replacing the model's class names (a path relative to the working directory); ``view``:
+``frame`` (default: the whole frame) or ``roads`` (an agent looks only where its road map
+has roads, ``perception.road_regions``: about half the pixels over a corridor, and nothing
+on a road the map lacks).
 """
 
 from __future__ import annotations
@@ -22,31 +25,39 @@ import numpy as np
 from perception.class_map import ClassMapError, parse_class_map, read_names_file
 from perception.detections import Detections
 from perception.motion_detector import MotionDetector, MotionParams
-from perception.onnx_detector import DetectorParams, OnnxDetector, TileGrid
+from perception.onnx_detector import DetectorParams, OnnxDetector
+from perception.gsd_scale import TileGrid
 
 BUNDLED_MODEL = Path(__file__).resolve().parent / "model" / "vehicles.onnx"
 SPEC_FORMS = "'bundled', 'motion' or 'yolo:PATH.onnx' (ONNX ones with ;classes=...;gsd=...)"
-SPEC_OPTIONS = ("classes", "gsd", "names")
+SPEC_OPTIONS = ("classes", "gsd", "names", "view")
+VIEWS = ("frame", "roads")
 
 
 class Detector(Protocol):
-    def detect(self, frame: np.ndarray, gsd_m_per_px: float | None = None) -> Detections:
-        """Vehicles in one RGB ``(H, W, 3)`` uint8 frame of that GSD (None: unknown)."""
+    def detect(self, frame: np.ndarray, gsd_m_per_px: float | None = None,
+               regions: tuple[tuple[int, int, int, int], ...] | None = None) -> Detections:
+        """Vehicles in one RGB ``(H, W, 3)`` uint8 frame of that GSD (None: unknown), in
+        ``regions`` of it (``perception.road_regions``; None: the whole frame)."""
 
 
 @dataclass(frozen=True)
 class ModelOptions:
-    """What a user says of their model that its file does not: class map, GSD, names."""
+    """What a user says of their model that its file does not: class map, GSD, names, and
+    whether it looks at the roads only."""
 
     class_map: tuple[tuple[str, str], ...] | None = None
     gsd_m_per_px: float | None = None
     names: tuple[str, ...] | None = None
+    roads_only: bool = False
 
     @classmethod
     def parse(cls, classes: str | None = None, gsd: str | float | None = None,
-              names: str | Path | None = None) -> ModelOptions:
+              names: str | Path | None = None, view: str | None = None) -> ModelOptions:
         """From the text of ``--classes``, ``--model-gsd`` and ``--names`` (or the spec's
-        options); ``ValueError`` names a bad one."""
+        options, ``view`` too); ``ValueError`` names a bad one."""
+        if view is not None and view not in VIEWS:
+            raise ValueError(f"detector view must be one of {', '.join(VIEWS)}, got {view!r}")
         class_map = parse_class_map(classes) if classes is not None else None
         try:
             gsd_value = float(gsd) if gsd is not None else None
@@ -54,7 +65,8 @@ class ModelOptions:
             raise ValueError(f"model gsd must be metres per pixel such as 0.05, got "
                              f"{gsd!r}") from e
         return cls(class_map, gsd_value,
-                   read_names_file(Path(names)) if names is not None else None)
+                   read_names_file(Path(names)) if names is not None else None,
+                   view == "roads")
 
 
 def split_spec(spec: str) -> tuple[str, str, ModelOptions]:
@@ -71,7 +83,13 @@ def split_spec(spec: str) -> tuple[str, str, ModelOptions]:
     if options and kind == "motion":
         raise ValueError(f"detector spec {spec!r}: the motion detector takes no options")
     return kind, path.strip(), ModelOptions.parse(found.get("classes"), found.get("gsd"),
-                                                  found.get("names"))
+                                                  found.get("names"), found.get("view"))
+
+
+def looks_at_roads(spec: str) -> bool:
+    """Whether a (valid) detector spec says ``view=roads``: its caller then passes the
+    regions of its roads to ``detect`` (``perception.road_regions``)."""
+    return split_spec(spec)[2].roads_only
 
 
 def make_detector(spec: str, *, conf_threshold: float = 0.25, tiles: TileGrid | None = None,

@@ -8,6 +8,9 @@ the user's), the frame is scaled by ``frame_gsd / model_gsd`` (a coarser frame o
 as the model needs: ``plan_scale``); when the scaled frame is larger than the model takes in
 one run, it is cut into overlapping tiles, each of which reaches the model at that scale.
 
+``TileGrid`` is the fixed alternative for a frame whose GSD nobody knows: ``columns x rows``
+slices, whatever the vehicles' size.
+
 ``estimate_gsd`` reads a frame's GSD off the vehicles a first pass found, for a bare image
 whose GSD nobody knows: the median vehicle is taken to be a car of
 ``MEDIAN_VEHICLE_LENGTH_M``.
@@ -81,6 +84,23 @@ def plan_scale(frame_wh: tuple[int, int], frame_gsd: float, model_gsd: float,
                                     f"{target:.3g} m/px")
 
 
+def within_regions(plan: ScalePlan, regions: tuple[tuple[int, int, int, int], ...],
+                   frame_gsd: float, input_hw: tuple[int, int] | None,
+                   max_input_px: int) -> ScalePlan:
+    """``plan``'s scale on ``regions`` of the frame only (``perception.road_regions``):
+    each region in as many tiles as it needs at that scale, in frame pixels."""
+    if input_hw is None:
+        tile_w = tile_h = max_input_px / plan.scale
+    else:
+        tile_h, tile_w = input_hw[0] / plan.scale, input_hw[1] / plan.scale
+    overlap = math.ceil(TILE_OVERLAP_M / frame_gsd)
+    slices = tuple((rx0 + x0, ry0 + y0, rx0 + x1, ry0 + y1)
+                   for rx0, ry0, rx1, ry1 in regions
+                   for y0, y1 in _spans(ry1 - ry0, tile_h, overlap)
+                   for x0, x1 in _spans(rx1 - rx0, tile_w, overlap))
+    return ScalePlan(plan.scale, slices, f"{plan.reason}; {len(regions)} road regions")
+
+
 def _spans(length: int, tile: float, overlap: int) -> list[tuple[int, int]]:
     """Spans of at most ``tile`` px covering ``length``, neighbours sharing ``overlap`` px
     (less when the tile is too small for that)."""
@@ -89,5 +109,38 @@ def _spans(length: int, tile: float, overlap: int) -> list[tuple[int, int]]:
         return [(0, length)]
     overlap = min(overlap, size // 2)
     count = math.ceil((length - overlap) / (size - overlap))
+    starts = [round(i * (length - size) / (count - 1)) for i in range(count)]
+    return [(s, s + size) for s in starts]
+
+
+@dataclass(frozen=True)
+class TileGrid:
+    """``columns x rows`` slices of the frame overlapping by ``overlap_px`` frame pixels
+    (choose it above the longest vehicle, so each is whole in some slice)."""
+
+    columns: int = 2
+    rows: int = 2
+    overlap_px: int = 256
+
+    def __post_init__(self) -> None:
+        for name in ("columns", "rows"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and 1 <= value <= 16):
+                raise ValueError(f"tile grid {name} must be an int in 1..16, got {value!r}")
+        if isinstance(self.overlap_px, bool) or not (
+                isinstance(self.overlap_px, int) and self.overlap_px >= 0):
+            raise ValueError(f"tile grid overlap_px must be an int >= 0, got {self.overlap_px!r}")
+
+    def slices(self, width: int, height: int) -> list[tuple[int, int, int, int]]:
+        """Slices ``(x0, y0, x1, y1)`` covering a ``width x height`` frame."""
+        xs = _even_spans(width, self.columns, self.overlap_px)
+        ys = _even_spans(height, self.rows, self.overlap_px)
+        return [(x0, y0, x1, y1) for y0, y1 in ys for x0, x1 in xs]
+
+
+def _even_spans(length: int, count: int, overlap: int) -> list[tuple[int, int]]:
+    size = min(length, math.ceil((length + (count - 1) * overlap) / count))
+    if count == 1:
+        return [(0, length)]
     starts = [round(i * (length - size) / (count - 1)) for i in range(count)]
     return [(s, s + size) for s in starts]

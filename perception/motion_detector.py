@@ -128,8 +128,11 @@ class MotionDetector:
         self._frames = 0
 
     def detect(self, frame: np.ndarray, warp_from_previous: np.ndarray | None = None, *,
-               gsd_m_per_px: float | None = None) -> Detections:
-        del gsd_m_per_px  # a moving blob has no trained size: every scale is the same
+               gsd_m_per_px: float | None = None,
+               regions: tuple[tuple[int, int, int, int], ...] | None = None) -> Detections:
+        # A moving blob has no trained size: every scale is the same. The background is
+        # learnt and registered on the whole frame, so ``regions`` would save nothing.
+        del gsd_m_per_px, regions
         check_frame(frame)
         h, w = frame.shape[:2]
         if self._size != (w, h):

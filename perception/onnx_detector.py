@@ -42,7 +42,8 @@ import onnxruntime as ort
 
 from perception.class_map import vehicle_columns
 from perception.detections import Detections
-from perception.gsd_scale import ScalePlan, check_gsd, estimate_gsd, plan_scale
+from perception.gsd_scale import (
+    ScalePlan, TileGrid, check_gsd, estimate_gsd, plan_scale, within_regions)
 from perception.yolo_decode import (
     COCO80_NAMES,
     contained_in_other,
@@ -81,39 +82,6 @@ class ModelError(ValueError):
 
 class FrameError(ValueError):
     """The frame is not an image the detector can read."""
-
-
-@dataclass(frozen=True)
-class TileGrid:
-    """``columns x rows`` slices of the frame overlapping by ``overlap_px`` frame pixels
-    (choose it above the longest vehicle, so each is whole in some slice)."""
-
-    columns: int = 2
-    rows: int = 2
-    overlap_px: int = 256
-
-    def __post_init__(self) -> None:
-        for name in ("columns", "rows"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and 1 <= value <= 16):
-                raise ValueError(f"tile grid {name} must be an int in 1..16, got {value!r}")
-        if isinstance(self.overlap_px, bool) or not (
-                isinstance(self.overlap_px, int) and self.overlap_px >= 0):
-            raise ValueError(f"tile grid overlap_px must be an int >= 0, got {self.overlap_px!r}")
-
-    def slices(self, width: int, height: int) -> list[tuple[int, int, int, int]]:
-        """Slices ``(x0, y0, x1, y1)`` covering a ``width x height`` frame."""
-        xs = _spans(width, self.columns, self.overlap_px)
-        ys = _spans(height, self.rows, self.overlap_px)
-        return [(x0, y0, x1, y1) for y0, y1 in ys for x0, x1 in xs]
-
-
-def _spans(length: int, count: int, overlap: int) -> list[tuple[int, int]]:
-    size = min(length, math.ceil((length + (count - 1) * overlap) / count))
-    if count == 1:
-        return [(0, length)]
-    starts = [round(i * (length - size) / (count - 1)) for i in range(count)]
-    return [(s, s + size) for s in starts]
 
 
 @dataclass(frozen=True)
@@ -295,9 +263,12 @@ class OnnxDetector:
                              f"[fine, coarse] m per pixel ({e})") from e
         return hi
 
-    def detect(self, frame: np.ndarray, gsd_m_per_px: float | None = None) -> Detections:
+    def detect(self, frame: np.ndarray, gsd_m_per_px: float | None = None,
+               regions: tuple[tuple[int, int, int, int], ...] | None = None) -> Detections:
         """Vehicles in an RGB ``(H, W, 3)`` uint8 frame whose GSD (m per pixel) is
-        ``gsd_m_per_px`` (None: unknown)."""
+        ``gsd_m_per_px`` (None: unknown), looked for in ``regions`` only (``(x0, y0, x1,
+        y1)`` frame pixels, ``perception.road_regions``; None: the whole frame), which
+        takes a known GSD."""
         check_frame(frame)
         check_gsd("frame gsd_m_per_px", gsd_m_per_px)
         h, w = frame.shape[:2]
@@ -308,6 +279,8 @@ class OnnxDetector:
                 self._held_gsd = held = gsd_m_per_px
             plan = plan_scale((w, h), held, model_gsd, self.input_hw, p.max_input_px, "given",
                               self.coarsest_gsd_m_per_px)
+            if regions is not None:
+                plan = within_regions(plan, regions, held, self.input_hw, p.max_input_px)
             detections = self._detect_planned(frame, plan)
         elif model_gsd is not None and p.auto_gsd and p.tiles is None:
             plan, detections = self._detect_probing(frame, model_gsd)
@@ -370,7 +343,8 @@ class OnnxDetector:
     def _detect_planned(self, frame: np.ndarray, plan: ScalePlan) -> Detections:
         h, w = frame.shape[:2]
         scale = plan.scale or None  # 0: each tile fills the input (legacy tiles)
-        parts = []
+        parts = [(np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=np.int64),
+                  np.zeros(0, dtype=bool))]  # no slice at all: no road in view
         for x0, y0, x1, y1 in plan.slices:
             xyxy, scores, ids = self._run(frame[y0:y1, x0:x1], scale)
             # Cut: touching a slice edge that is not a frame edge.

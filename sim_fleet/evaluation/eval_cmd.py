@@ -129,7 +129,10 @@ def run(args: argparse.Namespace) -> int:
                  + (len(world.outputs) if detect else 0))
     detections = None
     if detect is not None:
-        detections = _detect_rendered(world, detect, args.render_size, progress)
+        from perception.factory import looks_at_roads
+
+        detections = _detect_rendered(world, detect, args.render_size,
+                                      looks_at_roads(args.detector), progress)
     workers = args.workers or available_workers()
     results = evaluate(world, methods, progress=progress.step, detections=detections,
                        workers=workers)
@@ -184,13 +187,14 @@ def _frames_detector(args: argparse.Namespace):
         raise CliError(f"--detector {args.detector}: {error}") from None
 
 
-def _detect_rendered(world, detect, size: tuple[int, int], progress: _Progress) -> dict:
+def _detect_rendered(world, detect, size: tuple[int, int], roads_only: bool,
+                     progress: _Progress) -> dict:
     from sim_fleet.render.frame_detections import rendered_detections
 
     detections = {}
     for agent in sorted(world.outputs):
         progress.step(f"frames of {agent}: render, detect ({len(world.frame_times)} frames)")
-        detections[agent] = rendered_detections(world, agent, detect, size)
+        detections[agent] = rendered_detections(world, agent, detect, size, roads_only)
     return detections
 
 

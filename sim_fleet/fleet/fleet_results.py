@@ -67,10 +67,13 @@ def frames_detections(fleet: Fleet, on_frame: Callable[[int], None] | None = Non
     if c.mode != "frames":
         return None
 
-    from sim_fleet.render.frame_detections import camera_gsds
+    from perception.factory import looks_at_roads
+    from sim_fleet.render.frame_detections import camera_gsds, frame_regions
 
+    roads_only = looks_at_roads(c.detector)  # as each agent reads the same spec
     jobs = [(fleet.video(a), fleet.world.outputs[a].camera, camera_gsds(fleet.world, a),
-             c.detector, max(c.render_size), c.detector_threads, on_frame)
+             frame_regions(fleet.world, a, c.render_size, roads_only), c.detector,
+             max(c.render_size), c.detector_threads, on_frame)
             for a in fleet.agents]
     # A thread per core: each drone's video is independent, ONNX Runtime and OpenCV release
     # the GIL, and each session has the agents' thread count, so the numbers are theirs.
@@ -79,14 +82,14 @@ def frames_detections(fleet: Fleet, on_frame: Callable[[int], None] | None = Non
         return dict(zip(fleet.agents, pool.map(_video_detections, *zip(*jobs))))
 
 
-def _video_detections(video: Path, camera: CameraSpec, gsds: list[float], spec: str,
-                      input_px: int, threads: int,
+def _video_detections(video: Path, camera: CameraSpec, gsds: list[float],
+                      regions: list, spec: str, input_px: int, threads: int,
                       on_frame: Callable[[int], None] | None) -> MotTable:
     from perception.factory import make_detector
     from sim_fleet.render.frame_detections import video_detections
 
     detector = make_detector(spec, input_size_px=input_px, threads=threads)
-    return video_detections(video, detector.detect, camera, gsds, on_frame)
+    return video_detections(video, detector.detect, camera, gsds, regions, on_frame)
 
 
 def gather(fleet: Fleet) -> FleetOutput:

@@ -6,7 +6,8 @@ import pytest
 
 from perception.factory import make_detector
 from perception.motion_detector import MotionDetector
-from perception.onnx_detector import ModelError, OnnxDetector, TileGrid
+from perception.onnx_detector import ModelError, OnnxDetector
+from perception.gsd_scale import TileGrid
 
 
 def test_specs_build_their_detectors(tmp_path):
