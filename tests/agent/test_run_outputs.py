@@ -20,6 +20,9 @@ import shapely.geometry
 from skyrelay.cli import main as cli
 
 DURATION_S = 6.0
+# 3 s of wall time: the live export (a process that must import Zenoh and subscribe once the
+# swarm file appears) missed the whole of a 1.5 s run (at 4x) under a load average of 10.
+SPEED = 2
 LIVE_WAIT_S = 60.0  # for the fleet's swarm file to appear
 
 
@@ -37,8 +40,9 @@ def run(tmp_path_factory):
 
     thread = threading.Thread(target=listen, daemon=True)
     thread.start()
-    code = cli(["fleet", "--scenario", "merge", "--duration", str(DURATION_S), "--speed", "4",
-                "--work", str(work), "--no-monitor", "--video", str(work / "out.mp4")])
+    code = cli(["fleet", "--scenario", "merge", "--duration", str(DURATION_S),
+                "--speed", str(SPEED), "--work", str(work), "--no-monitor",
+                "--video", str(work / "out.mp4")])
     thread.join(timeout=LIVE_WAIT_S)
     assert code == 0
     return work, live
