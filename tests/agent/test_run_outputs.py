@@ -20,10 +20,11 @@ import shapely.geometry
 from skyrelay.cli import main as cli
 
 DURATION_S = 6.0
-# 3 s of wall time: the live export (a process that must import Zenoh and subscribe once the
-# swarm file appears) missed the whole of a 1.5 s run (at 4x) under a load average of 10.
+# 3 s of wall time for the live export to hear, from when the agents are ready (the
+# launcher's start file): started on the swarm file, its 15 s were over before three agents
+# under a load average of 10 were ready.
 SPEED = 2
-LIVE_WAIT_S = 60.0  # for the fleet's swarm file to appear
+LIVE_WAIT_S = 120.0  # for the fleet's agents to be ready
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +34,7 @@ def run(tmp_path_factory):
 
     def listen():
         deadline = time.monotonic() + LIVE_WAIT_S
-        while not (work / "swarm.toml").exists() and time.monotonic() < deadline:
+        while not (work / "start").exists() and time.monotonic() < deadline:
             time.sleep(0.05)
         live["code"] = cli(["export", "--live", "--swarm", str(work / "swarm.toml"),
                             "--duration", "15", "--out", str(work / "live")])
