@@ -17,6 +17,7 @@ from agent.monitor import Monitor, start_web_map
 from agent.web_map import WebMap, parse_web_address, swarm_geometry
 from handover.messages import Claim, PeerState, TelemetryHealth, TrackState, TrackUpdate
 from handover.swarm_file import parse_swarm
+from swarm_maps import corridor_with_an_unbounded_road
 
 SWARM_3 = Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml"
 
@@ -128,15 +129,7 @@ def test_without_roads_the_time_space_distance_is_the_distance_travelled():
 
 
 def test_the_geometry_leaves_out_unbounded_roads():
-    mapping = tomllib.loads(SWARM_3.read_text())
-    road = mapping.pop("road")
-    mapping["roads"] = [{"id": "main", **road},
-                        {"id": "frame", "centreline": [[0, 50], [10, 50]], "width_m": 5.0,
-                         "bounded": False}]
-    for zone in mapping["zones"]:
-        zone["road"] = "main"
-    mapping["zones"].append({"id": "anywhere", "side": 0, "direction": 1, "road": "frame"})
-    geometry = swarm_geometry(parse_swarm(mapping))
+    geometry = swarm_geometry(corridor_with_an_unbounded_road())
     assert [r["id"] for r in geometry["roads"]] == ["main"]
     assert [f["drone"] for f in geometry["footprints"]] == ["uav1", "uav2", "uav3"]
     assert sorted(o["edge"] for o in geometry["overlaps"]) == [

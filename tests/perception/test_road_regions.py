@@ -3,21 +3,17 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agent.config import load_swarm_file
 from handover.camera import NadirCamera
-from handover.swarm_file import parse_swarm
 from perception.factory import looks_at_roads, split_spec
 from perception.gsd_scale import ScalePlan, within_regions
 from perception.road_regions import SLABS, road_area, road_regions
-
-SWARM_3 = Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml"
+from swarm_maps import SWARM_3, corridor_with_an_unbounded_road
 FRAME = (1280, 720)
 
 
@@ -72,15 +68,7 @@ def test_no_road_in_view_means_nothing_to_look_at_and_an_unbounded_map_the_whole
     agent = swarm.agents["uav2"]
     away = NadirCamera(agent.camera, replace(agent.pose, y=agent.pose.y + 400.0))
     assert road_regions(road_area(swarm.map), away, FRAME) == ()
-    mapping = tomllib.loads(SWARM_3.read_text())
-    road = mapping.pop("road")
-    mapping["roads"] = [{"id": "main", **road},
-                        {"id": "frame", "centreline": [[0, 50], [10, 50]], "width_m": 5.0,
-                         "bounded": False}]
-    for zone in mapping["zones"]:
-        zone["road"] = "main"
-    mapping["zones"].append({"id": "anywhere", "side": 0, "direction": 1, "road": "frame"})
-    assert road_area(parse_swarm(mapping).map) is None
+    assert road_area(corridor_with_an_unbounded_road().map) is None
     assert road_regions(None, NadirCamera(agent.camera, agent.pose), FRAME) is None
 
 
