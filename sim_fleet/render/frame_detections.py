@@ -7,9 +7,9 @@ So ``--mode frames`` feeds the same local stage and handover methods as ``--mode
 only where the boxes come from differs. Frames may be smaller than the camera (4K is costly to
 render and to detect on 2 cores): boxes are scaled up by ``CameraSpec.scale_from``. Each
 frame's GSD comes from its drone's pose, as an agent's comes from its telemetry, so the
-detector sees vehicles at its model's scale (``perception.gsd_scale``), and its believed pose
-(what its telemetry reports) says where in the frame the roads are, as an agent's does
-(``perception.road_regions``).
+detector sees vehicles at its model's scale (``perception.gsd_scale``); that GSD, and where in
+the frame the roads are (``perception.road_regions``), come from its believed pose (what its
+telemetry reports), as an agent's do.
 """
 
 from __future__ import annotations
@@ -31,8 +31,10 @@ Detect = Callable[..., Detections]
 
 
 def camera_gsds(world: World, agent: str) -> list[float]:
-    """The GSD of each of the drone's frames at the camera's resolution (m per pixel)."""
-    spec, poses = world.outputs[agent].camera, world.poses[agent]
+    """The GSD of each of the drone's frames at the camera's resolution (m per pixel), from
+    the altitude its telemetry reports (its believed pose), as its agent has it: a barometer
+    a metre off moves a fleet video's input size, and with it the detections."""
+    spec, poses = world.outputs[agent].camera, world.believed_poses[agent]
     return [NadirCamera(spec, poses.pose(k)).gsd_m for k in range(len(world.frame_times))]
 
 

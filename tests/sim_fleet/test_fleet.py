@@ -162,9 +162,9 @@ def test_in_frames_mode_the_agents_detect_their_videos_as_the_in_process_run(tmp
     # Rendered MP4 per drone -> each agent's own ONNX detector -> ByteTrack -> handover over
     # Zenoh, against the same videos detected in process. Half real time leaves the agents'
     # detectors (one thread each) room on two cores.
-    # Exact poses: with the default errors this run's parity is 0.5 (docs/poses.md: not
-    # the alignment, whose estimates are data-time checkpoints; the cause is not found).
-    world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3, pose_error=EXACT)
+    # The default pose errors: the in-process run scales each frame by the GSD of the
+    # altitude the telemetry reports, as the agents do (from the true one, parity was 0.5).
+    world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3)
     report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5, mode="frames"))
     assert report["settings"]["mode"] == "frames" and report["settings"]["detector"] == "bundled"
     frames = round(world_config.duration_s * FRAME_RATE_HZ)
