@@ -164,9 +164,13 @@ def test_in_frames_mode_the_agents_detect_their_videos_as_the_in_process_run(tmp
     # detectors (one thread each) room on two cores.
     # The default pose errors: the in-process run scales each frame by the GSD of the
     # altitude the telemetry reports, as the agents do (from the true one, parity was 0.5).
+    # On the roads only (view=roads): each agent places them by its telemetry, the
+    # in-process run by the same believed poses.
     world_config = WorldConfig(scenario="overtaking", duration_s=10.0, seed=3)
-    report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5, mode="frames"))
-    assert report["settings"]["mode"] == "frames" and report["settings"]["detector"] == "bundled"
+    report = run_fleet(world_config, FleetConfig(tmp_path, speed=0.5, mode="frames",
+                                                 detector="bundled;view=roads"))
+    assert report["settings"]["mode"] == "frames"
+    assert report["settings"]["detector"] == "bundled;view=roads"
     frames = round(world_config.duration_s * FRAME_RATE_HZ)
     for agent, summary in report["fleet"]["agents"].items():
         assert summary["frames"] == frames, agent
