@@ -41,6 +41,13 @@ if TYPE_CHECKING:  # the engine imports this module
 WINDOW_S = 120.0  # observations kept for the estimates (the GNSS bias wanders over minutes)
 SAMPLE_EVERY_S = 0.5  # one sample per track and half data second: a queue does not outvote a road
 ESTIMATE_EVERY_S = 2.0
+# From one sample step after its first sample to its next regular estimate a drone also
+# estimates every sample step (the vehicles in view when it starts are handed over before
+# a 2 s estimate would come), with deadbands this many times wider: a few vehicles' first
+# headings are noisy (exact poses gave up to 0.4 degrees there).
+FIRST_ESTIMATES_EVERY_S = SAMPLE_EVERY_S
+FIRST_ESTIMATES_DEADBAND = 4.0
+MIN_DISPLACEMENT_M = 3.0  # an early estimate's heading: over a way this long
 MAX_SAMPLES = 20_000  # bounded state: the oldest go first
 # Distinct vehicles behind an estimate (per stream for the lateral one): one odd one is outvoted.
 MIN_VEHICLES = 3
@@ -53,6 +60,10 @@ MIN_GAP_M = 1.0
 MAX_GAP_M = 5.0
 YAW_DEADBAND_RAD = math.radians(0.3)  # 0.5 m at 100 m from the drone
 LATERAL_DEADBAND_M = 0.5
+# An entry's heading further than this off its zone's direction of travel contradicts its
+# zone, which its position decided: on a drone whose compass is off, it is the noise
+# (``RoadCalibration.entry_heading``).
+ZONE_HEADING_MAX_OFF_RAD = math.radians(45.0)
 
 
 @dataclass(frozen=True)
@@ -110,10 +121,11 @@ def rotate(xy: np.ndarray, heading: np.ndarray, angle: float,
 
 def estimate_correction(roads: RoadMap, pivot: tuple[float, float], vehicle: np.ndarray,
                         xy: np.ndarray, heading: np.ndarray,
-                        two_way: dict[int, int]) -> PoseCorrection:
+                        two_way: dict[int, int], deadband: float = 1.0) -> PoseCorrection:
     """The correction of moving vehicles' samples (``vehicle`` ids, ground ``xy``, measured
     ``heading``): the median heading off the road, then each two-way road's centreline as
-    its two streams put it; each part zero without enough evidence or under its deadband."""
+    its two streams put it; each part zero without enough evidence or under its deadband
+    (``deadband`` times the usual one)."""
     yaw = 0.0
     if len(xy):
         where, off, _ = _along_road(roads, xy, heading)
@@ -122,7 +134,7 @@ def estimate_correction(roads: RoadMap, pivot: tuple[float, float], vehicle: np.
                             if roads.is_motion_frame(g)])
         if len(np.unique(vehicle[along])) >= MIN_VEHICLES:
             median = float(np.median(off[along]))
-            yaw = median if abs(median) >= YAW_DEADBAND_RAD else 0.0
+            yaw = median if abs(median) >= deadband * YAW_DEADBAND_RAD else 0.0
     lateral = {}
     if two_way and len(xy):
         xy, heading = rotate(xy, heading, -yaw, pivot)
@@ -135,7 +147,7 @@ def estimate_correction(roads: RoadMap, pivot: tuple[float, float], vehicle: np.
             inner_right, inner_left = _inner_lane(right, 1.0), _inner_lane(left, -1.0)
             centre = (inner_left + inner_right) / 2.0
             if MIN_GAP_M <= inner_left - inner_right <= MAX_GAP_M \
-                    and abs(centre) >= LATERAL_DEADBAND_M:
+                    and abs(centre) >= deadband * LATERAL_DEADBAND_M:
                 lateral[g] = centre
     return PoseCorrection(yaw, pivot, lateral)
 
@@ -195,6 +207,8 @@ class RoadCalibration:
         self._samples: deque[tuple[float, int, float, float, float]] = deque(maxlen=MAX_SAMPLES)
         self._sampled: dict[int, int] = {}  # local id -> the data second of its last sample
         self._estimated_k: int | None = None
+        self._early_k: int | None = None
+        self._first_sample_t: float | None = None
         self.correction = PoseCorrection(0.0, pivot, {})
         self.moved_at = -math.inf  # data time the correction last moved past a deadband
         self._moved_from = self.correction
@@ -208,22 +222,64 @@ class RoadCalibration:
             if ok and self._sampled.get(o.local_id) != second:
                 self._sampled[o.local_id] = second
                 self._samples.append((now, o.local_id, o.x, o.y, o.heading))
-        k = math.floor(now / ESTIMATE_EVERY_S)
+                if self._first_sample_t is None:
+                    self._first_sample_t = now
+        k, early = math.floor(now / ESTIMATE_EVERY_S), math.floor(now / FIRST_ESTIMATES_EVERY_S)
+        first = self._first_sample_t
         if k != self._estimated_k:
-            self._estimated_k = k
+            self._estimated_k, self._early_k = k, early
             self._estimate(now)
+        elif (first is not None and now >= first + FIRST_ESTIMATES_EVERY_S
+              and k == math.floor(first / ESTIMATE_EVERY_S) and early != self._early_k):
+            self._early_k = early  # before the first regular estimate with samples
+            self._estimate(now, early=True)
         return apply(self._roads, self.correction, observations, trusted)
 
-    def _estimate(self, now: float) -> None:
+    def entry_heading(self, zone: str | None, segment: int, s: float,
+                      heading: float | None) -> float | None:
+        """``heading`` of an entry of ``zone`` at ``s`` on road ``segment``, or None (the
+        direction gate left to the zone, as for a heading never estimated) where it
+        contradicts the zone on a drone whose roads show its compass off by more than the
+        early estimates' deadband: a compass that is off also jitters, and the first frames
+        of a crawling vehicle then read 3-13 m/s, any way. With exact poses no drone's
+        compass reads off, and entries keep their headings."""
+        roads = self._roads
+        if (heading is None or not zone or abs(self.correction.yaw)
+                < FIRST_ESTIMATES_DEADBAND * YAW_DEADBAND_RAD
+                or roads.segment_index(zone) != segment or roads.is_motion_frame(segment)):
+            return heading
+        direction = roads.zones.direction_of(zone)
+        travel = roads.frame(segment).tangent_heading(s) + (0.0 if direction > 0 else math.pi)
+        fits = math.cos(heading - travel) >= math.cos(ZONE_HEADING_MAX_OFF_RAD)
+        return heading if fits else None
+
+    def _estimate(self, now: float, early: bool = False) -> None:
         while self._samples and self._samples[0][0] < now - WINDOW_S:
             self._samples.popleft()
         oldest = math.floor((now - WINDOW_S) / SAMPLE_EVERY_S)
         self._sampled = {i: s for i, s in self._sampled.items() if s >= oldest}
         rows = np.array(self._samples, dtype=float).reshape(-1, 5)
+        if early:
+            rows = _displacement_headings(rows)
         self.correction = estimate_correction(self._roads, self._pivot, rows[:, 1], rows[:, 2:4],
-                                              rows[:, 4], self._two_way)
+                                              rows[:, 4], self._two_way,
+                                              FIRST_ESTIMATES_DEADBAND if early else 1.0)
         if moved(self._moved_from, self.correction):
             self.moved_at, self._moved_from = now, self.correction
+
+
+def _displacement_headings(rows: np.ndarray) -> np.ndarray:
+    """Sample ``rows`` (t, vehicle, x, y, heading) of the vehicles sampled twice, each
+    heading that of its vehicle's way from its first sample to its last, when it went
+    ``MIN_DISPLACEMENT_M``: a track's first frames' own headings are noise (with exact poses
+    a queue's gave 1.5 degrees of yaw at 0.6 s)."""
+    out = []
+    for v in np.unique(rows[:, 1]):
+        mine = rows[rows[:, 1] == v]
+        dx, dy = mine[-1, 2:4] - mine[0, 2:4]
+        if len(mine) >= 2 and math.hypot(dx, dy) >= MIN_DISPLACEMENT_M:
+            out.append(np.column_stack([mine[:, :4], np.full(len(mine), math.atan2(dy, dx))]))
+    return np.vstack(out) if out else rows[:0]
 
 
 def moved(before: PoseCorrection, after: PoseCorrection) -> bool:
