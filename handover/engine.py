@@ -309,9 +309,8 @@ class HandoverEngine:
         if obs.heading_known:
             entry.speed = obs.speed
             entry.heading = obs.heading if self._heading_trusted(obs) else None
-            if self._calibration is not None:  # a heading that contradicts its zone
-                entry.heading = self._calibration.entry_heading(entry.zone, entry.segment,
-                                                                entry.s, entry.heading)
+            if self._calibration is not None:  # a heading that contradicts its zone goes
+                entry.heading = self._calibration.entry_heading(entry)
         if entry.heading is not None and not entry.narrowed:
             self._narrow(entry)
 

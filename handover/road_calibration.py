@@ -36,6 +36,7 @@ from handover.messages import MAX_SPEED_MPS
 from handover.road_network import RoadMap
 
 if TYPE_CHECKING:  # the engine imports this module
+    from handover.pending_entry import PendingEntry
     from handover.records import Observation
 
 WINDOW_S = 120.0  # observations kept for the estimates (the GNSS bias wanders over minutes)
@@ -235,15 +236,15 @@ class RoadCalibration:
             self._estimate(now, early=True)
         return apply(self._roads, self.correction, observations, trusted)
 
-    def entry_heading(self, zone: str | None, segment: int, s: float,
-                      heading: float | None) -> float | None:
-        """``heading`` of an entry of ``zone`` at ``s`` on road ``segment``, or None (the
-        direction gate left to the zone, as for a heading never estimated) where it
-        contradicts the zone on a drone whose roads show its compass off by more than the
-        early estimates' deadband: a compass that is off also jitters, and the first frames
-        of a crawling vehicle then read 3-13 m/s, any way. With exact poses no drone's
-        compass reads off, and entries keep their headings."""
-        roads = self._roads
+    def entry_heading(self, entry: PendingEntry) -> float | None:
+        """The heading of ``entry``, or None (the direction gate left to the zone, as for a
+        heading never estimated) where it contradicts the entry's zone on a drone whose
+        roads show its compass off by more than the early estimates' deadband: a compass
+        that is off also jitters, and the first frames of a crawling vehicle then read 3-13
+        m/s, any way. With exact poses no drone's compass reads off that far, and entries
+        keep their headings."""
+        roads, zone, segment, s, heading = (self._roads, entry.zone, entry.segment, entry.s,
+                                            entry.heading)
         if (heading is None or not zone or abs(self.correction.yaw)
                 < FIRST_ESTIMATES_DEADBAND * YAW_DEADBAND_RAD
                 or roads.segment_index(zone) != segment or roads.is_motion_frame(segment)):

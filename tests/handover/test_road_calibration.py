@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from handover.road import RoadFrame
-from handover.road_calibration import estimate_correction, rotate, two_way_segments
+from handover.pending_entry import PendingEntry
+from handover.records import Observation
+from handover.road_calibration import (PoseCorrection, RoadCalibration, estimate_correction,
+                                       rotate, two_way_segments)
 from handover.road_network import RoadMap, RoadNetwork
 from handover.zones import Zone, ZoneSet
 
@@ -97,3 +100,68 @@ def test_a_one_way_road_has_no_two_way_segment():
     assert two_way_segments(one_way) == {}
     assert two_way_segments(swarm().map) == {0: 1}  # the corridor: eastbound on the right
 
+
+
+def frames(yaw_deg: float, shift: tuple[float, float], heading_noise_deg: float, seed: int):
+    """Per 0.1 s frame (0 to 2.5 s) the observations of 12 vehicles driving at 10 m/s in
+    both directions across the footprint, as a drone off by ``yaw_deg`` and ``shift``
+    measures them, each frame's heading with ``heading_noise_deg`` of white noise (a
+    track's first frames)."""
+    rng = np.random.default_rng(seed)
+    starts = [(170.0 + 15.0 * v, EAST_LANES[v % 2], 0.0) for v in range(6)]
+    starts += [(330.0 - 15.0 * v, WEST_LANES[v % 2], math.pi) for v in range(6)]
+    out = []
+    for k in range(26):
+        t = 0.1 * k
+        xy = np.array([(x + 10.0 * t * math.cos(h), y) for x, y, h in starts])
+        heading = np.array([h for _, _, h in starts])
+        seen_xy, seen_h = measured(xy, heading, math.radians(yaw_deg), shift)
+        seen_h = seen_h + rng.normal(0.0, math.radians(heading_noise_deg), len(seen_h))
+        out.append((t, [Observation(v, float(p[0]), float(p[1]), 10.0, float(h),
+                                    heading_known=k > 0)
+                        for v, (p, h) in enumerate(zip(seen_xy, seen_h))]))
+    return out
+
+
+def corrections(yaw_deg, shift, heading_noise_deg, seed=0) -> dict[float, PoseCorrection]:
+    calibration = RoadCalibration(swarm().map, PIVOT, heading_min_speed_mps=3.0)
+    seen = {}
+    for t, observations in frames(yaw_deg, shift, heading_noise_deg, seed):
+        calibration.correct(observations, t)
+        seen[round(t, 1)] = calibration.correction
+    return seen
+
+
+def test_a_clear_error_is_corrected_before_the_first_regular_estimate():
+    # Vehicles in view from the first frame: before, nothing was corrected until 2 s.
+    seen = corrections(2.5, (0.0, 2.5), heading_noise_deg=5.0)
+    assert seen[0.5].yaw == 0.0  # a single sample per vehicle: no evidence yet
+    early = seen[0.6]  # its way over 0.5 s, not its first frames' noisy headings
+    assert math.degrees(early.yaw) == pytest.approx(2.5, abs=0.3)
+    assert early.lateral[0] == pytest.approx(2.5, abs=0.3)
+    assert seen[2.0].moves  # the regular estimate, from the frames' own headings
+
+
+def test_early_estimates_leave_exact_poses_and_small_errors_alone():
+    # Noisy first headings moved exact poses up to 1.5 degrees before the early estimates
+    # looked at each vehicle's way; an error within 4 deadbands waits for the regular one.
+    for yaw_deg in (0.0, 0.8):
+        seen = corrections(yaw_deg, (0.0, 0.0), heading_noise_deg=10.0, seed=1)
+        assert all(not seen[t].moves for t in seen if t < 2.0)
+
+
+def test_a_heading_against_its_zone_is_dropped_where_the_compass_reads_off():
+    calibration = RoadCalibration(swarm().map, PIVOT, heading_min_speed_mps=3.0)
+    crosswise, along = math.radians(70.0), math.radians(10.0)
+
+    def heading(zone, value):
+        entry = PendingEntry(1, 0.0, 200.0, 0.0, 0.0, 0, ("uav1",), zone=zone, heading=value)
+        return calibration.entry_heading(entry)
+
+    assert heading("eastbound", crosswise) == crosswise  # exact poses
+    calibration.correction = PoseCorrection(math.radians(2.0), PIVOT, {})
+    assert heading("eastbound", crosswise) is None
+    assert heading("eastbound", along) == along
+    assert heading("westbound", math.pi - along) == math.pi - along
+    assert heading("westbound", along) is None
+    assert heading(None, crosswise) == crosswise  # no zone yet
