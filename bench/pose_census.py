@@ -14,7 +14,7 @@ this order:
 - no offer: its own offer was not among the candidates;
 - warm-up: no alignment estimate, or a drone whose compass bias is beyond the deadband had
   no yaw correction yet;
-- zone side: its own offer fails even with every distance gate open (direction, zone);
+- zone or direction gate: its own offer fails even with every distance gate open;
 - false offset: the estimate is more than ``FALSE_M`` from this vehicle's own offset
   (entry as measured minus its offer, moved to the entry's time), along or across;
 - lateral, longitudinal, time gate: the gate that alone rejects its own offer;
@@ -153,7 +153,7 @@ def _cause(d: Decision | None, gids_up, yaw_error: dict, scale: float,
                         [(d.agent, d.own_yaw), (d.upstream, d.up_yaw or 0.0)] if a):
         return "warm-up (alignment)", detail
     if math.isinf(everything):
-        return "zone side", detail
+        return "zone or direction gate", detail
     if abs(raw_ds - est[0]) > FALSE_M or abs(raw_dd - est[1]) > FALSE_M:
         return "false offset", detail
     for name, value in (("lateral", lateral), ("longitudinal", longitudinal),
