@@ -11,18 +11,22 @@ succeeds with exact poses and fails with the errors gets the first cause that ho
 this order:
 
 - not decided: the entry never reached a decision (continued, or taken by local identity);
-- no offer: its own offer was not among the candidates;
-- warm-up: no alignment estimate, or a drone whose compass bias is beyond the deadband had
-  no yaw correction yet;
+- taken or expired / never offered: its own offer was not among the candidates at the
+  decision, though it was earlier / never was (which track holds its ID is printed);
+- warm-up (own correction): the entry was measured before one of the two drones' own
+  corrections first moved anything;
+- warm-up (alignment): no alignment estimate, or a drone whose compass bias is beyond the
+  deadband had no yaw correction yet;
 - zone or direction gate: its own offer fails even with every distance gate open;
 - false offset: the estimate is more than ``FALSE_M`` from this vehicle's own offset
   (entry as measured minus its offer, moved to the entry's time), along or across;
 - lateral, longitudinal, time gate: the gate that alone rejects its own offer;
 - outbid: its own offer passed every gate and another cost less.
 
-Each row also prints the vehicle's residual (corrected entry minus its own offer, m) and
-the true yaw and altitude errors of both drones, so yaw and scale errors show where the
-residual grows with the distance from the drone.
+Each row also prints the vehicle's own offset, the estimate and the residual (corrected
+entry minus its own offer, m), both drones' yaw corrections against their true compass
+errors, their lateral corrections, the zones and the headings and speeds of the entry and
+its offer, and what the same vehicle's entry read with exact poses.
 """
 
 from __future__ import annotations
