@@ -107,6 +107,7 @@ class HandoverEngine:
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
         self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
+        self._unguessed: dict[int, PendingEntry] = {}  # entries with no provisional ID yet
         # Entries: the upstreams asked. Towards those its watermark never waits for the
         # entry's ID (``OutgoingBuffers.sample``).
         self._entered_from: dict[int, tuple[str, ...]] = {}
@@ -240,14 +241,22 @@ class HandoverEngine:
                                       self._entered_from.get(obs.local_id, ()))
         self._guess([self._settling[i] for i in started if i in self._settling], now)
 
-    def _guess(self, pending: list[PendingEntry], now: float) -> None:
-        """Provisional IDs of the entries begun this frame, from copies (decisions see none)."""
+    def _guess(self, started: list[PendingEntry], now: float) -> None:
+        """Provisional IDs of the entries begun this frame, and of those still waiting for a
+        first candidate (``provisional_wait_s``), from copies (decisions see none)."""
+        pending = [p for p in self._unguessed.values() if self.gid_of(p.local_id) is None]
+        pending += started
+        if not pending:
+            return
+        expecting = [now - p.t < self.params.provisional_wait_s for p in pending]
         entries = [self._alignments.correct(replace(p).frozen(self._swarm.map), None, now,
                                             self._flying(p))
                    for p in pending]
         views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
-        self._provisional.guess(entries, CandidatePool.of_views(views), now, self._swarm.map,
-                                self._mint, self._ground.shift_now())
+        left = self._provisional.guess(entries, CandidatePool.of_views(views), now,
+                                       self._swarm.map, self._mint, self._ground.shift_now(),
+                                       expecting)
+        self._unguessed = {p.local_id: p for p in pending if p.local_id in left}
 
     def _flying(self, pending: PendingEntry) -> str | None:
         return flying_upstream(pending.upstreams, self._swarm.reliefs, self.upstreams)
@@ -460,9 +469,9 @@ class HandoverEngine:
         for follower in self._identity.took_id(local_id, gid):
             self._set_gid(follower, gid, t_entry, now, None, 0.0)
         self._outgoing.set_gid(local_id, gid)
-        provisional = self._provisional.decided(local_id, gid, t_entry, now)
+        provisional, since = self._provisional.decided(local_id, gid, t_entry, now)
         self._assignments.append(Assignment(local_id, gid, t_entry, now, upstream, cost,
-                                            provisional))
+                                            provisional, since))
 
     # -- publication ------------------------------------------------------------------------
 
@@ -489,6 +498,7 @@ class HandoverEngine:
     def _prune(self, now: float) -> None:
         for local_id in self._identity.forget(now):
             self._provisional.forget(local_id)
+            self._unguessed.pop(local_id, None)
             self._settling.pop(local_id, None)
             self._entered_from.pop(local_id, None)
         self._agreement.prune(self._identity.gids, len(self._identity.tracks))

@@ -66,6 +66,12 @@ class HandoverParams:
     # alignment estimates on a schedule of its own, the default stays at the time gate.
     # Never past the time gate: a file that shortens the gate shortens this with it.
     first_horizon_s: float = 3.0
+    # An entry with no candidate on its first frame shows no provisional ID until one comes,
+    # for up to this long, rather than a new ID that the offer a frame or two later would
+    # correct (a vehicle both drones first saw at once: its upstream offers it once it knows
+    # its motion, and the offer crosses the network). Every mode; 0: a new ID at once. A
+    # view only: no decision reads it.
+    provisional_wait_s: float = 0.5
     # A track with an ID standing in the overlap of an upstream its ID did not come from is
     # checked against that upstream's offers this often (skyrelay only; 0: never).
     agreement_interval_s: float = 1.0

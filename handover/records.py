@@ -22,7 +22,8 @@ class Observation:
 @dataclass(frozen=True)
 class Assignment:
     """A local track got its global ID: handed over from ``upstream``, or minted (``None``);
-    ``provisional``: the ID it showed until then (``handover.provisional``), if any."""
+    ``provisional``: the ID it showed until then (``handover.provisional``), if any, from
+    ``provisional_since`` (data s; None: from ``t_entry``)."""
 
     local_id: int
     gid: str
@@ -31,3 +32,4 @@ class Assignment:
     upstream: str | None
     cost: float
     provisional: str | None = None
+    provisional_since: float | None = None

@@ -2,7 +2,8 @@
 
 The hindsight scores give every local track the ID it had in the end, over its whole life. A
 live stream shows, on each frame, the ID the engine had then: a provisional one from the
-track's first frame until its entry is decided (``Assignment.provisional``), the final one
+track's first frame (or from when it was guessed, ``Assignment.provisional_since``) until its
+entry is decided (``Assignment.provisional``), the final one
 from the decision on (``Assignment.t_decided``; a later assignment of the same track, a
 flicker's new ID, from its own time), and none before a track's first assignment.
 """
@@ -27,7 +28,8 @@ class ShownIds:
             for a in items:
                 times, shown = since.setdefault(a.local_id, []), gids.setdefault(a.local_id, [])
                 if a.provisional is not None and not times:
-                    times.append(a.t_entry)
+                    times.append(a.t_entry if a.provisional_since is None
+                                 else a.provisional_since)
                     shown.append(a.provisional)
                 times.append(a.t_decided)
                 shown.append(a.gid)

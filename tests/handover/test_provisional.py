@@ -13,6 +13,7 @@ from handover.records import Observation
 from handover.messages import Correction, Offer, TrackUpdate, Watermark
 from handover.params import HandoverParams
 from sim_fleet.evaluation.inprocess import run_in_process
+from protocol.memory_bus import InMemoryNetwork
 from sim_fleet.traffic.scripted import cruise, ideal_trackers
 
 from corridor import EAST_LANES, FRAME_S, swarm
@@ -84,7 +85,7 @@ def test_a_wrong_first_guess_is_corrected_by_the_decision_and_published():
 
 
 def test_with_no_candidate_the_provisional_id_is_the_one_it_would_be_minted():
-    shown, corrections, (assignment,) = uav2_alone(HandoverParams(), [])
+    shown, corrections, (assignment,) = uav2_alone(HandoverParams(provisional_wait_s=0.0), [])
     assert shown[0] == (10.0, "uav2-1", True)
     assert (assignment.gid, assignment.provisional) == ("uav2-1", "uav2-1")
     assert corrections == []
@@ -150,3 +151,36 @@ def test_two_cars_through_three_engines_show_ids_from_their_first_frames():
             assert a.t_decided - a.t_entry <= 1.1
     assert {run.gids["uav3"][a.local_id] for a in run.assignments["uav3"]} == {
         "uav1-1", "uav1-2"}
+
+
+
+def test_a_car_in_the_overlap_on_the_first_frame_waits_for_its_offer_rather_than_show_a_new_id():
+    """uav1 and uav2 both see a car at x 170 from the first frame; uav1's offer takes a
+    frame over the network (0.1 s), so on that frame uav2 has no candidate. It shows
+    nothing until the offer is in, then uav1's ID, never corrected; with
+    ``provisional_wait_s = 0`` it shows ``uav2-1`` at once and is corrected at the decision."""
+    def uav2_entry(wait_s: float):
+        topology = swarm()
+        trackers = ideal_trackers(topology)
+        cars = [cruise(0, 0.0, 170.0, 460.0, Y, SPEED)]
+        times = np.round(np.arange(0.0, 12.0, FRAME_S), 6)
+        run = run_in_process(topology, HandoverParams(provisional_wait_s=wait_s), times,
+                             lambda agent, t: trackers[agent].observe(cars, t),
+                             InMemoryNetwork(delay_s=FRAME_S))
+        (entry,) = [a for a in run.assignments["uav2"] if a.upstream is not None]
+        return entry
+
+    waited = uav2_entry(0.5)
+    assert (waited.gid, waited.provisional, waited.t_entry) == ("uav1-1", "uav1-1", 0.0)
+    assert waited.provisional_since == pytest.approx(FRAME_S)  # one frame without an ID
+    at_once = uav2_entry(0.0)
+    assert (at_once.gid, at_once.provisional, at_once.provisional_since) == (
+        "uav1-1", "uav2-1", 0.0)
+
+
+def test_an_entry_no_offer_comes_for_shows_its_new_id_after_provisional_wait_s():
+    shown, corrections, (assignment,) = uav2_alone(HandoverParams(provisional_wait_s=0.3), [])
+    assert [(round(t, 6), gid) for t, gid, _ in shown[:4]] == [
+        (10.0, None), (10.1, None), (10.2, None), (10.3, "uav2-1")]
+    assert (assignment.gid, assignment.provisional) == ("uav2-1", "uav2-1")
+    assert assignment.provisional_since == pytest.approx(10.3) and corrections == []
