@@ -124,6 +124,14 @@ class EdgeAlignment:
             self._waiting.append((t, road, heading, s, d, zlib.crc32(gid.encode()),
                                   published_after))
 
+    def taken(self, gid: str, horizon: float) -> None:
+        """This drone took ``gid`` at ``horizon``: its samples after it count for nothing.
+        The upstream stops refreshing a vehicle once the claim reaches it, so which of them
+        come depends on the network; up to the horizon every one comes in either run."""
+        code = zlib.crc32(gid.encode())
+        self._waiting = [w for w in self._waiting if w[5] != code or w[0] <= horizon]
+        self._pairs = [p for p in self._pairs if p[4] != code or p[0] <= horizon]
+
     def _pair(self, now: float) -> None:
         """Pair the waiting samples that own observations can now answer."""
         later = []
@@ -264,6 +272,10 @@ class UpstreamAlignments:
             self.edges[upstream].observe(now, [
                 (int(where.segment[r]), observations[r].heading, float(where.s[r]),
                  float(where.d[r])) for r in rows if observations[r].heading_known])
+
+    def taken(self, upstream: str, gid: str, horizon: float) -> None:
+        if (edge := self.edges.get(upstream)) is not None:
+            edge.taken(gid, horizon)
 
     def restart(self, t: float) -> None:
         """This drone corrected its own pose at data time ``t``: its pairs from before are in

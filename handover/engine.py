@@ -184,9 +184,12 @@ class HandoverEngine:
             view = self.upstreams.get(item.sender)
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_offer(item)
-                self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
-                                       item.y_rel, item.heading, item.published_after)
-                self._ground.offer(item)
+                # Past the horizon a vehicle was taken at, whether samples still come
+                # depends on when the claim arrived: the alignments must not see them.
+                if item.t <= view.taken_at.get(item.gid, math.inf):
+                    self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
+                                           item.y_rel, item.heading, item.published_after)
+                    self._ground.offer(item)
         elif isinstance(item, Watermark):
             view = self.upstreams.get(item.sender)
             if view is not None:
@@ -431,7 +434,7 @@ class HandoverEngine:
                     continue
                 # Every track of the losing ID takes the winning one, and offers it again.
                 gid = match.candidate.offer.gid
-                self.upstreams[upstream].take(gid, now)
+                self._take(upstream, gid, now, horizon)
                 for track in [t for t in self._identity.tracks.values() if t.gid == check.gid]:
                     self._set_gid(track.local_id, gid, track.first_t, now, upstream, match.cost)
                     self._outgoing.republish(track.local_id)
@@ -450,9 +453,14 @@ class HandoverEngine:
             return []
         gid, upstream = match.candidate.offer.gid, match.candidate.upstream
         self._agreement.record(gid, IdOrigin(match.candidate.offer.t_first, upstream))
-        self.upstreams[upstream].take(gid, now)
+        self._take(upstream, gid, now, horizon)
         self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
         return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
+
+    def _take(self, upstream: str, gid: str, now: float, horizon: float) -> None:
+        self.upstreams[upstream].take(gid, now, horizon)
+        self._alignments.taken(upstream, gid, horizon)
+        self._ground.taken(upstream, gid, horizon)
 
     def _reentry_or_mint(self, local_id: int, t_start: float, s: float, d: float,
                          zone: str | None, xy: tuple[float, float]) -> str:

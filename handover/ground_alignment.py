@@ -194,6 +194,11 @@ class GroundAlignment:
             self._seen[(gid, t)] = t
             self._waiting.append((t, published_after, x, y, heading, zlib.crc32(gid.encode())))
 
+    def taken(self, gid: str, horizon: float) -> None:
+        """As ``EdgeAlignment.taken``: the samples of ``gid`` after ``horizon`` count not."""
+        code = zlib.crc32(gid.encode())
+        self._waiting = [w for w in self._waiting if w[5] != code or w[0] <= horizon]
+
     def at(self, horizon: float) -> GroundTransform | None:
         """The estimate of the last quantum not after ``horizon`` (the upstream must be
         complete up to it)."""
@@ -307,6 +312,10 @@ class GroundAlignments:
         (x, y), = frame.to_ground(offer.s, d)
         after = -math.inf if offer.published_after is None else offer.published_after
         edge.offer(offer.gid, offer.t, after, float(x), float(y), offer.heading)
+
+    def taken(self, upstream: str, gid: str, horizon: float) -> None:
+        if (edge := self.edges.get(upstream)) is not None:
+            edge.taken(gid, horizon)
 
     def shift_now(self) -> OfferShift:
         """The transforms as last learnt: for a look (a provisional ID) that learns nothing."""

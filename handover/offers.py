@@ -96,6 +96,7 @@ class UpstreamView:
         self._oldest_last_t = math.inf  # a lower bound on the offers' last sample times
         self._oldest_claim = math.inf  # a lower bound on the times in _claimed
         self._claimed: dict[str, float] = {}  # gids this agent took, with the time it took them
+        self.taken_at: dict[str, float] = {}  # ... and the horizon they were decided at
         self._contiguous_seq = 0
         self._seen_above: set[int] = set()
         self.watermark_t = -math.inf
@@ -164,10 +165,12 @@ class UpstreamView:
             self._seen_above = {s for s in self._seen_above if s > self._watermark_seq}
             self._contiguous_seq = self._watermark_seq
 
-    def take(self, gid: str, now: float) -> None:
+    def take(self, gid: str, now: float, horizon: float = math.inf) -> None:
+        """This agent took ``gid`` at ``now``, decided at ``horizon`` (data s)."""
         if gid in self.offers:
             self._drop(gid)
         self._claimed[gid] = now
+        self.taken_at[gid] = min(horizon, self.taken_at.get(gid, math.inf))
         self._oldest_claim = min(self._oldest_claim, now)
 
     def prune(self, now: float, keep_s: float) -> None:
@@ -181,4 +184,5 @@ class UpstreamView:
         if now - self._oldest_claim > keep_s:
             for gid in [g for g, t in self._claimed.items() if now - t > keep_s]:
                 del self._claimed[gid]
+                self.taken_at.pop(gid, None)
             self._oldest_claim = min(self._claimed.values(), default=math.inf)
