@@ -60,11 +60,12 @@ class HandoverParams:
     # skyrelay mode: an entry is first decided against the samples up to this long past its
     # joint window's end; one left without a candidate then waits for its time gate (its
     # second horizon). fifo and paper always wait for the time gate, as the paper does.
-    # 0.5 (the entry's settling) decides in 0.9 s at p50, 1.1 s at p99 on the corridor. (It
-    # once locked the overlap alignment onto a false lane-wide offset in congestion; the
-    # alignment now estimates on a data-time schedule of its own, docs/method.md.) Never
-    # past the time gate: a file that shortens the gate shortens this with it.
-    first_horizon_s: float = 0.5
+    # 0.5 (the entry's settling) decides in 0.9 s at p50, 1.1 s at p99 on the corridor, and
+    # keeps every score of seed 11; but in congestion, seed 23 (exact poses), uav2 still
+    # locks onto a lane-wide false offset from uav1 (HOSR 100 -> 78 %), and two road maps
+    # lose 0.5-0.8 points of HOSR (docs/method.md). The default stays at the time gate.
+    # Never past the time gate: a file that shortens the gate shortens this with it.
+    first_horizon_s: float = 3.0
     # An entry with no candidate on its first frame shows no provisional ID until one comes,
     # for up to this long, rather than a new ID that the offer a frame or two later would
     # correct (a vehicle both drones first saw at once: its upstream offers it once it knows
