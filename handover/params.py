@@ -61,9 +61,9 @@ class HandoverParams:
     # joint window's end; one left without a candidate then waits for its time gate (its
     # second horizon). fifo and paper always wait for the time gate, as the paper does.
     # 0.5 (the entry's settling) decides in 0.9 s at p50, 1.1 s at p99 on the corridor, and
-    # keeps every score of seed 11; but in congestion, seed 23 (exact poses), uav2 still
-    # locks onto a lane-wide false offset from uav1 (HOSR 100 -> 78 %), and two road maps
-    # lose 0.5-0.8 points of HOSR (docs/method.md). The default stays at the time gate.
+    # keeps every score of seed 11; but congestion, seed 23 (exact poses, 120 s), falls from
+    # 100 to 78-95 % HOSR, and the road maps lose up to 5 points (docs/method.md, cause not
+    # traced). The default stays at the time gate.
     # Never past the time gate: a file that shortens the gate shortens this with it.
     first_horizon_s: float = 3.0
     # An entry with no candidate on its first frame shows no provisional ID until one comes,
