@@ -107,6 +107,7 @@ class HandoverEngine:
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
         self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
+        self._unguessed: dict[int, PendingEntry] = {}  # entries with no provisional ID yet
         # Entries: the upstreams asked. Towards those its watermark never waits for the
         # entry's ID (``OutgoingBuffers.sample``).
         self._entered_from: dict[int, tuple[str, ...]] = {}
@@ -183,9 +184,12 @@ class HandoverEngine:
             view = self.upstreams.get(item.sender)
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_offer(item)
-                self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
-                                       item.y_rel, item.heading, item.published_after)
-                self._ground.offer(item)
+                # Past the horizon a vehicle was taken at, whether samples still come
+                # depends on when the claim arrived: the alignments must not see them.
+                if item.t <= view.taken_at.get(item.gid, math.inf):
+                    self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
+                                           item.y_rel, item.heading, item.published_after)
+                    self._ground.offer(item)
         elif isinstance(item, Watermark):
             view = self.upstreams.get(item.sender)
             if view is not None:
@@ -241,14 +245,22 @@ class HandoverEngine:
                                       self._entered_from.get(obs.local_id, ()))
         self._guess([self._settling[i] for i in started if i in self._settling], now)
 
-    def _guess(self, pending: list[PendingEntry], now: float) -> None:
-        """Provisional IDs of the entries begun this frame, from copies (decisions see none)."""
+    def _guess(self, started: list[PendingEntry], now: float) -> None:
+        """Provisional IDs of the entries begun this frame, and of those still waiting for a
+        first candidate (``provisional_wait_s``), from copies (decisions see none)."""
+        pending = [p for p in self._unguessed.values() if self.gid_of(p.local_id) is None]
+        pending += started
+        if not pending:
+            return
+        expecting = [now - p.t < self.params.provisional_wait_s for p in pending]
         entries = [self._alignments.correct(replace(p).frozen(self._swarm.map), None, now,
                                             self._flying(p))
                    for p in pending]
         views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
-        self._provisional.guess(entries, CandidatePool.of_views(views), now, self._swarm.map,
-                                self._mint, self._ground.shift_now())
+        left = self._provisional.guess(entries, CandidatePool.of_views(views), now,
+                                       self._swarm.map, self._mint, self._ground.shift_now(),
+                                       expecting)
+        self._unguessed = {p.local_id: p for p in pending if p.local_id in left}
 
     def _flying(self, pending: PendingEntry) -> str | None:
         return flying_upstream(pending.upstreams, self._swarm.reliefs, self.upstreams)
@@ -426,7 +438,7 @@ class HandoverEngine:
                     continue
                 # Every track of the losing ID takes the winning one, and offers it again.
                 gid = match.candidate.offer.gid
-                self.upstreams[upstream].take(gid, now)
+                self._take(upstream, gid, now, horizon)
                 for track in [t for t in self._identity.tracks.values() if t.gid == check.gid]:
                     self._set_gid(track.local_id, gid, track.first_t, now, upstream, match.cost)
                     self._outgoing.republish(track.local_id)
@@ -445,9 +457,14 @@ class HandoverEngine:
             return []
         gid, upstream = match.candidate.offer.gid, match.candidate.upstream
         self._agreement.record(gid, IdOrigin(match.candidate.offer.t_first, upstream))
-        self.upstreams[upstream].take(gid, now)
+        self._take(upstream, gid, now, horizon)
         self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
         return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
+
+    def _take(self, upstream: str, gid: str, now: float, horizon: float) -> None:
+        self.upstreams[upstream].take(gid, now, horizon)
+        self._alignments.taken(upstream, gid, horizon)
+        self._ground.taken(upstream, gid, horizon)
 
     def _reentry_or_mint(self, local_id: int, t_start: float, s: float, d: float,
                          zone: str | None, xy: tuple[float, float]) -> str:
@@ -464,9 +481,9 @@ class HandoverEngine:
         for follower in self._identity.took_id(local_id, gid):
             self._set_gid(follower, gid, t_entry, now, None, 0.0)
         self._outgoing.set_gid(local_id, gid)
-        provisional = self._provisional.decided(local_id, gid, t_entry, now)
+        provisional, since = self._provisional.decided(local_id, gid, t_entry, now)
         self._assignments.append(Assignment(local_id, gid, t_entry, now, upstream, cost,
-                                            provisional))
+                                            provisional, since))
 
     # -- publication ------------------------------------------------------------------------
 
@@ -493,6 +510,7 @@ class HandoverEngine:
     def _prune(self, now: float) -> None:
         for local_id in self._identity.forget(now):
             self._provisional.forget(local_id)
+            self._unguessed.pop(local_id, None)
             self._settling.pop(local_id, None)
             self._entered_from.pop(local_id, None)
         self._agreement.prune(self._identity.gids, len(self._identity.tracks))
