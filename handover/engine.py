@@ -33,8 +33,6 @@ import numpy as np
 import shapely
 
 from handover.agreement import AgreementChecks, Check, IdOrigin
-from handover.alignment import UpstreamAlignments
-from handover.ground_alignment import GroundAlignments
 from handover.identity import IdentityPolicy, LastSeen
 from handover.matching import CandidatePool, Match, assign
 from handover.messages import (
@@ -53,10 +51,10 @@ from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
 from handover.pending_entry import PendingEntry
+from handover.pose_corrections import PoseCorrections
 from handover.provisional import ProvisionalIds
 from handover.records import Assignment, Observation
 from handover.relief import edge_in_use, flying_upstream, relief_and_gap_upstreams
-from handover.road_calibration import RoadCalibration
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -81,17 +79,6 @@ class HandoverEngine:
         self._entry_areas = [e.entrance.buffer(params.entry_margin_m) for e in self._upstream_edges]
         for area in self._entry_areas:
             shapely.prepare(area)
-        # One road: aligned in its frame, after each drone's own error is taken out of its
-        # observations from the road (handover.road_calibration); a map of several roads or
-        # motion frames: in the ground plane (handover.ground_alignment). A gap's far side:
-        # nothing to align.
-        in_ground = GroundAlignments.applies(swarm.map)
-        aligned = {e.source: a for e, a in zip(self._upstream_edges, self._entry_areas)
-                   if e.kind != "gap"} if params.strategy.aligns_overlaps else {}
-        self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned)
-        pivot = (swarm.agents[agent_id].pose.x, swarm.agents[agent_id].pose.y)
-        self._calibration = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps)
-                             if params.strategy.aligns_overlaps and not in_ground else None)
         self._view = swarm.footprint(agent_id)
         shapely.prepare(self._view)
         self.upstreams = {
@@ -102,7 +89,8 @@ class HandoverEngine:
         }
         self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
                                                     params)
-        self._ground = GroundAlignments(swarm.map, aligned if in_ground else {}, self.upstreams)
+        self._poses = PoseCorrections(swarm, agent_id, params, self._upstream_edges,
+                                      self._entry_areas, self.upstreams)
         self._identity = IdentityPolicy(swarm, self._view, params, journaled)
         # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
         self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
@@ -131,11 +119,7 @@ class HandoverEngine:
         """Consume the inbox, observe the current tracks at ``now``, return what to publish."""
         for item in inbox:
             self._receive(item)
-        if self._calibration is not None:  # its own yaw and lateral error taken out first
-            observations = self._calibration.correct(observations, now)
-            if self._calibration.moved_at == now:
-                self._alignments.restart(now)
-        self._observe(observations, now)
+        self._observe(self._poses.own(observations, now), now)  # its own error out first
         outbox: list[WireMessage] = self._decide_ready(now, force=False)
         outbox += self._decide_checks(now, force=False)
         outbox += self._publish(now)
@@ -184,12 +168,7 @@ class HandoverEngine:
             view = self.upstreams.get(item.sender)
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_offer(item)
-                # Past the horizon a vehicle was taken at, whether samples still come
-                # depends on when the claim arrived: the alignments must not see them.
-                if item.t <= view.taken_at.get(item.gid, math.inf):
-                    self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s,
-                                           item.y_rel, item.heading, item.published_after)
-                    self._ground.offer(item)
+                self._poses.offer(item)
         elif isinstance(item, Watermark):
             view = self.upstreams.get(item.sender)
             if view is not None:
@@ -215,8 +194,7 @@ class HandoverEngine:
         heading = np.array([o.heading for o in observations], dtype=float)
         trusted = np.array([self._heading_trusted(o) for o in observations], dtype=bool)
         where = self._swarm.map.locate(xy, heading, trusted)
-        self._alignments.observe(now, observations, xy, where)
-        self._ground.observe(now, observations, xy)
+        self._poses.observe(now, observations, xy, where)
         ids = self._swarm.zones.ids
         zones = [ids[z] if z >= 0 else None for z in where.zone.tolist()]
         inside = self._outgoing.inside(xy)
@@ -253,12 +231,10 @@ class HandoverEngine:
         if not pending:
             return
         expecting = [now - p.t < self.params.provisional_wait_s for p in pending]
-        entries = [self._alignments.correct(replace(p).frozen(self._swarm.map), None, now,
-                                            self._flying(p))
-                   for p in pending]
+        entries = [self._poses.entry(replace(p), None, now, self._flying(p)) for p in pending]
         views = [self.upstreams[u] for u in sorted({u for p in pending for u in p.upstreams})]
         left = self._provisional.guess(entries, CandidatePool.of_views(views), now,
-                                       self._swarm.map, self._mint, self._ground.shift_now(),
+                                       self._swarm.map, self._mint, self._poses.shift(None),
                                        expecting)
         self._unguessed = {p.local_id: p for p in pending if p.local_id in left}
 
@@ -322,8 +298,7 @@ class HandoverEngine:
         if obs.heading_known:
             entry.speed = obs.speed
             entry.heading = obs.heading if self._heading_trusted(obs) else None
-            if self._calibration is not None:  # a heading that contradicts its zone goes
-                entry.heading = self._calibration.entry_heading(entry)
+            entry.heading = self._poses.entry_heading(entry)
         if entry.heading is not None and not entry.narrowed:
             self._narrow(entry)
 
@@ -403,15 +378,13 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        roads = self._swarm.map
-        entries = [self._alignments.correct(p.frozen(roads), horizon, now, self._flying(p))
-                   for p in pending]
+        entries = [self._poses.entry(p, horizon, now, self._flying(p)) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s
         claims: list[WireMessage] = []
         by_id = {p.local_id: p for p in pending}
         for match in assign(entries, candidates, self.params, horizon, self._swarm.map,
-                            self._gap_params, self._ground.shift_for(horizon)):
+                            self._gap_params, self._poses.shift(horizon)):
             entry = by_id[match.entry.local_id]
             later = window_end + self.params.time_gate_for(entry.speed)
             if match.candidate is None and stage == 1 and later > horizon and not force:
@@ -427,12 +400,11 @@ class HandoverEngine:
                 lambda u, h: self.upstreams[u].complete_until(h), now, force,
                 self.params.longest_wait_s):
             checks = [c for c in checks if self.gid_of(c.local_id) == c.gid]
-            entries = [self._alignments.correct(c.entry.frozen(self._swarm.map), horizon, now)
-                       for c in checks]
+            entries = [self._poses.entry(c.entry, horizon, now) for c in checks]
             by_id = {c.local_id: c for c in checks}
             pool = CandidatePool.of_views([self.upstreams[upstream]])
             for match in assign(entries, pool, self.params, horizon, self._swarm.map,
-                                self._gap_params, self._ground.shift_for(horizon)):
+                                self._gap_params, self._poses.shift(horizon)):
                 check = by_id[match.entry.local_id]
                 if not match.candidate or not self._agreement.wins(check, match.candidate.offer):
                     continue
@@ -463,8 +435,7 @@ class HandoverEngine:
 
     def _take(self, upstream: str, gid: str, now: float, horizon: float) -> None:
         self.upstreams[upstream].take(gid, now, horizon)
-        self._alignments.taken(upstream, gid, horizon)
-        self._ground.taken(upstream, gid, horizon)
+        self._poses.taken(upstream, gid, horizon)
 
     def _reentry_or_mint(self, local_id: int, t_start: float, s: float, d: float,
                          zone: str | None, xy: tuple[float, float]) -> str:

@@ -1,0 +1,91 @@
+"""One owner for what an engine does about pose error: its drone's own, and its neighbours'.
+
+- **Its own** (``handover.road_calibration``): on a road-frame map, the drone's yaw and lateral
+  error, read off its roads, taken out of every observation before anything else sees it.
+- **Its upstreams'**: each upstream's view aligned with this one's, learnt from the vehicles
+  both see, in the road frame on one road (``handover.alignment``) or in the ground plane on a
+  map of several roads or motion frames (``handover.ground_alignment``).
+
+A mode that does not align overlaps (``paper``, the baselines) gets none of it. A gap's far
+side is not aligned (nothing is seen by both). Every estimate is a function of data time
+only, so a fleet and its in-process reference correct alike.
+"""
+
+from __future__ import annotations
+
+import math
+
+import shapely
+
+from handover.alignment import UpstreamAlignments
+from handover.ground_alignment import GroundAlignments, OfferShift
+from handover.messages import Offer
+from handover.offers import UpstreamView
+from handover.params import HandoverParams
+from handover.pending_entry import PendingEntry
+from handover.records import Observation
+from handover.road_calibration import RoadCalibration
+from handover.topology import Edge, Swarm
+
+
+class PoseCorrections:
+    def __init__(self, swarm: Swarm, agent_id: str, params: HandoverParams,
+                 upstream_edges: tuple[Edge, ...], entry_areas: list[shapely.Geometry],
+                 upstreams: dict[str, UpstreamView]) -> None:
+        """``entry_areas``: where each of ``upstream_edges`` hands vehicles over, in order;
+        ``upstreams``: the engine's copies of their buffers."""
+        in_ground = GroundAlignments.applies(swarm.map)
+        aligned = {e.source: a for e, a in zip(upstream_edges, entry_areas)
+                   if e.kind != "gap"} if params.strategy.aligns_overlaps else {}
+        self._roads = swarm.map
+        self._upstreams = upstreams
+        self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned)
+        self._ground = GroundAlignments(swarm.map, aligned if in_ground else {}, upstreams)
+        pivot = (swarm.agents[agent_id].pose.x, swarm.agents[agent_id].pose.y)
+        self._own = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps)
+                     if params.strategy.aligns_overlaps and not in_ground else None)
+
+    def own(self, observations: list[Observation], now: float) -> list[Observation]:
+        """``observations`` with this drone's own error taken out; a correction that moved
+        restarts the alignments, learnt on the old one."""
+        if self._own is None:
+            return observations
+        corrected = self._own.correct(observations, now)
+        if self._own.moved_at == now:
+            self._alignments.restart(now)
+        return corrected
+
+    def entry_heading(self, entry: PendingEntry) -> float | None:
+        """An entry's heading, dropped where it contradicts its zone on a drone whose
+        compass reads off (``RoadCalibration.entry_heading``)."""
+        return entry.heading if self._own is None else self._own.entry_heading(entry)
+
+    def offer(self, item: Offer) -> None:
+        """An offer sample the engine took in. Past the horizon its vehicle was taken at,
+        whether samples still come depends on when the claim arrived: not learnt from."""
+        if item.t > self._upstreams[item.sender].taken_at.get(item.gid, math.inf):
+            return
+        self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s, item.y_rel,
+                               item.heading, item.published_after)
+        self._ground.offer(item)
+
+    def observe(self, now: float, observations: list[Observation], xy, where) -> None:
+        """This frame's (corrected) observations at ground ``xy``, located ``where``."""
+        self._alignments.observe(now, observations, xy, where)
+        self._ground.observe(now, observations, xy)
+
+    def taken(self, upstream: str, gid: str, horizon: float) -> None:
+        """``upstream``'s ``gid`` was taken at ``horizon``: its later samples are not learnt."""
+        self._alignments.taken(upstream, gid, horizon)
+        self._ground.taken(upstream, gid, horizon)
+
+    def entry(self, pending: PendingEntry, horizon: float | None, now: float,
+              upstream: str | None = None):
+        """``pending`` as matching sees it (frozen in its road's frame), moved into the
+        upstreams' frames as aligned at ``horizon`` (None: now, for a provisional guess);
+        ``upstream``: a relief's flying upstream, whose alignment it takes."""
+        return self._alignments.correct(pending.frozen(self._roads), horizon, now, upstream)
+
+    def shift(self, horizon: float | None) -> OfferShift:
+        """The ground-plane shift of the upstreams' offers at ``horizon`` (None: now)."""
+        return self._ground.shift_now() if horizon is None else self._ground.shift_for(horizon)
