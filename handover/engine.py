@@ -50,6 +50,7 @@ from handover.messages import (
 from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
+from handover.entry_queue import EntryQueue
 from handover.pending_entry import PendingEntry
 from handover.pose_corrections import PoseCorrections
 from handover.provisional import ProvisionalIds
@@ -77,31 +78,23 @@ class HandoverEngine:
         self._upstream_edges = swarm.upstream_edges(agent_id)
         self._downstream_edges = swarm.downstream_edges(agent_id)
         self._entry_areas = [e.entrance.buffer(params.entry_margin_m) for e in self._upstream_edges]
-        for area in self._entry_areas:
-            shapely.prepare(area)
         self._view = swarm.footprint(agent_id)
-        shapely.prepare(self._view)
-        self.upstreams = {
-            edge.source: UpstreamView(
-                edge.source, agent_id, params.max_offers_per_upstream, params.max_samples_per_offer
-            )
-            for edge in self._upstream_edges
-        }
+        self.upstreams = {e.source: UpstreamView(e.source, agent_id, params.max_offers_per_upstream,
+                                                 params.max_samples_per_offer)
+                          for e in self._upstream_edges}
         self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
                                                     params)
         self._poses = PoseCorrections(swarm, agent_id, params, self._upstream_edges,
                                       self._entry_areas, self.upstreams)
         self._identity = IdentityPolicy(swarm, self._view, params, journaled)
-        # (horizon, joint window, stage) -> entries decided together once upstream passed horizon
-        self._pending: dict[tuple[float, int, int], list[PendingEntry]] = {}
+        self._queue = EntryQueue(params)  # entries waiting for their decision
         self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
         self._unguessed: dict[int, PendingEntry] = {}  # entries with no provisional ID yet
         # Entries: the upstreams asked. Towards those its watermark never waits for the
         # entry's ID (``OutgoingBuffers.sample``).
         self._entered_from: dict[int, tuple[str, ...]] = {}
         self._upstream_views = {e.source: swarm.footprint(e.source) for e in self._upstream_edges}
-        for view in self._upstream_views.values():
-            shapely.prepare(view)
+        shapely.prepare([*self._entry_areas, self._view, *self._upstream_views.values()])
         self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored,
                                          swarm.map)
         self._agreement = AgreementChecks(agent_id, self._upstream_edges, params)
@@ -146,8 +139,7 @@ class HandoverEngine:
     def last_seen(self) -> list[LastSeen]:
         """The last sighting of every track with an ID or an entry waiting for its decision:
         what a restart takes back."""
-        return self._identity.last_seen(
-            {e.local_id: e for group in self._pending.values() for e in group})
+        return self._identity.last_seen(self._queue.waiting())
 
     def gid_of(self, local_id: int) -> str | None:
         track = self._identity.tracks.get(local_id)
@@ -280,11 +272,10 @@ class HandoverEngine:
             self._pend(entry)
 
     def _pend(self, entry: PendingEntry) -> None:
-        """Queue an entry for its first decision, at the horizon of its joint window."""
+        """Queue an entry for its first decision; towards the upstreams it asked, its
+        watermark does not wait for its ID."""
         self._entered_from[entry.local_id] = entry.upstreams
-        window = math.floor(entry.t / self.params.joint_window_s)
-        horizon = (window + 1) * self.params.joint_window_s + self.params.first_wait_s
-        self._pending.setdefault((horizon, window, 1), []).append(entry)
+        self._queue.first(entry)
 
     def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
         """Zone and heading of a new track firm up over its first frames (data time only)."""
@@ -331,44 +322,11 @@ class HandoverEngine:
     # -- decisions --------------------------------------------------------------------------
 
     def _decide_ready(self, now: float, force: bool) -> list[WireMessage]:
-        """Decide entry groups in order of their horizon, as far as the upstreams allow.
-
-        Zones are decided apart: an entry only ever takes an offer of its own zone, and two
-        neighbours each waiting for the other's watermark, one per direction, would otherwise
-        hold each other up until ``longest_wait_s``."""
+        """Decide the entry groups the upstreams allow, in horizon order (``EntryQueue``)."""
         outbox: list[WireMessage] = []
-        waiting: set[str | None] = set()  # zones whose earlier group still waits
-        for key in sorted(self._pending):
-            horizon, window, _ = key
-            if not force and now < (window + 1) * self.params.joint_window_s \
-                    + self.params.entry_settle_s:
-                break
-            by_zone: dict[str | None, list[PendingEntry]] = {}
-            for entry in self._pending.pop(key):
-                by_zone.setdefault(entry.zone, []).append(entry)
-            for zone, entries in by_zone.items():
-                views = [self.upstreams[u]
-                         for u in sorted({u for e in entries for u in e.upstreams})]
-                if not force and not self._upstreams_allow(zone, views, horizon, now, waiting):
-                    self._pending.setdefault(key, []).extend(entries)
-                    continue
-                outbox += self._decide(entries, views, key, now, force)
+        for key, entries, views in self._queue.ready(self.upstreams, now, force):
+            outbox += self._decide(entries, views, key, now, force)
         return outbox
-
-    def _upstreams_allow(self, zone: str | None, views: list[UpstreamView], horizon: float,
-                         now: float, waiting: set[str | None]) -> bool:
-        """Whether a zone's group at ``horizon`` may be decided now; a group that must wait
-        marks its zone ``waiting``, so that zone's later groups wait too (horizon order)."""
-        if zone in waiting:
-            return False
-        if all(view.complete_until(horizon) for view in views):
-            return True
-        if now >= horizon + self.params.longest_wait_s:
-            for view in views:
-                view.give_up_missing()
-            return True
-        waiting.add(zone)
-        return False
 
     def _decide(
         self, pending: list[PendingEntry], views: list[UpstreamView],
@@ -388,7 +346,7 @@ class HandoverEngine:
             entry = by_id[match.entry.local_id]
             later = window_end + self.params.time_gate_for(entry.speed)
             if match.candidate is None and stage == 1 and later > horizon and not force:
-                self._pending.setdefault((later, window, 2), []).append(entry)
+                self._queue.second(entry, later, window)
             else:
                 claims += self._apply(match, entry, now, horizon)
         return claims
