@@ -1,12 +1,13 @@
 """Training batches from YOLO training sets: skyrelay's renders and real labelled frames.
 
 A sample is a square crop of a frame: centred near a labelled vehicle most of the time (the
-rest anywhere, for background), often turned by up to 45 degrees, then under a random one of
-the 8 flips and quarter turns (a nadir view has no up). Its scale brings the frame to a
-ground sampling distance (GSD) drawn from ``gsd_range_m_per_px``: the model learns vehicles
-at the sizes they have at those GSDs, and the detector scales each frame to the model's GSD
-when it knows the frame's (so one model serves every altitude and camera). A sample of
-unknown GSD gets ``scale_range`` instead.
+rest anywhere, for background; the vehicle drawn with weight 1 / sqrt(count of its class in the
+frame), so trucks and buses among many cars are centred more often), often turned by up to 45
+degrees, then under a random one of the 8 flips and quarter turns (a nadir view has no up). Its
+scale brings the frame to a ground sampling distance (GSD) drawn from ``gsd_range_m_per_px``:
+the model learns vehicles at the sizes they have at those GSDs, and the detector scales each
+frame to the model's GSD when it knows the frame's (so one model serves every altitude and
+camera). A sample of unknown GSD gets ``scale_range`` instead.
 
 Real footage differs from renders in ways the crop imitates: colour and exposure, blur,
 sensor noise and JPEG artefacts, and road clutter (markings, curbs, people) drawn away from
@@ -15,13 +16,16 @@ learns to leave such frames empty.
 
 Targets are CenterNet's at stride 8: per class a heatmap with an elliptic gaussian at each box
 centre (TTFNet's sigma: ``alpha * side / 6``), and at the centre cell the log size in stride
-units and the centre's offset within the cell.
+units and the centre's offset within the cell. A vehicle the crop cuts (less than
+``KEEP_VISIBLE`` of its box inside) is neither a vehicle nor background: its cells are -1,
+ignored by the loss, so the front half of a bus is not taught as a vehicle of its own.
 
 numpy and OpenCV only (no torch): the arrays become tensors in ``perception.train.loop``.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -37,6 +41,9 @@ GAUSSIAN_ALPHA = 0.54  # TTFNet's
 MIN_SIGMA_CELLS = 0.5  # small vehicles still get a peak wider than one cell
 CENTRE_JITTER = 0.25  # object-centred crops: the centre moves this share of the crop
 MIN_BOX_PX = 2.0  # boxes smaller than this after cropping are dropped from the targets
+KEEP_VISIBLE = 0.7  # share of a box inside the crop for it to be a target (less: ignored)
+IGNORE = -1  # class of a cut vehicle, and its heatmap cells
+IGNORE_CLEAR_HEAT = 0.01  # a cut vehicle's cells nearer another vehicle's centre stay its
 PAD_GREY = 114
 
 
@@ -45,7 +52,11 @@ class AugmentParams:
     """Crop side (px, a multiple of 8), GSD and scale ranges, shares and jitters."""
 
     crop_px: int = 320
-    gsd_range_m_per_px: tuple[float, float] = (0.05, 0.2)  # log-uniform; a car 22..90 px
+    # Log-uniform; a car 22..56 px, a bus 60..150. The detector runs frames at the calibrated
+    # GSD (0.14 m/px) or their own up to 0.16 (perception.gsd_scale), and probes unknown ones
+    # at 1/4 and 1/2 of their size: 0.05-0.2 before spent training on sizes it never sees
+    # (buses up to 240 px, cut by the 320 px crops).
+    gsd_range_m_per_px: tuple[float, float] = (0.08, 0.2)
     scale_range: tuple[float, float] = (0.8, 1.25)  # for samples of unknown GSD
     object_centred_share: float = 0.8
     rotate_share: float = 0.5  # of crops turned by up to 45 deg
@@ -151,6 +162,16 @@ def read_rgb(path: Path) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
+# Training reads each frame thousands of times and decoding was half of a batch's time: the
+# decoded frames are kept (about 3 GB for 900 renders of 1280x720 and 500 real 640x640 tiles).
+# Read-only: crops and mosaics are copies.
+@functools.lru_cache(maxsize=4096)
+def _training_rgb(path: Path) -> np.ndarray:
+    image = read_rgb(path)
+    image.flags.writeable = False
+    return image
+
+
 def labels_to_xyxy(labels: np.ndarray, width: int, height: int) -> np.ndarray:
     """Normalised ``cx cy w h`` columns of YOLO labels to pixel ``xyxy``."""
     c = labels[:, 1:3] * [width, height]
@@ -170,7 +191,7 @@ def sample_crop(rng: np.random.Generator, image: np.ndarray, xyxy: np.ndarray,
         scale = gsd_m_per_px / math.exp(rng.uniform(*np.log(params.gsd_range_m_per_px)))
     window = side / scale  # source pixels covered by the crop
     if len(xyxy) and rng.random() < params.object_centred_share:
-        centre = (xyxy[rng.integers(len(xyxy))].reshape(2, 2).mean(axis=0)
+        centre = (xyxy[_centre_vehicle(rng, classes)].reshape(2, 2).mean(axis=0)
                   + rng.uniform(-CENTRE_JITTER, CENTRE_JITTER, 2) * window)
     else:
         centre = rng.uniform([0.0, 0.0], [w, h])
@@ -186,13 +207,20 @@ def sample_crop(rng: np.random.Generator, image: np.ndarray, xyxy: np.ndarray,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=(PAD_GREY,) * 3)
     boxes = _warp_boxes(xyxy, affine)
     clipped = np.clip(boxes, 0.0, side)
-    keep = ((clipped[:, 2] - clipped[:, 0] >= MIN_BOX_PX)
-            & (clipped[:, 3] - clipped[:, 1] >= MIN_BOX_PX)
-            & (_area(clipped) >= 0.4 * _area(boxes)))
-    crop, boxes = _dihedral(crop, clipped[keep], int(rng.integers(8)))
+    seen = ((clipped[:, 2] - clipped[:, 0] >= MIN_BOX_PX)
+            & (clipped[:, 3] - clipped[:, 1] >= MIN_BOX_PX))
+    whole = seen & (_area(clipped) >= KEEP_VISIBLE * _area(boxes))
+    crop, boxes = _dihedral(crop, clipped[seen], int(rng.integers(8)))
     if rng.random() < params.clutter_share:
         draw_clutter(rng, crop, boxes)
-    return photometric(rng, crop, params), boxes, classes[keep]
+    return photometric(rng, crop, params), boxes, np.where(whole, classes, IGNORE)[seen]
+
+
+def _centre_vehicle(rng: np.random.Generator, classes: np.ndarray) -> int:
+    """Index of the vehicle a crop is centred on, weighted 1 / sqrt(count of its class)."""
+    _, inverse, counts = np.unique(classes, return_inverse=True, return_counts=True)
+    weights = 1.0 / np.sqrt(counts[inverse])
+    return int(rng.choice(len(classes), p=weights / weights.sum()))
 
 
 def photometric(rng: np.random.Generator, crop: np.ndarray, params: AugmentParams
@@ -301,13 +329,15 @@ def _dihedral(image: np.ndarray, xyxy: np.ndarray, k: int) -> tuple[np.ndarray, 
 def centernet_targets(xyxy: np.ndarray, classes: np.ndarray, num_classes: int,
                       size_px: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Targets of one image of ``size_px = (W, H)``: heatmap ``(nc, H/8, W/8)``, regression
-    ``(4, H/8, W/8)`` (log w, log h in stride units; offset x, y in cells) and its mask."""
+    ``(4, H/8, W/8)`` (log w, log h in stride units; offset x, y in cells) and its mask.
+    Boxes of class ``IGNORE`` set the cells they cover, away from other vehicles, to -1."""
     gw, gh = size_px[0] // STRIDE_PX, size_px[1] // STRIDE_PX
     heat = np.zeros((num_classes, gh, gw), np.float32)
     reg = np.zeros((4, gh, gw), np.float32)
     mask = np.zeros((gh, gw), np.float32)
     ys, xs = np.mgrid[0:gh, 0:gw].astype(np.float32)
-    for box, c in zip(xyxy, classes.astype(int), strict=True):
+    classes = classes.astype(int)
+    for box, c in zip(xyxy[classes != IGNORE], classes[classes != IGNORE], strict=True):
         centre = 0.5 * (box[:2] + box[2:]) / STRIDE_PX
         size = (box[2:] - box[:2]) / STRIDE_PX
         ix, iy = (min(int(v), n - 1) for v, n in zip(centre, (gw, gh), strict=True))
@@ -317,13 +347,18 @@ def centernet_targets(xyxy: np.ndarray, classes: np.ndarray, num_classes: int,
         np.maximum(heat[c], g, out=heat[c])
         reg[:, iy, ix] = (math.log(size[0]), math.log(size[1]), centre[0] - ix, centre[1] - iy)
         mask[iy, ix] = 1.0
+    clear = heat.max(axis=0) < IGNORE_CLEAR_HEAT
+    for x1, y1, x2, y2 in xyxy[classes == IGNORE] / STRIDE_PX:
+        cells = np.zeros_like(clear)
+        cells[int(y1):math.ceil(y2), int(x1):math.ceil(x2)] = True
+        heat[:, cells & clear] = IGNORE
     return heat, reg, mask
 
 
 def mosaic(samples: list[Sample]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Four frames of one GSD side by side, 2 x 2 (YOLO's mosaic): a shrunk small frame fills
     a crop with vehicles instead of padding. Image, boxes ``(K, 4)`` in its pixels, labels."""
-    images = [read_rgb(s.path) for s in samples]
+    images = [_training_rgb(s.path) for s in samples]
     cell_h = max(i.shape[0] for i in images)
     cell_w = max(i.shape[1] for i in images)
     canvas = np.full((2 * cell_h, 2 * cell_w, 3), PAD_GREY, np.uint8)
@@ -358,7 +393,7 @@ def make_batch(rng: np.random.Generator, pools: list[tuple[list[Sample], float]]
             if rng.random() < params.mosaic_share and len({s.gsd_m_per_px for s in picked}) == 1:
                 image, xyxy, labels = mosaic(picked)
             else:
-                image, labels = read_rgb(picked[0].path), picked[0].labels
+                image, labels = _training_rgb(picked[0].path), picked[0].labels
                 xyxy = labels_to_xyxy(labels, image.shape[1], image.shape[0])
             crop, boxes, classes = sample_crop(rng, image, xyxy, labels[:, 0], params,
                                                picked[0].gsd_m_per_px)

@@ -1,7 +1,10 @@
 """Training the CenterNet on crops of the training set, for a wall-clock budget.
 
-Losses are CenterNet's: the penalty-reduced focal loss on the class heatmaps and L1 on the
+Losses are CenterNet's, with objectness and class apart: the penalty-reduced focal loss on the
+objectness heatmap (every crop), cross-entropy of the class logits near each vehicle's centre
+(only crops whose labels know the class: renders, not a real set's "vehicle"), and L1 on the
 log size and centre offset at the centre cells, each divided by the number of vehicles.
+Heatmap cells marked -1 (a vehicle the crop cuts: ``perception.train.dataset``) are ignored.
 AdamW with a short warm-up and a cosine decay over the budget (not over a step count: how
 many steps fit depends on the machine). Batches are prepared in a second thread while the
 network trains on the previous one; tensors are channels-last, faster on CPU.
@@ -21,7 +24,8 @@ from perception.train.dataset import AugmentParams, Sample, make_batch
 from perception.train.network import CenterNet
 
 FOCAL_ALPHA, FOCAL_BETA = 2.0, 4.0  # CenterNet's exponents
-SIZE_WEIGHT, OFFSET_WEIGHT = 1.0, 1.0
+SIZE_WEIGHT, OFFSET_WEIGHT, CLASS_WEIGHT = 1.0, 1.0, 1.0
+CLASS_CELL_HEAT = 0.5  # cells this near a centre (heatmap value) are taught its class
 
 
 @dataclass(frozen=True)
@@ -66,31 +70,36 @@ class TrainStats:
 
 
 def focal_loss(logits: torch.Tensor, heat: torch.Tensor) -> torch.Tensor:
-    """CenterNet's penalty-reduced focal loss, summed per sample ``(B,)``."""
+    """CenterNet's penalty-reduced focal loss, summed per sample ``(B,)``; cells where
+    ``heat`` is negative count for nothing."""
     p = torch.sigmoid(logits)
     pos = (heat >= 1.0).to(p.dtype)
+    neg_weight = torch.where(heat >= 0.0, (1 - heat.clamp(min=0.0)) ** FOCAL_BETA, 0.0)
     log_p, log_not_p = torch.nn.functional.logsigmoid(logits), torch.nn.functional.logsigmoid(
         -logits)
     return -(pos * (1 - p) ** FOCAL_ALPHA * log_p
-             + (1 - pos) * (1 - heat) ** FOCAL_BETA * p ** FOCAL_ALPHA * log_not_p
-             ).flatten(1).sum(dim=1)
+             + (1 - pos) * neg_weight * p ** FOCAL_ALPHA * log_not_p).flatten(1).sum(dim=1)
 
 
 def centernet_loss(out: torch.Tensor, heat: torch.Tensor, reg: torch.Tensor,
                    mask: torch.Tensor, agnostic: torch.Tensor | None = None) -> torch.Tensor:
-    """The batch's loss; ``agnostic`` crops (B,) are scored on their best class at each cell
-    against the union of their heatmaps: a real set's "vehicle" may be any class."""
+    """The batch's loss from the network's ``(B, 1 + nc + 4, h, w)`` output and per-class
+    heatmaps ``heat`` ``(B, nc, h, w)``; ``agnostic`` crops ``(B,)`` (a real set's
+    "vehicle" may be any class) train objectness and boxes, never the class."""
     nc = heat.shape[1]
-    logits = out[:, :nc]
-    focal = focal_loss(logits, heat)
-    if agnostic is not None and bool(agnostic.any()):
-        any_class = focal_loss(logits.amax(dim=1, keepdim=True), heat.amax(dim=1, keepdim=True))
-        focal = torch.where(agnostic, any_class, focal)
-    focal = focal.sum()
+    objectness = heat.amax(dim=1, keepdim=True)
+    focal = focal_loss(out[:, :1], objectness).sum()
+    near = objectness[:, 0] >= CLASS_CELL_HEAT
+    if agnostic is not None:
+        near = near & ~agnostic.view(-1, 1, 1)
+    cross_entropy = torch.nn.functional.cross_entropy(out[:, 1:1 + nc], heat.argmax(dim=1),
+                                                      reduction="none")
+    classes = (cross_entropy * objectness[:, 0] * near).sum()
     n = mask.sum().clamp(min=1.0)
     m = mask.unsqueeze(1)
-    l1 = (out[:, nc:] - reg).abs() * m
-    return (focal + SIZE_WEIGHT * l1[:, :2].sum() + OFFSET_WEIGHT * l1[:, 2:].sum()) / n
+    l1 = (out[:, 1 + nc:] - reg).abs() * m
+    return (focal + CLASS_WEIGHT * classes + SIZE_WEIGHT * l1[:, :2].sum()
+            + OFFSET_WEIGHT * l1[:, 2:].sum()) / n
 
 
 def train(net: CenterNet, pools: list[tuple[list[Sample], float]], params: TrainParams,

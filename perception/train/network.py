@@ -3,16 +3,19 @@
 Backbone: plain 3x3 convolutions with batch norm and ReLU down to stride 8, two residual
 blocks there, and wider branches at stride 16 and 32 for context, added back top-down before
 the head: a bus or truck spans up to ~20 cells, and its centre cell must see both ends. The
-head gives, per stride-8 cell, ``nc`` class heatmaps (logits), the box size as
-``log(size / stride)`` and the sub-cell offset of the box centre. About 430 k parameters;
-most sit at strides 16 and 32, where a parameter costs a quarter or less of the compute it
-costs at stride 8 (training runs on a CPU).
+head gives, per stride-8 cell, a vehicle-centre heatmap (objectness, a logit), ``nc`` class
+logits (a softmax: which vehicle it is), the box size as ``log(size / stride)`` and the
+sub-cell offset of the box centre. Objectness and class are apart so that frames whose labels
+say only "vehicle" (real sets) train where vehicles are without teaching what they are.
+About 430 k parameters; most sit at strides 16 and 32, where a parameter costs a quarter or
+less of the compute it costs at stride 8 (training runs on a CPU).
 
-``ExportWrapper`` puts the decoding inside the graph, so the ONNX output is in the layout of
-an ultralytics YOLO export, ``1 x (4 + nc) x N`` with ``N = (H / 8) * (W / 8)``: columns
-``cx, cy, w, h`` in input pixels and the class scores after a sigmoid, zeroed except at the
-peaks of the class-wise maximum (a 3x3 max-pool, CenterNet's NMS). Any YOLO decoder then reads
-it; the few surviving neighbours of a peak are left to its NMS.
+``ExportWrapper`` puts the decoding inside the graph, so the ONNX output is in the layout of an
+ultralytics YOLO export, ``1 x (4 + nc) x N`` with ``N = (H / 8) * (W / 8)``: columns ``cx, cy,
+w, h`` in input pixels and the class scores: the objectness for the likeliest class, the others
+scaled by their softmax share of it, zeroed except at the peaks of the objectness (a 3x3
+max-pool, CenterNet's NMS). Any YOLO decoder then reads it; the few surviving neighbours of a
+peak are left to its NMS.
 """
 
 from __future__ import annotations
@@ -61,8 +64,9 @@ class _Residual(nn.Module):
 
 
 class CenterNet(nn.Module):
-    """``forward(images (B, 3, H, W) in [0, 1])`` -> ``(B, nc + 4, H/8, W/8)``: heatmap
-    logits, log size (w, h) in stride units, centre offset (x, y) in cells."""
+    """``forward(images (B, 3, H, W) in [0, 1])`` -> ``(B, 1 + nc + 4, H/8, W/8)``:
+    objectness logit, class logits, log size (w, h) in stride units, centre offset (x, y) in
+    cells."""
 
     def __init__(self, num_classes: int, width: int = 48, context_width: int = 96,
                  stem: tuple[int, int] = (16, 32), separable: bool = False) -> None:
@@ -77,11 +81,11 @@ class CenterNet(nn.Module):
                                        _conv(context_width, context_width))
         self.lateral16 = nn.Conv2d(context_width, width, 1)
         self.head = nn.Sequential(_separable(width, width) if separable else _conv(width, width),
-                                  nn.Conv2d(width, num_classes + 4, 1))
+                                  nn.Conv2d(width, 1 + num_classes + 4, 1))
         with torch.no_grad():
             bias = self.head[-1].bias
             bias.zero_()
-            bias[:num_classes] = -torch.log(torch.tensor((1 - HEATMAP_PRIOR) / HEATMAP_PRIOR))
+            bias[0] = -torch.log(torch.tensor((1 - HEATMAP_PRIOR) / HEATMAP_PRIOR))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x8 = self.stem(images)
@@ -108,17 +112,19 @@ class ExportWrapper(nn.Module):
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         out = self.net(images)
         nc = self.net.num_classes
-        heat = torch.sigmoid(out[:, :nc])
+        best = torch.sigmoid(out[:, :1])
         if self.score_power != 1.0:
-            heat = heat ** self.score_power
-        best = heat.amax(dim=1, keepdim=True)
+            best = best ** self.score_power
+        share = torch.softmax(out[:, 1:1 + nc], dim=1)
+        heat = best * share / share.amax(dim=1, keepdim=True)
         pooled = nn.functional.max_pool2d(best, PEAK_WINDOW, 1, PEAK_WINDOW // 2)
         scores = heat * (best >= pooled).to(heat.dtype)
         b, _, h, w = out.shape
         ys = torch.arange(h, dtype=out.dtype, device=out.device).view(1, 1, h, 1).expand(b, 1, h, w)
         xs = torch.arange(w, dtype=out.dtype, device=out.device).view(1, 1, 1, w).expand(b, 1, h, w)
-        cx = (xs + out[:, nc + 2:nc + 3]) * STRIDE_PX
-        cy = (ys + out[:, nc + 3:nc + 4]) * STRIDE_PX
-        size = torch.exp(out[:, nc:nc + 2]) * STRIDE_PX
+        reg = out[:, 1 + nc:]
+        cx = (xs + reg[:, 2:3]) * STRIDE_PX
+        cy = (ys + reg[:, 3:4]) * STRIDE_PX
+        size = torch.exp(reg[:, :2]) * STRIDE_PX
         boxes = torch.cat([cx, cy, size, scores], dim=1)
         return boxes.flatten(2)

@@ -17,7 +17,7 @@ def test_maps_at_stride_8(name):
     net = CenterNet(4, **ARCHITECTURES[name]).eval()
     with torch.no_grad():
         out = net(torch.zeros(1, 3, 96, 160))
-    assert out.shape == (1, 4 + 4, 12, 20)
+    assert out.shape == (1, 1 + 4 + 4, 12, 20)  # objectness, 4 classes, box
 
 
 def test_the_cli_names_every_architecture():
