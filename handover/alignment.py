@@ -20,7 +20,6 @@ any shape) ``s`` is no road coordinate, and nothing is corrected.
 
 from __future__ import annotations
 
-import bisect
 import math
 import zlib
 from dataclasses import dataclass, replace
@@ -30,6 +29,7 @@ import shapely
 
 from typing import TYPE_CHECKING
 
+from handover.own_sightings import OwnSightings
 from handover.road_network import Location, RoadMap
 
 from handover.matching import Entry
@@ -89,9 +89,7 @@ class EdgeAlignment:
     one before it (``LOCK_VEHICLES``), the chain computed in checkpoint order and kept."""
 
     def __init__(self) -> None:
-        self._own_t: list[float] = []  # frame times with observations, ascending
-        # t -> (road, heading, s, d) of each own observation
-        self._own: dict[float, list[tuple[int, float, float, float]]] = {}
+        self._own = OwnSightings(HISTORY_S)  # (road, heading, s, d) of each
         # offer samples to pair: t, road, heading, s, d, code, published after
         self._waiting: list[tuple] = []
         self._seen: set[tuple[str, float]] = set()  # (gid, t) already taken
@@ -108,12 +106,7 @@ class EdgeAlignment:
         """This drone's observations in the overlap at ``now``: road, heading, s, d. Pairs
         are told apart by heading, not zone: a zone is a side of the road, and a lateral
         offset of a few metres may put a vehicle on the other side."""
-        if rows:
-            if now not in self._own:
-                bisect.insort(self._own_t, now)
-            self._own.setdefault(now, []).extend(rows)
-        while self._own_t and self._own_t[0] < now - HISTORY_S:
-            del self._own[self._own_t.pop(0)]
+        self._own.add(now, rows)
         self._pair(now)
 
     def offer(self, gid: str, t: float, road: int, heading: float, s: float, d: float,
@@ -140,12 +133,10 @@ class EdgeAlignment:
             if t > now:
                 later.append(item)
                 continue
-            k = bisect.bisect_left(self._own_t, t - PAIR_DT_S)
-            if k < len(self._own_t) and abs(self._own_t[k] - t) <= PAIR_DT_S:
-                own = self._own[self._own_t[k]]
-                self._pairs.extend((t, so, so - s, do - d, code, after) for g, h, so, do in own
-                                   if g == road and math.cos(h - heading) >= SAME_WAY_COS
-                                   and abs(so - s) <= PAIR_DS_M and abs(do - d) <= PAIR_DD_M)
+            self._pairs.extend((t, so, so - s, do - d, code, after)
+                               for g, h, so, do in self._own.near(t, PAIR_DT_S)
+                               if g == road and math.cos(h - heading) >= SAME_WAY_COS
+                               and abs(so - s) <= PAIR_DS_M and abs(do - d) <= PAIR_DD_M)
         self._waiting = later
         if now - self._seen_pruned_at > HISTORY_S:  # a sample this old pairs with nothing
             self._seen_pruned_at = now

@@ -45,6 +45,7 @@ from handover.alignment import (
     WINDOW_S,
 )
 from handover.offer_table import HEADING, S, Y_REL, OfferTable, SampleGroups
+from handover.own_sightings import OwnSightings
 from handover.road_network import RoadMap
 
 if TYPE_CHECKING:  # the engine imports this module
@@ -165,8 +166,7 @@ class GroundAlignment:
     drone's own observations at the same times, learnt in quanta of data time."""
 
     def __init__(self) -> None:
-        self._own_t: list[float] = []  # frame times with observations, ascending
-        self._own: dict[float, list[tuple[float, float, float]]] = {}  # t -> x, y, heading
+        self._own = OwnSightings(HISTORY_S)  # x, y, heading of each
         self._waiting: list[tuple] = []  # t, published_after, x, y, heading, code
         self._seen: dict[tuple[str, float], float] = {}  # (gid, t) already taken
         self._pairs = np.empty((0, 6))  # t, upstream x, y, own x, y, code; sorted
@@ -178,12 +178,7 @@ class GroundAlignment:
 
     def observe(self, now: float, rows: list[tuple[float, float, float]]) -> None:
         """This drone's observations in the overlap at ``now``: x, y, heading."""
-        if rows:
-            if now not in self._own:
-                bisect.insort(self._own_t, now)
-            self._own.setdefault(now, []).extend(rows)
-        while self._own_t and self._own_t[0] < now - HISTORY_S:
-            del self._own[self._own_t.pop(0)]
+        self._own.add(now, rows)
         while len(self._history) > 1 and self._history[1][0] < now - HISTORY_S:
             self._history.pop(0)
 
@@ -238,10 +233,7 @@ class GroundAlignment:
 
     def _paired(self, item: tuple) -> list[tuple]:
         t, _, x, y, heading, code = item
-        k = bisect.bisect_left(self._own_t, t - PAIR_DT_S)
-        if k == len(self._own_t) or abs(self._own_t[k] - t) > PAIR_DT_S:
-            return []
-        return [(t, x, y, xo, yo, code) for xo, yo, h in self._own[self._own_t[k]]
+        return [(t, x, y, xo, yo, code) for xo, yo, h in self._own.near(t, PAIR_DT_S)
                 if math.cos(h - heading) >= SAME_WAY_COS
                 and math.hypot(xo - x, yo - y) <= PAIR_RADIUS_M]
 
