@@ -17,9 +17,9 @@ import argparse
 import time
 
 import numpy as np
-import shapely
 
 from perception.factory import make_detector
+from perception.road_regions import covered_share
 from sim_fleet.drones.recording import drone_frames
 from sim_fleet.render.frame_detections import camera_gsds, frame_regions
 from sim_fleet.world import WorldConfig, build_world
@@ -62,18 +62,9 @@ def scenario(name: str, n_frames: int, threads: int, repeats: int) -> dict:
                 detector.detect(case[0], gsd_m_per_px=case[1], regions=regions(case))
             ms[way] = min(ms[way], 1e3 * (time.perf_counter() - start) / len(cases))
     vehicles = sum(len(case[3]) for case in cases)
+    share = float(np.mean([covered_share(case[2], SIZE) for case in cases]))
     return {"ms": ms, "recall": {w: found[w] / max(vehicles, 1) for w in found},
-            "vehicles": vehicles, "share": float(np.mean([_share(c[2]) for c in cases]))}
-
-
-def _share(regions) -> float:
-    """The share of the frame that ``regions`` cover (None: all of it)."""
-    if regions is None:
-        return 1.0
-    if not regions:
-        return 0.0
-    area = shapely.union_all(shapely.box(*np.array(regions).T)).area
-    return area / (SIZE[0] * SIZE[1])
+            "vehicles": vehicles, "share": share}
 
 
 def main() -> None:

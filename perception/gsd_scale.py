@@ -71,15 +71,7 @@ def plan_scale(frame_wh: tuple[int, int], frame_gsd: float, model_gsd: float,
         target = min(frame_gsd, max(coarsest_gsd, model_gsd))
     lo, hi = SCALE_LIMITS
     scale = min(max(frame_gsd / target, lo), hi)
-    w, h = frame_wh
-    if input_hw is None:
-        tile_w = tile_h = max_input_px / scale
-    else:
-        tile_h, tile_w = input_hw[0] / scale, input_hw[1] / scale
-    overlap = math.ceil(TILE_OVERLAP_M / frame_gsd)
-    xs = _spans(w, tile_w, overlap)
-    ys = _spans(h, tile_h, overlap)
-    slices = tuple((x0, y0, x1, y1) for y0, y1 in ys for x0, x1 in xs)
+    slices = _tiles((0, 0, *frame_wh), scale, frame_gsd, input_hw, max_input_px)
     return ScalePlan(scale, slices, f"{reason}: frame GSD {frame_gsd:.3g} m/px, model "
                                     f"{target:.3g} m/px")
 
@@ -89,16 +81,25 @@ def within_regions(plan: ScalePlan, regions: tuple[tuple[int, int, int, int], ..
                    max_input_px: int) -> ScalePlan:
     """``plan``'s scale on ``regions`` of the frame only (``perception.road_regions``):
     each region in as many tiles as it needs at that scale, in frame pixels."""
-    if input_hw is None:
-        tile_w = tile_h = max_input_px / plan.scale
-    else:
-        tile_h, tile_w = input_hw[0] / plan.scale, input_hw[1] / plan.scale
-    overlap = math.ceil(TILE_OVERLAP_M / frame_gsd)
-    slices = tuple((rx0 + x0, ry0 + y0, rx0 + x1, ry0 + y1)
-                   for rx0, ry0, rx1, ry1 in regions
-                   for y0, y1 in _spans(ry1 - ry0, tile_h, overlap)
-                   for x0, x1 in _spans(rx1 - rx0, tile_w, overlap))
+    slices = tuple(tile for region in regions
+                   for tile in _tiles(region, plan.scale, frame_gsd, input_hw, max_input_px))
     return ScalePlan(plan.scale, slices, f"{plan.reason}; {len(regions)} road regions")
+
+
+def _tiles(area: tuple[int, int, int, int], scale: float, frame_gsd: float,
+           input_hw: tuple[int, int] | None, max_input_px: int
+           ) -> tuple[tuple[int, int, int, int], ...]:
+    """Tiles ``(x0, y0, x1, y1)`` covering ``area`` of the frame, each one model run at
+    ``scale``, neighbours overlapping by ``TILE_OVERLAP_M``."""
+    if input_hw is None:
+        tile_w = tile_h = max_input_px / scale
+    else:
+        tile_h, tile_w = input_hw[0] / scale, input_hw[1] / scale
+    overlap = math.ceil(TILE_OVERLAP_M / frame_gsd)
+    ax0, ay0, ax1, ay1 = area
+    return tuple((ax0 + x0, ay0 + y0, ax0 + x1, ay0 + y1)
+                 for y0, y1 in _spans(ay1 - ay0, tile_h, overlap)
+                 for x0, x1 in _spans(ax1 - ax0, tile_w, overlap))
 
 
 def _spans(length: int, tile: float, overlap: int) -> list[tuple[int, int]]:

@@ -20,6 +20,7 @@ would cost more runs than it saves pixels.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -46,12 +47,11 @@ def road_area(roads: RoadMap, margin_m: float = ROAD_MARGIN_M) -> shapely.Geomet
     None when a road is unbounded (every point is on it)."""
     if roads.network.unbounded:
         return None
-    reach = {}  # per road, how far from its centreline its vehicles may be
+    reach, parts = {}, []  # per road, how far from its centreline its vehicles may be
     for segment_id, frame in roads.network.segments.items():
         sides = {z.side for z in roads.zones if z.segment == segment_id}
         reach[segment_id] = (frame.width_m / 2 if sides == {-1, 1} else frame.width_m) + margin_m
-    parts = [shapely.LineString(frame.centreline).buffer(reach[segment_id])
-             for segment_id, frame in roads.network.segments.items()]
+        parts.append(shapely.LineString(frame.centreline).buffer(reach[segment_id]))
     for junction in roads.network.junctions:  # the junction's floor, between its roads' ends
         for movement in junction.movements:
             parts.append(_movement_floor(roads, *movement, reach))
@@ -81,12 +81,7 @@ def road_regions(area: shapely.Geometry | None, camera: NadirCamera,
         return None
     w, h = frame_wh
     px_per_camera_px = w / camera.spec.width_px
-    cell = math.ceil(max(w, h) / CELL_FRACTION)
-    columns, rows = math.ceil(w / cell), math.ceil(h / cell)
-    x0 = np.arange(columns) * cell
-    y0 = np.arange(rows) * cell
-    gx, gy = np.meshgrid(x0, y0)  # (rows, columns)
-    cells = shapely.box(gx, gy, gx + cell, gy + cell)
+    cell, cells = _grid(w, h)
     in_view = shapely.transform(area, lambda xy: camera.ground_to_pixel(xy) * px_per_camera_px)
     touched = shapely.intersects(in_view, cells)
     if not touched.any():
@@ -95,8 +90,27 @@ def road_regions(area: shapely.Geometry | None, camera: NadirCamera,
     regions = [(max(0, c0 * cell - grow), max(0, r0 * cell - grow),
                 min(w, c1 * cell + grow), min(h, r1 * cell + grow))
                for r0, r1, c0, c1 in _slab_boxes(touched)]
-    covered = shapely.union_all(shapely.box(*np.array(regions).T)).area
-    return None if covered > WHOLE_FRAME_SHARE * w * h else tuple(regions)
+    return None if covered_share(regions, frame_wh) > WHOLE_FRAME_SHARE else tuple(regions)
+
+
+def covered_share(regions: tuple[Region, ...] | list[Region] | None,
+                  frame_wh: tuple[int, int]) -> float:
+    """The share of a ``frame_wh`` frame that ``regions`` cover (None: all of it)."""
+    if regions is None:
+        return 1.0
+    if not len(regions):
+        return 0.0
+    return shapely.union_all(shapely.box(*np.array(regions).T)).area / (frame_wh[0] * frame_wh[1])
+
+
+@functools.lru_cache(maxsize=8)
+def _grid(w: int, h: int) -> tuple[int, np.ndarray]:
+    """The cell size and the ``(rows, columns)`` cells of a ``w x h`` frame's fixed grid (one
+    grid per frame size, made once)."""
+    cell = math.ceil(max(w, h) / CELL_FRACTION)
+    gx, gy = np.meshgrid(np.arange(math.ceil(w / cell)) * cell,
+                         np.arange(math.ceil(h / cell)) * cell)
+    return cell, shapely.box(gx, gy, gx + cell, gy + cell)
 
 
 def _slab_boxes(touched: np.ndarray) -> list[tuple[int, int, int, int]]:
