@@ -1,10 +1,13 @@
-"""Why transits kept with exact poses are lost with pose errors: each loss by its cause.
+"""Why transits kept with exact poses are lost with pose errors (or with other handover
+parameters): each loss by its cause.
 
     .venv/bin/python -m bench.pose_census --scenario congestion [--duration 120] [--seed 11]
-        [--pose-error standard] [--verbose]
+        [--pose-error standard] [--params NAME=VALUE,...] [--verbose]
 
-Runs the same world twice, with exact poses and with ``--pose-error``, the ``skyrelay``
-method in process on each; in the second run it records, for each entry's last decision,
+Runs the same world twice, the ``skyrelay`` method in process on each: with exact poses at
+the swarm's handover parameters, then with ``--pose-error`` and those parameters changed by
+``--params`` (``--pose-error none --params first_horizon_s=0.5``: what earlier decisions
+lose). In the second run it records, for each entry's last decision,
 its entry as measured and as corrected, the alignment estimate it used, both drones' own
 corrections, and the vehicle's own offer (the upstream ID it carried). Each transit that
 succeeds with exact poses and fails with the errors gets the first cause that holds, in
@@ -40,10 +43,11 @@ import numpy as np
 
 from handover.engine import HandoverEngine
 from handover.matching import CandidatePool, pair_costs
+from handover.params import HandoverParams
 from sim_fleet.drones.pose_error import parse_pose_error
 from sim_fleet.evaluation.handover_metrics import transits
 from sim_fleet.evaluation.harness import local_stage, run_method
-from sim_fleet.traffic.scenarios import SCENARIOS
+from sim_fleet.evaluation.eval_cmd import SCENARIOS
 from sim_fleet.world import WorldConfig, build_world
 
 FALSE_M = 1.0  # an estimate this far from the vehicle's own offset did not fit it
@@ -89,31 +93,34 @@ def _record(sink: dict) -> None:
                             ttl_static_s=OPEN),
         }
         opened["all"] = replace(opened["time"], lateral_gate=OPEN, longitudinal_gate_m=OPEN)
-        shift = self._ground.shift_for(horizon)
+        poses = self._poses
+        shift = poses.shift(horizon)
         for name, other in engines.items():  # when each drone's own correction first acted
-            if other._calibration is not None and other._calibration.correction.moves:
+            own = other._poses._own
+            if own is not None and own.correction.moves:
                 corrected_from.setdefault(name, now)
         for p in pending:
             raw = p.frozen(roads)
             upstream = self._flying(p) or (raw.upstreams[0] if len(raw.upstreams) == 1
                                            else None)
-            entry = self._alignments.correct(raw, horizon, now, self._flying(p))
-            edge = self._alignments.edges.get(upstream) if upstream else None
+            entry = poses._alignments.correct(raw, horizon, now, self._flying(p))
+            edge = poses._alignments.edges.get(upstream) if upstream else None
             offset = edge.estimate_for(horizon, now) if edge else None
             costs = {name: pair_costs([entry], pool, params, horizon, roads, self._gap_params,
                                       shift)[0] for name, params in
                      [("cost", self.params), *opened.items()]}
             candidates = {pool[c].offer.gid: (pool[c].offer, *(costs[n][c] for n in costs))
                           for c in range(len(pool))}
+            own = poses._own
             up = engines.get(upstream)
+            up_own = up._poses._own if up else None
             log[self.agent_id, p.local_id] = Decision(
                 self.agent_id, p.local_id, horizon, upstream, raw, entry, offset,
-                self._calibration.correction.yaw if self._calibration else 0.0,
-                up._calibration.correction.yaw if up and up._calibration else None,
-                {g: round(v, 2) for g, v in self._calibration.correction.lateral.items()}
-                if self._calibration else {},
-                {g: round(v, 2) for g, v in up._calibration.correction.lateral.items()}
-                if up and up._calibration else None, candidates)
+                own.correction.yaw if own else 0.0,
+                up_own.correction.yaw if up_own else None,
+                {g: round(v, 2) for g, v in own.correction.lateral.items()} if own else {},
+                {g: round(v, 2) for g, v in up_own.correction.lateral.items()}
+                if up_own else None, candidates)
             offered.setdefault((self.agent_id, upstream), set()).update(candidates)
         return decide(self, pending, views, key, now, force)
 
@@ -167,19 +174,39 @@ def _cause(d: Decision | None, gids_up, yaw_error: dict, scale: float,
     return ("outbid" if math.isfinite(cost) else "several gates"), detail
 
 
-def _outcomes(world, log: dict | None = None):
+def _outcomes(world, changes: dict | None = None):
     stage = local_stage(world)
-    result = run_method(world, stage, "skyrelay")
+    params = HandoverParams.from_mapping({**world.swarm.handover.to_mapping(), **(changes or {}),
+                                          "mode": "skyrelay", "track_update_interval_s": 0.0})
+    result = run_method(world, stage, "skyrelay", params)
     found = transits(world.swarm, stage.truth, result.gids, result.assignments, world.truth)
     return {(t.edge, t.vehicle): t for t in found}, stage, result
 
 
+def _changes(text: str) -> dict[str, float]:
+    """``NAME=VALUE,...`` as numbers, each name a handover parameter."""
+    changes = {}
+    for item in filter(None, text.split(",")):
+        name, _, value = item.partition("=")
+        try:
+            changes[name.strip()] = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} is not NAME=NUMBER") from None
+    try:
+        HandoverParams.from_mapping(changes)
+    except (TypeError, ValueError) as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return changes
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", choices=sorted(SCENARIOS), default="congestion")
+    parser.add_argument("--scenario", choices=SCENARIOS, default="congestion")
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--pose-error", default="standard")
+    parser.add_argument("--params", type=_changes, default={},
+                        help="the second run's handover parameters, NAME=VALUE,...")
     parser.add_argument("--verbose", action="store_true")
     args = parser.parse_args(argv)
     config = WorldConfig(scenario=args.scenario, duration_s=args.duration, seed=args.seed)
@@ -193,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
                                                           pose_error=parse_pose_error("none"))))
     sink.update(log=log, offered=offered, corrected_from=corrected_from)
     world = build_world(replace(config, pose_error=parse_pose_error(args.pose_error)))
-    errored, stage, result = _outcomes(world)
+    errored, stage, result = _outcomes(world, args.params)
 
     def holder(agent: str, gid: str) -> list[tuple[int, int | None]]:
         """The local tracks of ``agent`` that took ``gid``, with their vehicles."""
@@ -217,10 +244,11 @@ def main(argv: list[str] | None = None) -> int:
                   f"poses: heading {before.raw.heading if before else None} speed "
                   f"{before.raw.speed if before else None}")
     kept = sum(t.success for t in exact.values())
-    print(f"{args.scenario} {args.duration:g} s seed {args.seed}, {args.pose_error}: HOSR "
-          f"{sum(t.success for t in errored.values()) / max(1, len(errored)):.1%} of "
-          f"{len(errored)} (exact {kept / max(1, len(exact)):.1%} of {len(exact)}); lost "
-          f"only with errors: {sum(causes.values())}")
+    changed = "".join(f", {k}={v}" for k, v in args.params.items())
+    print(f"{args.scenario} {args.duration:g} s seed {args.seed}, {args.pose_error}{changed}: "
+          f"HOSR {sum(t.success for t in errored.values()) / max(1, len(errored)):.1%} of "
+          f"{len(errored)} (exact poses, default parameters: {kept / max(1, len(exact)):.1%} "
+          f"of {len(exact)}); lost only in the second run: {sum(causes.values())}")
     for cause, n in causes.most_common():
         print(f"  {cause}: {n}")
     return 0

@@ -118,9 +118,11 @@ class EdgeAlignment:
                                   published_after))
 
     def taken(self, gid: str, horizon: float) -> None:
-        """This drone took ``gid`` at ``horizon``: its samples after it count for nothing.
-        The upstream stops refreshing a vehicle once the claim reaches it, so which of them
-        come depends on the network; up to the horizon every one comes in either run."""
+        """This drone took ``gid``: its samples after ``horizon`` count for nothing. The
+        upstream refreshes a claimed vehicle until ``claimed_samples_s`` past its entry, and
+        after that only until the claim reaches it, so which later samples come depends on
+        the network; up to ``horizon`` (the engine passes the later of the two) every one
+        comes in either run."""
         code = zlib.crc32(gid.encode())
         self._waiting = [w for w in self._waiting if w[5] != code or w[0] <= horizon]
         self._pairs = [p for p in self._pairs if p[4] != code or p[0] <= horizon]

@@ -170,7 +170,8 @@ class HandoverEngine:
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_floor(item.seq)
         elif isinstance(item, Claim):
-            if item.receiver != self.agent_id or not self._outgoing.claim(item.sender, item.gid):
+            if (item.receiver != self.agent_id
+                    or not self._outgoing.claim(item.sender, item.gid, item.t)):
                 self.claims_unknown += 1
         elif isinstance(item, PeerState):
             view = self.upstreams.get(item.agent)
@@ -368,7 +369,7 @@ class HandoverEngine:
                     continue
                 # Every track of the losing ID takes the winning one, and offers it again.
                 gid = match.candidate.offer.gid
-                self._take(upstream, gid, now, horizon)
+                self._take(upstream, gid, check.entry.t, now, horizon)
                 for track in [t for t in self._identity.tracks.values() if t.gid == check.gid]:
                     self._set_gid(track.local_id, gid, track.first_t, now, upstream, match.cost)
                     self._outgoing.republish(track.local_id)
@@ -387,13 +388,18 @@ class HandoverEngine:
             return []
         gid, upstream = match.candidate.offer.gid, match.candidate.upstream
         self._agreement.record(gid, IdOrigin(match.candidate.offer.t_first, upstream))
-        self._take(upstream, gid, now, horizon)
+        self._take(upstream, gid, entry.t, now, horizon)
         self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
         return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
 
-    def _take(self, upstream: str, gid: str, now: float, horizon: float) -> None:
-        self.upstreams[upstream].take(gid, now, horizon)
-        self._poses.taken(upstream, gid, horizon)
+    def _take(self, upstream: str, gid: str, entry_t: float, now: float, horizon: float
+              ) -> None:
+        """Take ``gid`` for an entry at ``entry_t``, decided at ``horizon``: its samples
+        count for the alignments until the later of the horizon and the end of what its
+        upstream refreshes after the claim (``claimed_samples_s``)."""
+        counted_until = max(horizon, entry_t + self.params.claimed_samples_s)
+        self.upstreams[upstream].take(gid, now, counted_until)
+        self._poses.taken(upstream, gid, counted_until)
 
     def _reentry_or_mint(self, local_id: int, t_start: float, s: float, d: float,
                          zone: str | None, xy: tuple[float, float]) -> str:

@@ -40,6 +40,7 @@ class OutgoingOffer:
     gid: str | None = None
     sent: int = 0  # samples already published
     claimed: bool = False
+    refresh_until: float = math.inf  # once claimed: refreshed no later than this (data s)
     hold_until: float = math.inf  # while its ID is unknown, it holds the watermark till then
 
     @property
@@ -96,7 +97,8 @@ class UpstreamView:
         self._oldest_last_t = math.inf  # a lower bound on the offers' last sample times
         self._oldest_claim = math.inf  # a lower bound on the times in _claimed
         self._claimed: dict[str, float] = {}  # gids this agent took, with the time it took them
-        self.taken_at: dict[str, float] = {}  # ... and the horizon they were decided at
+        # ... and until when their samples count for the alignments (``claimed_samples_s``)
+        self.taken_at: dict[str, float] = {}
         self._contiguous_seq = 0
         self._seen_above: set[int] = set()
         self.watermark_t = -math.inf
@@ -165,12 +167,13 @@ class UpstreamView:
             self._seen_above = {s for s in self._seen_above if s > self._watermark_seq}
             self._contiguous_seq = self._watermark_seq
 
-    def take(self, gid: str, now: float, horizon: float = math.inf) -> None:
-        """This agent took ``gid`` at ``now``, decided at ``horizon`` (data s)."""
+    def take(self, gid: str, now: float, counted_until: float = math.inf) -> None:
+        """This agent took ``gid`` at ``now``; its samples count for the alignments until
+        ``counted_until`` (data s)."""
         if gid in self.offers:
             self._drop(gid)
         self._claimed[gid] = now
-        self.taken_at[gid] = min(horizon, self.taken_at.get(gid, math.inf))
+        self.taken_at[gid] = min(counted_until, self.taken_at.get(gid, math.inf))
         self._oldest_claim = min(self._oldest_claim, now)
 
     def prune(self, now: float, keep_s: float) -> None:

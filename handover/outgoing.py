@@ -102,7 +102,7 @@ class OutgoingBuffers:
                         self._by_gid[edge.target, gid] = key
                 continue
             due = sample.t - offer.last_t >= p.refresh_interval_s
-            if p.refreshes and due and in_area and not offer.claimed:
+            if p.refreshes and due and in_area and sample.t <= offer.refresh_until:
                 offer.samples.append(self._in_frame_of(offer.zone, sample, segment))
 
     def _in_frame_of(self, zone: str, sample: OfferSample, segment: int) -> OfferSample:
@@ -131,16 +131,18 @@ class OutgoingBuffers:
         for edge in self._edges:
             offer = self._offers.get((local_id, edge.target))
             if offer is not None:
-                offer.sent, offer.claimed = 0, False
+                offer.sent, offer.claimed, offer.refresh_until = 0, False, math.inf
 
-    def claim(self, claimant: str, gid: str) -> bool:
-        """``claimant`` took ``gid``: stop refreshing it (idempotent). False if never offered."""
+    def claim(self, claimant: str, gid: str, entry_t: float) -> bool:
+        """``claimant`` took ``gid`` for its entry at ``entry_t``: refresh it only until
+        ``claimed_samples_s`` past that (idempotent). False if never offered."""
         key = self._by_gid.get((claimant, gid))
         if key is None:
             return False
         offer = self._offers[key]
         if not offer.claimed:
             offer.claimed = True
+            offer.refresh_until = entry_t + self._params.claimed_samples_s
             self._retired.append((claimant, gid))
         return True
 

@@ -37,6 +37,12 @@ class HandoverParams:
     slow_reference_mps: float = 0.5  # adaptive TTL: speed floor for the time-to-clear estimate
     ttl_clear_distance_m: float = 50.0  # adaptive TTL: distance a slow vehicle must clear
     refresh_interval_s: float = 1.0  # state samples of a vehicle in the overlap (skyrelay only)
+    # A claimed vehicle is still refreshed until this long past the entry it was claimed for,
+    # and the downstream's alignments learn from its samples up to then (never before its
+    # decision's horizon): the same samples whenever the claim arrives, and as many for an
+    # early decision as for one at the time gate (with fewer, the alignment of a jam locked
+    # onto a neighbouring lane's car: docs/method.md).
+    claimed_samples_s: float = 3.0
     max_samples_per_offer: int = 240  # bound on refresh samples kept per (vehicle, edge)
     # Cost per metre of longitudinal error. The right vehicle is predicted within 3 m (99 % of
     # the entries in the simulated jam); a queue's next car stands about 7 m behind, and at this
@@ -60,12 +66,11 @@ class HandoverParams:
     # skyrelay mode: an entry is first decided against the samples up to this long past its
     # joint window's end; one left without a candidate then waits for its time gate (its
     # second horizon). fifo and paper always wait for the time gate, as the paper does.
-    # 0.5 (the entry's settling) decides in 0.9 s at p50, 1.1 s at p99 on the corridor, and
-    # keeps every score of seed 11; but congestion, seed 23 (exact poses, 120 s), falls from
-    # 100 to 78-95 % HOSR, and the road maps lose up to 5 points (docs/method.md, cause not
-    # traced). The default stays at the time gate.
-    # Never past the time gate: a file that shortens the gate shortens this with it.
-    first_horizon_s: float = 3.0
+    # 0.5 (the entry's settling) decides in 0.9 s at p50 and 1.1 s at p99 on the corridor
+    # with the scores of the time gate, now that a claimed vehicle's samples still teach the
+    # alignments (``claimed_samples_s``; docs/method.md). Never past the time gate: a file
+    # that shortens the gate shortens this with it.
+    first_horizon_s: float = 0.5
     # An entry with no candidate on its first frame shows no provisional ID until one comes,
     # for up to this long, rather than a new ID that the offer a frame or two later would
     # correct (a vehicle both drones first saw at once: its upstream offers it once it knows

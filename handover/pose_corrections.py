@@ -61,8 +61,9 @@ class PoseCorrections:
         return entry.heading if self._own is None else self._own.entry_heading(entry)
 
     def offer(self, item: Offer) -> None:
-        """An offer sample the engine took in. Past the horizon its vehicle was taken at,
-        whether samples still come depends on when the claim arrived: not learnt from."""
+        """An offer sample the engine took in. Past the time its taken vehicle's samples
+        count until (``HandoverEngine._take``), whether samples still come depends on when
+        the claim arrived: not learnt from."""
         if item.t > self._upstreams[item.sender].taken_at.get(item.gid, math.inf):
             return
         self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s, item.y_rel,

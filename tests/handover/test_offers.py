@@ -135,3 +135,22 @@ def test_a_vehicle_without_its_id_holds_back_only_the_neighbour_it_is_offered_to
     view = UpstreamView("uav2", "uav1", max_offers=4, max_samples=3)
     view.ingest_watermark(mark)
     assert view.complete_until(2.0)
+
+
+def test_a_claimed_vehicle_is_refreshed_until_claimed_samples_s_past_its_entry():
+    swarm = load_swarm_file(Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml")
+    params = HandoverParams(claimed_samples_s=2.0)
+    out = OutgoingBuffers("uav1", swarm.downstream_edges("uav1"), params)
+    (edge,) = swarm.downstream_edges("uav1")
+
+    def sent(t: float) -> list[float]:
+        out.sample(3, "uav1-3", edge.zones[0], OfferSample(t, 150.0 + 10 * t, -0.125, 10.0, 0.0),
+                   [True], 0.0)
+        return [m.t for m in out.publish(t) if isinstance(m, Offer)]
+
+    assert sent(0.0) == [0.0]
+    # uav2 claims it for its entry at 0.5 s, early: refreshed until 0.5 + 2 s all the same,
+    # so which samples its alignment gets does not depend on when the claim arrived.
+    assert out.claim("uav2", "uav1-3", 0.5)
+    assert [sent(t) for t in (1.0, 2.0, 3.0, 4.0)] == [[1.0], [2.0], [], []]
+    assert not out.claim("uav2", "uav1-77", 0.5)  # never offered
