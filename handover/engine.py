@@ -170,9 +170,9 @@ class HandoverEngine:
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_floor(item.seq)
         elif isinstance(item, Claim):
-            if (item.receiver != self.agent_id
-                    or not self._outgoing.claim(item.sender, item.gid, item.t)):
-                self.claims_unknown += 1
+            mine = item.receiver == self.agent_id
+            self.claims_unknown += not (mine and self._outgoing.claim(item.sender, item.gid,
+                                                                      item.t))
         elif isinstance(item, PeerState):
             view = self.upstreams.get(item.agent)
             if view is not None:
@@ -295,18 +295,7 @@ class HandoverEngine:
             self._narrow(entry)
 
     def _narrow(self, entry: PendingEntry) -> None:
-        """On a motion frame, an entry waits only for the upstreams whose view held the spot
-        ``entry_backtrack_m`` behind where it started, along its heading: where it came
-        from. A road's zones say as much through its edges; a heading sector does not, and
-        two drones that first see a vehicle at once would each wait for the other."""
-        entry.narrowed = True
-        if not self._swarm.map.is_motion_frame(entry.segment):
-            return
-        back = self.params.entry_backtrack_m
-        x = entry.x - back * math.cos(entry.heading)
-        y = entry.y - back * math.sin(entry.heading)
-        entry.upstreams = tuple(u for u in entry.upstreams
-                                if shapely.contains_xy(self._upstream_views[u], x, y))
+        entry.narrow(self._swarm.map, self._upstream_views, self.params.entry_backtrack_m)
         self._entered_from[entry.local_id] = entry.upstreams
 
     def _schedule_checks(self, obs: Observation, s: float, d: float, y_rel: float,
@@ -394,12 +383,11 @@ class HandoverEngine:
 
     def _take(self, upstream: str, gid: str, entry_t: float, now: float, horizon: float
               ) -> None:
-        """Take ``gid`` for an entry at ``entry_t``, decided at ``horizon``: its samples
-        count for the alignments until the later of the horizon and the end of what its
-        upstream refreshes after the claim (``claimed_samples_s``)."""
-        counted_until = max(horizon, entry_t + self.params.claimed_samples_s)
-        self.upstreams[upstream].take(gid, now, counted_until)
-        self._poses.taken(upstream, gid, counted_until)
+        """Its samples count for the alignments up to the horizon or the end of what its
+        upstream refreshes after the claim (``claimed_samples_s``), whichever is later."""
+        until = max(horizon, entry_t + self.params.claimed_samples_s)
+        self.upstreams[upstream].take(gid, now, until)
+        self._poses.taken(upstream, gid, until)
 
     def _reentry_or_mint(self, local_id: int, t_start: float, s: float, d: float,
                          zone: str | None, xy: tuple[float, float]) -> str:

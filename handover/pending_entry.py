@@ -5,7 +5,10 @@ restarted agent's journal keeps so that its successor is decided as the entry it
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+
+import shapely
 
 from handover.matching import Entry
 from handover.road_network import RoadMap
@@ -24,10 +27,23 @@ class PendingEntry:
     upstreams: tuple[str, ...]
     x: float = 0.0  # where it started, ground m
     y: float = 0.0
-    narrowed: bool = False  # its upstreams cut to where it came from (``_narrow``)
+    narrowed: bool = False  # its upstreams cut to where it came from (``narrow``)
     zone: str | None = None
     heading: float | None = None  # None while no motion estimate exists
     speed: float | None = None
+
+    def narrow(self, roads: RoadMap, views: Mapping[str, shapely.Geometry], back_m: float
+               ) -> None:
+        """On a motion frame, wait only for the upstreams whose view (``views``) held the spot
+        ``back_m`` behind where it started, along its heading: where it came from. A road's
+        zones say as much through its edges; a heading sector does not, and two drones that
+        first see a vehicle at once would each wait for the other."""
+        self.narrowed = True
+        if not roads.is_motion_frame(self.segment):
+            return
+        x = self.x - back_m * math.cos(self.heading)
+        y = self.y - back_m * math.sin(self.heading)
+        self.upstreams = tuple(u for u in self.upstreams if shapely.contains_xy(views[u], x, y))
 
     def freeze(self, direction: int, frame_heading: float = math.nan,
                frame_scale_m: float = 1.0) -> Entry:
