@@ -43,7 +43,7 @@ import numpy as np
 
 from handover.engine import HandoverEngine
 from handover.matching import CandidatePool, pair_costs
-from handover.params import HandoverParams
+from bench.params import parse_changes, skyrelay_params
 from sim_fleet.drones.pose_error import parse_pose_error
 from sim_fleet.evaluation.handover_metrics import transits
 from sim_fleet.evaluation.harness import local_stage, run_method
@@ -176,27 +176,9 @@ def _cause(d: Decision | None, gids_up, yaw_error: dict, scale: float,
 
 def _outcomes(world, changes: dict | None = None):
     stage = local_stage(world)
-    params = HandoverParams.from_mapping({**world.swarm.handover.to_mapping(), **(changes or {}),
-                                          "mode": "skyrelay", "track_update_interval_s": 0.0})
-    result = run_method(world, stage, "skyrelay", params)
+    result = run_method(world, stage, "skyrelay", skyrelay_params(world, changes or {}))
     found = transits(world.swarm, stage.truth, result.gids, result.assignments, world.truth)
     return {(t.edge, t.vehicle): t for t in found}, stage, result
-
-
-def _changes(text: str) -> dict[str, float]:
-    """``NAME=VALUE,...`` as numbers, each name a handover parameter."""
-    changes = {}
-    for item in filter(None, text.split(",")):
-        name, _, value = item.partition("=")
-        try:
-            changes[name.strip()] = float(value)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{item!r} is not NAME=NUMBER") from None
-    try:
-        HandoverParams.from_mapping(changes)
-    except (TypeError, ValueError) as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
-    return changes
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -205,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--pose-error", default="standard")
-    parser.add_argument("--params", type=_changes, default={},
+    parser.add_argument("--params", type=parse_changes, default={},
                         help="the second run's handover parameters, NAME=VALUE,...")
     parser.add_argument("--verbose", action="store_true")
     args = parser.parse_args(argv)
