@@ -74,9 +74,12 @@ class HandoverParams:
     # An entry with no candidate on its first frame shows no provisional ID until one comes,
     # for up to this long, rather than a new ID that the offer a frame or two later would
     # correct (a vehicle both drones first saw at once: its upstream offers it once it knows
-    # its motion, and the offer crosses the network). Every mode; 0: a new ID at once. A
-    # view only: no decision reads it.
-    provisional_wait_s: float = 0.5
+    # its motion, and the offer crosses the network; an overlap calibrated off, whose
+    # upstream offers the vehicle only metres after the downstream first sees it). 1.0: the
+    # longest a first decision takes at the default horizon, so such an entry shows its
+    # decided ID first (corrected on a 20 m misaligned free flow 22 -> 0 %, docs/method.md).
+    # Every mode; 0: a new ID at once. A view only: no decision reads it.
+    provisional_wait_s: float = 1.0
     # A track with an ID standing in the overlap of an upstream its ID did not come from is
     # checked against that upstream's offers this often (skyrelay only; 0: never).
     agreement_interval_s: float = 1.0
