@@ -3,7 +3,9 @@
 Two choices that training does not make. The GSD: the model is trained on a range of GSDs,
 and the detector scales every frame to one of them (``perception.gsd_scale``); the coarser
 it is, the fewer pixels a frame costs, so the coarsest candidate whose best F1 is within
-``F1_TOLERANCE`` of the best one is taken; frames up to the coarsest candidate within
+``F1_TOLERANCE`` of the best one is taken, a candidate's F1 being that of its worse held-out
+set (renders are easy where real frames are not: by the mean, the renders outvoted the real
+tile, docs/perception.md "A long resumed stretch"); frames up to the coarsest candidate within
 ``RANGE_F1_TOLERANCE`` are left at their own pixels (the coarse end of the model's
 ``gsd_range_m_per_px``: enlarging costs the square of the factor). The scores: a
 CenterNet's peak scores are not probabilities, and the confidence that gives the best F1
@@ -42,7 +44,7 @@ class Calibration:
     gsd_m_per_px: float
     coarsest_gsd_m_per_px: float
     score_power: float
-    best_f1_by_gsd: dict[float, tuple[float, float]]  # gsd -> (F1, confidence)
+    best_f1_by_gsd: dict[float, tuple[float, float]]  # gsd -> (worse set's F1, confidence)
 
 
 def best_f1(predictions: list[Detections], truth_boxes: list[np.ndarray]
@@ -80,17 +82,23 @@ def predict(model: Path, samples: list[Sample], gsd_m_per_px: float, threads: in
 def calibrate(model: Path, sets: list[list[Sample]], threads: int,
               candidates: tuple[float, ...] = CANDIDATE_GSDS_M_PER_PX) -> Calibration:
     """Calibrate ``model`` (exported with scores to the power 1) on held-out ``sets`` (renders,
-    real tiles: each set's F1 counts alike, the mean decides)."""
+    real tiles: each candidate scored by its worse set)."""
     by_gsd = {}
     for gsd in candidates:
         per_set = [best_f1(*predict(model, samples, gsd, threads)) for samples in sets]
-        mean_f1 = float(np.mean([f1 for f1, _ in per_set]))
         # One threshold for all sets: the geometric mean of theirs.
         threshold = math.exp(float(np.mean([math.log(max(t, 1e-6)) for _, t in per_set])))
-        by_gsd[gsd] = (round(mean_f1, 4), round(threshold, 4))
-    best = max(f1 for f1, _ in by_gsd.values())
-    chosen = max(g for g, (f1, _) in by_gsd.items() if f1 >= best - F1_TOLERANCE)
-    coarsest = max(g for g, (f1, _) in by_gsd.items() if f1 >= best - RANGE_F1_TOLERANCE)
+        by_gsd[gsd] = (round(min(f1 for f1, _ in per_set), 4), round(threshold, 4))
+    chosen, coarsest = choose_gsd({g: f1 for g, (f1, _) in by_gsd.items()})
     threshold = by_gsd[chosen][1]
     power = math.log(DEFAULT_CONF) / math.log(min(max(threshold, 1e-3), 0.999))
     return Calibration(chosen, coarsest, round(power, 4), by_gsd)
+
+
+def choose_gsd(f1_by_gsd: dict[float, float]) -> tuple[float, float]:
+    """The GSD to run frames at and the coarsest read at their own pixels: the coarsest
+    candidates within ``F1_TOLERANCE`` and ``RANGE_F1_TOLERANCE`` of the best F1."""
+    best = max(f1_by_gsd.values())
+    chosen = max(g for g, f1 in f1_by_gsd.items() if f1 >= best - F1_TOLERANCE)
+    coarsest = max(g for g, f1 in f1_by_gsd.items() if f1 >= best - RANGE_F1_TOLERANCE)
+    return chosen, coarsest
