@@ -66,20 +66,21 @@ class HandoverParams:
     # skyrelay mode: an entry is first decided against the samples up to this long past its
     # joint window's end; one left without a candidate then waits for its time gate (its
     # second horizon). fifo and paper always wait for the time gate, as the paper does.
-    # 0.5 (the entry's settling) decides in 0.9 s at p50 and 1.1 s at p99 on the corridor
-    # with the scores of the time gate, now that a claimed vehicle's samples still teach the
-    # alignments (``claimed_samples_s``; docs/method.md). Never past the time gate: a file
-    # that shortens the gate shortens this with it.
-    first_horizon_s: float = 0.5
+    # 0.5 (the entry's settling) decides in 0.8-0.9 s at p50 and 1.1 s at p99 on the
+    # corridor with the scores of the time gate, now that a claimed vehicle's samples still
+    # teach the alignments (``claimed_samples_s``); but a restarted agent, whose first frame
+    # makes every vehicle in view an entry at once, then loses IDs just after its restart
+    # (``test_kill_9_of_the_middle_agent_loses_no_pending_offer`` fails 2 runs in 5, none in
+    # 4 at 3.0; docs/method.md). The default stays at the time gate until that is mended.
+    # Never past the time gate: a file that shortens the gate shortens this with it.
+    first_horizon_s: float = 3.0
     # An entry with no candidate on its first frame shows no provisional ID until one comes,
     # for up to this long, rather than a new ID that the offer a frame or two later would
     # correct (a vehicle both drones first saw at once: its upstream offers it once it knows
-    # its motion, and the offer crosses the network; an overlap calibrated off, whose
-    # upstream offers the vehicle only metres after the downstream first sees it). 1.0: the
-    # longest a first decision takes at the default horizon, so such an entry shows its
-    # decided ID first (corrected on a 20 m misaligned free flow 22 -> 0 %, docs/method.md).
-    # Every mode; 0: a new ID at once. A view only: no decision reads it.
-    provisional_wait_s: float = 1.0
+    # its motion, and the offer crosses the network). Every mode; 0: a new ID at once. A
+    # view only: no decision reads it. With decisions at 0.5 s, 1.0 s corrects fewer
+    # (docs/method.md).
+    provisional_wait_s: float = 0.5
     # A track with an ID standing in the overlap of an upstream its ID did not come from is
     # checked against that upstream's offers this often (skyrelay only; 0: never).
     agreement_interval_s: float = 1.0
