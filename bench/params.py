@@ -13,7 +13,6 @@ handovers, as ``skyrelay eval`` scores them.
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 
 from bench.markdown import markdown_table
 from handover.params import HandoverParams

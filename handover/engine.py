@@ -170,9 +170,9 @@ class HandoverEngine:
             if view is not None and item.receiver == self.agent_id:
                 view.ingest_floor(item.seq)
         elif isinstance(item, Claim):
-            mine = item.receiver == self.agent_id
-            self.claims_unknown += not (mine and self._outgoing.claim(item.sender, item.gid,
-                                                                      item.t))
+            if (item.receiver != self.agent_id
+                    or not self._outgoing.claim(item.sender, item.gid, item.t)):
+                self.claims_unknown += 1
         elif isinstance(item, PeerState):
             view = self.upstreams.get(item.agent)
             if view is not None:
