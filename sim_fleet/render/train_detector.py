@@ -6,7 +6,9 @@ crops of the renders and, with ``--real DIR``, of real labelled frames (split by
 ``--real-val-tiles`` are held out); export to ``--out`` in the ultralytics ONNX layout, with
 the GSD the model was trained for in its metadata; score it with ``OnnxDetector`` on the
 held-out renders and real tiles, each frame scaled by its GSD; write the facts next to the
-model as ``<out>.json``. ``--evaluate-only`` scores an exported model again.
+model as ``<out>.json``. ``--evaluate-only`` scores an exported model again;
+``--calibrate-only`` exports the checkpoint's network again, its GSD and score power chosen
+anew (after a change of the calibration rule), and scores it.
 
 Training saves ``<data>/checkpoint.pt`` every minute (weights, optimiser, where the schedule
 stands, totals so far). ``--resume`` goes on from it: an interrupted run finishes its own
@@ -67,6 +69,9 @@ def add_arguments(parser) -> None:
                         help="GSD of --real (default: estimated from its boxes)")
     parser.add_argument("--evaluate-only", action="store_true",
                         help="score the model at --out again and rewrite its facts")
+    parser.add_argument("--calibrate-only", action="store_true",
+                        help=f"export the network of <data>/{CHECKPOINT} to --out again, "
+                        "calibrate and score it (its training facts kept)")
 
 
 def run(args) -> int:
@@ -89,10 +94,16 @@ def run(args) -> int:
     command = "skyrelay train-detector " + " ".join(sys.argv[2:])
     real = _real_sets(args)
     meta_path = args.out.with_suffix(".json")
-    if args.evaluate_only:
+    if args.evaluate_only or args.calibrate_only:
         if not meta_path.is_file():
-            raise CliError(f"--evaluate-only: no {meta_path} beside the model")
+            raise CliError(f"--evaluate-only/--calibrate-only: no {meta_path} beside the model")
         facts = json.loads(meta_path.read_text())
+        if args.calibrate_only:
+            trained = tuple(facts["gsd_range_m_per_px"])
+            net = export_checkpoint(args.data, args.out, real, trained)
+            facts["calibration"] = calibrate_and_export(args.out, args.data, real, args.threads,
+                                                        net, trained)
+            meta_path.write_text(json.dumps(facts, indent=2) + "\n")
     else:
         manifest = _training_set(args.data, args.frames, args.seed)
         facts = train_and_export(args.data, args.out, args.minutes * 60.0, args.seed,
@@ -239,6 +250,26 @@ def train_and_export(data: Path, out: Path, budget_s: float, seed: int, threads:
                      "batch_size": params.batch_size, "final_loss": round(stats.final_loss, 4),
                      "threads": threads},
     }
+
+
+def export_checkpoint(data: Path, out: Path, real, gsd_range: tuple[float, float]):
+    """The network of ``<data>/checkpoint.pt``, exported to ``out`` with scores to the power 1
+    and the GSD range it was trained for (what ``calibrate_and_export`` starts from)."""
+    import torch
+
+    from perception.train.export import export_onnx
+    from perception.train.network import ARCHITECTURES, CenterNet
+    from sim_fleet.render.training_set import CLASS_NAMES
+
+    path = data / CHECKPOINT
+    if not path.is_file():
+        raise CliError(f"--calibrate-only: no {path}")
+    saved = torch.load(path, weights_only=True)
+    net = CenterNet(len(CLASS_NAMES), **ARCHITECTURES[saved.get("architecture", "plain48")])
+    net.load_state_dict(saved["state_dict"])
+    lo, hi = gsd_range
+    export_onnx(net, out, CLASS_NAMES, model_metadata(math.sqrt(lo * hi), (lo, hi), real))
+    return net
 
 
 def model_metadata(gsd_m_per_px: float, gsd_range: tuple[float, float], real) -> dict:
