@@ -13,8 +13,9 @@ no observations at the times of ``handover.drain.drain_times``, as the in-proces
 does, then flushes.
 
 At start the agent opens the journal (a restart gets the next engine epoch, keeps the
-pending offers and sequence numbers of the previous run, and its new tracks take back the
-IDs of the journaled ones where those should be: ``handover/identity.py``, *Restart*), waits
+pending offers and sequence numbers of the previous run, its new tracks take back the
+IDs of the journaled ones where those should be: ``handover/identity.py``, *Restart*, and its
+own pose correction goes on from the samples it had: ``handover/road_calibration.py``), waits
 for its neighbours' liveliness, asks each live upstream for its buffer (resync: its pending
 offers, then a floor telling the engine which older sequence numbers are not coming) and
 republishes its own restored offers. A launcher can then hold every agent at a barrier
@@ -113,7 +114,8 @@ class AgentProcess:
                                  identity=self.params.identity)
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch,
-                                     restored=self.journal.state, journaled=self.journal.tracks)
+                                     restored=self.journal.state, journaled=self.journal.tracks,
+                                     own_samples=self.journal.own_samples)
         self._next_snapshot = -math.inf
         self._stats = StatsLog(out_dir / STATS_FILE, self.options.stats_every_s, clock)
         self._out = AgentOutputs(out_dir, self.journal.epoch)
@@ -326,6 +328,7 @@ class AgentProcess:
         if now >= self._next_snapshot or decided:
             self._next_snapshot = now + TRACK_SNAPSHOT_S
             self.journal.snapshot(self.engine.last_seen())
+            self.journal.own(self.engine.take_own_samples())
         self._stats.step(self, now, len(inbox))
 
     def _peer_changed(self, state: PeerState) -> None:

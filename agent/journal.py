@@ -16,13 +16,17 @@ agent's ``TRACK_SNAPSHOT_S``), each replacing the one before. Lines, offers in w
     {"tracks": [["uav1-9", t, x, y, speed, heading, zone, null], ...]}   the latest snapshot
                                          (a track still waiting for its ID: null, then its
                                          entry, ``ENTRY_FIELDS``, in place of null)
+    {"own": [[t, key, x, y, heading], ...]}   samples of the drone's own pose correction
+                                         (``HandoverEngine.take_own_samples``), the local id
+                                         made a key no later run's ids meet (``_own_key``)
 
 On open the file is replayed and compacted to the pending offers and the latest snapshot, and
 it is compacted again whenever ``compact_bytes`` were appended since: its size does not grow
 with the run's length. The journal then:
 - gives the next start number (``epoch``), the previous run's outgoing state (``state``:
-  sequence numbers and pending offers) and its tracks (``tracks``), for
-  ``HandoverEngine(epoch=..., restored=..., journaled=...)``;
+  sequence numbers and pending offers), its tracks (``tracks``) and the samples its own pose
+  correction learnt from over the last ``road_calibration.WINDOW_S`` (``own_samples``), for
+  ``HandoverEngine(epoch=..., restored=..., journaled=..., own_samples=...)``;
 - answers resync queries with ``answer(peer)`` (thread-safe: Zenoh's threads call it): the
   pending offers to ``peer``, then a ``ResyncFloor`` with the last sequence number used for it,
   both read under one lock, so the floor never covers an offer that is pending and not in the
@@ -43,6 +47,7 @@ from pathlib import Path
 
 from handover.pending_entry import PendingEntry
 from handover.identity import LastSeen
+from handover.road_calibration import WINDOW_S as OWN_WINDOW_S, Sample
 from handover.messages import Offer, ResyncFloor
 from handover.outgoing import OutgoingState
 from handover.params import HandoverParams
@@ -50,6 +55,7 @@ from protocol.codec import DecodeError, from_wire, to_wire
 
 JOURNAL_FILE = "outgoing.jsonl"
 COMPACT_BYTES = 1 << 20  # appended since the last compaction: then the file is rewritten
+OWN_KEY_STRIDE = 1_000_000  # local ids below this in every run (the fleet's EPOCH_TRACK_STRIDE)
 
 
 class OutgoingJournal:
@@ -67,6 +73,7 @@ class OutgoingJournal:
         self._last_seq: dict[str, int] = {}
         self._tracks: list[list] = []  # the latest snapshot's rows, as written
         self._last_seen: list[LastSeen] = []  # ... and as read
+        self._own: list[Sample] = []  # own-correction samples, keyed, oldest first
         self.compactions = 0  # since this open, the one at open included
         self._now = 0.0  # the newest data time this journal was told (s), for floors
         self.bad_lines = 0
@@ -75,6 +82,8 @@ class OutgoingJournal:
             o for offers in self._pending.values() for samples in offers.values() for o in samples))
         self.restored = sum(len(offers) for offers in self._pending.values())  # (peer, gid)
         self.tracks = tuple(self._last_seen)
+        self._prune_own()
+        self.own_samples = tuple(self._own)
         self._appended = 0  # bytes since the last compaction
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self._compact()
@@ -102,6 +111,8 @@ class OutgoingJournal:
                     elif "tracks" in record:
                         self._last_seen = [_parse_track(row) for row in record["tracks"]]
                         self._tracks = record["tracks"]
+                    elif "own" in record:
+                        self._own += [_parse_own(row) for row in record["own"]]
                     else:
                         self.bad_lines += 1
                 except (ValueError, TypeError, KeyError, AttributeError, DecodeError):
@@ -124,6 +135,9 @@ class OutgoingJournal:
                     f.writelines(json.dumps({"offer": to_wire(o)}) + "\n" for o in samples)
             if self._tracks:
                 f.write(json.dumps({"tracks": self._tracks}) + "\n")
+            self._prune_own()
+            if self._own:
+                f.write(json.dumps({"own": self._own}) + "\n")
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.path)
@@ -147,6 +161,17 @@ class OutgoingJournal:
 
     def _drop(self, peer: str, gid: str) -> None:
         self._pending.get(peer, {}).pop(gid, None)
+
+    def _prune_own(self) -> None:
+        """Only the samples an estimate still looks at (bounded size)."""
+        if self._own:
+            newest = max(row[0] for row in self._own)
+            self._own = [row for row in self._own if row[0] >= newest - OWN_WINDOW_S]
+
+    def _own_key(self, local_id: int) -> int:
+        """A key for a local id of this run: negative, apart for every run (a later run's
+        own ids are positive, and its samples of this run's vehicles stay apart)."""
+        return -1 - (self.epoch * OWN_KEY_STRIDE + local_id)
 
     def _pending_to(self, peer: str) -> list[Offer]:
         return [o for samples in self._pending.get(peer, {}).values() for o in samples]
@@ -184,6 +209,15 @@ class OutgoingJournal:
         with self._lock:
             self._tracks = [_track_row(j) for j in tracks]
             self._append({"tracks": self._tracks})
+
+    def own(self, samples: list[Sample]) -> None:
+        """Samples of the engine's own pose correction (``take_own_samples``), as taken."""
+        if not samples:
+            return
+        with self._lock:
+            rows = [(t, self._own_key(int(i)), x, y, h) for t, i, x, y, h in samples]
+            self._own += rows
+            self._append({"own": rows})
 
     def pending(self, peer: str) -> list[Offer]:
         """Every sample of the offers to ``peer`` that were not claimed or expired."""
@@ -225,6 +259,15 @@ def _parse_track(row: object) -> LastSeen:
             and (isinstance(gid, str) or gid is None and entry is not None)):
         raise ValueError(f"not a journaled track: {row!r}")
     return LastSeen(gid, *values, zone, None if entry is None else _parse_entry(entry))
+
+
+def _parse_own(row: object) -> Sample:
+    """An own-correction sample checked (ValueError or TypeError if it is not one)."""
+    t, key, x, y, heading = row
+    values = [float(v) for v in (t, x, y, heading)]
+    if not (all(map(math.isfinite, values)) and isinstance(key, int) and key < 0):
+        raise ValueError(f"not an own-correction sample: {row!r}")
+    return values[0], key, *values[1:]
 
 
 def _parse_entry(row: list) -> PendingEntry:

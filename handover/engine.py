@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -56,6 +57,7 @@ from handover.pose_corrections import PoseCorrections
 from handover.provisional import ProvisionalIds
 from handover.records import Assignment, Observation
 from handover.relief import edge_in_use, flying_upstream, relief_and_gap_upstreams
+from handover.road_calibration import Sample
 from handover.topology import Swarm
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -65,10 +67,13 @@ class HandoverEngine:
     def __init__(
         self, agent_id: str, swarm: Swarm, params: HandoverParams, epoch: int = 0,
         restored: OutgoingState | None = None, journaled: tuple[LastSeen, ...] = (),
+        own_samples: Sequence[Sample] = (),
     ) -> None:
         """``epoch``: this agent's start number (minted IDs of a restart cannot collide with
         the ones before it); ``restored``: its outgoing state at the end of the previous run;
-        ``journaled``: its tracks' last sightings then (``last_seen``), to take back."""
+        ``journaled``: its tracks' last sightings then (``last_seen``), to take back;
+        ``own_samples``: what its own pose correction had learnt from then
+        (``take_own_samples``; local ids apart from this run's)."""
         if agent_id not in swarm.agents:
             raise ValueError(f"agent {agent_id!r} is not in swarm {swarm.name!r}")
         self.agent_id = agent_id
@@ -85,7 +90,7 @@ class HandoverEngine:
         self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
                                                     params)
         self._poses = PoseCorrections(swarm, agent_id, params, self._upstream_edges,
-                                      self._entry_areas, self.upstreams)
+                                      self._entry_areas, self.upstreams, own_samples)
         self._identity = IdentityPolicy(swarm, self._view, params, journaled)
         self._queue = EntryQueue(params)  # entries waiting for their decision
         self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
@@ -135,6 +140,11 @@ class HandoverEngine:
         """``(downstream, gid)`` of the offers claimed or expired since the last call: what the
         agent's journal drops from the outgoing state it persists."""
         return self._outgoing.take_retired()
+
+    def take_own_samples(self) -> list[Sample]:
+        """``(t, local id, x, y, heading)`` as measured, sampled by the own pose correction
+        since the last call: what the agent's journal keeps for a restart."""
+        return self._poses.take_own_samples()
 
     def last_seen(self) -> list[LastSeen]:
         """The last sighting of every track with an ID or an entry waiting for its decision:

@@ -14,6 +14,7 @@ only, so a fleet and its in-process reference correct alike.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import shapely
 
@@ -24,16 +25,17 @@ from handover.offers import UpstreamView
 from handover.params import HandoverParams
 from handover.pending_entry import PendingEntry
 from handover.records import Observation
-from handover.road_calibration import RoadCalibration
+from handover.road_calibration import RoadCalibration, Sample
 from handover.topology import Edge, Swarm
 
 
 class PoseCorrections:
     def __init__(self, swarm: Swarm, agent_id: str, params: HandoverParams,
                  upstream_edges: tuple[Edge, ...], entry_areas: list[shapely.Geometry],
-                 upstreams: dict[str, UpstreamView]) -> None:
+                 upstreams: dict[str, UpstreamView], own_samples: Sequence[Sample] = ()) -> None:
         """``entry_areas``: where each of ``upstream_edges`` hands vehicles over, in order;
-        ``upstreams``: the engine's copies of their buffers."""
+        ``upstreams``: the engine's copies of their buffers; ``own_samples``: what the own
+        correction learnt from in this drone's previous run (``take_own_samples``)."""
         in_ground = GroundAlignments.applies(swarm.map)
         aligned = {e.source: a for e, a in zip(upstream_edges, entry_areas)
                    if e.kind != "gap"} if params.strategy.aligns_overlaps else {}
@@ -42,7 +44,7 @@ class PoseCorrections:
         self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned)
         self._ground = GroundAlignments(swarm.map, aligned if in_ground else {}, upstreams)
         pivot = (swarm.agents[agent_id].pose.x, swarm.agents[agent_id].pose.y)
-        self._own = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps)
+        self._own = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps, own_samples)
                      if params.strategy.aligns_overlaps and not in_ground else None)
 
     def own(self, observations: list[Observation], now: float) -> list[Observation]:
@@ -54,6 +56,11 @@ class PoseCorrections:
         if self._own.moved_at == now:
             self._alignments.restart(now)
         return corrected
+
+    def take_own_samples(self) -> list[Sample]:
+        """What the own correction sampled since the last call (a journal keeps it, so that
+        a restart does not estimate its pose again from its first frames alone)."""
+        return [] if self._own is None else self._own.take_new_samples()
 
     def entry_heading(self, entry: PendingEntry) -> float | None:
         """An entry's heading, dropped where it contradicts its zone on a drone whose

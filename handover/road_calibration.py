@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -50,6 +51,7 @@ FIRST_ESTIMATES_EVERY_S = SAMPLE_EVERY_S
 FIRST_ESTIMATES_DEADBAND = 4.0
 MIN_DISPLACEMENT_M = 3.0  # an early estimate's heading: over a way this long
 MAX_SAMPLES = 20_000  # bounded state: the oldest go first
+Sample = tuple[float, int, float, float, float]  # t, local id, x, y, heading as measured
 # Distinct vehicles behind an estimate (per stream for the lateral one): one odd one is outvoted.
 MIN_VEHICLES = 3
 MAX_HEADING_OFF_RAD = math.radians(15.0)  # a heading further off: turning, not following
@@ -201,16 +203,22 @@ class RoadCalibration:
     times, moves every observation."""
 
     def __init__(self, roads: RoadMap, pivot: tuple[float, float],
-                 heading_min_speed_mps: float) -> None:
+                 heading_min_speed_mps: float, restored: Sequence[Sample] = ()) -> None:
+        """``restored``: the samples of this drone's previous run (a restarted agent's
+        journal, ``take_new_samples``): its first estimate is then made on them and the new
+        ones, not on the first frames alone, where every track is young and its heading noise
+        (the first estimate after a restart read 1.4-1.8 degrees of yaw off exact poses)."""
         self._roads = roads
         self._pivot = pivot
         self._min_speed = heading_min_speed_mps
         self._two_way = two_way_segments(roads)
-        self._samples: deque[tuple[float, int, float, float, float]] = deque(maxlen=MAX_SAMPLES)
+        self._samples: deque[Sample] = deque(restored, maxlen=MAX_SAMPLES)
         self._sampled: dict[int, int] = {}  # local id -> the data second of its last sample
+        self._new: list[Sample] = []  # samples since the last ``take_new_samples``
         self._estimated_k: int | None = None
         self._early_k: int | None = None
-        self._first_sample_t: float | None = None
+        # Restored samples are history: no early estimates on the first frames after them.
+        self._first_sample_t: float | None = self._samples[0][0] if self._samples else None
         self.correction = PoseCorrection(0.0, pivot, {})
         self.moved_at = -math.inf  # data time the correction last moved past a deadband
         self._moved_from = self.correction
@@ -223,7 +231,9 @@ class RoadCalibration:
         for o, ok in zip(observations, trusted.tolist()):
             if ok and self._sampled.get(o.local_id) != second:
                 self._sampled[o.local_id] = second
-                self._samples.append((now, o.local_id, o.x, o.y, o.heading))
+                sample = (now, o.local_id, o.x, o.y, o.heading)
+                self._samples.append(sample)
+                self._new.append(sample)
                 if self._first_sample_t is None:
                     self._first_sample_t = now
         k, early = math.floor(now / ESTIMATE_EVERY_S), math.floor(now / FIRST_ESTIMATES_EVERY_S)
@@ -236,6 +246,11 @@ class RoadCalibration:
             self._early_k = early  # before the first regular estimate with samples
             self._estimate(now, early=True)
         return apply(self._roads, self.correction, observations, trusted)
+
+    def take_new_samples(self) -> list[Sample]:
+        """The samples taken since the last call, oldest first (what a journal keeps)."""
+        new, self._new = self._new, []
+        return new
 
     def entry_heading(self, entry: PendingEntry) -> float | None:
         """The heading of ``entry``, or None (the direction gate left to the zone, as for a

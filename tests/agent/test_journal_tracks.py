@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from agent.journal import JOURNAL_FILE, OutgoingJournal
+from agent.journal import JOURNAL_FILE, OWN_KEY_STRIDE, OWN_WINDOW_S, OutgoingJournal
 from handover.pending_entry import PendingEntry
 from handover.identity import LastSeen
 from handover.messages import Offer
@@ -77,3 +77,28 @@ def test_a_track_waiting_for_its_decision_is_journaled_with_its_entry(tmp_path):
     assert restarted.tracks == (*sightings(10.4, n=2), waiting, settling)
     assert restarted.bad_lines == 0
     restarted.close()
+
+
+def test_the_own_correction_samples_outlive_restarts_and_compactions(tmp_path):
+    # What the drone's own pose correction learnt from (``handover.road_calibration``): a
+    # restart estimates its pose from them, not from its first frames alone.
+    params = HandoverParams()
+    journal = OutgoingJournal(tmp_path, "uav1", params, compact_bytes=20_000)
+    for k in range(3000):  # 300 s, one vehicle sampled at 10 Hz
+        journal.own([(0.1 * k, 7, 100.0 + k, -1.75, 0.0)])
+    assert journal.compactions > 5
+    journal.close()
+    restarted = OutgoingJournal(tmp_path, "uav1", params)
+    times = [sample[0] for sample in restarted.own_samples]
+    assert times == sorted(times) and times[-1] == 0.1 * 2999
+    assert times[0] >= times[-1] - OWN_WINDOW_S - 1e-9  # only what an estimate looks at
+    assert len(times) > 1000 and {s[1] for s in restarted.own_samples} == {-8}
+    restarted.own([(300.0, 7, 3100.0, -1.75, 0.0)])  # the restart's own vehicle 7
+    restarted.close()
+    with open(tmp_path / JOURNAL_FILE, "a", encoding="utf-8") as f:
+        f.write(json.dumps({"own": [[301.0, 5, 1.0, 2.0, "east"]]}) + "\n")
+    third = OutgoingJournal(tmp_path, "uav1", params)
+    # The two runs' vehicles 7 stay apart, and apart from the third run's own ids (>= 0).
+    assert {s[1] for s in third.own_samples} == {-8, -8 - OWN_KEY_STRIDE}
+    assert third.bad_lines == 1 and third.own_samples[-1][0] == 300.0
+    third.close()

@@ -11,7 +11,7 @@ from handover.road import RoadFrame
 from handover.pending_entry import PendingEntry
 from handover.records import Observation
 from handover.road_calibration import (PoseCorrection, RoadCalibration, estimate_correction,
-                                       rotate, two_way_segments)
+                                       moved, rotate, two_way_segments)
 from handover.road_network import RoadMap, RoadNetwork
 from handover.zones import Zone, ZoneSet
 
@@ -148,6 +148,31 @@ def test_early_estimates_leave_exact_poses_and_small_errors_alone():
     for yaw_deg in (0.0, 0.8):
         seen = corrections(yaw_deg, (0.0, 0.0), heading_noise_deg=10.0, seed=1)
         assert all(not seen[t].moves for t in seen if t < 2.0)
+
+
+def test_a_restart_goes_on_from_the_samples_of_the_run_before():
+    # A restarted agent's tracks are all young: on their first frames' headings alone its
+    # first estimate read 1.4-1.8 degrees of yaw off exact poses, and moved its entries a
+    # lane (the fleet's kill -9 test). From the journaled samples it goes on where it was.
+    before = RoadCalibration(swarm().map, PIVOT, heading_min_speed_mps=3.0)
+    for t, observations in frames(2.5, (0.0, 2.5), heading_noise_deg=1.0, seed=2):
+        before.correct(observations, t)
+    learnt = before.correction
+    assert math.degrees(learnt.yaw) == pytest.approx(2.5, abs=0.3)
+    # Keyed apart from the restart's own ids, as the journal does (``agent.journal``).
+    journaled = [(t, -1 - i, x, y, h) for t, i, x, y, h in before.take_new_samples()]
+    assert len(journaled) > 12 and before.take_new_samples() == []
+    after = [(t + 3.0, observations)
+             for t, observations in frames(2.5, (0.0, 2.5), heading_noise_deg=20.0, seed=3)]
+    fresh = RoadCalibration(swarm().map, PIVOT, heading_min_speed_mps=3.0)
+    restarted = RoadCalibration(swarm().map, PIVOT, heading_min_speed_mps=3.0,
+                                restored=journaled)
+    for t, observations in after:  # the first 2.5 s after the restart
+        fresh.correct(observations, t)
+        restarted.correct(observations, t)
+        assert not moved(learnt, restarted.correction), t
+    # Without them, its first regular estimate (4 s) read the young tracks' headings: astray.
+    assert abs(math.degrees(fresh.correction.yaw - learnt.yaw)) > 1.0
 
 
 def test_a_heading_against_its_zone_is_dropped_where_the_compass_reads_off():
