@@ -67,20 +67,19 @@ class HandoverParams:
     # joint window's end; one left without a candidate then waits for its time gate (its
     # second horizon). fifo and paper always wait for the time gate, as the paper does.
     # 0.5 (the entry's settling) decides in 0.8-0.9 s at p50 and 1.1 s at p99 on the
-    # corridor with the scores of the time gate, now that a claimed vehicle's samples still
-    # teach the alignments (``claimed_samples_s``); but a restarted agent, whose first frame
-    # makes every vehicle in view an entry at once, then loses IDs just after its restart
-    # (``test_kill_9_of_the_middle_agent_loses_no_pending_offer`` fails 2 runs in 5, none in
-    # 4 at 3.0; docs/method.md). The default stays at the time gate until that is mended.
+    # corridor with the scores of the time gate, given that a claimed vehicle's samples still
+    # teach the alignments (``claimed_samples_s``) and that a restarted agent goes on from
+    # its own pose correction (``HandoverEngine(own_samples=...)``): else its first estimate
+    # on young tracks moved the entries just after a restart a lane (docs/method.md).
     # Never past the time gate: a file that shortens the gate shortens this with it.
-    first_horizon_s: float = 3.0
+    first_horizon_s: float = 0.5
     # An entry with no candidate on its first frame shows no provisional ID until one comes,
     # for up to this long, rather than a new ID that the offer a frame or two later would
     # correct (a vehicle both drones first saw at once: its upstream offers it once it knows
     # its motion, and the offer crosses the network). Every mode; 0: a new ID at once. A
-    # view only: no decision reads it. With decisions at 0.5 s, 1.0 s corrects fewer
-    # (docs/method.md).
-    provisional_wait_s: float = 0.5
+    # view only: no decision reads it. With decisions at 0.5 s, 1.0 rather than 0.5 corrects
+    # fewer: the decision half a second later would often replace that new ID (docs/method.md).
+    provisional_wait_s: float = 1.0
     # A track with an ID standing in the overlap of an upstream its ID did not come from is
     # checked against that upstream's offers this often (skyrelay only; 0: never).
     agreement_interval_s: float = 1.0

@@ -120,16 +120,16 @@ def test_the_first_decision_waits_for_first_horizon_s_in_skyrelay_mode_only():
         _, _, (a,) = uav2_alone(HandoverParams(**changes), [("uav1-1", 9.5, 145.5)])
         return round(a.t_decided - a.t_entry, 1)
 
-    assert latency() == 3.5  # window end 10.5 plus the time gate (the default)
-    assert latency(first_horizon_s=0.5) == 1.0
+    assert latency() == 1.0  # window end 10.5 plus the first horizon (the default, 0.5)
+    assert latency(first_horizon_s=3.0) == 3.5  # ... plus the time gate
     assert latency(first_horizon_s=2.0) == 2.5
     assert latency(mode="paper") == latency(mode="paper", first_horizon_s=0.0) == 3.5
 
 
 def test_the_first_horizon_never_passes_the_time_gate():
     # A file that shortens the gate (paper's 2 s) shortens the first wait with it.
-    assert HandoverParams(time_gate_s=2.0).first_wait_s == 2.0
-    assert HandoverParams(first_horizon_s=0.5, time_gate_s=2.0).first_wait_s == 0.5
+    assert HandoverParams(first_horizon_s=3.0, time_gate_s=2.0).first_wait_s == 2.0
+    assert HandoverParams(time_gate_s=2.0).first_wait_s == 0.5
     with pytest.raises(ValueError, match="first_horizon_s"):
         HandoverParams(first_horizon_s=-1.0)
 
