@@ -44,11 +44,11 @@ def test_finds_95_percent_of_the_vehicles_at_iou_half(scored):
     assert scored.precision >= 0.9, scored
 
 
-# Class-wise AP50 floors (COCO ids: 2 car and van, 5 bus, 7 truck), below what the bundled
-# model reaches on these renders. Buses and trucks are often called cars since the model
-# learnt from a real set that labels every vehicle alike (README: the detector on real
-# drone frames); the floors keep them from getting worse still.
-CLASS_AP50_FLOORS = {2: 0.9, 5: 0.4, 7: 0.2}
+# Class-wise AP50 floors (COCO ids: 2 car and van, 5 bus, 7 truck), a little below what the
+# bundled model reaches on these renders (0.996, 0.931, 0.897). Its real crops teach where
+# a vehicle is, never its class (the real set labels every vehicle alike), so buses and
+# trucks come from the renders alone; before that the model read them at 0.64 and 0.41.
+CLASS_AP50_FLOORS = {2: 0.95, 5: 0.85, 7: 0.8}
 
 
 def test_classes_come_out_right_often_enough(scored):
