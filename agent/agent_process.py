@@ -14,8 +14,9 @@ does, then flushes.
 
 At start the agent opens the journal (a restart gets the next engine epoch, keeps the
 pending offers and sequence numbers of the previous run, its new tracks take back the
-IDs of the journaled ones where those should be: ``handover/identity.py``, *Restart*, and its
-own pose correction goes on from the samples it had: ``handover/road_calibration.py``), waits
+IDs of the journaled ones where those should be: ``handover/identity.py``, *Restart*, and
+its own pose correction and its alignments go on from what they had:
+``handover/road_calibration.py``, ``handover/alignment.py``), waits
 for its neighbours' liveliness, asks each live upstream for its buffer (resync: its pending
 offers, then a floor telling the engine which older sequence numbers are not coming) and
 republishes its own restored offers. A launcher can then hold every agent at a barrier
@@ -115,7 +116,8 @@ class AgentProcess:
         self.journal = OutgoingJournal(state_dir, agent_id, self.params)
         self.engine = HandoverEngine(agent_id, swarm, self.params, epoch=self.journal.epoch,
                                      restored=self.journal.state, journaled=self.journal.tracks,
-                                     own_samples=self.journal.own_samples)
+                                     own_samples=self.journal.own_samples,
+                                     offsets=self.journal.offsets)
         self._next_snapshot = -math.inf
         self._stats = StatsLog(out_dir / STATS_FILE, self.options.stats_every_s, clock)
         self._out = AgentOutputs(out_dir, self.journal.epoch)
@@ -329,6 +331,7 @@ class AgentProcess:
             self._next_snapshot = now + TRACK_SNAPSHOT_S
             self.journal.snapshot(self.engine.last_seen())
             self.journal.own(self.engine.take_own_samples())
+            self.journal.aligned(self.engine.offsets())
         self._stats.step(self, now, len(inbox))
 
     def _peer_changed(self, state: PeerState) -> None:

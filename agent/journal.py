@@ -19,14 +19,18 @@ agent's ``TRACK_SNAPSHOT_S``), each replacing the one before. Lines, offers in w
     {"own": [[t, key, x, y, heading], ...]}   samples of the drone's own pose correction
                                          (``HandoverEngine.take_own_samples``), the local id
                                          made a key no later run's ids meet (``_own_key``)
+    {"aligned": {"uav1": [ds, a, b, s0, inliers, vehicles]}}   each upstream's latest
+                                         alignment (``handover.alignment.Offset``), when it
+                                         changed
 
 On open the file is replayed and compacted to the pending offers and the latest snapshot, and
 it is compacted again whenever ``compact_bytes`` were appended since: its size does not grow
 with the run's length. The journal then:
 - gives the next start number (``epoch``), the previous run's outgoing state (``state``:
   sequence numbers and pending offers), its tracks (``tracks``) and the samples its own pose
-  correction learnt from over the last ``road_calibration.WINDOW_S`` (``own_samples``), for
-  ``HandoverEngine(epoch=..., restored=..., journaled=..., own_samples=...)``;
+  correction learnt from over the last ``road_calibration.WINDOW_S`` (``own_samples``) and
+  its upstreams' alignments (``offsets``), for ``HandoverEngine(epoch=..., restored=...,
+  journaled=..., own_samples=..., offsets=...)``;
 - answers resync queries with ``answer(peer)`` (thread-safe: Zenoh's threads call it): the
   pending offers to ``peer``, then a ``ResyncFloor`` with the last sequence number used for it,
   both read under one lock, so the floor never covers an offer that is pending and not in the
@@ -45,6 +49,7 @@ from collections import OrderedDict
 from dataclasses import astuple
 from pathlib import Path
 
+from handover.alignment import Offset
 from handover.pending_entry import PendingEntry
 from handover.identity import LastSeen
 from handover.road_calibration import WINDOW_S as OWN_WINDOW_S, Sample
@@ -74,6 +79,7 @@ class OutgoingJournal:
         self._tracks: list[list] = []  # the latest snapshot's rows, as written
         self._last_seen: list[LastSeen] = []  # ... and as read
         self._own: list[Sample] = []  # own-correction samples, keyed, oldest first
+        self._offsets: dict[str, Offset] = {}  # the latest alignment of each upstream
         self.compactions = 0  # since this open, the one at open included
         self._now = 0.0  # the newest data time this journal was told (s), for floors
         self.bad_lines = 0
@@ -84,6 +90,7 @@ class OutgoingJournal:
         self.tracks = tuple(self._last_seen)
         self._prune_own()
         self.own_samples = tuple(self._own)
+        self.offsets = dict(self._offsets)
         self._appended = 0  # bytes since the last compaction
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self._compact()
@@ -113,6 +120,9 @@ class OutgoingJournal:
                         self._tracks = record["tracks"]
                     elif "own" in record:
                         self._own += [_parse_own(row) for row in record["own"]]
+                    elif "aligned" in record:
+                        self._offsets = {str(u): _parse_offset(row)
+                                         for u, row in record["aligned"].items()}
                     else:
                         self.bad_lines += 1
                 except (ValueError, TypeError, KeyError, AttributeError, DecodeError):
@@ -138,6 +148,8 @@ class OutgoingJournal:
             self._prune_own()
             if self._own:
                 f.write(json.dumps({"own": self._own}) + "\n")
+            if self._offsets:
+                f.write(json.dumps({"aligned": _offset_rows(self._offsets)}) + "\n")
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.path)
@@ -219,6 +231,14 @@ class OutgoingJournal:
             self._own += rows
             self._append({"own": rows})
 
+    def aligned(self, offsets: dict[str, Offset]) -> None:
+        """The engine's alignments (``HandoverEngine.offsets``), written when they changed."""
+        if offsets == self._offsets:
+            return
+        with self._lock:
+            self._offsets = dict(offsets)
+            self._append({"aligned": _offset_rows(offsets)})
+
     def pending(self, peer: str) -> list[Offer]:
         """Every sample of the offers to ``peer`` that were not claimed or expired."""
         with self._lock:
@@ -268,6 +288,20 @@ def _parse_own(row: object) -> Sample:
     if not (all(map(math.isfinite, values)) and isinstance(key, int) and key < 0):
         raise ValueError(f"not an own-correction sample: {row!r}")
     return values[0], key, *values[1:]
+
+
+def _offset_rows(offsets: dict[str, Offset]) -> dict[str, list]:
+    return {u: list(astuple(o)) for u, o in sorted(offsets.items())}
+
+
+def _parse_offset(row: object) -> Offset:
+    """An alignment row checked (ValueError or TypeError if it is not one)."""
+    ds, a, b, s0, inliers, vehicles = row
+    values = [float(v) for v in (ds, a, b, s0)]
+    if not (all(map(math.isfinite, values)) and isinstance(inliers, int)
+            and isinstance(vehicles, int)):
+        raise ValueError(f"not an alignment: {row!r}")
+    return Offset(*values, inliers, vehicles)
 
 
 def _parse_entry(row: list) -> PendingEntry:

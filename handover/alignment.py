@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -88,7 +89,10 @@ class EdgeAlignment:
     to ``H``, so every such sample is here by then, in either run; each checkpoint follows the
     one before it (``LOCK_VEHICLES``), the chain computed in checkpoint order and kept."""
 
-    def __init__(self) -> None:
+    def __init__(self, restored: Offset | None = None) -> None:
+        """``restored``: the estimate of this drone's previous run (a restarted agent's
+        journal): followed by the first checkpoints, as if it had just been made."""
+        self._restored = restored
         self._own = OwnSightings(HISTORY_S)  # (road, heading, s, d) of each
         # offer samples to pair: t, road, heading, s, d, code, published after
         self._waiting: list[tuple] = []
@@ -157,12 +161,13 @@ class EdgeAlignment:
         if k in self._checkpoints:
             return self._checkpoints[k]
         if self._last_k is not None and k < self._last_k:  # before the first pair, or long ago
-            return None if k < self._first_k else self._checkpoints[min(self._checkpoints)]
+            return (self._restored if k < self._first_k
+                    else self._checkpoints[min(self._checkpoints)])
         pairs = np.array(sorted(self._pairs)).reshape(-1, 6)  # arrival order does not count
         if self._last_k is None:  # no checkpoint before the first pair has any
             self._first_k = min(k, math.floor(pairs[0, 0] / REESTIMATE_S)) if len(pairs) else k
             self._last_k = self._first_k - 1
-        previous = self._checkpoints.get(self._last_k)
+        previous = self._checkpoints.get(self._last_k, self._restored)
         for j in range(self._last_k + 1, k + 1):
             t_j = j * REESTIMATE_S
             since = max([r for r in self._restarts if r <= t_j], default=-math.inf)
@@ -245,10 +250,17 @@ class UpstreamAlignments:
     """One ``EdgeAlignment`` per upstream edge of an agent, and the engine's three uses of
     them: its observations in each overlap, the offers it receives, its entries' correction."""
 
-    def __init__(self, roads: RoadMap, areas: dict[str, shapely.Geometry]) -> None:
+    def __init__(self, roads: RoadMap, areas: dict[str, shapely.Geometry],
+                 restored: Mapping[str, Offset] | None = None) -> None:
+        """``restored``: each upstream's estimate in this drone's previous run."""
         self._roads = roads
         self._areas = areas  # upstream -> the ground area where its vehicles enter
-        self.edges = {upstream: EdgeAlignment() for upstream in areas}
+        self.edges = {upstream: EdgeAlignment((restored or {}).get(upstream))
+                      for upstream in areas}
+
+    def offsets(self) -> dict[str, Offset]:
+        """Each upstream's latest estimate, where one exists (what a journal keeps)."""
+        return {u: e.offset for u, e in self.edges.items() if e.offset is not None}
 
     def _road(self, zone: str | None) -> int | None:
         """The zone's road, None off the roads or on a motion frame."""

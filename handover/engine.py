@@ -27,13 +27,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 
 import numpy as np
 import shapely
 
 from handover.agreement import AgreementChecks, Check, IdOrigin
+from handover.alignment import Offset
 from handover.identity import IdentityPolicy, LastSeen
 from handover.matching import CandidatePool, Match, assign
 from handover.messages import (
@@ -67,13 +68,14 @@ class HandoverEngine:
     def __init__(
         self, agent_id: str, swarm: Swarm, params: HandoverParams, epoch: int = 0,
         restored: OutgoingState | None = None, journaled: tuple[LastSeen, ...] = (),
-        own_samples: Sequence[Sample] = (),
+        own_samples: Sequence[Sample] = (), offsets: Mapping[str, Offset] | None = None,
     ) -> None:
         """``epoch``: this agent's start number (minted IDs of a restart cannot collide with
         the ones before it); ``restored``: its outgoing state at the end of the previous run;
         ``journaled``: its tracks' last sightings then (``last_seen``), to take back;
         ``own_samples``: what its own pose correction had learnt from then
-        (``take_own_samples``; local ids apart from this run's)."""
+        (``take_own_samples``; local ids apart from this run's); ``offsets``: its upstreams'
+        alignments then (``offsets``)."""
         if agent_id not in swarm.agents:
             raise ValueError(f"agent {agent_id!r} is not in swarm {swarm.name!r}")
         self.agent_id = agent_id
@@ -90,7 +92,7 @@ class HandoverEngine:
         self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
                                                     params)
         self._poses = PoseCorrections(swarm, agent_id, params, self._upstream_edges,
-                                      self._entry_areas, self.upstreams, own_samples)
+                                      self._entry_areas, self.upstreams, own_samples, offsets)
         self._identity = IdentityPolicy(swarm, self._view, params, journaled)
         self._queue = EntryQueue(params)  # entries waiting for their decision
         self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
@@ -140,6 +142,10 @@ class HandoverEngine:
         """``(downstream, gid)`` of the offers claimed or expired since the last call: what the
         agent's journal drops from the outgoing state it persists."""
         return self._outgoing.take_retired()
+
+    def offsets(self) -> dict[str, Offset]:
+        """Each upstream's latest road-frame alignment, where estimated (for the journal)."""
+        return self._poses.offsets()
 
     def take_own_samples(self) -> list[Sample]:
         """``(t, local id, x, y, heading)`` as measured, sampled by the own pose correction

@@ -14,11 +14,11 @@ only, so a fleet and its in-process reference correct alike.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import shapely
 
-from handover.alignment import UpstreamAlignments
+from handover.alignment import Offset, UpstreamAlignments
 from handover.ground_alignment import GroundAlignments, OfferShift
 from handover.messages import Offer
 from handover.offers import UpstreamView
@@ -32,16 +32,18 @@ from handover.topology import Edge, Swarm
 class PoseCorrections:
     def __init__(self, swarm: Swarm, agent_id: str, params: HandoverParams,
                  upstream_edges: tuple[Edge, ...], entry_areas: list[shapely.Geometry],
-                 upstreams: dict[str, UpstreamView], own_samples: Sequence[Sample] = ()) -> None:
+                 upstreams: dict[str, UpstreamView], own_samples: Sequence[Sample] = (),
+                 offsets: Mapping[str, Offset] | None = None) -> None:
         """``entry_areas``: where each of ``upstream_edges`` hands vehicles over, in order;
-        ``upstreams``: the engine's copies of their buffers; ``own_samples``: what the own
-        correction learnt from in this drone's previous run (``take_own_samples``)."""
+        ``upstreams``: the engine's copies of their buffers; ``own_samples`` and
+        ``offsets``: what the own correction learnt from and the road-frame alignments in
+        this drone's previous run (``take_own_samples``, ``offsets``)."""
         in_ground = GroundAlignments.applies(swarm.map)
         aligned = {e.source: a for e, a in zip(upstream_edges, entry_areas)
                    if e.kind != "gap"} if params.strategy.aligns_overlaps else {}
         self._roads = swarm.map
         self._upstreams = upstreams
-        self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned)
+        self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned, offsets)
         self._ground = GroundAlignments(swarm.map, aligned if in_ground else {}, upstreams)
         pivot = (swarm.agents[agent_id].pose.x, swarm.agents[agent_id].pose.y)
         self._own = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps, own_samples)
@@ -56,6 +58,11 @@ class PoseCorrections:
         if self._own.moved_at == now:
             self._alignments.restart(now)
         return corrected
+
+    def offsets(self) -> dict[str, Offset]:
+        """The road-frame alignment of each upstream, where estimated (the ground-plane ones
+        of a map are not kept: a restart learns them again)."""
+        return self._alignments.offsets()
 
     def take_own_samples(self) -> list[Sample]:
         """What the own correction sampled since the last call (a journal keeps it, so that

@@ -7,6 +7,7 @@ import json
 
 from agent.journal import JOURNAL_FILE, OWN_KEY_STRIDE, OWN_WINDOW_S, OutgoingJournal
 from handover.pending_entry import PendingEntry
+from handover.alignment import Offset
 from handover.identity import LastSeen
 from handover.messages import Offer
 from handover.params import HandoverParams
@@ -101,4 +102,21 @@ def test_the_own_correction_samples_outlive_restarts_and_compactions(tmp_path):
     # The two runs' vehicles 7 stay apart, and apart from the third run's own ids (>= 0).
     assert {s[1] for s in third.own_samples} == {-8, -8 - OWN_KEY_STRIDE}
     assert third.bad_lines == 1 and third.own_samples[-1][0] == 300.0
+    third.close()
+
+
+def test_the_alignments_outlive_a_restart(tmp_path):
+    params = HandoverParams()
+    journal = OutgoingJournal(tmp_path, "uav2", params)
+    first, later = Offset(0.5, 1.0, 0.0, 180.0, 12, 4), Offset(0.6, 1.1, 0.01, 181.0, 30, 9)
+    journal.aligned({"uav1": first})
+    journal.aligned({"uav1": first})  # unchanged: not written again
+    journal.aligned({"uav1": later, "uav3": first})
+    journal.close()
+    assert (tmp_path / JOURNAL_FILE).read_text().count('"aligned"') == 2
+    restarted = OutgoingJournal(tmp_path, "uav2", params)
+    assert restarted.offsets == {"uav1": later, "uav3": first}
+    restarted.close()
+    third = OutgoingJournal(tmp_path, "uav2", params)  # after the compaction at open
+    assert third.offsets == {"uav1": later, "uav3": first}
     third.close()

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from handover.alignment import EdgeAlignment, fit_offset
+from handover.alignment import EdgeAlignment, Offset, fit_offset
 from handover.params import HandoverParams
 from handover.road_calibration import rotate
 from protocol.memory_bus import InMemoryNetwork
@@ -65,6 +65,25 @@ def test_offer_samples_pair_with_own_observations_at_their_time_and_heading():
     offset = edge.estimate_for(20.0, 20.0)
     assert offset is not None and offset.inliers == 5
     assert (offset.ds, offset.dd(180.0)) == pytest.approx((3.0, 2.0), abs=1e-9)
+
+
+
+def test_a_restart_follows_the_alignment_of_the_run_before():
+    # A restarted agent (its journal's estimate): before its first pair it corrects with the
+    # restored offset, not with none, and its first checkpoints follow it, not a false lock
+    # that the first pairs of a neighbouring lane would vote for.
+    restored = Offset(ds=3.0, a=-1.5, b=0.0, s0=180.0, inliers=40, vehicles=8)
+    fresh, restarted = EdgeAlignment(), EdgeAlignment(restored)
+    assert fresh.estimate_for(20.0, 20.0) is None
+    assert restarted.estimate_for(20.0, 20.0) == restored
+    for edge in (fresh, restarted):
+        for k in range(3):  # one vehicle, paired with its neighbour one lane over
+            t = 21.0 + k
+            edge.observe(t, [(0, 0.0, 160.0 + 10.0 * k + 3.0, -1.75)])
+            edge.offer("uav1-1", t, 0, 0.0, 160.0 + 10.0 * k, -5.25)
+        edge.observe(26.0, [])
+    assert fresh.estimate_for(26.0, 26.0).dd(180.0) == pytest.approx(3.5)  # the lane's gap
+    assert restarted.estimate_for(26.0, 26.0) == restored  # locked: no pair near it, kept
 
 
 def queue_samples(rng: np.random.Generator):

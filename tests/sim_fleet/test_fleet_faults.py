@@ -50,9 +50,9 @@ def reference(tmp_path_factory) -> Reference:
 
 @pytest.fixture(scope="module")
 def exact_reference(tmp_path_factory) -> Reference:
-    # Exact poses: a restarted agent goes on from its journaled own pose correction but
-    # learns its alignment again (not journaled), so with pose errors vehicles just after its
-    # restart may lose their IDs too, not only those in transit (docs/poses.md).
+    # Exact poses: a restarted agent goes on from its journaled pose correction and
+    # alignments, but with pose errors a vehicle entering late in the run (uav3 -> uav2, 1.4 s
+    # before its end) lost its ID in one run of four under load (docs/poses.md).
     return build_reference(tmp_path_factory, PoseErrorParams.none())
 
 
