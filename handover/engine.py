@@ -87,7 +87,7 @@ class HandoverEngine:
         self._entry_areas = [e.entrance.buffer(params.entry_margin_m) for e in self._upstream_edges]
         self._view = swarm.footprint(agent_id)
         self.upstreams = {e.source: UpstreamView(e.source, agent_id, params.max_offers_per_upstream,
-                                                 params.max_samples_per_offer)
+                                                 params.max_samples_per_offer, swarm.map)
                           for e in self._upstream_edges}
         self._gap_params = relief_and_gap_upstreams(swarm, self._upstream_edges, self.upstreams,
                                                     params)

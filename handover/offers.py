@@ -11,9 +11,13 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from handover.messages import Offer, Watermark
 from handover.offer_table import OfferTable
+
+if TYPE_CHECKING:  # the road map's module imports none of this one's users
+    from handover.road_network import RoadMap
 
 
 @dataclass(frozen=True)
@@ -87,8 +91,13 @@ class UpstreamView:
     (``InboundOffer.add``), so an offer under a floor is still taken whenever it comes.
     """
 
-    def __init__(self, name: str, me: str, max_offers: int, max_samples: int) -> None:
+    def __init__(self, name: str, me: str, max_offers: int, max_samples: int,
+                 roads: RoadMap | None = None) -> None:
+        """``roads``: to carry a sample into its offer's zone's frame where the upstream sent
+        it under another zone (one ID offered by two of its local tracks, one continuing
+        the other after a turn: each offers in its own zone's frame)."""
         self.name = name
+        self._roads = roads
         self._me = me
         self._max_offers = max_offers
         self._max_samples = max_samples
@@ -121,13 +130,24 @@ class UpstreamView:
             entry = self.offers[offer.gid] = InboundOffer(offer.gid, offer.zone, offer.t_first)
             self.table.add_offer(entry)
         after = -math.inf if offer.published_after is None else offer.published_after
-        sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading, after)
+        s, y_rel = self._in_frame_of(entry.zone, offer)
+        sample = OfferSample(offer.t, s, y_rel, offer.speed, offer.heading, after)
         kept, dropped = entry.add(sample, self._max_samples)
         if dropped:
             self.table.drop_samples_before(offer.gid, entry.samples[0].t, dropped)
         if kept:
             self.table.add_sample(offer.gid, sample)
             self._oldest_last_t = min(self._oldest_last_t, entry.samples[-1].t)
+
+    def _in_frame_of(self, zone: str, offer: Offer) -> tuple[float, float]:
+        """The offer's ``(s, y_rel)`` in the frame of ``zone``'s road."""
+        if self._roads is None or offer.zone == zone:
+            return offer.s, offer.y_rel
+        source, target = self._roads.segment_index(offer.zone), self._roads.segment_index(zone)
+        if source == target:
+            return offer.s, offer.y_rel
+        (s,), (y_rel,) = self._roads.reframe([source], [offer.s], [offer.y_rel], target)
+        return float(s), float(y_rel)
 
     def _drop(self, gid: str) -> None:
         del self.offers[gid]

@@ -50,6 +50,11 @@ class GridLayout(DroneLayout):
 
 
 LAYOUT_ALTITUDE_SLACK = 0.1  # a grid this much higher than the lowest may overlap less
+# Neighbours share at most this much of a footprint's side, so no point lies in more than two
+# views along a row. Over traffic narrower than the grid this spreads the drones past it
+# rather than stacking them over one another (four views of one junction 12 m apart: every
+# vehicle there has four IDs to agree on).
+MAX_OVERLAP_SHARE = 0.5
 
 
 def layout_grid(points: np.ndarray, axis: np.ndarray, n_drones: int, overlap_m: float,
@@ -74,8 +79,8 @@ def layout_grid(points: np.ndarray, axis: np.ndarray, n_drones: int, overlap_m: 
     options = []
     for rows in (r for r in range(1, n_drones + 1) if n_drones % r == 0):
         columns = n_drones // rows
-        need_u = (u1 - u0 + (columns - 1) * overlap_m) / columns
-        need_v = (v1 - v0 + (rows - 1) * overlap_m) / rows
+        need_u = _side_needed(u1 - u0, columns, overlap_m)
+        need_v = _side_needed(v1 - v0, rows, overlap_m)
         for turned in (False, True):  # the image's long side along the axis, or across
             long_side = max(need_v, need_u * aspect) if turned else max(need_u, need_v * aspect)
             size_u, size_v = (long_side / aspect, long_side) if turned else (long_side,
@@ -104,10 +109,17 @@ def layout_grid(points: np.ndarray, axis: np.ndarray, n_drones: int, overlap_m: 
     return GridLayout(camera, tuple(agents), rows, columns, altitude, least)
 
 
+def _side_needed(extent: float, count: int, overlap_m: float) -> float:
+    """The footprint side that lets ``count`` drones in a row cover ``extent`` with
+    ``overlap_m`` between neighbours, and that overlap no more than ``MAX_OVERLAP_SHARE``."""
+    side = (extent + (count - 1) * overlap_m) / count
+    return side if count == 1 else max(side, overlap_m / MAX_OVERLAP_SHARE)
+
+
 def _centres(lo: float, hi: float, size: float, count: int) -> list[float]:
     if count == 1:
         return [0.5 * (lo + hi)]
-    step = max(0.0, (hi - lo - size) / (count - 1))
+    step = max(size * (1.0 - MAX_OVERLAP_SHARE), (hi - lo - size) / (count - 1))
     first = 0.5 * (lo + hi) - 0.5 * step * (count - 1)
     return [first + i * step for i in range(count)]
 

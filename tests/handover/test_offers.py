@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import math
+
+import numpy as np
 from dataclasses import replace
 from pathlib import Path
 
@@ -154,3 +156,30 @@ def test_a_claimed_vehicle_is_refreshed_until_claimed_samples_s_past_its_entry()
     assert out.claim("uav2", "uav1-3", 0.5)
     assert [sent(t) for t in (1.0, 2.0, 3.0, 4.0)] == [[1.0], [2.0], [], []]
     assert not out.claim("uav2", "uav1-77", 0.5)  # never offered
+
+
+def test_a_sample_sent_under_another_zone_joins_its_offer_in_that_zone_s_frame():
+    """One ID offered by two local tracks of the upstream (the second continued the first
+    after a turn), each in its own zone's frame: the downstream keeps one frame per offer."""
+    from handover.road import RoadFrame
+    from handover.road_network import Junction, RoadMap, RoadNetwork
+    from handover.zones import Zone, ZoneSet
+
+    east = RoadFrame(np.array([[0.0, 0.0], [200.0, 0.0]]), 14.0)
+    north = RoadFrame(np.array([[100.0, -100.0], [100.0, 100.0]]), 14.0)
+    zones = ZoneSet((Zone("east", 0, 1, "east"), Zone("north", 0, 1, "north")))
+    network = RoadNetwork({"east": east, "north": north},
+                          (Junction("turn", (("east", "north"),)),), frozenset(("east", "north")))
+    roads = RoadMap(network, zones)
+    v = UpstreamView("uav1", "uav2", max_offers=4, max_samples=8, roads=roads)
+    # The vehicle at ground (90, 0) then (100, 5): on "east" (s 90, d 0), then on "north".
+    (s1,), (d1,) = east.to_road(np.array([[90.0, 0.0]]))
+    (s2,), (d2,) = north.to_road(np.array([[100.0, 5.0]]))
+    v.ingest_offer(Offer("uav1", "uav2", 1, "uav1-1", "east", 1.0, 1.0, float(s1),
+                         float(d1) / 14.0, 10.0, 0.0))
+    v.ingest_offer(Offer("uav1", "uav2", 2, "uav1-1", "north", 1.0, 2.0, float(s2),
+                         float(d2) / 14.0, 10.0, math.pi / 2))
+    second = v.offers["uav1-1"].samples[1]
+    assert v.offers["uav1-1"].zone == "east"
+    ground = east.to_ground(np.array([second.s]), np.array([second.y_rel * 14.0]))
+    assert np.allclose(ground, [[100.0, 5.0]], atol=1e-6)

@@ -45,6 +45,23 @@ def test_a_narrow_area_gets_a_row_of_drones():
     assert (layout.rows, layout.columns) == (1, 3)
 
 
+def test_drones_over_traffic_narrower_than_the_grid_share_at_most_half_a_footprint():
+    """Four drones over a 60 x 70 m junction with 30 m overlaps: at the lowest altitude
+    they would stand 12 m apart, four views of one spot; spread, no point lies in more than
+    two views of a row."""
+    square = np.random.default_rng(1).uniform((0.0, 0.0), (60.0, 70.0), (400, 2))
+    layout = layout_grid(square, np.array([0.0, 1.0]), 4, 30.0)
+    footprints = [a.footprint() for a in layout]
+    assert shapely.contains_xy(shapely.union_all(footprints), square[:, 0], square[:, 1]).all()
+    probe = np.random.default_rng(2).uniform((-50.0, -50.0), (110.0, 120.0), (4000, 2))
+    views = sum(shapely.contains_xy(f, probe[:, 0], probe[:, 1]).astype(int) for f in footprints)
+    assert views.max() <= (2 if 1 in (layout.rows, layout.columns) else 4)
+    centres = np.array([(p.x, p.y) for p in (a.pose for a in layout)])
+    spacing = min(np.hypot(*(centres[i] - centres[j])) for i in range(4) for j in range(i))
+    short_side = min(np.ptp(np.array(footprints[0].exterior.coords), axis=0))
+    assert spacing >= 0.5 * short_side - 1e-6
+
+
 def _table(t, vehicle, x, y, heading) -> TrajectoryTable:
     n = len(t)
     return TrajectoryTable.from_unsorted(
