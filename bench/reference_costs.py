@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -71,10 +72,17 @@ def _skyrelay_cost(
     if gap >= params.time_gate_for(entry.speed) or entry.t - last.t > params.ttl_s(last.speed):
         return math.inf
     nearest = min(samples, key=lambda item: abs(item.t - entry.t))
+    predicted_s = nearest.s + entry.direction * nearest.speed * (entry.t - nearest.t)
+    before = [item for item in samples if item.t <= entry.t]
+    after = [item for item in samples if item.t > entry.t]
+    if before and after:  # the entry lies between two samples: on the line joining them
+        a, b = before[-1], after[0]
+        w = (entry.t - a.t) / (b.t - a.t)
+        predicted_s = a.s + w * (b.s - a.s)
+        nearest = replace(nearest, y_rel=a.y_rel + w * (b.y_rel - a.y_rel))
     lateral = _lateral_cost(entry, nearest, params)
     if math.isinf(lateral):
         return math.inf
-    predicted_s = nearest.s + entry.direction * nearest.speed * (entry.t - nearest.t)
     longitudinal_m = abs(entry.s - predicted_s)
     if longitudinal_m >= params.longitudinal_gate_m:
         return math.inf

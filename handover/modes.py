@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from handover.offer_table import SPEED, T, OfferBounds, SampleGroups
+from handover.offer_table import S, SPEED, T, Y_REL, OfferBounds, SampleGroups
 
 if TYPE_CHECKING:
     from handover.matching import Entry
@@ -184,6 +184,14 @@ class SkyrelayMode(HandoverMode):
             y_n = np.where(on_motion_frame,
                            y_n + step * np.sin(off_axis) / entries.frame_scale_m, y_n)
             nearest = np.stack(np.broadcast_arrays(t_n, s_n, y_n, speed_n, heading_n))
+        # Where samples lie either side of the entry, the vehicle was between them: read it
+        # off the line joining them, not from one sample's speed (young tracks' speeds and
+        # headings are noisy; a real vehicle 1 s on was 20-40 % off its nearest sample's).
+        between, s_i, y_i = _interpolated(t, samples)
+        if between.any():
+            predicted = np.where(between, s_i, predicted)
+            y_n = np.where(between, y_i, np.broadcast_to(y_n, between.shape))
+            nearest = np.stack(np.broadcast_arrays(t_n, s_n, y_n, speed_n, heading_n))
         lateral, passed = _lateral(entries, nearest, params)
         longitudinal = np.abs(entries.s - predicted)
         cost = lateral + params.longitudinal_weight_per_m * longitudinal
@@ -203,6 +211,27 @@ def _lateral(entries: EntryColumns, sample: np.ndarray, params: HandoverParams
     trusted = speed >= params.heading_min_speed_mps
     wrong_way = trusted & (np.cos(heading - entries.heading) <= params.cos_direction_min)
     return lateral, ~wrong_way & (lateral < params.lateral_gate)
+
+
+def _interpolated(t_entry: np.ndarray, samples: SampleGroups
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(E, K)``: whether each group has samples either side of each entry's time, and
+    there its ``s`` and ``y_rel`` linearly between the last before and the first after."""
+    shape = (len(t_entry), len(samples))
+    if samples.fields.shape[1] == len(samples):  # one sample per offer: nothing between
+        return np.zeros(shape, dtype=bool), np.zeros(shape), np.zeros(shape)
+    t = samples.fields[T]
+    upto = np.add.reduceat(t <= t_entry, samples.start, axis=1, dtype=np.int64)
+    before = samples.start + upto - 1
+    after = samples.start + upto
+    between = (upto >= 1) & (after < samples.end)
+    before, after = np.where(between, before, samples.start), np.where(between, after,
+                                                                        samples.start)
+    t0, t1 = t[before], t[after]
+    w = np.where(between, (t_entry - t0) / np.where(between, t1 - t0, 1.0), 0.0)
+    s, y = samples.fields[S], samples.fields[Y_REL]
+    return (between, s[before] + w * (s[after] - s[before]),
+            y[before] + w * (y[after] - y[before]))
 
 
 def _nearest(t_entry: np.ndarray, samples: SampleGroups) -> np.ndarray:

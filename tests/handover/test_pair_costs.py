@@ -90,3 +90,20 @@ def test_an_upstream_views_columns_follow_its_offers_through_evictions_and_takes
                 reference_costs(entries, listed, params, horizon))
             assert [CandidatePool.of_views([view])[j].offer for j in range(len(listed))] == \
                 [c.offer for c in listed]
+
+
+def test_an_entry_between_two_samples_is_read_off_the_line_joining_them():
+    """A young track's first sample carries a speed far off (6 m/s for 17): extrapolated
+    from it, the vehicle would be 7 m short and 2.6 m aside of the entry, past both terms'
+    worth of a new ID; between its samples it lies where the entry is."""
+    params = HandoverParams(mode="skyrelay")
+    samples = [OfferSample(34.2, 86.3, 10.2 / 14, 6.4, 0.0),
+               OfferSample(35.2, 103.7, 15.7 / 14, 18.3, 0.0)]
+    offer = InboundOffer("uav1-38", "eastbound", 34.2, samples)
+    entry = Entry(1, 34.7, 95.0, 12.95 / 14, "eastbound", 0.0, 16.0, 1, ("uav1",))
+    cost = pair_costs([entry], CandidatePool.of([Candidate("uav1", offer)]), params, 36.0)[0, 0]
+    assert cost < 0.05
+    alone = InboundOffer("uav1-38", "eastbound", 34.2, samples[:1])  # nothing after the entry
+    extrapolated = pair_costs([entry], CandidatePool.of([Candidate("uav1", alone)]), params,
+                              36.0)[0, 0]
+    assert extrapolated > params.new_id_cost
