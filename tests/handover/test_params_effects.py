@@ -159,8 +159,9 @@ def born_in_a_grid_overlap(params: HandoverParams) -> tuple[list[str], float]:
     """Two drones side by side over traffic of no known road (motion frames, edges both
     ways); a car appears in their overlap (x 110) driving west, towards uav1, seen by both at once.
     Its IDs, and how long uav2 took to decide its own: 10 m behind the car lies only in
-    uav2's view, so uav2 waits for no one (uav1 waits for uav2 and takes its ID); without
-    looking back, uav2 also waits for uav1's watermark to pass the entry's horizon."""
+    uav2's view, so uav2 waits for no one and mints (uav1 waits for uav2 and takes its ID);
+    without looking back, uav2 asks uav1 too, which mints first (the earlier drone of the
+    swarm file, ``HandoverEngine._mints_before``), and uav2 takes uav1's ID."""
     from handover.swarm_file import parse_swarm
     from sim_fleet.drones.grid_layout import build_grid_swarm_mapping, layout_grid
     from sim_fleet.traffic.real_roads import fit_motion_frames
@@ -255,8 +256,8 @@ CASES: dict[str, tuple[Case, float, object, object]] = {
         lambda p: _corridor(first_seen_at(141.0, 151.0, 2.0, 120.5, 170.0), 30.0, p,
                             first_frame_unknown=True),
         0.05, KEPT, NEW_AT_UAV2),
-    "entry_backtrack_m": (born_in_a_grid_overlap, 0.0, (["uav2-1"], 1.1),
-                          (["uav2-1"], 5.5)),
+    "entry_backtrack_m": (born_in_a_grid_overlap, 0.0, (["uav2-1"], 1.0),
+                          (["uav1-1"], 1.1)),
     # Within one 0.5 s window the pair is assigned jointly, each to its own ID; in 0.1 s
     # windows track 1 is decided alone first and takes uav1-1, leaving track 2 a new ID.
     "joint_window_s": (crossed_pair, 0.1, {1: "uav1-2", 2: "uav1-1"},

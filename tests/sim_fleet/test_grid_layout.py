@@ -131,8 +131,8 @@ def test_real_intersection_trajectories_run_in_a_grid_and_skyrelay_beats_the_pap
     results = evaluate(world, ("paper", "skyrelay"), workers=1)
     sky, paper = results["skyrelay"].metrics, results["paper"].metrics
     assert sky["transits"] >= 20
-    # Measured 85.7 % against 35.7 % (docs/roads.md); far from the 99 % goal, said so there.
-    assert sky["hosr"] >= 0.55 and sky["hosr"] > paper["hosr"] + 0.2
+    # Measured 89.3 % against 39.3 % (docs/roads.md); short of the 99 % goal, said so there.
+    assert sky["hosr"] >= 0.8 and sky["hosr"] > paper["hosr"] + 0.3
     assert sky["idf1"] > paper["idf1"]
 
 
