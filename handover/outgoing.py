@@ -81,7 +81,8 @@ class OutgoingBuffers:
                inside: list[bool], first_seen: float, segment: int = 0,
                entered_from: tuple[str, ...] = ()) -> None:
         """Record the track's state for each downstream overlap it is in (``inside``, per edge):
-        the first sighting, then one sample per ``refresh_interval_s`` (``skyrelay`` mode).
+        the first sighting, then one sample per ``refresh_interval_s``, or per
+        ``refresh_distance_m`` driven if sooner (``skyrelay`` mode).
         ``first_seen``: when this agent first saw the track (data s), which bounds how long
         it may hold the watermark back without its ID; ``segment``: the road the sample's
         ``s`` and ``y_rel`` are measured on; ``entered_from``: the upstreams the track's ID
@@ -101,7 +102,9 @@ class OutgoingBuffers:
                     if gid is not None:
                         self._by_gid[edge.target, gid] = key
                 continue
-            due = sample.t - offer.last_t >= p.refresh_interval_s
+            elapsed = sample.t - offer.last_t
+            due = (elapsed >= p.refresh_interval_s
+                   or 0.0 < elapsed and sample.speed * elapsed >= p.refresh_distance_m)
             if p.refreshes and due and in_area and sample.t <= offer.refresh_until:
                 offer.samples.append(self._in_frame_of(offer.zone, sample, segment))
 

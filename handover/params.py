@@ -37,6 +37,10 @@ class HandoverParams:
     slow_reference_mps: float = 0.5  # adaptive TTL: speed floor for the time-to-clear estimate
     ttl_clear_distance_m: float = 50.0  # adaptive TTL: distance a slow vehicle must clear
     refresh_interval_s: float = 1.0  # state samples of a vehicle in the overlap (skyrelay only)
+    # ... or sooner, once it has driven this far since the last: a fast vehicle crosses an
+    # overlap in a second or less, and an entry predicted from one sample 1 s away at its
+    # young track's speed and heading lay 2-4 m aside (real UAVDT motion, docs/roads.md).
+    refresh_distance_m: float = 10.0
     # A claimed vehicle is still refreshed until this long past the entry it was claimed for,
     # and the downstream's alignments learn from its samples up to then (never before its
     # decision's horizon): the same samples whenever the claim arrives, and as many for an

@@ -86,14 +86,15 @@ def stands_hidden() -> list[ScriptedVehicle]:
 
 def queue_stopped_in_overlap() -> list[ScriptedVehicle]:
     """Three cars stop 30 s in the overlap, half out of uav2's frame (uav2 sees them only
-    once they go); uav1 sees them standing all along."""
+    once they go); uav1 sees them standing all along, and loses them as they go (so only
+    its samples of them standing can tell uav2 who they are)."""
     cars = []
     for i, x_stop in enumerate((176.0, 168.0, 160.0)):
         t_go = 42.0 + 0.8 * i  # the queue starts from its head
         cars.append(ScriptedVehicle(
             i, ((0.0, 60.0, Y), ((x_stop - 60.0) / 10.0, x_stop, Y), (t_go, x_stop, Y),
                 (t_go + (260.0 - x_stop) / 10.0, 260.0, Y)),
-            hidden=(("uav2", 0.0, t_go),)))
+            hidden=(("uav2", 0.0, t_go), ("uav1", t_go, NEVER))))
     return cars
 
 
@@ -196,6 +197,17 @@ def track_update_times(params: HandoverParams) -> list[float]:
     return times
 
 
+def offer_sample_times(params: HandoverParams) -> list[float]:
+    """When uav1 samples a car driving through its overlap with uav2 (x 150..200) at 30 m/s."""
+    engine = HandoverEngine("uav1", swarm(), params)
+    times = []
+    for k in range(20):
+        now = round(FRAME_S * k, 6)
+        outbox = engine.step([Observation(1, 150.0 + 30.0 * now, Y, 30.0, 0.0)], [], now)
+        times += [m.t for m in outbox if isinstance(m, Offer)]
+    return times
+
+
 Case = Callable[[HandoverParams], object]
 
 # name: (case, changed value, outcome with the defaults, outcome with the changed value)
@@ -219,9 +231,9 @@ CASES: dict[str, tuple[Case, float, object, object]] = {
     "ttl_clear_distance_m": (lambda p: _corridor(stands_hidden(), 45.0, p),
                              8.0, KEPT, NEW_AT_UAV2),
     # Refreshed every second, the offers of the standing queue stay current; sampled every
-    # 40 s, their only sample is 30 s older than the entries, past the time gate.
+    # 45 s, their last sample is 30 s older than the entries, past the time gate.
     "refresh_interval_s": (
-        lambda p: _corridor(queue_stopped_in_overlap(), 70.0, p), 40.0,
+        lambda p: _corridor(queue_stopped_in_overlap(), 70.0, p), 45.0,
         {0: ["uav1-1"], 1: ["uav1-2"], 2: ["uav1-3"]},
         {0: ["uav1-1", "uav2-1"], 1: ["uav1-2", "uav2-2"], 2: ["uav1-3", "uav2-3"]}),
     # 8 m behind costs 0.64 > new_id_cost at the default weight: the unseen head gets a new
@@ -258,6 +270,9 @@ CASES: dict[str, tuple[Case, float, object, object]] = {
         0.05, KEPT, NEW_AT_UAV2),
     "entry_backtrack_m": (born_in_a_grid_overlap, 0.0, (["uav2-1"], 1.0),
                           (["uav1-1"], 1.1)),
+    # At 25 m/s the car drives 10 m in 0.4 s: sampled that often, not once a second.
+    "refresh_distance_m": (offer_sample_times, 1000.0, [0.0, 0.4, 0.8, 1.2, 1.6],
+                           [0.0, 1.0]),
     # Within one 0.5 s window the pair is assigned jointly, each to its own ID; in 0.1 s
     # windows track 1 is decided alone first and takes uav1-1, leaving track 2 a new ID.
     "joint_window_s": (crossed_pair, 0.1, {1: "uav1-2", 2: "uav1-1"},
