@@ -186,26 +186,26 @@ def born_in_a_grid_overlap(params: HandoverParams) -> tuple[list[str], float]:
     return gids[1], round(own.t_decided - own.t_entry, 1)
 
 
-def track_update_times(params: HandoverParams) -> list[float]:
-    """When uav1 publishes its tracks while it follows one car for 3 s."""
+def _published_times(params: HandoverParams, kind: type, x0: float, speed: float,
+                     frames: int) -> list[float]:
+    """When uav1 publishes messages of ``kind`` about one car it follows from ``x0``."""
     engine = HandoverEngine("uav1", swarm(), params)
     times = []
-    for k in range(30):
+    for k in range(frames):
         now = round(FRAME_S * k, 6)
-        outbox = engine.step([Observation(1, 50.0 + 10.0 * now, Y, 10.0, 0.0)], [], now)
-        times += [m.t for m in outbox if isinstance(m, TrackUpdate)]
+        outbox = engine.step([Observation(1, x0 + speed * now, Y, speed, 0.0)], [], now)
+        times += [m.t for m in outbox if isinstance(m, kind)]
     return times
+
+
+def track_update_times(params: HandoverParams) -> list[float]:
+    """When uav1 publishes its tracks while it follows one car for 3 s."""
+    return _published_times(params, TrackUpdate, 50.0, 10.0, 30)
 
 
 def offer_sample_times(params: HandoverParams) -> list[float]:
     """When uav1 samples a car driving through its overlap with uav2 (x 150..200) at 30 m/s."""
-    engine = HandoverEngine("uav1", swarm(), params)
-    times = []
-    for k in range(20):
-        now = round(FRAME_S * k, 6)
-        outbox = engine.step([Observation(1, 150.0 + 30.0 * now, Y, 30.0, 0.0)], [], now)
-        times += [m.t for m in outbox if isinstance(m, Offer)]
-    return times
+    return _published_times(params, Offer, 150.0, 30.0, 20)
 
 
 Case = Callable[[HandoverParams], object]
