@@ -60,6 +60,7 @@ from handover.records import Assignment, Observation
 from handover.relief import edge_in_use, flying_upstream, relief_and_gap_upstreams
 from handover.road_calibration import Sample
 from handover.topology import Swarm
+from handover.wait_order import WaitOrder
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
 
@@ -84,18 +85,7 @@ class HandoverEngine:
         self._id_prefix = agent_id if epoch == 0 else f"{agent_id}.{epoch}"
         self._upstream_edges = swarm.upstream_edges(agent_id)
         self._downstream_edges = swarm.downstream_edges(agent_id)
-        self._rank = {agent: i for i, agent in enumerate(swarm.agents)}  # the swarm file's order
-        # Per zone, the upstreams earlier in that order that offer this agent the zone:
-        # towards them a vehicle waiting for its ID never holds the watermark, asked or not
-        # (this agent's decisions may wait on theirs). So a watermark waits only for a later
-        # drone, or for one the vehicle came from and that mints after it, and where edges
-        # carry zones both ways (a grid) no circle of waits closes.
-        self._earlier_feeders: dict[str, tuple[str, ...]] = {}
-        for e in self._upstream_edges:
-            if self._rank[e.source] < self._rank[agent_id]:
-                for zone in e.zones:
-                    self._earlier_feeders[zone] = (*self._earlier_feeders.get(zone, ()),
-                                                   e.source)
+        self._waits = WaitOrder(swarm, agent_id)  # who mints where views meet both ways
         self._entry_areas = [e.entrance.buffer(params.entry_margin_m) for e in self._upstream_edges]
         self._view = swarm.footprint(agent_id)
         self.upstreams = {e.source: UpstreamView(e.source, agent_id, params.max_offers_per_upstream,
@@ -242,7 +232,7 @@ class HandoverEngine:
                 self._outgoing.sample(track.local_id, track.gid, zone, sample, in_areas[i],
                                       track.first_t, segments[i],
                                       self._entered_from.get(obs.local_id, ())
-                                      + self._earlier_feeders.get(zone, ()))
+                                      + self._waits.earlier_feeders(zone))
         self._guess([self._settling[i] for i in started if i in self._settling], now)
 
     def _guess(self, started: list[PendingEntry], now: float) -> None:
@@ -303,42 +293,11 @@ class HandoverEngine:
 
     def _pend(self, entry: PendingEntry) -> None:
         """Queue an entry for its first decision; towards the upstreams it asked, its
-        watermark does not wait for its ID (``_never_waited_for``)."""
-        self._entered_from[entry.local_id] = self._never_waited_for(entry)
+        watermark does not wait for its ID, but for those it mints before
+        (``handover/wait_order.py``)."""
+        self._entered_from[entry.local_id] = self._waits.never_waited_for(entry.upstreams,
+                                                                          entry.zone)
         self._queue.first(entry)
-
-    def _never_waited_for(self, entry: PendingEntry) -> tuple[str, ...]:
-        """The upstreams an entry asked, less those it mints before (``_mints_before``):
-        their decisions may wait on this one's, so towards them its watermark never waits
-        for its ID, while the others wait for it."""
-        return tuple(u for u in entry.upstreams if not self._mints_before(u, entry.zone))
-
-    def _both_ways(self, upstream: str, zone: str | None) -> bool:
-        """Whether ``upstream`` and this agent offer each other vehicles of ``zone`` (a
-        grid's motion frames: a heading sector cannot tell which way a vehicle crosses an
-        overlap), so that a vehicle both first saw at once (in view at the start, out of an
-        occlusion) has each asking the other. A vehicle of no zone yet: where the edge back
-        carries every zone the edge in does."""
-        inbound = next(e.zones for e in self._upstream_edges if e.source == upstream)
-        outbound = next((e.zones for e in self._downstream_edges if e.target == upstream), ())
-        return set(inbound) <= set(outbound) if zone is None else zone in inbound and (
-            zone in outbound)
-
-    def _mints_before(self, upstream: str, zone: str | None) -> bool:
-        """Whether this agent mints the ID of a vehicle ``upstream`` and it may both have
-        first seen at once: without a rule each waited for the other's ID until its time
-        gate, then both minted one. The earlier drone of the swarm file mints at its first
-        decision and holds its watermark towards the later one until then, so the later
-        one finds its ID at its own first decision."""
-        return (self._rank[self.agent_id] < self._rank[upstream]
-                and self._both_ways(upstream, zone))
-
-    def _mints_first(self, entry: PendingEntry) -> bool:
-        """Whether an entry with no candidate at its first decision gets a new ID then
-        rather than wait for its second horizon: where every upstream it asked offers both
-        ways, one that had the vehicle held its watermark until it offered it (it saw the
-        vehicle first, or ``_mints_before``), so none will offer it later."""
-        return all(self._both_ways(u, entry.zone) for u in entry.upstreams)
 
     def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
         """Zone and heading of a new track firm up over its first frames (data time only)."""
@@ -358,7 +317,8 @@ class HandoverEngine:
 
     def _narrow(self, entry: PendingEntry) -> None:
         entry.narrow(self._swarm.map, self._upstream_views, self.params.entry_backtrack_m)
-        self._entered_from[entry.local_id] = self._never_waited_for(entry)
+        self._entered_from[entry.local_id] = self._waits.never_waited_for(entry.upstreams,
+                                                                          entry.zone)
 
     def _schedule_checks(self, obs: Observation, s: float, d: float, y_rel: float,
                          segment: int, zone: str | None, in_overlaps: list[bool],
@@ -398,7 +358,7 @@ class HandoverEngine:
             entry = by_id[match.entry.local_id]
             later = window_end + self.params.time_gate_for(entry.speed)
             if (match.candidate is None and stage == 1 and later > horizon and not force
-                    and not self._mints_first(entry)):
+                    and not self._waits.mints_first(entry.upstreams, entry.zone)):
                 self._queue.second(entry, later, window)
             else:
                 claims += self._apply(match, entry, now, horizon)

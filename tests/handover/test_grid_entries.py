@@ -1,7 +1,7 @@
 """Vehicles two drones of a grid first see at once (in view at the start, out of an
 occlusion): where edges carry a zone both ways (motion frames), each drone asks the other,
 and the earlier drone of the swarm file mints while the later one waits for its ID
-(``HandoverEngine._mints_before``)."""
+(``handover/wait_order.py``)."""
 
 from __future__ import annotations
 
@@ -57,3 +57,22 @@ def test_cars_in_view_of_two_drones_at_the_start_get_one_id_each_within_two_seco
     assert [gids[c.vehicle_id][0].split("-")[0] for c in cars] == ["uav1"] * 2 + ["uav2"] * 2
     waits = [a.t_decided - a.t_entry for items in run.assignments.values() for a in items]
     assert waits and max(waits) <= 2.0, waits
+
+
+def test_the_rules_apply_where_edges_carry_a_zone_both_ways_and_nowhere_else():
+    from corridor import swarm
+    from handover.wait_order import WaitOrder
+
+    grid = _row_of_three()
+    zone = grid.zones.ids[0]
+    middle = WaitOrder(grid, "uav2")
+    assert middle.both_ways("uav1", zone) and middle.both_ways("uav3", None)
+    assert middle.mints_before("uav3", zone) and not middle.mints_before("uav1", zone)
+    assert middle.never_waited_for(("uav1", "uav3"), zone) == ("uav1",)
+    assert middle.earlier_feeders(zone) == ("uav1",) and middle.mints_first(("uav1",), zone)
+    corridor = WaitOrder(swarm(), "uav2")  # eastbound from uav1, westbound from uav3
+    for upstream, zone in (("uav1", "eastbound"), ("uav3", "westbound")):
+        assert not corridor.both_ways(upstream, zone) and not corridor.mints_before(upstream,
+                                                                                  zone)
+        assert corridor.never_waited_for((upstream,), zone) == (upstream,)
+        assert not corridor.mints_first((upstream,), zone)

@@ -162,7 +162,7 @@ def born_in_a_grid_overlap(params: HandoverParams) -> tuple[list[str], float]:
     Its IDs, and how long uav2 took to decide its own: 10 m behind the car lies only in
     uav2's view, so uav2 waits for no one and mints (uav1 waits for uav2 and takes its ID);
     without looking back, uav2 asks uav1 too, which mints first (the earlier drone of the
-    swarm file, ``HandoverEngine._mints_before``), and uav2 takes uav1's ID."""
+    swarm file, ``handover/wait_order.py``), and uav2 takes uav1's ID."""
     from handover.swarm_file import parse_swarm
     from sim_fleet.drones.grid_layout import build_grid_swarm_mapping, layout_grid
     from sim_fleet.traffic.real_roads import fit_motion_frames
