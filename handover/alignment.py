@@ -45,6 +45,10 @@ PAIR_DT_S = 0.05  # an own observation this close in time to an offer sample pai
 # within it, a queue's gap (a car and 2.5 m: 7 m and more) stays outside, or a stopped queue
 # would vote for a car length. Across the road the compass biases reach further.
 PAIR_DS_M = 5.0
+# ... widened by this much time at the sample's speed: two drone clocks a few hundred ms
+# apart (no GPS time, no ``--clock-sync``) put a moving vehicle v * dt along, which the
+# estimate absorbs as an offset (a queue's gaps at speed stay outside: 2 s of headway).
+PAIR_CLOCK_S = 0.4
 PAIR_DD_M = 15.0
 SAME_WAY_COS = 0.7  # a pair's two headings differ by less than 45 degrees
 INLIER_DS_M = 1.0  # pairs this close to the estimate are the same vehicle
@@ -114,12 +118,12 @@ class EdgeAlignment:
         self._pair(now)
 
     def offer(self, gid: str, t: float, road: int, heading: float, s: float, d: float,
-              published_after: float = -math.inf) -> None:
+              published_after: float = -math.inf, speed: float = 0.0) -> None:
         """One offer sample of the upstream (its own frame); a repeated one counts once."""
         if (gid, t) not in self._seen:
             self._seen.add((gid, t))
             self._waiting.append((t, road, heading, s, d, zlib.crc32(gid.encode()),
-                                  published_after))
+                                  published_after, speed))
 
     def taken(self, gid: str, horizon: float) -> None:
         """This drone took ``gid``: its samples after ``horizon`` count for nothing. The
@@ -135,14 +139,15 @@ class EdgeAlignment:
         """Pair the waiting samples that own observations can now answer."""
         later = []
         for item in self._waiting:
-            t, road, heading, s, d, code, after = item
+            t, road, heading, s, d, code, after, speed = item
             if t > now:
                 later.append(item)
                 continue
+            reach = PAIR_DS_M + speed * PAIR_CLOCK_S
             self._pairs.extend((t, so, so - s, do - d, code, after)
                                for g, h, so, do in self._own.near(t, PAIR_DT_S)
                                if g == road and math.cos(h - heading) >= SAME_WAY_COS
-                               and abs(so - s) <= PAIR_DS_M and abs(do - d) <= PAIR_DD_M)
+                               and abs(so - s) <= reach and abs(do - d) <= PAIR_DD_M)
         self._waiting = later
         if now - self._seen_pruned_at > HISTORY_S:  # a sample this old pairs with nothing
             self._seen_pruned_at = now
@@ -289,12 +294,12 @@ class UpstreamAlignments:
             edge.restart(t)
 
     def offer(self, upstream: str, gid: str, t: float, zone: str, s: float, y_rel: float,
-              heading: float, published_after: float | None) -> None:
+              heading: float, published_after: float | None, speed: float = 0.0) -> None:
         edge = self.edges.get(upstream)
         if edge is not None and (segment := self._road(zone)) is not None:
             after = -math.inf if published_after is None else published_after
             edge.offer(gid, t, segment, heading, s,
-                       y_rel * self._roads.frame(segment).lateral_scale_m, after)
+                       y_rel * self._roads.frame(segment).lateral_scale_m, after, speed)
 
     def correct(self, entry: Entry, horizon: float | None, now: float,
                 upstream: str | None = None) -> Entry:

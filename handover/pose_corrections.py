@@ -81,7 +81,7 @@ class PoseCorrections:
         if item.t > self._upstreams[item.sender].taken_at.get(item.gid, math.inf):
             return
         self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s, item.y_rel,
-                               item.heading, item.published_after)
+                               item.heading, item.published_after, item.speed)
         self._ground.offer(item)
 
     def observe(self, now: float, observations: list[Observation], xy, where) -> None:

@@ -68,6 +68,23 @@ def test_offer_samples_pair_with_own_observations_at_their_time_and_heading():
 
 
 
+@pytest.mark.parametrize("speed, pairs", [(25.0, 5), (0.0, 0)])
+def test_a_moving_vehicle_pairs_up_to_its_clocks_offset_along_a_stopped_one_within_5_m(
+        speed, pairs):
+    # Drone clocks 400 ms apart put a car at 25 m/s 10 m along: still paired, so the
+    # estimate absorbs it; a stopped car 10 m along is another car of its queue.
+    edge = EdgeAlignment()
+    for k in range(5):
+        t = 10.0 + k
+        edge.observe(t, [(0, 0.0, 160.0 + 2.0 * k + 10.0, -5.25)])
+        edge.offer("uav1-1", t, 0, 0.0, 160.0 + 2.0 * k, -5.25, speed=speed)
+    edge.observe(20.0, [])
+    offset = edge.estimate_for(20.0, 20.0)
+    assert (offset.inliers if offset else 0) == pairs
+    if pairs:
+        assert offset.ds == pytest.approx(10.0, abs=1e-9)
+
+
 def test_a_restart_follows_the_alignment_of_the_run_before():
     # A restarted agent (its journal's estimate): before its first pair it corrects with the
     # restored offset, not with none, and its first checkpoints follow it, not a false lock
