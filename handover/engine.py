@@ -25,7 +25,6 @@ where one was lost standing, or after a restart where a journaled one should be,
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
@@ -44,8 +43,6 @@ from handover.messages import (
     Offer,
     PeerState,
     ResyncFloor,
-    TrackState,
-    TrackUpdate,
     Watermark,
     WireMessage,
 )
@@ -60,6 +57,7 @@ from handover.records import Assignment, Observation
 from handover.relief import edge_in_use, flying_upstream, relief_and_gap_upstreams
 from handover.road_calibration import Sample
 from handover.topology import Swarm
+from handover.track_updates import TrackUpdates
 from handover.wait_order import WaitOrder
 
 MAX_UNDRAINED_ASSIGNMENTS = 100_000
@@ -99,15 +97,14 @@ class HandoverEngine:
         self._queue = EntryQueue(params)  # entries waiting for their decision
         self._settling: dict[int, PendingEntry] = {}  # entries still within entry_settle_s
         self._unguessed: dict[int, PendingEntry] = {}  # entries with no provisional ID yet
-        # Entries: the upstreams asked. Towards those its watermark never waits for the
-        # entry's ID (``OutgoingBuffers.sample``).
+        # Per entry, the upstreams its watermark never waits towards for its ID (``_pend``).
         self._entered_from: dict[int, tuple[str, ...]] = {}
         self._upstream_views = {e.source: swarm.footprint(e.source) for e in self._upstream_edges}
         shapely.prepare([*self._entry_areas, self._view, *self._upstream_views.values()])
         self._outgoing = OutgoingBuffers(agent_id, self._downstream_edges, params, restored,
                                          swarm.map)
         self._agreement = AgreementChecks(agent_id, self._upstream_edges, params)
-        self._next_track_update = -math.inf
+        self._track_updates = TrackUpdates(agent_id, params.track_update_interval_s)
         self._assignments: deque[Assignment] = deque(maxlen=MAX_UNDRAINED_ASSIGNMENTS)
         self._provisional = ProvisionalIds(agent_id, params)
         self.claims_unknown = 0  # claims for gids this agent never offered
@@ -434,22 +431,9 @@ class HandoverEngine:
     # -- publication ------------------------------------------------------------------------
 
     def _publish(self, now: float) -> list[WireMessage]:
-        return (self._outgoing.publish(now) + self._track_update(now)
+        return (self._outgoing.publish(now)
+                + self._track_updates.due(now, self._identity.tracks.values(), self.shown_gid)
                 + self._provisional.take_corrections())
-
-    def _track_update(self, now: float) -> list[WireMessage]:
-        interval = self.params.track_update_interval_s
-        if interval <= 0 or now < self._next_track_update:
-            return []
-        self._next_track_update = now + interval
-        tracks = tuple(
-            TrackState(t.local_id, gid, o.x, o.y, min(o.speed, MAX_SPEED_MPS), o.heading,
-                       o.moving, provisional or None)
-            for t in self._identity.tracks.values()
-            if t.last_t == now and (o := t.observation) is not None
-            for gid, provisional in (self.shown_gid(t.local_id),)
-        )
-        return [TrackUpdate(self.agent_id, now, tracks)]
 
     # -- bounded state ----------------------------------------------------------------------
 

@@ -177,21 +177,22 @@ class SkyrelayMode(HandoverMode):
         t_n, s_n, y_n, speed_n, heading_n = nearest
         step = speed_n * (t - t_n)
         predicted = s_n + entries.direction * step  # along the road
+        y_predicted = y_n
         on_motion_frame = np.isfinite(entries.frame_heading)
         if on_motion_frame.any():  # along the sample's own heading, wherever that points
             off_axis = heading_n - np.where(on_motion_frame, entries.frame_heading, 0.0)
             predicted = np.where(on_motion_frame, s_n + step * np.cos(off_axis), predicted)
-            y_n = np.where(on_motion_frame,
-                           y_n + step * np.sin(off_axis) / entries.frame_scale_m, y_n)
-            nearest = np.stack(np.broadcast_arrays(t_n, s_n, y_n, speed_n, heading_n))
+            y_predicted = np.where(on_motion_frame,
+                                   y_n + step * np.sin(off_axis) / entries.frame_scale_m, y_n)
         # Where samples lie either side of the entry, the vehicle was between them: read it
         # off the line joining them, not from one sample's speed (young tracks' speeds and
         # headings are noisy; a real vehicle 1 s on was 20-40 % off its nearest sample's).
         between, s_i, y_i = _interpolated(t, samples)
         if between.any():
             predicted = np.where(between, s_i, predicted)
-            y_n = np.where(between, y_i, np.broadcast_to(y_n, between.shape))
-            nearest = np.stack(np.broadcast_arrays(t_n, s_n, y_n, speed_n, heading_n))
+            y_predicted = np.where(between, y_i, y_predicted)
+        if y_predicted is not y_n:
+            nearest = np.stack(np.broadcast_arrays(t_n, s_n, y_predicted, speed_n, heading_n))
         lateral, passed = _lateral(entries, nearest, params)
         longitudinal = np.abs(entries.s - predicted)
         cost = lateral + params.longitudinal_weight_per_m * longitudinal

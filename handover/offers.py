@@ -130,7 +130,10 @@ class UpstreamView:
             entry = self.offers[offer.gid] = InboundOffer(offer.gid, offer.zone, offer.t_first)
             self.table.add_offer(entry)
         after = -math.inf if offer.published_after is None else offer.published_after
-        s, y_rel = self._in_frame_of(entry.zone, offer)
+        s, y_rel = offer.s, offer.y_rel
+        if self._roads is not None and offer.zone != entry.zone:
+            s, y_rel = self._roads.in_zone_frame(entry.zone, self._roads.segment_index(
+                offer.zone), s, y_rel)
         sample = OfferSample(offer.t, s, y_rel, offer.speed, offer.heading, after)
         kept, dropped = entry.add(sample, self._max_samples)
         if dropped:
@@ -138,16 +141,6 @@ class UpstreamView:
         if kept:
             self.table.add_sample(offer.gid, sample)
             self._oldest_last_t = min(self._oldest_last_t, entry.samples[-1].t)
-
-    def _in_frame_of(self, zone: str, offer: Offer) -> tuple[float, float]:
-        """The offer's ``(s, y_rel)`` in the frame of ``zone``'s road."""
-        if self._roads is None or offer.zone == zone:
-            return offer.s, offer.y_rel
-        source, target = self._roads.segment_index(offer.zone), self._roads.segment_index(zone)
-        if source == target:
-            return offer.s, offer.y_rel
-        (s,), (y_rel,) = self._roads.reframe([source], [offer.s], [offer.y_rel], target)
-        return float(s), float(y_rel)
 
     def _drop(self, gid: str) -> None:
         del self.offers[gid]

@@ -112,9 +112,8 @@ class OutgoingBuffers:
         """``sample`` (measured on road ``segment``) in the frame of ``zone``'s road."""
         if self._roads is None or self._roads.segment_index(zone) == segment:
             return sample
-        (s,), (y_rel,) = self._roads.reframe([segment], [sample.s], [sample.y_rel],
-                                             self._roads.segment_index(zone))
-        return OfferSample(sample.t, float(s), float(y_rel), sample.speed, sample.heading)
+        s, y_rel = self._roads.in_zone_frame(zone, segment, sample.s, sample.y_rel)
+        return OfferSample(sample.t, s, y_rel, sample.speed, sample.heading)
 
     def set_gid(self, local_id: int, gid: str) -> None:
         for edge in self._edges:

@@ -236,6 +236,16 @@ class RoadMap:
     def segment_index(self, zone_id: str) -> int:
         return int(self._zone_segment[self.zones._index[zone_id]])
 
+    def in_zone_frame(self, zone_id: str, segment: int, s: float, y_rel: float
+                      ) -> tuple[float, float]:
+        """One point's ``(s, y_rel)``, measured on ``segment``, in the frame of the road
+        of ``zone_id`` (as given where that is the same road)."""
+        target = self.segment_index(zone_id)
+        if target == segment:
+            return s, y_rel
+        (s_new,), (y_new,) = self.reframe([segment], [s], [y_rel], target)
+        return float(s_new), float(y_new)
+
     def reframe(self, from_segment: np.ndarray, s: np.ndarray, y_rel: np.ndarray,
                 to_segment: int) -> tuple[np.ndarray, np.ndarray]:
         """Road coordinates ``(s, y_rel)`` measured on segments ``from_segment`` (per point),
