@@ -159,15 +159,31 @@ def estimate_correction(roads: RoadMap, pivot: tuple[float, float], vehicle: np.
 
 def _lanes(vehicle: np.ndarray, d: np.ndarray,
            right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each vehicle's median lateral position, for the right-hand and the left-hand stream:
-    a vehicle of one sample, or whose samples go both ways, counts in neither."""
-    out: tuple[list[float], list[float]] = ([], [])
-    for v in np.unique(vehicle):
-        mine = vehicle == v
-        share = float(right[mine].mean())
-        if mine.sum() >= 2 and share in (0.0, 1.0):
-            out[0 if share == 1.0 else 1].append(float(np.median(d[mine])))
-    return np.array(out[0]), np.array(out[1])
+    """Each vehicle's median lateral position, for the right-hand and the left-hand stream
+    (in vehicle order): a vehicle of one sample, or whose samples go both ways, counts in
+    neither."""
+    groups = VehicleGroups(vehicle)
+    medians = groups.medians(d)
+    rights = np.bincount(groups.index, weights=right, minlength=len(groups.counts))
+    enough = groups.counts >= 2
+    return medians[enough & (rights == groups.counts)], medians[enough & (rights == 0)]
+
+
+class VehicleGroups:
+    """Sample rows grouped by vehicle, in vehicle order: what a loop over ``np.unique`` with
+    a mask per vehicle did, in a few array passes (a 120 s window holds thousands of rows)."""
+
+    def __init__(self, vehicle: np.ndarray) -> None:
+        self.ids, self.index, self.counts = np.unique(vehicle, return_inverse=True,
+                                                      return_counts=True)
+        self.starts = np.cumsum(self.counts) - self.counts
+
+    def medians(self, values: np.ndarray) -> np.ndarray:
+        """Each vehicle's median of ``values``, as ``np.median`` gives it."""
+        ordered = values[np.lexsort((values, self.index))]
+        low = ordered[self.starts + (self.counts - 1) // 2]
+        high = ordered[self.starts + self.counts // 2]
+        return np.where(self.counts % 2 == 1, low, (low + high) / 2.0)
 
 
 def _inner_lane(medians: np.ndarray, inward: float) -> float:
@@ -289,14 +305,16 @@ def _displacement_headings(rows: np.ndarray) -> np.ndarray:
     """Sample ``rows`` (t, vehicle, x, y, heading) of the vehicles sampled twice, each
     heading that of its vehicle's way from its first sample to its last, when it went
     ``MIN_DISPLACEMENT_M``: a track's first frames' own headings are noise (with exact poses
-    a queue's gave 1.5 degrees of yaw at 0.6 s)."""
-    out = []
-    for v in np.unique(rows[:, 1]):
-        mine = rows[rows[:, 1] == v]
-        dx, dy = mine[-1, 2:4] - mine[0, 2:4]
-        if len(mine) >= 2 and math.hypot(dx, dy) >= MIN_DISPLACEMENT_M:
-            out.append(np.column_stack([mine[:, :4], np.full(len(mine), math.atan2(dy, dx))]))
-    return np.vstack(out) if out else rows[:0]
+    a queue's gave 1.5 degrees of yaw at 0.6 s). Rows come out grouped by vehicle."""
+    rows = rows[np.argsort(rows[:, 1], kind="stable")]  # each vehicle's rows in time order
+    groups = VehicleGroups(rows[:, 1])
+    way = (rows[groups.starts + groups.counts - 1, 2:4] - rows[groups.starts, 2:4]).tolist()
+    # math's, not numpy's: the two differ in the last bit, and a heading moves the estimate.
+    went = (groups.counts >= 2) & np.array([math.hypot(dx, dy) >= MIN_DISPLACEMENT_M
+                                            for dx, dy in way], dtype=bool)
+    kept = went[groups.index]
+    heading = np.array([math.atan2(dy, dx) for dx, dy in way])[groups.index]
+    return np.column_stack([rows[kept, :4], heading[kept]])
 
 
 def moved(before: PoseCorrection, after: PoseCorrection) -> bool:
