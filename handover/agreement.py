@@ -12,9 +12,12 @@ agent minted after asking an upstream is checked there too, against the offers t
 too late for that decision only.
 
 A matched offer with another ID wins by one rule every drone computes from data alone: the
-earliest first sighting in an overlap (``Offer.t_first``; for an ID this agent minted, its
-track's first sighting), ties by drone order. The engine then gives the winning ID to every
-local track that held the losing one, and publishes their offers downstream again under it.
+earliest first sighting in an overlap (``Offer.t_first``; for this agent's own ID, the
+``t_first`` of its own offer of it to that upstream where two neighbours feed each other,
+so that both compare the same two numbers, else its first sighting here), ties by drone
+order; never an ID another track here shows at the same time. The engine then gives the
+winning ID to every local track that held the losing one, and publishes their offers
+downstream again under it.
 """
 
 from __future__ import annotations
@@ -126,13 +129,26 @@ class AgreementChecks:
             out.append((horizon, upstream, checks))
         return out
 
-    def wins(self, check: Check, offer: InboundOffer) -> bool:
+    def wins(self, check: Check, offer: InboundOffer,
+             shown_since: Callable[[str, float], bool] = lambda gid, t: False,
+             offered_back: float | None = None) -> bool:
         """Whether the matched ``offer`` replaces the ID ``check``'s track holds: it is
-        another, the minting decision did not weigh it, and it was sighted first (ties:
-        the upstream earlier in drone order); if so, it is recorded as taken."""
+        another, no track here shows it since the check's time (``shown_since``: that
+        track's vehicle, not this one), the minting decision did not weigh it, and it was
+        sighted first (ties: the upstream earlier in drone order); if so, it is recorded as
+        taken.
+
+        ``offered_back``: when this agent first offered the check's ID to the upstream, if
+        it did (two neighbours that feed each other). Then that is the ID's first sighting
+        here, as the upstream counts it for its own check: both compare the same two offers'
+        ``t_first``, so they agree which ID stays. Its origin's first sighting would not do:
+        a vehicle standing in the overlap from the start had a track here long before it
+        had a zone and an offer, and each drone kept its own ID for 30 s (UAVDT M0209)."""
         origin = self._origins[check.gid]
-        if (offer.gid == check.gid or origin.weighed(check.upstream, offer)
-                or (offer.t_first, check.upstream) >= (origin.first_t, self._me)):
+        first_t = origin.first_t if offered_back is None else offered_back
+        if (offer.gid == check.gid or shown_since(offer.gid, check.entry.t)
+                or origin.weighed(check.upstream, offer)
+                or (offer.t_first, check.upstream) >= (first_t, self._me)):
             return False
         self._origins[offer.gid] = IdOrigin(offer.t_first, check.upstream)
         return True

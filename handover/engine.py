@@ -36,16 +36,8 @@ from handover.agreement import AgreementChecks, Check, IdOrigin
 from handover.alignment import Offset
 from handover.identity import IdentityPolicy, LastSeen
 from handover.matching import CandidatePool, Match, assign
-from handover.messages import (
-    MAX_SPEED_MPS,
-    Claim,
-    InboxItem,
-    Offer,
-    PeerState,
-    ResyncFloor,
-    Watermark,
-    WireMessage,
-)
+from handover.messages import (MAX_SPEED_MPS, Claim, InboxItem, Offer, PeerState, ResyncFloor,
+                               Watermark, WireMessage)
 from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
@@ -374,7 +366,9 @@ class HandoverEngine:
             for match in assign(entries, pool, self.params, horizon, self._swarm.map,
                                 self._gap_params, self._poses.shift(horizon)):
                 check = by_id[match.entry.local_id]
-                if not match.candidate or not self._agreement.wins(check, match.candidate.offer):
+                if not match.candidate or not self._agreement.wins(
+                        check, match.candidate.offer, self._identity.shown_since,
+                        self._outgoing.first_offered(check.gid, upstream)):
                     continue
                 # Every track of the losing ID takes the winning one, and offers it again.
                 gid = match.candidate.offer.gid

@@ -236,6 +236,10 @@ class IdentityPolicy:
         stood.successor = local_id
         return stood.gid
 
+    def shown_since(self, gid: str, t: float) -> bool:
+        """Whether a track seen at data time ``t`` or later holds ``gid``."""
+        return any(track.gid == gid and track.last_t >= t for track in self._tracks.values())
+
     def gids(self) -> set[str]:
         """The IDs of the tracks held, and of those parked for re-entry."""
         return {t.gid for t in [*self._tracks.values(), *self._parked.values()] if t.gid}

@@ -127,6 +127,12 @@ class OutgoingBuffers:
                 offer.gid = gid
                 self._by_gid[edge.target, gid] = key
 
+    def first_offered(self, gid: str, target: str) -> float | None:
+        """When this agent first offered ``gid`` to ``target`` (the earliest ``t_first`` of
+        its offers there under that ID: what ``target`` holds as the offer's), or None."""
+        return min((o.t_first for o in self._offers.values()
+                    if o.target == target and o.gid == gid), default=None)
+
     def republish(self, local_id: int) -> None:
         """The track's ID changed (``handover/agreement.py``): publish its offers again
         under it, and refresh them even where a downstream took the old one."""

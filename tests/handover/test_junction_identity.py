@@ -5,12 +5,15 @@ zone is either side of it) continues or re-enters as on a corridor."""
 from __future__ import annotations
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 
+from handover.agreement import AgreementChecks, Check, IdOrigin
 from handover.engine import HandoverEngine
 from handover.records import Observation
 from handover.messages import Claim, Offer, Watermark
+from handover.offers import InboundOffer
 from handover.params import HandoverParams
 from handover.swarm_file import parse_swarm
 from sim_fleet.evaluation.inprocess import run_in_process
@@ -113,3 +116,47 @@ def test_a_standing_car_in_a_queue_that_reappears_keeps_its_id():
                               (35.0, 160.0, -1.6), (45.0, 260.0, -1.6)),
                           hidden=(("uav1", 8.0, 16.0),))
     assert run_on_the_map(car, 50.0) == ["uav1-1"]
+
+
+def test_two_neighbours_that_feed_each_other_agree_which_id_stays():
+    # UAVDT M0209: a car standing in the overlap from the start. uav2 saw it at 0.03 s but
+    # offered it to uav1 only at 18.7 s (no heading, so no zone, until it moved); uav1 saw
+    # it at 1.5 s and offered it at 1.6 s. Each checks its own ID against the other's offer.
+    at_uav2 = AgreementChecks("uav2", (), HandoverParams())
+    at_uav2.record("uav2-5", IdOrigin(0.03))
+    at_uav1 = AgreementChecks("uav1", (), HandoverParams())
+    at_uav1.record("uav1-14", IdOrigin(1.53))
+    from_uav1, from_uav2 = InboundOffer("uav1-14", "z", 1.63), InboundOffer("uav2-5", "z", 18.73)
+    entry = SimpleNamespace(t=20.0)  # the checks' state: when, and where (unused here)
+    uav2_check = Check(5, "uav2-5", "uav1", entry)
+    uav1_check = Check(14, "uav1-14", "uav2", entry)
+    # By each ID's first sighting at home, each kept its own for 30 s: two IDs, one car.
+    assert not at_uav2.wins(uav2_check, from_uav1) and not at_uav1.wins(uav1_check, from_uav2)
+    # By when each offered it to the other (what both hold), exactly one gives way.
+    assert at_uav2.wins(uav2_check, from_uav1, offered_back=18.73)
+    assert not at_uav1.wins(uav1_check, from_uav2, offered_back=1.63)
+
+
+def test_an_agreement_check_never_takes_an_id_another_track_here_shows():
+    # Two cars enter uav2 side by side at t = 2 s; uav1 offers neither in time, and uav2
+    # mints both. From 10 s uav1 offers uav2's own ID of the first car (it took it back,
+    # say) with the second car's path, sighted earlier: the check of the second car must
+    # not take it while the first car's track still shows it.
+    engine = HandoverEngine("uav2", swarm(), HandoverParams())
+    sent, announced, lane = 0, None, EAST_LANES[1]
+    for k in range(20, 160):
+        now = round(FRAME_S * k, 6)
+        x = 150.0 + SPEED * (now - 2.0)
+        inbox: list = []
+        if 10.0 <= now <= 11.0 and k % 10 == 0:
+            first_gid = engine.gid_of(1)
+            for t in ([2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0] if now == 10.0 else []) + [now]:
+                sent += 1
+                inbox.append(Offer("uav1", "uav2", sent, first_gid, "eastbound", 1.5, t,
+                                   150.0 + SPEED * (t - 2.0), lane / 14.0, SPEED, 0.0,
+                                   announced))
+        inbox.append(Watermark("uav1", now, {"uav2": sent}))
+        announced = now
+        engine.step([Observation(1, x, Y, SPEED, 0.0), Observation(2, x, lane, SPEED, 0.0)],
+                    inbox, now)
+    assert (engine.gid_of(1), engine.gid_of(2)) == ("uav2-1", "uav2-2")
