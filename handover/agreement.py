@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import shapely
 
+from handover.messages import Rename
 from handover.offers import InboundOffer
 from handover.params import HandoverParams
 from handover.topology import Edge
@@ -79,6 +80,7 @@ class AgreementChecks:
         self._pending: dict[tuple[float, int, str], list[Check]] = {}
         self._scheduled: set[tuple[int, str, int]] = set()  # (local_id, upstream, window)
         self._origins: dict[str, IdOrigin] = {}
+        self._renames: list[Rename] = []  # received since the engine's last step
 
     def record(self, gid: str, origin: IdOrigin) -> None:
         """Where ``gid`` came from, the first time this agent gives it to a track."""
@@ -152,6 +154,23 @@ class AgreementChecks:
             return False
         self._origins[offer.gid] = IdOrigin(offer.t_first, check.upstream)
         return True
+
+    def received(self, rename: Rename) -> None:
+        if rename.receiver == self._me:
+            self._renames.append(rename)
+
+    def take_renames(self, held: Callable[[], Collection[str]]) -> list[Rename]:
+        """The renames received since the last call that this agent follows: of an ID it
+        took from their sender, to one no track here holds or is parked with (``held``; it
+        saw them as two vehicles). Each new ID is recorded as come from that sender."""
+        renames, self._renames = self._renames, []
+        followed = []
+        for r in renames:
+            origin = self._origins.get(r.old_gid)
+            if origin is not None and origin.source == r.sender and r.new_gid not in held():
+                self._origins.setdefault(r.new_gid, IdOrigin(origin.first_t, r.sender))
+                followed.append(r)
+        return followed
 
     def prune(self, held: Callable[[], Collection[str]], tracks: int) -> None:
         """Forget the origins of IDs no track holds any more, once they outnumber the

@@ -36,8 +36,8 @@ from handover.agreement import AgreementChecks, Check, IdOrigin
 from handover.alignment import Offset
 from handover.identity import IdentityPolicy, LastSeen
 from handover.matching import CandidatePool, Match, assign
-from handover.messages import (MAX_SPEED_MPS, Claim, InboxItem, Offer, PeerState, ResyncFloor,
-                               Watermark, WireMessage)
+from handover.messages import (MAX_SPEED_MPS, Claim, InboxItem, Offer, PeerState, Rename,
+                               ResyncFloor, Watermark, WireMessage)
 from handover.offers import OfferSample, UpstreamView
 from handover.outgoing import OutgoingBuffers, OutgoingState
 from handover.params import HandoverParams
@@ -110,8 +110,11 @@ class HandoverEngine:
         """Consume the inbox, observe the current tracks at ``now``, return what to publish."""
         for item in inbox:
             self._receive(item)
+        outbox: list[WireMessage] = []
+        for r in self._agreement.take_renames(self._identity.gids):  # an upstream's agreement
+            outbox += self._rename(r.old_gid, r.new_gid, now, r.sender, 0.0)
         self._observe(self._poses.own(observations, now), now)  # its own error out first
-        outbox: list[WireMessage] = self._decide_ready(now, force=False)
+        outbox += self._decide_ready(now, force=False)
         outbox += self._decide_checks(now, force=False)
         outbox += self._publish(now)
         self._prune(now)
@@ -180,6 +183,8 @@ class HandoverEngine:
             if (item.receiver != self.agent_id
                     or not self._outgoing.claim(item.sender, item.gid, item.t)):
                 self.claims_unknown += 1
+        elif isinstance(item, Rename):
+            self._agreement.received(item)
         elif isinstance(item, PeerState):
             view = self.upstreams.get(item.agent)
             if view is not None:
@@ -370,14 +375,23 @@ class HandoverEngine:
                         check, match.candidate.offer, self._identity.shown_since,
                         self._outgoing.first_offered(check.gid, upstream)):
                     continue
-                # Every track of the losing ID takes the winning one, and offers it again.
                 gid = match.candidate.offer.gid
                 self._take(upstream, gid, check.entry.t, now, horizon)
-                for track in [t for t in self._identity.tracks.values() if t.gid == check.gid]:
-                    self._set_gid(track.local_id, gid, track.first_t, now, upstream, match.cost)
-                    self._outgoing.republish(track.local_id)
+                claims += self._rename(check.gid, gid, now, upstream, match.cost)
                 claims.append(Claim(self.agent_id, upstream, gid, check.entry.t, check.local_id))
         return claims
+
+    def _rename(self, old: str, new: str, now: float, upstream: str, cost: float
+                ) -> list[WireMessage]:
+        """Every track of ``old`` takes ``new`` (from ``upstream``) and offers it again, and
+        each downstream neighbour hears of it (it may hold ``old`` from here; the upstream
+        too, where two neighbours feed each other)."""
+        holders = [t for t in self._identity.tracks.values() if t.gid == old]
+        for track in holders:
+            self._set_gid(track.local_id, new, track.first_t, now, upstream, cost)
+            self._outgoing.republish(track.local_id)
+        targets = sorted({e.target for e in self._downstream_edges}) if holders else []
+        return [Rename(self.agent_id, target, now, old, new) for target in targets]
 
     def _apply(self, match: Match, pending: PendingEntry, now: float, horizon: float
                ) -> list[WireMessage]:

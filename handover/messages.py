@@ -53,6 +53,19 @@ class Claim:
 
 
 @dataclass(frozen=True)
+class Rename:
+    """Agent ``sender``'s tracks that held ``old_gid`` hold ``new_gid`` from data time ``t``
+    on (an agreement check found the vehicle had another drone's ID first): ``receiver``, a
+    downstream neighbour, renames its tracks of ``old_gid`` that it took from ``sender``."""
+
+    sender: str
+    receiver: str
+    t: float
+    old_gid: str
+    new_gid: str
+
+
+@dataclass(frozen=True)
 class Watermark:
     """Every offer of ``sender`` with ``t_first <= t`` has been sent.
 
@@ -159,7 +172,7 @@ class PeerState:
     alive: bool
 
 
-WireMessage = (Offer | Claim | Watermark | TrackUpdate | TelemetryHealth
+WireMessage = (Offer | Claim | Rename | Watermark | TrackUpdate | TelemetryHealth
                | Correction)  # what agents publish
-InboxItem = (Offer | Claim | Watermark | TrackUpdate | TelemetryHealth | Correction
+InboxItem = (Offer | Claim | Rename | Watermark | TrackUpdate | TelemetryHealth | Correction
              | ResyncFloor | PeerState)

@@ -28,6 +28,10 @@ refers to); the rows list the fields after those two. The kinds on the wire:
     to      receiver    id, != sender
     gid     gid         id
     lid     local_id    int in [0, 2**63)
+  rename:
+    to      receiver    id, != sender
+    old     old_gid     id
+    gid     new_gid     id
   watermark:
     seqs    last_seq    map id -> int in [0, 2**63), at most MAX_WATERMARK_PEERS entries
     tt      target_t    map id -> time, at most MAX_WATERMARK_PEERS entries; may be
@@ -65,7 +69,7 @@ from dataclasses import dataclass
 from dataclasses import fields as dataclass_fields
 from enum import Enum
 
-from handover.messages import (Claim, Correction, Offer, ResyncFloor, TelemetryHealth,
+from handover.messages import (Claim, Correction, Offer, Rename, ResyncFloor, TelemetryHealth,
                                TrackState, TrackUpdate, Watermark)
 from protocol.errors import EncodeError
 from protocol.topics import Topic
@@ -183,6 +187,11 @@ MESSAGES = MessageRegistry((
         Field("gid", "gid", Fields.ident),
         Field("local_id", "lid", Fields.count),
     ), Topic.CLAIMS, addressed=True, delivery=Delivery.MUST_ARRIVE),
+    MessageKind(Rename, "rename", (
+        Field("receiver", "to", Fields.receiver),
+        Field("old_gid", "old", Fields.ident),
+        Field("new_gid", "gid", Fields.ident),
+    ), Topic.RENAMES, addressed=True, delivery=Delivery.MUST_ARRIVE),
     MessageKind(Watermark, "watermark", (
         id_map("last_seq", "seqs", Fields.count),
         id_map("target_t", "tt", Fields.time, optional=True),

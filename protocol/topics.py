@@ -10,6 +10,7 @@ class Topic(StrEnum):
 
     OFFERS = "offers"
     CLAIMS = "claims"
+    RENAMES = "renames"
     WATERMARK = "watermark"
     TRACKS = "tracks"
     TELEMETRY = "telemetry"

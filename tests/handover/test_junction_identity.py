@@ -12,7 +12,7 @@ import numpy as np
 from handover.agreement import AgreementChecks, Check, IdOrigin
 from handover.engine import HandoverEngine
 from handover.records import Observation
-from handover.messages import Claim, Offer, Watermark
+from handover.messages import Claim, Offer, Rename, Watermark
 from handover.offers import InboundOffer
 from handover.params import HandoverParams
 from handover.swarm_file import parse_swarm
@@ -160,3 +160,40 @@ def test_an_agreement_check_never_takes_an_id_another_track_here_shows():
         engine.step([Observation(1, x, Y, SPEED, 0.0), Observation(2, x, lane, SPEED, 0.0)],
                     inbox, now)
     assert (engine.gid_of(1), engine.gid_of(2)) == ("uav2-1", "uav2-2")
+
+
+def uav2_renamed_by(rename: Rename) -> tuple[str | None, list[Rename]]:
+    """uav2 takes uav1's ID ``uav1-4`` for a car entering at t = 2 s, offered in time; at
+    12 s ``rename`` arrives. Returns the car's ID at uav2 at the end, and the renames uav2
+    sent on."""
+    engine = HandoverEngine("uav2", swarm(), HandoverParams())
+    sent, announced, renames = 0, None, []
+    for k in range(20, 160):
+        now = round(FRAME_S * k, 6)
+        inbox: list = []
+        if k % 10 == 0 and now <= 8.0:
+            sent += 1
+            inbox.append(Offer("uav1", "uav2", sent, "uav1-4", "eastbound", 1.5, now,
+                               150.0 + SPEED * (now - 2.0), Y / 14.0, SPEED, 0.0, announced))
+        inbox.append(Watermark("uav1", now, {"uav2": sent}))
+        announced = now
+        if now == 12.0:
+            inbox.append(rename)
+        outbox = engine.step([Observation(1, 150.0 + SPEED * (now - 2.0), Y, SPEED, 0.0)],
+                             inbox, now)
+        renames += [m for m in outbox if isinstance(m, Rename)]
+    return engine.gid_of(1), renames
+
+
+def test_a_track_follows_its_upstreams_rename_of_the_id_it_took_and_passes_it_on():
+    gid, sent_on = uav2_renamed_by(Rename("uav1", "uav2", 11.9, "uav1-4", "uav3-9"))
+    assert gid == "uav3-9"
+    # To each downstream: uav3, and uav1 too (the corridor's westbound traffic).
+    assert sorted((r.receiver, r.old_gid, r.new_gid) for r in sent_on) == [
+        ("uav1", "uav1-4", "uav3-9"), ("uav3", "uav1-4", "uav3-9")]
+
+
+def test_a_rename_of_an_id_not_taken_from_its_sender_or_for_another_receiver_is_ignored():
+    assert uav2_renamed_by(Rename("uav3", "uav2", 11.9, "uav1-4", "uav3-9")) == ("uav1-4", [])
+    assert uav2_renamed_by(Rename("uav1", "uav3", 11.9, "uav1-4", "uav3-9")) == ("uav1-4", [])
+    assert uav2_renamed_by(Rename("uav1", "uav2", 11.9, "uav1-5", "uav3-9")) == ("uav1-4", [])

@@ -15,6 +15,7 @@ from handover.messages import (
     Claim,
     Correction,
     Offer,
+    Rename,
     PeerState,
     ResyncFloor,
     TrackState,
@@ -50,6 +51,13 @@ def claims(draw: st.DrawFn) -> Claim:
     return Claim(sender, receiver, draw(ids), draw(times), draw(seqs))
 
 
+@st.composite
+def renames(draw: st.DrawFn) -> Rename:
+    sender = draw(ids)
+    receiver = draw(ids.filter(lambda r: r != sender))
+    return Rename(sender, receiver, draw(times), draw(ids), draw(ids))
+
+
 watermarks = st.builds(Watermark, sender=ids, t=times,
                        last_seq=st.dictionaries(ids, seqs, max_size=8))
 track_states = st.builds(TrackState, local_id=seqs, gid=st.none() | ids, x=coords, y=coords,
@@ -64,7 +72,7 @@ def floors(draw: st.DrawFn) -> ResyncFloor:
     return ResyncFloor(sender, draw(ids.filter(lambda r: r != sender)), draw(times), draw(seqs))
 
 
-messages = offers() | claims() | watermarks | track_updates | floors()
+messages = offers() | claims() | renames() | watermarks | track_updates | floors()
 
 OFFER = Offer("uav1", "uav2", 7, "uav1-3", "north", 10.0, 10.5, 120.0, 0.25, 13.0, 1.5)
 CLAIM = Claim("uav2", "uav1", "uav1-3", 11.0, 42)
@@ -73,7 +81,8 @@ TRACKS = TrackUpdate("uav1", 10.5, (TrackState(4, "uav1-3", 1.0, -2.0, 13.0, 1.5
                                     TrackState(5, None, 3.0, 4.0, 0.0, 0.0, False)))
 FLOOR = ResyncFloor("uav1", "uav2", 10.5, 7)
 CORRECTION = Correction("uav2", 11.0, 42, "uav1-9", "uav1-3", 10.0)
-EXAMPLES = [OFFER, CLAIM, WATERMARK, TRACKS, FLOOR, CORRECTION]
+RENAME = Rename("uav2", "uav3", 41.5, "uav2-22", "uav1-18")
+EXAMPLES = [OFFER, CLAIM, WATERMARK, TRACKS, FLOOR, CORRECTION, RENAME]
 
 
 def packed(wire: object) -> bytes:
@@ -155,6 +164,7 @@ def test_every_missing_field_is_named(msg: object) -> None:
         (FLOOR, "seq", -1, "-1"), (FLOOR, "seq", 2**63, str(2**63)), (FLOOR, "to", "uav1", "uav1"),
         (FLOOR, "t", math.nan, "nan"), (CORRECTION, "te", 11.5, "11.5"),
         (CORRECTION, "prov", "", "''"), (CORRECTION, "lid", -1, "-1"),
+        (RENAME, "to", "uav2", "uav2"), (RENAME, "old", "", "''"),
     ],
 )
 def test_bad_field_is_rejected_with_its_name_and_value(msg, key, value, shown) -> None:

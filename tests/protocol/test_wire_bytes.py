@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from handover.messages import (Claim, Correction, Offer, ResyncFloor, TelemetryHealth,
+from handover.messages import (Claim, Correction, Offer, Rename, ResyncFloor, TelemetryHealth,
                                TrackState, TrackUpdate, Watermark)
 from protocol.codec import decode, encode
 
@@ -53,6 +53,10 @@ RECORDED = [
     (Correction("uav2", 11.0, 42, "uav1-9", "uav1-3", 10.0),
      "88a17601a16baa636f7272656374696f6ea466726f6da475617632a174cb4026000000000000a36c69642a"
      "a470726f76a6756176312d39a3676964a6756176312d33a27465cb4024000000000000"),
+    # Recorded when the kind was added (issue 15): uav2 renamed uav2-22, which uav3 took.
+    (Rename("uav2", "uav3", 41.5, "uav2-22", "uav1-18"),
+     "87a17601a16ba672656e616d65a466726f6da475617632a174cb4044c00000000000a2746fa475617633a3"
+     "6f6c64a7756176322d3232a3676964a7756176312d3138"),
 ]
 
 
