@@ -166,29 +166,23 @@ class HandoverEngine:
     # -- inbox ------------------------------------------------------------------------------
 
     def _receive(self, item: InboxItem) -> None:
-        if isinstance(item, Offer):
-            view = self.upstreams.get(item.sender)
-            if view is not None and item.receiver == self.agent_id:
-                view.ingest_offer(item)
-                self._poses.offer(item)
-        elif isinstance(item, Watermark):
-            view = self.upstreams.get(item.sender)
-            if view is not None:
-                view.ingest_watermark(item)
-        elif isinstance(item, ResyncFloor):
-            view = self.upstreams.get(item.sender)
-            if view is not None and item.receiver == self.agent_id:
-                view.ingest_floor(item.seq)
+        # The upstream's view the item is of (if any), and whether it is addressed to me.
+        view = self.upstreams.get(item.agent if isinstance(item, PeerState) else item.sender)
+        mine = getattr(item, "receiver", self.agent_id) == self.agent_id
+        if isinstance(item, Offer) and view is not None and mine:
+            view.ingest_offer(item)
+            self._poses.offer(item)
+        elif isinstance(item, Watermark) and view is not None:
+            view.ingest_watermark(item)
+        elif isinstance(item, ResyncFloor) and view is not None and mine:
+            view.ingest_floor(item.seq)
+        elif isinstance(item, PeerState) and view is not None:
+            view.alive = item.alive
         elif isinstance(item, Claim):
-            if (item.receiver != self.agent_id
-                    or not self._outgoing.claim(item.sender, item.gid, item.t)):
+            if not mine or not self._outgoing.claim(item.sender, item.gid, item.t):
                 self.claims_unknown += 1
         elif isinstance(item, Rename):
             self._agreement.received(item)
-        elif isinstance(item, PeerState):
-            view = self.upstreams.get(item.agent)
-            if view is not None:
-                view.alive = item.alive
 
     # -- observation ------------------------------------------------------------------------
 
@@ -277,7 +271,8 @@ class HandoverEngine:
         elif back is not None:  # decided as the entry it was before the restart
             self._pend(replace(back.entry, local_id=obs.local_id))
         elif not upstreams:
-            gid = self._reentry_or_mint(obs.local_id, now, s, d, zone, (obs.x, obs.y))
+            gid = (self._identity.reentered(obs.local_id, now, s, d, zone, (obs.x, obs.y))
+                   or self._mint(obs.local_id))
             self._set_gid(obs.local_id, gid, now, now, None, 0.0)
         else:
             entry = PendingEntry(obs.local_id, now, s, d, y_rel, segment, upstreams, x=obs.x,
@@ -398,8 +393,9 @@ class HandoverEngine:
         """Give the entry its candidate's ID, or a new one."""
         entry = match.entry
         if match.candidate is None:
-            gid = self._reentry_or_mint(entry.local_id, entry.t, entry.s, pending.d, entry.zone,
-                                        (pending.x, pending.y))
+            gid = (self._identity.reentered(entry.local_id, entry.t, entry.s, pending.d,
+                                            entry.zone, (pending.x, pending.y))
+                   or self._mint(entry.local_id))
             self._agreement.record(gid, IdOrigin(entry.t, None, entry.upstreams, horizon))
             self._set_gid(entry.local_id, gid, entry.t, now, None, 0.0)
             return []
@@ -416,11 +412,6 @@ class HandoverEngine:
         until = max(horizon, entry_t + self.params.claimed_samples_s)
         self.upstreams[upstream].take(gid, now, until)
         self._poses.taken(upstream, gid, until)
-
-    def _reentry_or_mint(self, local_id: int, t_start: float, s: float, d: float,
-                         zone: str | None, xy: tuple[float, float]) -> str:
-        gid = self._identity.reentered(local_id, t_start, s, d, zone, xy)
-        return self._mint(local_id) if gid is None else gid
 
     def _mint(self, local_id: int) -> str:
         return f"{self._id_prefix}-{local_id}"
