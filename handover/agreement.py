@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Collection
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -40,7 +40,8 @@ from handover.topology import Edge
 class IdOrigin:
     """Where this agent's copy of an ID came from: the first sighting it counts from, the
     upstream it was taken from (never checked against again), and for an ID minted after
-    asking upstreams, those and the decision's horizon."""
+    asking upstreams, those it had heard up to the decision's horizon (not one gone, or
+    given up on: what they offer later came too late for it) and that horizon."""
 
     first_t: float
     source: str | None = None
@@ -81,10 +82,40 @@ class AgreementChecks:
         self._scheduled: set[tuple[int, str, int]] = set()  # (local_id, upstream, window)
         self._origins: dict[str, IdOrigin] = {}
         self._renames: list[Rename] = []  # received since the engine's last step
+        # (horizon, upstream): checks of IDs minted while that upstream was not heard
+        self._late: dict[tuple[float, str], list[Check]] = {}
+        self._late_for_s = params.ttl_max_s  # no offer lives longer: nothing late comes after
 
     def record(self, gid: str, origin: IdOrigin) -> None:
         """Where ``gid`` came from, the first time this agent gives it to a track."""
         self._origins.setdefault(gid, origin)
+
+    def minted(self, gid: str, entry: Any, horizon: float, heard: Callable[[str], bool]
+               ) -> None:
+        """``gid`` was minted (or re-entered) for ``entry`` (a ``PendingEntry``) at
+        ``horizon``. Weighed are the upstreams it asked that were ``heard`` up to then; one
+        gone or given up on (a restart, a cut link) is checked once it is heard up to that
+        horizon (``ready_late``), with the entry as it was: its late offers may still name
+        the vehicle, wherever it drove meanwhile."""
+        self.record(gid, IdOrigin(entry.t, None, tuple(u for u in entry.upstreams if heard(u)),
+                                  horizon))
+        for upstream in entry.upstreams if self._interval_s > 0 else ():
+            if not heard(upstream):
+                check = Check(entry.local_id, gid, upstream, replace(entry, upstreams=(upstream,)))
+                self._late.setdefault((horizon, upstream), []).append(check)
+
+    def ready_late(self, heard_until: Callable[[str, float], bool], now: float
+                   ) -> list[tuple[float, str, list[Check]]]:
+        """The late checks whose upstream is now heard up to their horizon, taken out; those
+        older than any offer lives are dropped."""
+        out = []
+        for key in sorted(self._late):
+            horizon, upstream = key
+            if heard_until(upstream, horizon):
+                out.append((horizon, upstream, self._late.pop(key)))
+            elif now > horizon + self._late_for_s:
+                del self._late[key]
+        return out
 
     def inside(self, xy: np.ndarray) -> list[list[bool]]:
         """Per ground point ``(N, 2)``, whether it lies in each upstream edge's overlap (one

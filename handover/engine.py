@@ -358,7 +358,8 @@ class HandoverEngine:
         claims: list[WireMessage] = []
         for horizon, upstream, checks in self._agreement.ready(
                 lambda u, h: self.upstreams[u].complete_until(h), now, force,
-                self.params.longest_wait_s):
+                self.params.longest_wait_s) + self._agreement.ready_late(
+                lambda u, h: self.upstreams[u].heard_until(h), now):
             checks = [c for c in checks if self.gid_of(c.local_id) == c.gid]
             entries = [self._poses.entry(c.entry, horizon, now) for c in checks]
             by_id = {c.local_id: c for c in checks}
@@ -396,7 +397,8 @@ class HandoverEngine:
             gid = (self._identity.reentered(entry.local_id, entry.t, entry.s, pending.d,
                                             entry.zone, (pending.x, pending.y))
                    or self._mint(entry.local_id))
-            self._agreement.record(gid, IdOrigin(entry.t, None, entry.upstreams, horizon))
+            self._agreement.minted(gid, pending, horizon,
+                                   lambda u: self.upstreams[u].heard_until(horizon))
             self._set_gid(entry.local_id, gid, entry.t, now, None, 0.0)
             return []
         gid, upstream = match.candidate.offer.gid, match.candidate.upstream
@@ -405,8 +407,7 @@ class HandoverEngine:
         self._set_gid(entry.local_id, gid, entry.t, now, upstream, match.cost)
         return [Claim(self.agent_id, upstream, gid, entry.t, entry.local_id)]
 
-    def _take(self, upstream: str, gid: str, entry_t: float, now: float, horizon: float
-              ) -> None:
+    def _take(self, upstream: str, gid: str, entry_t: float, now: float, horizon: float) -> None:
         """Its samples count for the alignments up to the horizon or the end of what its
         upstream refreshes after the claim (``claimed_samples_s``), whichever is later."""
         until = max(horizon, entry_t + self.params.claimed_samples_s)

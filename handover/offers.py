@@ -166,9 +166,12 @@ class UpstreamView:
             self._seen_above.discard(self._contiguous_seq)
 
     def complete_until(self, horizon: float) -> bool:
-        """True once every offer with a first sighting up to ``horizon`` is known to be here."""
-        if self.alive is False:
-            return True
+        """True once every offer with a first sighting up to ``horizon`` is known to be here,
+        or the upstream is gone (nothing more will come)."""
+        return self.alive is False or self.heard_until(horizon)
+
+    def heard_until(self, horizon: float) -> bool:
+        """Whether every offer with a first sighting up to ``horizon`` did come."""
         return self.watermark_t >= horizon and self._contiguous_seq >= self._watermark_seq
 
     def give_up_missing(self) -> None:
