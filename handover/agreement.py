@@ -9,7 +9,9 @@ did not come from, it is checked against that upstream's offers once every
 offers, as entries are (the same gates and costs), and decided once the upstream's
 watermark passed their horizon, so the outcome is a function of data time only. An ID this
 agent minted after asking an upstream is checked there too, against the offers that came
-too late for that decision only.
+too late for that decision only; one minted while an upstream it asked was not heard (gone,
+or given up on) is also checked once, as its entry was, when that upstream is heard again
+(``minted``): wherever the vehicle drove meanwhile.
 
 A matched offer with another ID wins by one rule every drone computes from data alone: the
 earliest first sighting in an overlap (``Offer.t_first``; for this agent's own ID, the
