@@ -84,8 +84,8 @@ class AgreementChecks:
         self._scheduled: set[tuple[int, str, int]] = set()  # (local_id, upstream, window)
         self._origins: dict[str, IdOrigin] = {}
         self._renames: list[Rename] = []  # received since the engine's last step
-        # (horizon, upstream): checks of IDs minted while that upstream was not heard
-        self._late: dict[tuple[float, str], list[Check]] = {}
+        # Per upstream, by horizon: checks of IDs minted while that upstream was not heard.
+        self._late: dict[str, dict[float, list[Check]]] = {}
         self._late_for_s = params.ttl_max_s  # no offer lives longer: nothing late comes after
 
     def record(self, gid: str, origin: IdOrigin) -> None:
@@ -104,20 +104,23 @@ class AgreementChecks:
         for upstream in entry.upstreams if self._interval_s > 0 else ():
             if not heard(upstream):
                 check = Check(entry.local_id, gid, upstream, replace(entry, upstreams=(upstream,)))
-                self._late.setdefault((horizon, upstream), []).append(check)
+                self._late.setdefault(upstream, {}).setdefault(horizon, []).append(check)
 
     def ready_late(self, heard_until: Callable[[str, float], bool], now: float
                    ) -> list[tuple[float, str, list[Check]]]:
-        """The late checks whose upstream is now heard up to their horizon, taken out; those
-        older than any offer lives are dropped."""
+        """The late checks whose upstream is now heard up to their horizon, taken out in
+        horizon order; those older than any offer lives are dropped. An upstream heard up to
+        a horizon is heard up to every earlier one: each scan stops at its first unheard."""
         out = []
-        for key in sorted(self._late):
-            horizon, upstream = key
-            if heard_until(upstream, horizon):
-                out.append((horizon, upstream, self._late.pop(key)))
-            elif now > horizon + self._late_for_s:
-                del self._late[key]
-        return out
+        for upstream, by_horizon in self._late.items():
+            for horizon in sorted(by_horizon):
+                if heard_until(upstream, horizon):
+                    out.append((horizon, upstream, by_horizon.pop(horizon)))
+                elif now > horizon + self._late_for_s:
+                    del by_horizon[horizon]
+                else:
+                    break
+        return sorted(out, key=lambda group: group[:2])
 
     def inside(self, xy: np.ndarray) -> list[list[bool]]:
         """Per ground point ``(N, 2)``, whether it lies in each upstream edge's overlap (one
