@@ -131,6 +131,8 @@ def estimate_correction(roads: RoadMap, pivot: tuple[float, float], vehicle: np.
     ``heading``): the median heading off the road, then each two-way road's centreline as
     its two streams put it; each part zero without enough evidence or under its deadband
     (``deadband`` times the usual one)."""
+    if len(np.unique(vehicle)) < MIN_VEHICLES:  # evidence for neither part: spare the work
+        return PoseCorrection(0.0, pivot, {})
     yaw = 0.0
     if len(xy):
         where, off, _ = _along_road(roads, xy, heading)
