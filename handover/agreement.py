@@ -99,10 +99,10 @@ class AgreementChecks:
         gone or given up on (a restart, a cut link) is checked once it is heard up to that
         horizon (``ready_late``), with the entry as it was: its late offers may still name
         the vehicle, wherever it drove meanwhile."""
-        self.record(gid, IdOrigin(entry.t, None, tuple(u for u in entry.upstreams if heard(u)),
-                                  horizon))
+        weighed = tuple(u for u in entry.upstreams if heard(u))
+        self.record(gid, IdOrigin(entry.t, None, weighed, horizon))
         for upstream in entry.upstreams if self._interval_s > 0 else ():
-            if not heard(upstream):
+            if upstream not in weighed:
                 check = Check(entry.local_id, gid, upstream, replace(entry, upstreams=(upstream,)))
                 self._late.setdefault(upstream, {}).setdefault(horizon, []).append(check)
 
@@ -200,10 +200,11 @@ class AgreementChecks:
         took from their sender, to one no track here holds or is parked with (``held``; it
         saw them as two vehicles). Each new ID is recorded as come from that sender."""
         renames, self._renames = self._renames, []
-        followed = []
+        followed: list[Rename] = []
+        held_now = held() if renames else ()
         for r in renames:
             origin = self._origins.get(r.old_gid)
-            if origin is not None and origin.source == r.sender and r.new_gid not in held():
+            if origin is not None and origin.source == r.sender and r.new_gid not in held_now:
                 self._origins.setdefault(r.new_gid, IdOrigin(origin.first_t, r.sender))
                 followed.append(r)
         return followed
