@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -64,7 +64,12 @@ CHECKPOINTS_KEPT = 60
 DEADBAND_M = 0.3
 LOCK_VEHICLES = 3  # an estimate agreed by this many vehicles is followed, not searched again:
 FOLLOW_M = 2.0  # later estimates use only pairs this close to it (the biases wander slowly)
-RECENT_VEHICLES = 4  # ... unless none of these last vehicles agrees with it
+RECENT_VEHICLES = 4  # ... unless none of these last vehicles agrees with it,
+# or another offset has this many times its vehicles (and LOCK_VEHICLES more): a false lock
+# (an early estimate on a queue's neighbour lane, a car length along) that the pairs since
+# outvote.
+OUTVOTED = 2
+SHIFT_SPAN_M = 10.0  # a frame's move is measured over an overlap's length (``FrameShift``)
 
 
 @dataclass(frozen=True)
@@ -80,6 +85,23 @@ class Offset:
 
     def dd(self, s: float) -> float:
         return self.a + self.b * (s - self.s0)
+
+
+@dataclass(frozen=True)
+class FrameShift:
+    """How this drone's own positions in one overlap moved when it corrected its own pose:
+    ``ds`` along the road, ``dd0 + db (s - s0)`` across."""
+
+    ds: float
+    dd0: float
+    db: float
+    s0: float
+
+    def carried(self, offset: Offset) -> Offset:
+        """``offset`` (own minus upstream) with the own positions moved."""
+        return replace(offset, ds=offset.ds + self.ds,
+                       a=offset.a + self.dd0 + self.db * (offset.s0 - self.s0),
+                       b=offset.b + self.db)
 
 
 class EdgeAlignment:
@@ -107,7 +129,8 @@ class EdgeAlignment:
         self._checkpoints: dict[int, Offset | None] = {}  # k -> the estimate at k REESTIMATE_S
         self._last_k: int | None = None
         self._first_k = 0  # checkpoints before it had no pairs
-        self._restarts: list[float] = []  # data times this drone moved its own frame
+        # data times this drone moved its own frame, and how its positions here moved
+        self._restarts: list[tuple[float, FrameShift]] = []
         self.offset: Offset | None = None  # the latest checkpoint's estimate
 
     def observe(self, now: float, rows: list[tuple[int, float, float, float]]) -> None:
@@ -153,10 +176,12 @@ class EdgeAlignment:
             self._seen_pruned_at = now
             self._seen = {key for key in self._seen if key[1] >= now - HISTORY_S}
 
-    def restart(self, t: float) -> None:
+    def restart(self, t: float, shift: FrameShift) -> None:
         """From data time ``t`` this drone measures in another frame (it corrected its own
-        pose): checkpoints from then on learn from pairs from then on only."""
-        self._restarts.append(t)
+        pose), its positions here moved by ``shift``: checkpoints from then on learn from
+        pairs from then on only, following the estimate before carried by ``shift`` (pairs
+        just after a move are few, and in a queue a neighbour lane's can outvote them)."""
+        self._restarts.append((t, shift))
 
     def estimate_for(self, horizon: float, now: float) -> Offset | None:
         """The estimate of the checkpoint at or before ``horizon`` (None while too few
@@ -175,9 +200,9 @@ class EdgeAlignment:
         previous = self._checkpoints.get(self._last_k, self._restored)
         for j in range(self._last_k + 1, k + 1):
             t_j = j * REESTIMATE_S
-            since = max([r for r in self._restarts if r <= t_j], default=-math.inf)
-            if since > t_j - REESTIMATE_S:
-                previous = None  # nothing to follow across a restart
+            since = max([r for r, _ in self._restarts if r <= t_j], default=-math.inf)
+            for _, shift in [r for r in self._restarts if t_j - REESTIMATE_S < r[0] <= t_j]:
+                previous = None if previous is None else shift.carried(previous)
             chosen = pairs[(pairs[:, 0] <= t_j) & (pairs[:, 0] > max(t_j - WINDOW_S, since))
                            & (pairs[:, 5] < t_j)]
             previous = self._checkpoints[j] = follow(previous, chosen[-MAX_PAIRS:])
@@ -185,8 +210,9 @@ class EdgeAlignment:
         for old in [j for j in self._checkpoints if j < k - CHECKPOINTS_KEPT]:
             del self._checkpoints[old]
         # Later checkpoints look only at pairs after this one's window or its last restart.
-        since = max([r for r in self._restarts if r <= k * REESTIMATE_S], default=-math.inf)
-        self._restarts = [r for r in self._restarts if r >= since]
+        since = max([r for r, _ in self._restarts if r <= k * REESTIMATE_S],
+                    default=-math.inf)
+        self._restarts = [r for r in self._restarts if r[0] >= since]
         self._pairs = [p for p in self._pairs if p[0] > k * REESTIMATE_S - WINDOW_S]
         return previous
 
@@ -196,7 +222,8 @@ def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
     ``previous`` once that was agreed by ``LOCK_VEHICLES``: a queue's regular gaps must not
     pull it a car length away. Once none of the last ``RECENT_VEHICLES`` vehicles has a pair
     near it, the offset moved (a drone corrected its own pose,
-    ``handover.road_calibration``): the one ``LOCK_VEHICLES`` agree on elsewhere."""
+    ``handover.road_calibration``): the one ``LOCK_VEHICLES`` agree on elsewhere. One that
+    another offset's vehicles outvote (``OUTVOTED``) was a false lock: that one."""
     locked = previous is not None and previous.vehicles >= LOCK_VEHICLES
     if len(pairs) == 0:
         return previous if locked else None
@@ -210,7 +237,15 @@ def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
         moved = fit_offset(pairs[~near])
         return moved if moved is not None and moved.vehicles >= LOCK_VEHICLES else previous
     fitted = fit_offset(pairs[near])
-    return previous if fitted is None else fitted
+    if fitted is None:
+        return previous
+    # Followed, it keeps its vehicles: just after a restart its pairs are a few vehicles'.
+    held = replace(fitted, vehicles=max(fitted.vehicles, previous.vehicles))
+    best = fit_offset(pairs)
+    if best is not None and best.vehicles >= max(OUTVOTED * held.vehicles,
+                                                 held.vehicles + LOCK_VEHICLES):
+        return best
+    return held
 
 
 def fit_offset(pairs: np.ndarray) -> Offset | None:
@@ -287,11 +322,26 @@ class UpstreamAlignments:
         if (edge := self.edges.get(upstream)) is not None:
             edge.taken(gid, horizon)
 
-    def restart(self, t: float) -> None:
+    def restart(self, t: float, recorrect: Callable[[np.ndarray], np.ndarray]) -> None:
         """This drone corrected its own pose at data time ``t``: its pairs from before are in
-        another frame."""
-        for edge in self.edges.values():
-            edge.restart(t)
+        another frame, which ``recorrect`` (ground points, old frame to new) maps."""
+        for upstream, edge in self.edges.items():
+            edge.restart(t, self._shift(self._areas[upstream], recorrect))
+
+    def _shift(self, area: shapely.Geometry, recorrect: Callable[[np.ndarray], np.ndarray]
+               ) -> FrameShift:
+        """How ``recorrect`` moves road positions in ``area``: at its centre and
+        ``SHIFT_SPAN_M`` either way along its road."""
+        centre = np.array(area.centroid.coords[0]).reshape(1, 2)
+        segment = int(self._roads.locate(centre, np.zeros(1), np.zeros(1, dtype=bool))
+                      .segment[0])
+        frame = self._roads.frame(segment)
+        s_c, d_c = (float(v[0]) for v in frame.to_road(centre))
+        s = np.array([s_c - SHIFT_SPAN_M, s_c, s_c + SHIFT_SPAN_M])
+        s_new, d_new = frame.to_road(recorrect(frame.to_ground(s, d_c)))
+        dd = d_new - d_c
+        return FrameShift(float(np.mean(s_new - s)), float(dd[1]),
+                          float((dd[2] - dd[0]) / (2.0 * SHIFT_SPAN_M)), s_c)
 
     def offer(self, upstream: str, gid: str, t: float, zone: str, s: float, y_rel: float,
               heading: float, published_after: float | None, speed: float = 0.0) -> None:

@@ -25,7 +25,7 @@ from handover.offers import UpstreamView
 from handover.params import HandoverParams
 from handover.pending_entry import PendingEntry
 from handover.records import Observation
-from handover.road_calibration import RoadCalibration, Sample
+from handover.road_calibration import RoadCalibration, Sample, recorrected
 from handover.topology import Edge, Swarm
 
 
@@ -56,7 +56,9 @@ class PoseCorrections:
             return observations
         corrected = self._own.correct(observations, now)
         if self._own.moved_at == now:
-            self._alignments.restart(now)
+            before, after = self._own.moved_by
+            self._alignments.restart(
+                now, lambda xy: recorrected(self._roads, before, after, xy))
         return corrected
 
     def offsets(self) -> dict[str, Offset]:

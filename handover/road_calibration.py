@@ -204,16 +204,24 @@ def apply(roads: RoadMap, correction: PoseCorrection,
     """``observations`` with the correction taken out of their positions and headings."""
     if not correction.moves or not observations:
         return observations
-    xy = np.array([[o.x, o.y] for o in observations], dtype=float)
-    heading = np.array([o.heading for o in observations], dtype=float)
+    xy, heading = corrected_points(
+        roads, correction, np.array([[o.x, o.y] for o in observations], dtype=float),
+        np.array([o.heading for o in observations], dtype=float), trusted)
+    return [o.moved(x, y, h) for o, (x, y), h in zip(observations, xy.tolist(), heading.tolist())]
+
+
+def corrected_points(roads: RoadMap, correction: PoseCorrection, xy: np.ndarray,
+                     heading: np.ndarray, trusted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ground points ``(M, 2)`` and headings with the correction taken out (``apply``)."""
     xy, heading = rotate(xy, heading, -correction.yaw, correction.pivot)
     if correction.lateral:
+        xy = xy.copy()
         where = roads.locate(xy, heading, trusted)
         for g, offset in correction.lateral.items():
             rows = where.segment == g
             if rows.any():
                 xy[rows] = roads.frame(g).to_ground(where.s[rows], where.d[rows] - offset)
-    return [o.moved(x, y, h) for o, (x, y), h in zip(observations, xy.tolist(), heading.tolist())]
+    return xy, heading
 
 
 class RoadCalibration:
@@ -239,6 +247,7 @@ class RoadCalibration:
         self._first_sample_t: float | None = self._samples[0][0] if self._samples else None
         self.correction = PoseCorrection(0.0, pivot, {})
         self.moved_at = -math.inf  # data time the correction last moved past a deadband
+        self.moved_by = (self.correction, self.correction)  # the correction before and after
         self._moved_from = self.correction
 
     def correct(self, observations: list[Observation], now: float) -> list[Observation]:
@@ -296,11 +305,13 @@ class RoadCalibration:
         rows = np.array(self._samples, dtype=float).reshape(-1, 5)
         if early:
             rows = _displacement_headings(rows)
+        before = self.correction
         self.correction = estimate_correction(self._roads, self._pivot, rows[:, 1], rows[:, 2:4],
                                               rows[:, 4], self._two_way,
                                               FIRST_ESTIMATES_DEADBAND if early else 1.0)
         if moved(self._moved_from, self.correction):
             self.moved_at, self._moved_from = now, self.correction
+            self.moved_by = before, self.correction
 
 
 def _displacement_headings(rows: np.ndarray) -> np.ndarray:
@@ -317,6 +328,24 @@ def _displacement_headings(rows: np.ndarray) -> np.ndarray:
     kept = went[groups.index]
     heading = np.array([math.atan2(dy, dx) for dx, dy in way])[groups.index]
     return np.column_stack([rows[kept, :4], heading[kept]])
+
+
+def recorrected(roads: RoadMap, before: PoseCorrection, after: PoseCorrection,
+                xy: np.ndarray) -> np.ndarray:
+    """Ground points ``(M, 2)`` that ``before`` corrected, as ``after`` corrects the same
+    measurements: ``before`` undone (its lateral offsets added back, its yaw turned back),
+    then ``after`` applied."""
+    xy = np.array(xy, dtype=float).reshape(-1, 2)
+    heading = np.zeros(len(xy))
+    untrusted = np.zeros(len(xy), dtype=bool)
+    if before.lateral:
+        where = roads.locate(xy, heading, untrusted)
+        for g, offset in before.lateral.items():
+            rows = where.segment == g
+            if rows.any():
+                xy[rows] = roads.frame(g).to_ground(where.s[rows], where.d[rows] + offset)
+    measured, _ = rotate(xy, heading, before.yaw, before.pivot)
+    return corrected_points(roads, after, measured, heading, untrusted)[0]
 
 
 def moved(before: PoseCorrection, after: PoseCorrection) -> bool:

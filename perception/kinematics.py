@@ -184,6 +184,28 @@ class KinematicsEstimator:
             off[i] = abs(ox * dy - oy * dx) if track.moving else math.hypot(ox, oy)
         return off, gap
 
+    def extrapolated(self, t: float, track_ids: ArrayLike, span_s: float,
+                     max_gap_s: float) -> np.ndarray:
+        """Where each track's newest samples put it at time ``t`` ``(N, 2)``: the newest one
+        carried on at the velocity from the oldest sample within ``span_s`` before it. NaN
+        for a track whose samples span less than half of ``span_s`` (a velocity over a frame
+        or two is the noise of its points) or with none within ``max_gap_s`` of ``t``."""
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        out = np.full((len(ids), 2), np.nan)
+        for i, tid in enumerate(ids.tolist()):
+            track = self._tracks.get(tid)
+            if track is None:
+                continue
+            t1, x1, y1 = track.samples[-1]
+            if t - t1 > max_gap_s:
+                continue
+            t0, x0, y0 = next(s for s in track.samples if s[0] >= t1 - span_s)
+            if t1 - t0 < 0.5 * span_s:
+                continue
+            k = (t - t1) / (t1 - t0)
+            out[i] = x1 + k * (x1 - x0), y1 + k * (y1 - y0)
+        return out
+
     def fresh(self, track_ids: ArrayLike, max_age_s: float) -> np.ndarray:
         """Which tracks were seen at most ``max_age_s`` before the latest ``update``: a
         tracker counts frames, and frames skipped (an agent catching up) are time it missed."""

@@ -27,6 +27,7 @@ from perception.kinematics import (
     KinematicState,
     box_ground_points,
 )
+from perception.pose_jitter import PoseJitterFilter, PoseJitterParams, StabilizedCamera
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +60,7 @@ def _observations(tracks: TrackSet, ground: np.ndarray, state: KinematicState
 # 30 fps ten observations span a third of it, and the speed and heading are three times
 # noisier).
 KINEMATICS_WINDOW_S = 1.0
+_EDGE_PX = 2.0  # a box this near the image's edge may be cut
 
 
 class LocalStage:
@@ -71,7 +73,8 @@ class LocalStage:
     def __init__(self, camera: CameraSpec, frame_rate_hz: float,
                  tracker: ByteTrackParams | None = None,
                  kinematics: KinematicsParams | None = None, split_tracks: bool = True,
-                 identity: IdentityParams | None = None) -> None:
+                 identity: IdentityParams | None = None,
+                 pose_jitter: PoseJitterParams | None = None) -> None:
         self.camera = camera
         self.split_tracks = split_tracks
         self._identity = identity or IdentityParams()
@@ -79,7 +82,9 @@ class LocalStage:
         self._tracker = drone_video_tracker(frame_rate_hz, tracker, young_frames=young_frames)
         self._motion = KinematicsEstimator(kinematics or KinematicsParams(
             window=max(1, round(KINEMATICS_WINDOW_S * frame_rate_hz))))
-        self._before: tuple[NadirCamera, np.ndarray] | None = None  # last frame's camera, boxes
+        self._jitter = PoseJitterFilter(pose_jitter)
+        # the last frame's camera and boxes
+        self._before: tuple[StabilizedCamera, np.ndarray] | None = None
 
     def _restart_jumps(self, t: float, tracks: TrackSet, ground: np.ndarray) -> TrackSet:
         """A track re-found this frame where its vehicle could not have driven meanwhile
@@ -96,11 +101,27 @@ class LocalStage:
         ids[jumped] = self._tracker.restart(ids[jumped])
         return replace(tracks, track_id=ids)
 
+    def _stabilized(self, t: float, camera: NadirCamera, tracks: TrackSet,
+                    ground: np.ndarray) -> StabilizedCamera:
+        """The frame's camera with its pose jitter taken out (``perception.pose_jitter``), fit
+        on the tracks followed on from the frame before (a re-found one may be another car)
+        whose boxes are whole (a cut box's centre moves as the vehicle drives in or out)."""
+        p = self._jitter.params
+        predicted = self._motion.extrapolated(t, tracks.track_id, p.span_s, p.max_gap_s)
+        xyxy = np.asarray(tracks.xyxy, dtype=float).reshape(-1, 4)
+        whole = ((xyxy[:, :2] > _EDGE_PX).all(axis=1)
+                 & (xyxy[:, 2] < self.camera.width_px - _EDGE_PX)
+                 & (xyxy[:, 3] < self.camera.height_px - _EDGE_PX))
+        predicted[(tracks.tracklet_len == 0) | ~whole] = np.nan
+        return self._jitter.mapper(t, camera, ground, predicted)
+
     def step(self, t: float, detections: Detections, pose: Pose) -> LocalTracks:
         """Track the frame at data time ``t`` (s), mapping to ground through ``pose``."""
         tracks = self._tracker.update(detections)
-        camera = NadirCamera(self.camera, pose)
-        ground = box_ground_points(tracks.xyxy, camera)
+        nadir = NadirCamera(self.camera, pose)
+        measured = box_ground_points(tracks.xyxy, nadir)
+        camera = self._stabilized(t, nadir, tracks, measured)
+        ground = camera.correct(measured)
         tracks = self._restart_jumps(t, tracks, ground)
         coasted = self._tracker.coasted((self.camera.width_px, self.camera.height_px))
         state = self._motion.update(float(t), tracks.track_id, ground)

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from handover.alignment import EdgeAlignment, Offset, fit_offset
+from handover.alignment import EdgeAlignment, FrameShift, Offset, fit_offset
 from handover.params import HandoverParams
 from handover.road_calibration import rotate
 from protocol.memory_bus import InMemoryNetwork
@@ -101,6 +101,66 @@ def test_a_restart_follows_the_alignment_of_the_run_before():
         edge.observe(26.0, [])
     assert fresh.estimate_for(26.0, 26.0).dd(180.0) == pytest.approx(3.5)  # the lane's gap
     assert restarted.estimate_for(26.0, 26.0) == restored  # locked: no pair near it, kept
+
+
+def _paired(edge: EdgeAlignment, gid: str, t: float, s: float, ds: float, dd: float) -> None:
+    """One offer sample of ``gid`` and the own observation ``(ds, dd)`` from it."""
+    edge.observe(t, [(0, 0.0, s + ds, -5.25 + dd)])
+    edge.offer(gid, t, 0, 0.0, s, -5.25)
+
+
+def test_a_restart_carries_the_estimate_by_how_this_drone_moved_its_frame():
+    # Locked on 6 vehicles at (2, 1); the drone then corrects its own pose, which moves its
+    # positions here 0.5 m along and 1 m across: the first pairs after it are one vehicle's
+    # (two samples) at the new offset and two vehicles' of the next lane over. Carried, the
+    # estimate follows the one; started again, it would take the lane.
+    shift = FrameShift(ds=0.5, dd0=-1.0, db=0.0, s0=175.0)
+    estimates = {}
+    for carried in (True, False):
+        edge = EdgeAlignment()
+        for v in range(6):
+            _paired(edge, f"uav1-{v}", 10.0 + v, 160.0 + 5.0 * v, 2.0, 1.0)
+        edge.observe(17.0, [])
+        assert edge.estimate_for(17.0, 17.0).vehicles == 6
+        edge.restart(18.5, shift if carried else _Forget())
+        for t in (19.0, 19.5):
+            _paired(edge, "uav1-10", t, 170.0, 2.5, 0.0)
+        for v in (11, 12):
+            _paired(edge, f"uav1-{v}", 19.0 + 0.1 * (v - 10), 160.0, 2.5 + 1.5, 3.5)
+        edge.observe(21.0, [])
+        estimates[carried] = edge.estimate_for(20.0, 21.0)
+    assert (estimates[True].ds, estimates[True].dd(175.0)) == pytest.approx((2.5, 0.0), abs=1e-6)
+    assert estimates[False].dd(175.0) == pytest.approx(3.5, abs=1e-6)
+
+
+class _Forget:
+    """A restart's shift that forgets the estimate (what a restart did before it carried)."""
+
+    def carried(self, offset):
+        return None
+
+
+def test_a_false_lock_is_left_once_the_vehicles_since_outvote_it():
+    # The first three vehicles pair only with their neighbours a lane over and a car along;
+    # the next twelve pair with themselves, one in four also with a neighbour at the false
+    # offset, so the lock always has a pair among the last four vehicles (it never "moved")
+    # and six vehicles in all: the twelve outvote it at the last checkpoint.
+    edge = EdgeAlignment()
+    for v in range(3):
+        _paired(edge, f"uav1-{v}", 10.0 + v, 165.0, 4.0, 3.5)
+    edge.observe(13.0, [])
+    assert edge.estimate_for(14.0, 14.0).dd(175.0) == pytest.approx(3.5)
+    for v in range(3, 15):
+        t = 15.0 + v
+        own = [(0, 0.0, 165.0 - 1.5, -5.25 + 0.5)]
+        if v in (6, 10, 14):
+            own.append((0, 0.0, 165.0 + 4.0, -5.25 + 3.5))
+        edge.observe(t, own)
+        edge.offer(f"uav1-{v}", t, 0, 0.0, 165.0, -5.25)
+    edge.observe(31.0, [])
+    offset = edge.estimate_for(30.5, 31.0)
+    assert (offset.ds, offset.dd(175.0)) == pytest.approx((-1.5, 0.5), abs=1e-6)
+    assert offset.vehicles == 12
 
 
 def queue_samples(rng: np.random.Generator):

@@ -10,8 +10,9 @@ import pytest
 from handover.road import RoadFrame
 from handover.pending_entry import PendingEntry
 from handover.records import Observation
-from handover.road_calibration import (PoseCorrection, RoadCalibration, estimate_correction,
-                                       moved, rotate, two_way_segments)
+from handover.road_calibration import (PoseCorrection, RoadCalibration, apply,
+                                       estimate_correction, moved, recorrected, rotate,
+                                       two_way_segments)
 from handover.road_network import RoadMap, RoadNetwork
 from handover.zones import Zone, ZoneSet
 
@@ -190,3 +191,20 @@ def test_a_heading_against_its_zone_is_dropped_where_the_compass_reads_off():
     assert heading("westbound", math.pi - along) == math.pi - along
     assert heading("westbound", along) is None
     assert heading(None, crosswise) == crosswise  # no zone yet
+
+
+def test_points_corrected_once_are_recorrected_as_the_new_correction_corrects_them():
+    # What the alignment's restart carries its estimate by: the old correction undone, the
+    # new one applied, the same as the new one on the measurements themselves.
+    roads = swarm().map
+    rng = np.random.default_rng(4)
+    xy = np.column_stack([rng.uniform(150, 350, 30), rng.choice([*EAST_LANES, *WEST_LANES], 30)])
+    seen = [Observation(i, float(x), float(y), 10.0, 0.0, True, True)
+            for i, (x, y) in enumerate(xy.tolist())]
+    before = PoseCorrection(math.radians(1.5), PIVOT, {0: -0.8})
+    after = PoseCorrection(math.radians(-0.5), PIVOT, {0: 0.4})
+    trusted = np.ones(len(seen), dtype=bool)
+    old = np.array([[o.x, o.y] for o in apply(roads, before, seen, trusted)])
+    new = np.array([[o.x, o.y] for o in apply(roads, after, seen, trusted)])
+    np.testing.assert_allclose(recorrected(roads, before, after, old), new, atol=1e-9)
+    np.testing.assert_allclose(recorrected(roads, after, after, new), new, atol=1e-9)
