@@ -192,18 +192,23 @@ class KinematicsEstimator:
         or two is the noise of its points) or with none within ``max_gap_s`` of ``t``."""
         ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
         out = np.full((len(ids), 2), np.nan)
+        tracks, shortest = self._tracks, 0.5 * span_s
         for i, tid in enumerate(ids.tolist()):
-            track = self._tracks.get(tid)
+            track = tracks.get(tid)
             if track is None:
                 continue
-            t1, x1, y1 = track.samples[-1]
+            samples = track.samples
+            t1, x1, y1 = samples[-1]
             if t - t1 > max_gap_s:
                 continue
-            t0, x0, y0 = next(s for s in track.samples if s[0] >= t1 - span_s)
-            if t1 - t0 < 0.5 * span_s:
+            oldest = t1 - span_s
+            for t0, x0, y0 in samples:  # a few, oldest first
+                if t0 >= oldest:
+                    break
+            if t1 - t0 < shortest:
                 continue
             k = (t - t1) / (t1 - t0)
-            out[i] = x1 + k * (x1 - x0), y1 + k * (y1 - y0)
+            out[i, 0], out[i, 1] = x1 + k * (x1 - x0), y1 + k * (y1 - y0)
         return out
 
     def fresh(self, track_ids: ArrayLike, max_age_s: float) -> np.ndarray:

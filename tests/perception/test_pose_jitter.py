@@ -31,15 +31,16 @@ def _spread_points(n=12, seed=0):
 
 def test_a_frames_rotation_is_taken_out_where_the_tracks_agree():
     # Without the running mean (a long time constant: all of the fit is applied), the frame's
-    # points land on their predictions to the prior's shrinkage.
+    # points land on their predictions to the prior's shrinkage (twelve tracks 20-127 m from
+    # the drone with 0.2 m of noise, against the 0.3-degree prior: 2.2 %).
     jitter = PoseJitterFilter(PoseJitterParams(time_constant_s=1e6))
     camera = NadirCamera(SPEC, POSE)
     predicted = _spread_points()
     measured = _turned(predicted, math.radians(0.3))
     jitter.mapper(0.0, camera, measured, predicted)  # the first frame fits nothing
     mapper = jitter.mapper(0.1, camera, measured, predicted)
-    assert mapper.yaw_rad == pytest.approx(-math.radians(0.3), rel=0.01)
-    assert np.abs(mapper.correct(measured) - predicted).max() < 0.01
+    assert mapper.yaw_rad == pytest.approx(-math.radians(0.3), rel=0.03)
+    assert np.abs(mapper.correct(measured) - predicted).max() < 0.02
     # Pixels go through the same correction.
     uv = np.array([[10.0, 20.0], [1900.0, 1000.0]])
     np.testing.assert_allclose(mapper.pixel_to_ground(uv),
@@ -53,8 +54,8 @@ def test_the_running_mean_applies_the_share_of_its_time_constant():
     measured = _turned(predicted, math.radians(-0.4))
     jitter.mapper(0.0, camera, measured, predicted)
     mapper = jitter.mapper(0.1, camera, measured, predicted)
-    # The fit (twelve tracks shrink it by under 1 % against the prior), times e^-0.2.
-    assert mapper.yaw_rad == pytest.approx(math.radians(0.4) * math.exp(-0.2), rel=0.01)
+    # The fit (shrunk 2.2 % by the prior, as above), times e^-0.2.
+    assert mapper.yaw_rad == pytest.approx(math.radians(0.4) * math.exp(-0.2), rel=0.03)
 
 
 def test_too_few_tracks_or_a_filter_turned_off_move_nothing():
