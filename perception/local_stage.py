@@ -1,6 +1,9 @@
-"""The agent's local stage, one frame at a time: detections -> ByteTrack -> ground -> kinematics.
+"""The agent's local stage, one frame at a time: detections -> ByteTrack -> ground (the pose's
+jitter taken out) -> kinematics.
 
-ByteTrack matches boxes in pixels; on the ground the stage knows where each vehicle could have
+ByteTrack matches boxes in pixels; each frame's ground points go through the telemetry pose,
+turned by what its tracks show of that pose's frame-to-frame jitter
+(``perception.pose_jitter``); on the ground the stage knows where each vehicle could have
 driven, so a track re-found off its vehicle's course is split off as a new track (a swap onto
 the next car, in a jam or at the frame edge) before the engine sees it.
 
