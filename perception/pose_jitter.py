@@ -7,20 +7,22 @@ the drone, which splits tracks (a re-found track lands off its course) and makes
 vehicles read fast and in any direction. Most of it is a rotation about the drone: the
 compass's noise, and the yaw a hovering drone sways by between the pose's time and the
 frame's (0.2 degrees move a vehicle 0.35 m at 100 m from the drone; a GNSS's noise, about
-0.1 m, moves every vehicle alike and far less). Over a tenth of a second a vehicle drives on at its speed, so the rotation
-that turns a frame's ground points onto where each track's recent points put it is the
-frame's jitter against the frames before, up to the detector's noise and the vehicles'
-accelerations, averaged over the tracks.
+0.1 m, moves every vehicle alike and far less). Over a tenth of a second a vehicle drives on
+at its speed, so the rotation that turns a frame's ground points onto where each track's
+recent points put it is the frame's jitter against the frames before, up to the detector's
+noise and the vehicles' accelerations, averaged over the tracks.
 
 ``PoseJitterFilter.mapper`` fits that rotation per frame (a MAP fit with a prior of the
-jitter's size, so a frame with one or two tracks, or tracks in a short cluster, turns little)
-and applies the share ``exp(-dt / time_constant_s)`` of it: the frame's yaw error becomes a
-running mean of the telemetry's, so white jitter shrinks and what stays (biases, drift) is
-left, unchanged, to the road calibration and the neighbours' alignment. A shift is not
-fitted: traffic braking together (a queue's wave) moves a road's vehicles along it off their
-predictions alike, which a shift would take for the drone's and pass on to every vehicle in
-view (fitted too, it cost 2-6 points of HOSR in the corridor's congestion); on a road
-through the view's centre a rotation does not see it. Exact poses lose nothing but the fit's own noise.
+jitter's size, so a frame with one or two tracks, or tracks in a short cluster, turns
+little) and applies the share ``exp(-dt / time_constant_s)`` of it: the frame's yaw error
+becomes a running mean of the telemetry's, so white jitter shrinks and what stays (biases,
+drift) is left, unchanged, to the road calibration and the neighbours' alignment. A shift is
+not fitted: traffic braking together (a queue's wave) moves a road's vehicles along it off
+their predictions alike, which a shift would take for the drone's and pass on to every
+vehicle in view (fitted too, the corridor's congestion scored 92.1 against 98.8 % HOSR on
+one seed, 99.7 against 99.0 % on another); on a road through the view's centre a rotation
+does not see it. Exact poses lose nothing but the
+fit's own noise.
 """
 
 from __future__ import annotations
