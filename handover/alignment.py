@@ -241,11 +241,11 @@ def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
         return previous
     # Followed, it keeps its vehicles: just after a restart its pairs are a few vehicles'.
     held = replace(fitted, vehicles=max(fitted.vehicles, previous.vehicles))
+    needed = max(OUTVOTED * held.vehicles, held.vehicles + LOCK_VEHICLES)
+    if len(last) < needed:  # the window has too few vehicles to outvote it: no search
+        return held
     best = fit_offset(pairs)
-    if best is not None and best.vehicles >= max(OUTVOTED * held.vehicles,
-                                                 held.vehicles + LOCK_VEHICLES):
-        return best
-    return held
+    return best if best is not None and best.vehicles >= needed else held
 
 
 def fit_offset(pairs: np.ndarray) -> Offset | None:
