@@ -16,6 +16,13 @@ The estimate uses the pairs of the last ``WINDOW_S`` (the biases wander over min
 data-time checkpoints (``EdgeAlignment``), and ``UpstreamAlignments.correct`` moves an entry
 into its upstream's frame before it is matched. Roads only: on a motion frame (traffic of
 any shape) ``s`` is no road coordinate, and nothing is corrected.
+
+Either drone may move its own frame meanwhile (its own correction moved past a deadband).
+This drone's own move restarts the estimate, carried by how its positions moved
+(``FrameShift``); an upstream's is in its offers (``Offer.own_yaw``, ``own_lateral``): each
+checkpoint brings the pairs of earlier upstream frames into the frame of its latest pair,
+so a lateral jump of the upstream's is not read as a new offset that a neighbour lane's
+pairs outvote.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import math
 import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 import shapely
@@ -31,6 +39,7 @@ import shapely
 from typing import TYPE_CHECKING
 
 from handover.own_sightings import OwnSightings
+from handover.road_calibration import PoseCorrection, recorrected
 from handover.road_network import Location, RoadMap
 
 from handover.matching import Entry
@@ -70,6 +79,10 @@ RECENT_VEHICLES = 4  # ... unless none of these last vehicles agrees with it,
 # outvote.
 OUTVOTED = 2
 SHIFT_SPAN_M = 10.0  # a frame's move is measured over an overlap's length (``FrameShift``)
+REFRAMES_KEPT = 256  # upstream frame moves remembered per upstream (bounded state)
+# An upstream's own correction: the yaw it took out (rad) and its lateral offset (m).
+Frame = tuple[float, float]
+NO_FRAME: Frame = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -103,6 +116,17 @@ class FrameShift:
                        a=offset.a + self.dd0 + self.db * (offset.s0 - self.s0),
                        b=offset.b + self.db)
 
+    def reversed(self) -> FrameShift:
+        """The shift of own minus upstream when the upstream's positions move by this."""
+        return FrameShift(-self.ds, -self.dd0, -self.db, self.s0)
+
+    def moved_pairs(self, pairs: np.ndarray) -> np.ndarray:
+        """Pair rows (t, s own, ds, dd, ...) with the upstream's positions moved by this."""
+        pairs = pairs.copy()
+        pairs[:, 2] -= self.ds
+        pairs[:, 3] -= self.dd0 + self.db * (pairs[:, 1] - self.s0)
+        return pairs
+
 
 class EdgeAlignment:
     """The relative bias of one upstream neighbour, from its offers and own observations.
@@ -115,17 +139,23 @@ class EdgeAlignment:
     to ``H``, so every such sample is here by then, in either run; each checkpoint follows the
     one before it (``LOCK_VEHICLES``), the chain computed in checkpoint order and kept."""
 
-    def __init__(self, restored: Offset | None = None) -> None:
+    def __init__(self, restored: Offset | None = None,
+                 reframe: Callable[[Frame, Frame], FrameShift] | None = None) -> None:
         """``restored``: the estimate of this drone's previous run (a restarted agent's
-        journal): followed by the first checkpoints, as if it had just been made."""
+        journal): followed by the first checkpoints, as if it had just been made.
+        ``reframe(a, b)``: how the upstream's positions here move from its own frame ``a`` to
+        ``b`` (None: its frame is taken as fixed)."""
         self._restored = restored
+        self._reframe = reframe
+        self._frame = NO_FRAME  # the upstream frame the latest checkpoint's estimate is in
         self._own = OwnSightings(HISTORY_S)  # (road, heading, s, d) of each
         # offer samples to pair: t, road, heading, s, d, code, published after
         self._waiting: list[tuple] = []
         self._seen: set[tuple[str, float]] = set()  # (gid, t) already taken
         self._seen_pruned_at = -math.inf
-        # t, s own, ds, dd, the offered vehicle's code, the sample's published_after
-        self._pairs: list[tuple[float, float, float, float, int, float]] = []
+        # t, s own, ds, dd, the offered vehicle's code, the sample's published_after, and
+        # the upstream frame it was taken in (yaw, lateral)
+        self._pairs: list[tuple[float, float, float, float, int, float, float, float]] = []
         self._checkpoints: dict[int, Offset | None] = {}  # k -> the estimate at k REESTIMATE_S
         self._last_k: int | None = None
         self._first_k = 0  # checkpoints before it had no pairs
@@ -141,12 +171,14 @@ class EdgeAlignment:
         self._pair(now)
 
     def offer(self, gid: str, t: float, road: int, heading: float, s: float, d: float,
-              published_after: float = -math.inf, speed: float = 0.0) -> None:
-        """One offer sample of the upstream (its own frame); a repeated one counts once."""
+              published_after: float = -math.inf, speed: float = 0.0,
+              frame: Frame = NO_FRAME) -> None:
+        """One offer sample of the upstream (in its own ``frame``); a repeated one counts
+        once."""
         if (gid, t) not in self._seen:
             self._seen.add((gid, t))
             self._waiting.append((t, road, heading, s, d, zlib.crc32(gid.encode()),
-                                  published_after, speed))
+                                  published_after, speed, *frame))
 
     def taken(self, gid: str, horizon: float) -> None:
         """This drone took ``gid``: its samples after ``horizon`` count for nothing. The
@@ -162,12 +194,12 @@ class EdgeAlignment:
         """Pair the waiting samples that own observations can now answer."""
         later = []
         for item in self._waiting:
-            t, road, heading, s, d, code, after, speed = item
+            t, road, heading, s, d, code, after, speed, yaw, lateral = item
             if t > now:
                 later.append(item)
                 continue
             reach = PAIR_DS_M + speed * PAIR_CLOCK_S
-            self._pairs.extend((t, so, so - s, do - d, code, after)
+            self._pairs.extend((t, so, so - s, do - d, code, after, yaw, lateral)
                                for g, h, so, do in self._own.near(t, PAIR_DT_S)
                                if g == road and math.cos(h - heading) >= SAME_WAY_COS
                                and abs(so - s) <= reach and abs(do - d) <= PAIR_DD_M)
@@ -193,7 +225,7 @@ class EdgeAlignment:
         if self._last_k is not None and k < self._last_k:  # before the first pair, or long ago
             return (self._restored if k < self._first_k
                     else self._checkpoints[min(self._checkpoints)])
-        pairs = np.array(sorted(self._pairs)).reshape(-1, 6)  # arrival order does not count
+        pairs = np.array(sorted(self._pairs)).reshape(-1, 8)  # arrival order does not count
         if self._last_k is None:  # no checkpoint before the first pair has any
             self._first_k = min(k, math.floor(pairs[0, 0] / REESTIMATE_S)) if len(pairs) else k
             self._last_k = self._first_k - 1
@@ -204,8 +236,9 @@ class EdgeAlignment:
             for _, shift in [r for r in self._restarts if t_j - REESTIMATE_S < r[0] <= t_j]:
                 previous = None if previous is None else shift.carried(previous)
             chosen = pairs[(pairs[:, 0] <= t_j) & (pairs[:, 0] > max(t_j - WINDOW_S, since))
-                           & (pairs[:, 5] < t_j)]
-            previous = self._checkpoints[j] = follow(previous, chosen[-MAX_PAIRS:])
+                           & (pairs[:, 5] < t_j)][-MAX_PAIRS:]
+            chosen, previous = self._in_latest_frame(chosen, previous)
+            previous = self._checkpoints[j] = follow(previous, chosen)
         self._last_k, self.offset = k, previous
         for old in [j for j in self._checkpoints if j < k - CHECKPOINTS_KEPT]:
             del self._checkpoints[old]
@@ -215,6 +248,26 @@ class EdgeAlignment:
         self._restarts = [r for r in self._restarts if r[0] >= since]
         self._pairs = [p for p in self._pairs if p[0] > k * REESTIMATE_S - WINDOW_S]
         return previous
+
+    def _in_latest_frame(self, pairs: np.ndarray, previous: Offset | None
+                         ) -> tuple[np.ndarray, Offset | None]:
+        """``pairs`` and the estimate before, in the upstream frame of the latest pair: the
+        upstream's own corrections since moved its positions here."""
+        if self._reframe is None or len(pairs) == 0:
+            return pairs, previous
+        latest = (float(pairs[-1, 6]), float(pairs[-1, 7]))
+        if previous is not None and latest != self._frame:
+            previous = self._reframe(self._frame, latest).reversed().carried(previous)
+        self._frame = latest
+        frames = pairs[:, 6:8]
+        if (frames == latest).all():
+            return pairs, previous
+        pairs = pairs.copy()
+        for frame in np.unique(frames, axis=0).tolist():
+            rows = (frames == frame).all(axis=1)
+            if tuple(frame) != latest:
+                pairs[rows] = self._reframe(tuple(frame), latest).moved_pairs(pairs[rows])
+        return pairs, previous
 
 
 def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
@@ -291,12 +344,19 @@ class UpstreamAlignments:
     them: its observations in each overlap, the offers it receives, its entries' correction."""
 
     def __init__(self, roads: RoadMap, areas: dict[str, shapely.Geometry],
-                 restored: Mapping[str, Offset] | None = None) -> None:
-        """``restored``: each upstream's estimate in this drone's previous run."""
+                 restored: Mapping[str, Offset] | None = None,
+                 pivots: Mapping[str, tuple[float, float]] | None = None) -> None:
+        """``restored``: each upstream's estimate in this drone's previous run; ``pivots``:
+        the ground point each upstream's own yaw correction turns about (its station),
+        without which its own corrections are not followed."""
         self._roads = roads
         self._areas = areas  # upstream -> the ground area where its vehicles enter
-        self.edges = {upstream: EdgeAlignment((restored or {}).get(upstream))
-                      for upstream in areas}
+        self._reframes: dict[tuple[str, Frame, Frame], FrameShift] = {}
+        pivots = pivots or {}
+        self.edges = {upstream: EdgeAlignment(
+            (restored or {}).get(upstream),
+            partial(self._reframe, upstream, pivots[upstream]) if upstream in pivots else None)
+            for upstream in areas}
 
     def offsets(self) -> dict[str, Offset]:
         """Each upstream's latest estimate, where one exists (what a journal keeps)."""
@@ -328,14 +388,33 @@ class UpstreamAlignments:
         for upstream, edge in self.edges.items():
             edge.restart(t, self._shift(self._areas[upstream], recorrect))
 
+    def _reframe(self, upstream: str, pivot: tuple[float, float], a: Frame, b: Frame
+                 ) -> FrameShift:
+        """How ``upstream``'s positions in its entry area move when its own correction goes
+        from ``a`` to ``b`` (the lateral offset is on the area's road)."""
+        key = (upstream, a, b)
+        if key not in self._reframes:
+            if len(self._reframes) >= REFRAMES_KEPT:
+                self._reframes.clear()
+            area = self._areas[upstream]
+            road = self._area_road(area)
+            before, after = (PoseCorrection(yaw, pivot, {road: lateral} if lateral else {})
+                             for yaw, lateral in (a, b))
+            self._reframes[key] = self._shift(
+                area, lambda xy: recorrected(self._roads, before, after, xy))
+        return self._reframes[key]
+
+    def _area_road(self, area: shapely.Geometry) -> int:
+        centre = np.array(area.centroid.coords[0]).reshape(1, 2)
+        return int(self._roads.locate(centre, np.zeros(1), np.zeros(1, dtype=bool))
+                   .segment[0])
+
     def _shift(self, area: shapely.Geometry, recorrect: Callable[[np.ndarray], np.ndarray]
                ) -> FrameShift:
         """How ``recorrect`` moves road positions in ``area``: at its centre and
         ``SHIFT_SPAN_M`` either way along its road."""
         centre = np.array(area.centroid.coords[0]).reshape(1, 2)
-        segment = int(self._roads.locate(centre, np.zeros(1), np.zeros(1, dtype=bool))
-                      .segment[0])
-        frame = self._roads.frame(segment)
+        frame = self._roads.frame(self._area_road(area))
         s_c, d_c = (float(v[0]) for v in frame.to_road(centre))
         s = np.array([s_c - SHIFT_SPAN_M, s_c, s_c + SHIFT_SPAN_M])
         s_new, d_new = frame.to_road(recorrect(frame.to_ground(s, d_c)))
@@ -344,12 +423,14 @@ class UpstreamAlignments:
                           float((dd[2] - dd[0]) / (2.0 * SHIFT_SPAN_M)), s_c)
 
     def offer(self, upstream: str, gid: str, t: float, zone: str, s: float, y_rel: float,
-              heading: float, published_after: float | None, speed: float = 0.0) -> None:
+              heading: float, published_after: float | None, speed: float = 0.0,
+              frame: Frame = NO_FRAME) -> None:
         edge = self.edges.get(upstream)
         if edge is not None and (segment := self._road(zone)) is not None:
             after = -math.inf if published_after is None else published_after
             edge.offer(gid, t, segment, heading, s,
-                       y_rel * self._roads.frame(segment).lateral_scale_m, after, speed)
+                       y_rel * self._roads.frame(segment).lateral_scale_m, after, speed,
+                       frame)
 
     def correct(self, entry: Entry, horizon: float | None, now: float,
                 upstream: str | None = None) -> Entry:

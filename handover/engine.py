@@ -104,9 +104,8 @@ class HandoverEngine:
 
     # -- public API -------------------------------------------------------------------------
 
-    def step(
-        self, observations: list[Observation], inbox: list[InboxItem], now: float
-    ) -> list[WireMessage]:
+    def step(self, observations: list[Observation], inbox: list[InboxItem], now: float
+             ) -> list[WireMessage]:
         """Consume the inbox, observe the current tracks at ``now``, return what to publish."""
         for item in inbox:
             self._receive(item)
@@ -216,7 +215,8 @@ class HandoverEngine:
             # An offer needs the vehicle's motion, and one no vehicle could have is a glitch.
             if obs.heading_known and obs.speed <= MAX_SPEED_MPS:
                 track = self._identity.tracks[obs.local_id]
-                sample = OfferSample(now, s, y_rel[i], obs.speed, obs.heading)
+                sample = OfferSample(now, s, y_rel[i], obs.speed, obs.heading,
+                                     own_frame=self._poses.own_frame(segments[i]))
                 self._outgoing.sample(track.local_id, track.gid, zone, sample, in_areas[i],
                                       track.first_t, segments[i],
                                       self._entered_from.get(obs.local_id, ())

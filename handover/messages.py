@@ -25,6 +25,10 @@ class Offer:
     ``published_after`` is the watermark the sender had announced before it sent this sample
     (None before its first): a sample its watermark had already passed (the vehicle's ID came
     after ``max_hold_s``) is used only for horizons after that watermark.
+    ``own_yaw`` and ``own_lateral`` are the sender's own pose correction when it took the
+    sample (``handover.road_calibration``: the yaw it took out, rad, and its lateral offset
+    on the sample's road, m; None: none): a downstream's alignment brings samples taken
+    before and after the sender corrected itself into one frame.
     """
 
     sender: str
@@ -39,6 +43,8 @@ class Offer:
     speed: float
     heading: float
     published_after: float | None = None
+    own_yaw: float | None = None
+    own_lateral: float | None = None
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,9 @@ if TYPE_CHECKING:  # the road map's module imports none of this one's users
 @dataclass(frozen=True)
 class OfferSample:
     """The offered vehicle's state at time ``t`` (road frame, m/s, radians); received, it
-    counts only for horizons after ``published_after`` (``Offer.published_after``)."""
+    counts only for horizons after ``published_after`` (``Offer.published_after``). Taken,
+    ``own_frame`` is the taker's own pose correction then (``Offer.own_yaw`` and
+    ``own_lateral``; None: none)."""
 
     t: float
     s: float
@@ -31,6 +33,7 @@ class OfferSample:
     speed: float
     heading: float
     published_after: float = -math.inf
+    own_frame: tuple[float, float] | None = None
 
 
 @dataclass

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Container, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
@@ -61,7 +61,10 @@ class OutgoingBuffers:
         if offer.receiver not in self._next_seq:  # an edge the swarm file no longer has
             self._retired.append((offer.receiver, offer.gid))
             return
-        sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading)
+        frame = (None if offer.own_yaw is None and offer.own_lateral is None
+                 else (offer.own_yaw or 0.0, offer.own_lateral or 0.0))
+        sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading,
+                             own_frame=frame)
         key = (offer.gid, offer.receiver)
         known = self._offers.get(key)
         if known is None:
@@ -113,7 +116,7 @@ class OutgoingBuffers:
         if self._roads is None or self._roads.segment_index(zone) == segment:
             return sample
         s, y_rel = self._roads.in_zone_frame(zone, segment, sample.s, sample.y_rel)
-        return OfferSample(sample.t, s, y_rel, sample.speed, sample.heading)
+        return replace(sample, s=s, y_rel=y_rel)
 
     def set_gid(self, local_id: int, gid: str) -> None:
         for edge in self._edges:
@@ -178,9 +181,11 @@ class OutgoingBuffers:
                 continue
             for s in offer.unsent():
                 self._next_seq[offer.target] += 1
+                own_yaw, own_lateral = s.own_frame or (None, None)
                 outbox.append(Offer(self._agent, offer.target, self._next_seq[offer.target],
                                     offer.gid, offer.zone, offer.t_first, s.t, s.s, s.y_rel,
-                                    s.speed, s.heading, self._announced.get(offer.target)))
+                                    s.speed, s.heading, self._announced.get(offer.target),
+                                    own_yaw, own_lateral))
             offer.sent = len(offer.samples)
         if self._edges:
             per_target = {target: now if math.isinf(t) else min(now, math.nextafter(t, -math.inf))

@@ -43,7 +43,10 @@ class PoseCorrections:
                    if e.kind != "gap"} if params.strategy.aligns_overlaps else {}
         self._roads = swarm.map
         self._upstreams = upstreams
-        self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned, offsets)
+        pivots = {u: (swarm.agents[u].pose.x, swarm.agents[u].pose.y)
+                  for u in aligned if u in swarm.agents}
+        self._alignments = UpstreamAlignments(swarm.map, {} if in_ground else aligned, offsets,
+                                              pivots)
         self._ground = GroundAlignments(swarm.map, aligned if in_ground else {}, upstreams)
         pivot = (swarm.agents[agent_id].pose.x, swarm.agents[agent_id].pose.y)
         self._own = (RoadCalibration(swarm.map, pivot, params.heading_min_speed_mps, own_samples)
@@ -60,6 +63,14 @@ class PoseCorrections:
             self._alignments.restart(
                 now, lambda xy: recorrected(self._roads, before, after, xy))
         return corrected
+
+    def own_frame(self, segment: int) -> tuple[float, float] | None:
+        """This drone's own correction on road ``segment`` now, as its offers carry it (yaw
+        rad, lateral m; None: none, as with exact poses)."""
+        if self._own is None or not self._own.correction.moves:
+            return None
+        correction = self._own.correction
+        return correction.yaw, correction.lateral.get(segment, 0.0)
 
     def offsets(self) -> dict[str, Offset]:
         """The road-frame alignment of each upstream, where estimated (the ground-plane ones
@@ -83,7 +94,8 @@ class PoseCorrections:
         if item.t > self._upstreams[item.sender].taken_at.get(item.gid, math.inf):
             return
         self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s, item.y_rel,
-                               item.heading, item.published_after, item.speed)
+                               item.heading, item.published_after, item.speed,
+                               (item.own_yaw or 0.0, item.own_lateral or 0.0))
         self._ground.offer(item)
 
     def observe(self, now: float, observations: list[Observation], xy, where) -> None:

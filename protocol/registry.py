@@ -24,6 +24,8 @@ refers to); the rows list the fields after those two. The kinds on the wire:
     spd     speed       m/s in [0, SPEED_MAX_MPS]
     hdg     heading     rad in [-HEADING_LIMIT_RAD, HEADING_LIMIT_RAD]
     wm      published_after  time, or nil; may be absent (nil)
+    oyaw    own_yaw     rad in [-HEADING_LIMIT_RAD, HEADING_LIMIT_RAD], or nil; may be absent
+    olat    own_lateral m, |.| < COORD_LIMIT_M, or nil; may be absent (nil: no correction)
   claim:
     to      receiver    id, != sender
     gid     gid         id
@@ -179,6 +181,8 @@ MESSAGES = MessageRegistry((
         Field("speed", "spd", Fields.speed),
         Field("heading", "hdg", Fields.heading),
         Field("published_after", "wm", Fields.time, optional=True),
+        Field("own_yaw", "oyaw", Fields.heading, optional=True),
+        Field("own_lateral", "olat", Fields.coord, optional=True),
     ), Topic.OFFERS, addressed=True, delivery=Delivery.MUST_ARRIVE,
         data_times=("t_first", "t", "published_after"),
         also_on=(Topic.BUFFER,)),  # a resync's answer: buffer key

@@ -8,7 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from handover.alignment import EdgeAlignment, FrameShift, Offset, fit_offset
+from handover.alignment import (EdgeAlignment, FrameShift, Offset, UpstreamAlignments,
+                                fit_offset)
 from handover.params import HandoverParams
 from handover.road_calibration import rotate
 from protocol.memory_bus import InMemoryNetwork
@@ -131,6 +132,39 @@ def test_a_restart_carries_the_estimate_by_how_this_drone_moved_its_frame():
         estimates[carried] = edge.estimate_for(20.0, 21.0)
     assert (estimates[True].ds, estimates[True].dd(175.0)) == pytest.approx((2.5, 0.0), abs=1e-6)
     assert estimates[False].dd(175.0) == pytest.approx(3.5, abs=1e-6)
+
+
+def _paired_in(edge: EdgeAlignment, gid: str, t: float, s: float, ds: float, dd: float,
+               frame: tuple[float, float]) -> None:
+    """``_paired``, the offer sample taken in the upstream's own ``frame``."""
+    edge.observe(t, [(0, 0.0, s + ds, -5.25 + dd)])
+    edge.offer(gid, t, 0, 0.0, s, -5.25, frame=frame)
+
+
+@pytest.mark.parametrize("followed", [True, False])
+def test_an_upstream_that_moves_its_own_frame_keeps_the_estimate_true(followed):
+    # Six vehicles agree on (2, 1) while uav1 has no correction of its own; at 18.5 s uav1
+    # takes a lateral offset of 1 m out of its positions on the road (it had put the
+    # centreline 1 m left), so its vehicles' d drops by 1 m and own minus upstream is (2, 2)
+    # from then on, which one vehicle's two samples show. Followed through its offers'
+    # frames (the swarm's own road and uav1's station), the pairs before are moved with it;
+    # taken as one frame, the six outvote the one and the estimate stays 1 m off.
+    topology = swarm()
+    edge_12 = next(e for e in topology.edges if (e.source, e.target) == ("uav1", "uav2"))
+    station = topology.agents["uav1"].pose
+    alignments = UpstreamAlignments(topology.map, {"uav1": edge_12.polygon},
+                                    pivots={"uav1": (station.x, station.y)} if followed else {})
+    edge = alignments.edges["uav1"]
+    for v in range(6):
+        _paired_in(edge, f"uav1-{v}", 10.0 + v, 160.0 + 5.0 * v, 2.0, 1.0, (0.0, 0.0))
+    edge.observe(17.0, [])
+    assert edge.estimate_for(17.0, 17.0).dd(175.0) == pytest.approx(1.0)
+    for t in (19.0, 19.5):
+        _paired_in(edge, "uav1-10", t, 170.0, 2.0, 2.0, (0.0, 1.0))
+    edge.observe(21.0, [])
+    offset = edge.estimate_for(20.0, 21.0)
+    assert offset.ds == pytest.approx(2.0, abs=0.01)
+    assert offset.dd(175.0) == pytest.approx(2.0 if followed else 1.0, abs=0.01)
 
 
 class _Forget:

@@ -41,7 +41,8 @@ def offers(draw: st.DrawFn) -> Offer:
     receiver = draw(ids.filter(lambda r: r != sender))
     t_first, t = sorted(draw(st.lists(times, min_size=2, max_size=2)))
     return Offer(sender, receiver, draw(seqs), draw(ids), draw(ids), t_first, t, draw(coords),
-                 draw(y_rels), draw(speeds), draw(headings), draw(st.none() | times))
+                 draw(y_rels), draw(speeds), draw(headings), draw(st.none() | times),
+                 draw(st.none() | headings), draw(st.none() | coords))
 
 
 @st.composite
@@ -195,6 +196,18 @@ def test_an_offers_published_after_is_optional_and_checked() -> None:
     for bad, shown in ((math.inf, "inf"), ("12", "'12'"), (True, "True")):
         wire["wm"] = bad
         with pytest.raises(DecodeError, match=f"offer.wm must be .*got {shown}"):
+            decode(packed(wire))
+
+
+def test_an_offers_own_frame_is_optional_and_checked() -> None:
+    corrected = replace(OFFER, own_yaw=-0.02, own_lateral=0.75)  # the sender's own correction
+    assert decode(encode(corrected)) == corrected
+    assert "oyaw" not in to_wire(OFFER) and "olat" not in to_wire(OFFER)
+    for key, bad, shown in (("oyaw", 7.0, "7.0"), ("olat", math.nan, "nan"),
+                            ("olat", "0.75", "'0.75'")):
+        wire = to_wire(corrected)
+        wire[key] = bad
+        with pytest.raises(DecodeError, match=f"offer.{key} must be .*got {shown}"):
             decode(packed(wire))
 
 
