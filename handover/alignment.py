@@ -454,5 +454,13 @@ class UpstreamAlignments:
         ds, dd = (ds if abs(ds) >= DEADBAND_M else 0.0), (dd if abs(dd) >= DEADBAND_M else 0.0)
         if ds == dd == 0.0:
             return entry
-        return replace(entry, s=entry.s - ds,
-                       y_rel=entry.y_rel - dd / self._roads.frame(segment).lateral_scale_m)
+        scale = self._roads.frame(segment).lateral_scale_m
+        corrected = replace(entry, s=entry.s - ds, y_rel=entry.y_rel - dd / scale)
+        if entry.heading is None and entry.zone:
+            # Its zone is its side of the road, which the upstream's frame may change: a
+            # standing car of the inner lane, a metre or two across the centreline here.
+            zone = self._roads.zone_on_side(segment, corrected.y_rel * scale)
+            if zone is not None and zone != entry.zone:
+                corrected = replace(corrected, zone=zone,
+                                    direction=self._roads.zones.direction_of(zone))
+        return corrected

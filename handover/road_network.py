@@ -236,6 +236,12 @@ class RoadMap:
     def segment_index(self, zone_id: str) -> int:
         return int(self._zone_segment[self.zones._index[zone_id]])
 
+    def zone_on_side(self, segment: int, d: float) -> str | None:
+        """The zone a vehicle of no trusted heading joins at lateral ``d`` (m) of
+        ``segment`` (``locate``): the one on that side, where only one lies there."""
+        index = int(self._by_side[segment, int(d > 0.0)])
+        return None if index < 0 else self.zones.ids[index]
+
     def in_zone_frame(self, zone_id: str, segment: int, s: float, y_rel: float
                       ) -> tuple[float, float]:
         """One point's ``(s, y_rel)``, measured on ``segment``, in the frame of the road

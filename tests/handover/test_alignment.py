@@ -10,6 +10,7 @@ import pytest
 
 from handover.alignment import (EdgeAlignment, FrameShift, Offset, UpstreamAlignments,
                                 fit_offset)
+from handover.matching import Entry
 from handover.params import HandoverParams
 from handover.road_calibration import rotate
 from protocol.memory_bus import InMemoryNetwork
@@ -165,6 +166,25 @@ def test_an_upstream_that_moves_its_own_frame_keeps_the_estimate_true(followed):
     offset = edge.estimate_for(20.0, 21.0)
     assert offset.ds == pytest.approx(2.0, abs=0.01)
     assert offset.dd(175.0) == pytest.approx(2.0 if followed else 1.0, abs=0.01)
+
+
+@pytest.mark.parametrize("heading, zone", [(None, "westbound"), (math.pi, "eastbound")])
+def test_a_standing_entry_takes_its_side_in_its_upstreams_frame(heading, zone):
+    # uav1 sees everything 1.5 m further south than uav2 does: a westbound car standing in
+    # the inner lane (1.3 m north of the centreline for uav2) stands 0.2 m south of it here,
+    # on the eastbound side. With no heading its zone is its side, which the correction into
+    # uav2's frame puts north again; a heading, not the side, decides a moving car's zone
+    # (within the zoning's deadband), which is kept.
+    topology = swarm()
+    edge_21 = next(e for e in topology.edges if (e.source, e.target) == ("uav2", "uav1"))
+    restored = Offset(ds=0.0, a=-1.5, b=0.0, s0=175.0, inliers=40, vehicles=8)
+    alignments = UpstreamAlignments(topology.map, {"uav2": edge_21.polygon}, {"uav2": restored})
+    scale = topology.map.frame(0).lateral_scale_m
+    entry = Entry(7, 20.0, 175.0, -0.2 / scale, "eastbound", heading, 0.0, 1, ("uav2",), 0)
+    corrected = alignments.correct(entry, 20.0, 20.0)
+    assert corrected.y_rel * scale == pytest.approx(1.3)
+    assert corrected.zone == zone
+    assert corrected.direction == topology.map.zones.direction_of(zone)
 
 
 class _Forget:
