@@ -73,7 +73,11 @@ CHECKPOINTS_KEPT = 60
 DEADBAND_M = 0.3
 LOCK_VEHICLES = 3  # an estimate agreed by this many vehicles is followed, not searched again:
 FOLLOW_M = 2.0  # later estimates use only pairs this close to it (the biases wander slowly)
-RECENT_VEHICLES = 4  # ... unless none of these last vehicles agrees with it,
+# ... unless none of these last vehicles agrees with it and most of them agree elsewhere
+# (many vehicles have no partner here: just entered, cut at the frame edge, and in a queue
+# those agree on the neighbour lane's offset),
+RECENT_VEHICLES = 8
+MOVED_VEHICLES = 5
 # or another offset has this many times its vehicles (and LOCK_VEHICLES more): a false lock
 # (an early estimate on a queue's neighbour lane, a car length along) that the pairs since
 # outvote.
@@ -126,6 +130,9 @@ class FrameShift:
         pairs[:, 2] -= self.ds
         pairs[:, 3] -= self.dd0 + self.db * (pairs[:, 1] - self.s0)
         return pairs
+
+
+NO_SHIFT = FrameShift(0.0, 0.0, 0.0, 0.0)
 
 
 class EdgeAlignment:
@@ -238,7 +245,10 @@ class EdgeAlignment:
             chosen = pairs[(pairs[:, 0] <= t_j) & (pairs[:, 0] > max(t_j - WINDOW_S, since))
                            & (pairs[:, 5] < t_j)][-MAX_PAIRS:]
             chosen, previous = self._in_latest_frame(chosen, previous)
-            previous = self._checkpoints[j] = follow(previous, chosen)
+            previous, moved = follow(previous, chosen)
+            self._checkpoints[j] = previous
+            if moved:  # the pairs before a move must not outvote it back (``OUTVOTED``)
+                self._restarts.append((t_j, NO_SHIFT))
         self._last_k, self.offset = k, previous
         for old in [j for j in self._checkpoints if j < k - CHECKPOINTS_KEPT]:
             del self._checkpoints[old]
@@ -270,35 +280,40 @@ class EdgeAlignment:
         return pairs, previous
 
 
-def follow(previous: Offset | None, pairs: np.ndarray) -> Offset | None:
+def follow(previous: Offset | None, pairs: np.ndarray) -> tuple[Offset | None, bool]:
     """The estimate of ``pairs`` (rows as ``fit_offset``'s, oldest first), near
     ``previous`` once that was agreed by ``LOCK_VEHICLES``: a queue's regular gaps must not
     pull it a car length away. Once none of the last ``RECENT_VEHICLES`` vehicles has a pair
-    near it, the offset moved (a drone corrected its own pose,
-    ``handover.road_calibration``): the one ``LOCK_VEHICLES`` agree on elsewhere. One that
-    another offset's vehicles outvote (``OUTVOTED``) was a false lock: that one."""
+    near it and ``MOVED_VEHICLES`` of them agree elsewhere, the offset moved (a drone's pose
+    jumped beyond what its own correction says): that one, and the pairs before it are
+    dropped. (The whole window's pairs off the lock would find a queue's neighbour lane: a
+    lock of 45 vehicles went for it after four recent vehicles without a partner.) One that
+    another offset's vehicles outvote (``OUTVOTED``) was a false lock: that one. Also
+    whether the offset moved."""
     locked = previous is not None and previous.vehicles >= LOCK_VEHICLES
     if len(pairs) == 0:
-        return previous if locked else None
+        return (previous if locked else None), False
     if not locked:
-        return fit_offset(pairs)
+        return fit_offset(pairs), False
     near = ((np.abs(pairs[:, 2] - previous.ds) <= FOLLOW_M)
             & (np.abs(pairs[:, 3] - previous.dd(pairs[:, 1])) <= FOLLOW_M))
     _, last = np.unique(pairs[::-1, 4], return_index=True)  # each vehicle's latest pair
     recent = np.isin(pairs[:, 4], pairs[::-1, 4][np.sort(last)[:RECENT_VEHICLES]])
-    if not (near & recent).any():
-        moved = fit_offset(pairs[~near])
-        return moved if moved is not None and moved.vehicles >= LOCK_VEHICLES else previous
+    if not (near & recent).any():  # moved, if the recent vehicles agree where to
+        moved = fit_offset(pairs[recent])
+        if moved is not None and moved.vehicles >= MOVED_VEHICLES:
+            return moved, True
+        return previous, False
     fitted = fit_offset(pairs[near])
     if fitted is None:
-        return previous
+        return previous, False
     # Followed, it keeps its vehicles: just after a restart its pairs are a few vehicles'.
     held = replace(fitted, vehicles=max(fitted.vehicles, previous.vehicles))
     needed = max(OUTVOTED * held.vehicles, held.vehicles + LOCK_VEHICLES)
     if len(last) < needed:  # the window has too few vehicles to outvote it: no search
-        return held
+        return held, False
     best = fit_offset(pairs)
-    return best if best is not None and best.vehicles >= needed else held
+    return (best if best is not None and best.vehicles >= needed else held), False
 
 
 def fit_offset(pairs: np.ndarray) -> Offset | None:

@@ -16,7 +16,9 @@ Three stages meet here, and their rules live together because each leans on the 
   than its last sighting was: drift), closer than ``continuation_lateral_m`` across the road
   and ``continuation_along_m`` plus ``continuation_along_s`` seconds of its travel along it;
   it takes that track's ID (or the ID it gets, if it still waits for one), and counts from
-  its first sighting. A new track of no zone yet (no heading on its first frame, on a road
+  its first sighting. A lost track seen for less than ``young_track_s`` is predicted along
+  its road at its lane: its heading is that of a box or two, and 10 degrees off put it a
+  lane over within two seconds. A new track of no zone yet (no heading on its first frame, on a road
   whose zone lies either side of it: a map's, a motion frame) is measured in each lost
   track's zone; so is a re-entry's.
   - Stubs: a track seen once has no speed; it may have driven on at up to
@@ -120,12 +122,13 @@ class LocalTrack:
     """The record of one local track; only ``IdentityPolicy`` changes it."""
 
     local_id: int
-    first_t: float
+    first_t: float  # the vehicle's first sighting: its leader's, for a continued track
     last_t: float
     gid: str | None = None
     observation: Observation | None = None
     zone: str | None = None
     successor: int | None = None  # the later local track that continues this one
+    started_t: float = math.nan  # this track's own first sighting
 
 
 @dataclass(frozen=True)
@@ -186,7 +189,7 @@ class IdentityPolicy:
         track it starts where that one should be, if any. ``entering``: it starts in an
         upstream overlap. A track of no zone yet (no heading on a road whose zones do not
         follow its sides, or on a motion frame) is measured in each lost track's zone."""
-        self._tracks[local_id] = LocalTrack(local_id, now, now)
+        self._tracks[local_id] = LocalTrack(local_id, now, now, started_t=now)
         leader = self._leader_for(s, d, zone, now, entering, xy)
         if leader is None:
             return None
@@ -293,8 +296,8 @@ class IdentityPolicy:
         # a prediction may lie out of view by no more than the sighting did.
         sighting_out_m = shapely.distance(self._view, seen_points).tolist()
         edge_m = shapely.distance(self._edge, seen_points).tolist()
-        predictions = [(i, *prediction) for i, (track, last) in enumerate(zip(lost, seen))
-                       for prediction in self._predictions(last, now - track.last_t, entering,
+        predictions = [(i, *prediction) for i, track in enumerate(lost)
+                       for prediction in self._predictions(track, now - track.last_t, entering,
                                                            edge_m[i])]
         xy = np.array([(x, y) for _, x, y, _ in predictions])
         out_m = shapely.distance(self._view, shapely.points(xy)).tolist()
@@ -332,18 +335,33 @@ class IdentityPolicy:
                 s_new[rows], d_new[rows] = s_at, d_at
         return s_pred.tolist(), d_pred.tolist(), s_new.tolist(), d_new.tolist()
 
-    def _predictions(self, last: Observation, age: float, entering: bool, edge_m: float
+    def _predictions(self, track: LocalTrack, age: float, entering: bool, edge_m: float
                      ) -> list[tuple[float, float, float]]:
-        """Where a track last seen at ``last`` (``edge_m`` from the frame edge) may be ``age``
-        later, each with the distance along the road it may be off by."""
-        p = self._p
-        moved = (last.x + last.speed * age * math.cos(last.heading),
-                 last.y + last.speed * age * math.sin(last.heading),
-                 p.continuation_along_m + p.continuation_along_s * last.speed)
+        """Where ``track``, last seen ``edge_m`` from the frame edge, may be ``age`` later,
+        each with the distance along the road it may be off by."""
+        p, last = self._p, track.observation
+        x, y = self._ahead(track, age)
+        moved = (x, y, p.continuation_along_m + p.continuation_along_s * last.speed)
         # A cut box's motion is unreliable: away from upstream overlaps, it may stand still.
         if edge_m < p.continuation_edge_m and last.speed > 0 and not entering:
             return [moved, (last.x, last.y, p.continuation_edge_along_m)]
         return [moved]
+
+    def _ahead(self, track: LocalTrack, age: float) -> tuple[float, float]:
+        """Where ``track``'s last sighting puts it ``age`` later: along its heading, or, seen
+        for less than ``young_track_s`` on a road (not a motion frame), along its zone's road
+        at its lane."""
+        last, roads = track.observation, self._swarm.map
+        travel = last.speed * age
+        if (track.last_t - track.started_t >= self._p.young_track_s
+                or roads.is_motion_frame(roads.segment_index(track.zone))):
+            return last.x + travel * math.cos(last.heading), last.y + travel * math.sin(
+                last.heading)
+        frame = roads.frame_of(track.zone)
+        (s,), (d,) = frame.to_road(np.array([[last.x, last.y]]))
+        direction = self._swarm.zones.direction_of(track.zone)
+        (ahead,) = frame.to_ground(np.array([s + direction * travel]), np.array([d]))
+        return float(ahead[0]), float(ahead[1])
 
     def take_back(self, s: float, d: float, zone: str | None, now: float) -> LastSeen | None:
         """The journaled track that a new track starting at ``(s, d)`` is (the *Restart*

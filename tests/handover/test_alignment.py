@@ -187,6 +187,29 @@ def test_a_standing_entry_takes_its_side_in_its_upstreams_frame(heading, zone):
     assert corrected.direction == topology.map.zones.direction_of(zone)
 
 
+def test_a_lock_moves_only_where_its_recent_vehicles_agree():
+    # Twelve vehicles agree on (0.5, 1) and each also pairs with a car a lane over and a car
+    # length along, (1.5, 4.5): the lane's cluster has twelve vehicles too. Then eight
+    # vehicles come whose own partners this drone does not see (only the lane's neighbours):
+    # no recent vehicle is near the lock, but most do not agree on another offset, so it is
+    # kept. Eight that all sit at (-0.5, -2.5) (a pose jumped) move it.
+    def run(last_four: list[tuple[float, float]]) -> Offset:
+        edge = EdgeAlignment()
+        for v in range(12):
+            t = 10.0 + v
+            edge.observe(t, [(0, 0.0, 170.5, -5.25 + 1.0), (0, 0.0, 171.5, -5.25 + 4.5)])
+            edge.offer(f"uav1-{v}", t, 0, 0.0, 170.0, -5.25)
+        for v, (ds, dd) in enumerate(last_four, start=12):
+            _paired(edge, f"uav1-{v}", 10.0 + v, 150.0 + 2.0 * v, ds, dd)
+        edge.observe(34.0, [])
+        return edge.estimate_for(32.0, 34.0)
+
+    kept = run([(1.5 + 0.7 * k, 4.5 - 0.9 * (k % 4)) for k in range(8)])
+    assert (kept.ds, kept.dd(175.0)) == pytest.approx((0.5, 1.0), abs=1e-6)
+    moved = run([(-0.5, -2.5)] * 8)
+    assert (moved.ds, moved.dd(175.0)) == pytest.approx((-0.5, -2.5), abs=1e-6)
+
+
 class _Forget:
     """A restart's shift that forgets the estimate (what a restart did before it carried)."""
 

@@ -180,6 +180,32 @@ def _gids_of_a_break(params: HandoverParams, lost_s: float, along_m: float = 0.0
     return engine.gid_of(1), engine.gid_of(2)
 
 
+def _gids_of_a_track_lost_heading_across(seen_s: float) -> tuple[str, str]:
+    """Car 1, seen for ``seen_s``, heads 17 degrees across the road at 5 m/s and is lost;
+    1.3 s later track 2 starts where that heading puts it, 1.9 m across from its lane."""
+    engine = HandoverEngine("uav1", swarm(), HandoverParams())
+    heading, speed = -0.3, 5.0
+    frames = round(seen_s / 0.1) + 1
+    for k in range(frames):
+        travel = speed * 0.1 * k
+        engine.step([Observation(1, 60.0 + travel * np.cos(heading),
+                                 EAST_LANES[0] + travel * np.sin(heading), speed, heading)],
+                    [], 10.0 + 0.1 * k)
+    last_t, travel = 10.0 + 0.1 * (frames - 1), speed * (0.1 * (frames - 1) + 1.3)
+    engine.step([Observation(2, 60.0 + travel * np.cos(heading),
+                             EAST_LANES[0] + travel * np.sin(heading), speed, heading)],
+                [], round(last_t + 1.3, 6))
+    return engine.gid_of(1), engine.gid_of(2)
+
+
+def test_a_young_track_is_predicted_along_its_road_not_its_first_heading():
+    # Two boxes' heading (a car entering at the frame edge, under compass jitter) is noise:
+    # the new track it would lead to is another car, a lane over. Seen for 1.5 s, the same
+    # heading is a lane change, and the new track continues it.
+    assert _gids_of_a_track_lost_heading_across(seen_s=0.1) == ("uav1-1", "uav1-2")
+    assert _gids_of_a_track_lost_heading_across(seen_s=1.5) == ("uav1-1", "uav1-1")
+
+
 def _gids_after_a_restart(params: HandoverParams, gap_s: float, along_m: float = 0.0,
                           across_m: float = 0.0, speed: float = 10.0,
                           new_ids: tuple[int, ...] = (2,)) -> tuple[str, ...]:
