@@ -156,7 +156,8 @@ class EdgeAlignment:
         self._reframe = reframe
         self._frame = NO_FRAME  # the upstream frame the latest checkpoint's estimate is in
         self._own = OwnSightings(HISTORY_S)  # (road, heading, s, d) of each
-        # offer samples to pair: t, road, heading, s, d, code, published after
+        # offer samples to pair: t, road, heading, s, d, code, published after, speed and
+        # the upstream's frame (yaw, lateral)
         self._waiting: list[tuple] = []
         self._seen: set[tuple[str, float]] = set()  # (gid, t) already taken
         self._seen_pruned_at = -math.inf
@@ -224,9 +225,20 @@ class EdgeAlignment:
 
     def estimate_for(self, horizon: float, now: float) -> Offset | None:
         """The estimate of the checkpoint at or before ``horizon`` (None while too few
-        pairs agree), once every sample up to ``horizon`` is here."""
-        self._pair(now)
+        pairs agree), once every sample up to ``horizon`` is here, carried by this drone's
+        own moves between the two (an entry is measured as its horizon's correction has it)."""
         k = math.floor(horizon / REESTIMATE_S)
+        return self._carried(self._checkpoint(k, now), k * REESTIMATE_S, horizon)
+
+    def _carried(self, offset: Offset | None, since: float, until: float) -> Offset | None:
+        for t, shift in self._restarts:
+            if offset is not None and since < t <= until:
+                offset = shift.carried(offset)
+        return offset
+
+    def _checkpoint(self, k: int, now: float) -> Offset | None:
+        """The estimate of checkpoint ``k``, the chain computed up to it."""
+        self._pair(now)
         if k in self._checkpoints:
             return self._checkpoints[k]
         if self._last_k is not None and k < self._last_k:  # before the first pair, or long ago
@@ -285,11 +297,9 @@ def follow(previous: Offset | None, pairs: np.ndarray) -> tuple[Offset | None, b
     ``previous`` once that was agreed by ``LOCK_VEHICLES``: a queue's regular gaps must not
     pull it a car length away. Once none of the last ``RECENT_VEHICLES`` vehicles has a pair
     near it and ``MOVED_VEHICLES`` of them agree elsewhere, the offset moved (a drone's pose
-    jumped beyond what its own correction says): that one, and the pairs before it are
-    dropped. (The whole window's pairs off the lock would find a queue's neighbour lane: a
-    lock of 45 vehicles went for it after four recent vehicles without a partner.) One that
-    another offset's vehicles outvote (``OUTVOTED``) was a false lock: that one. Also
-    whether the offset moved."""
+    jumped beyond what the corrections say): that one, and True, so that the pairs before
+    it are dropped (the window's pairs off the lock find a queue's neighbour lane). One
+    that another offset's vehicles outvote (``OUTVOTED``) was a false lock: that one."""
     locked = previous is not None and previous.vehicles >= LOCK_VEHICLES
     if len(pairs) == 0:
         return (previous if locked else None), False

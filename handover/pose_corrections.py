@@ -25,7 +25,8 @@ from handover.offers import UpstreamView
 from handover.params import HandoverParams
 from handover.pending_entry import PendingEntry
 from handover.records import Observation
-from handover.road_calibration import RoadCalibration, Sample, recorrected
+from handover.road_calibration import (RoadCalibration, Sample, recorrected,
+                                       recorrected_entry)
 from handover.topology import Edge, Swarm
 
 
@@ -113,7 +114,14 @@ class PoseCorrections:
         """``pending`` as matching sees it (frozen in its road's frame), moved into the
         upstreams' frames as aligned at ``horizon`` (None: now, for a provisional guess);
         ``upstream``: a relief's flying upstream, whose alignment it takes."""
-        return self._alignments.correct(pending.frozen(self._roads), horizon, now, upstream)
+        entry = pending.frozen(self._roads)
+        if self._own is not None and not self._roads.is_motion_frame(entry.segment):
+            # Measured with the correction of its time, decided with the one of its horizon.
+            before = self._own.correction_at(pending.t)
+            after = self._own.correction_at(now if horizon is None else horizon)
+            if before is not None and after is not None:
+                entry = recorrected_entry(self._roads, before, after, entry)
+        return self._alignments.correct(entry, horizon, now, upstream)
 
     def shift(self, horizon: float | None) -> OfferShift:
         """The ground-plane shift of the upstreams' offers at ``horizon`` (None: now)."""

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -37,6 +37,7 @@ from handover.messages import MAX_SPEED_MPS
 from handover.road_network import RoadMap
 
 if TYPE_CHECKING:  # the engine imports this module
+    from handover.matching import Entry
     from handover.pending_entry import PendingEntry
     from handover.records import Observation
 
@@ -51,6 +52,7 @@ FIRST_ESTIMATES_EVERY_S = SAMPLE_EVERY_S
 FIRST_ESTIMATES_DEADBAND = 4.0
 MIN_DISPLACEMENT_M = 3.0  # an early estimate's heading: over a way this long
 MAX_SAMPLES = 20_000  # bounded state: the oldest go first
+CORRECTIONS_KEPT = 512  # past corrections kept for entries measured then (over 15 min)
 Sample = tuple[float, int, float, float, float]  # t, local id, x, y, heading as measured
 # Distinct vehicles behind an estimate (per stream for the lateral one): one odd one is outvoted.
 MIN_VEHICLES = 3
@@ -246,12 +248,18 @@ class RoadCalibration:
         # Restored samples are history: no early estimates on the first frames after them.
         self._first_sample_t: float | None = self._samples[0][0] if self._samples else None
         self.correction = PoseCorrection(0.0, pivot, {})
+        # (data time, the correction from then on), since this run's first frame
+        self._history: deque[tuple[float, PoseCorrection]] = deque(maxlen=CORRECTIONS_KEPT)
+        self._started_at: float | None = None
         self.moved_at = -math.inf  # data time the correction last moved past a deadband
         self.moved_by = (self.correction, self.correction)  # the correction before and after
         self._moved_from = self.correction
 
     def correct(self, observations: list[Observation], now: float) -> list[Observation]:
         """Record ``observations`` (as measured) and return them corrected."""
+        if self._started_at is None:
+            self._started_at = now
+            self._history.append((now, self.correction))
         trusted = np.array([o.heading_known and self._min_speed <= o.speed <= MAX_SPEED_MPS
                             for o in observations], dtype=bool)
         second = math.floor(now / SAMPLE_EVERY_S)
@@ -273,6 +281,13 @@ class RoadCalibration:
             self._early_k = early  # before the first regular estimate with samples
             self._estimate(now, early=True)
         return apply(self._roads, self.correction, observations, trusted)
+
+    def correction_at(self, t: float) -> PoseCorrection | None:
+        """The correction this run took out of the frame at data time ``t`` (None before its
+        first frame, or older than the corrections kept)."""
+        if not self._history or t < self._history[0][0]:
+            return None
+        return next(c for since, c in reversed(self._history) if since <= t)
 
     def take_new_samples(self) -> list[Sample]:
         """The samples taken since the last call, oldest first (what a journal keeps)."""
@@ -309,6 +324,8 @@ class RoadCalibration:
         self.correction = estimate_correction(self._roads, self._pivot, rows[:, 1], rows[:, 2:4],
                                               rows[:, 4], self._two_way,
                                               FIRST_ESTIMATES_DEADBAND if early else 1.0)
+        if self.correction != before:
+            self._history.append((now, self.correction))
         if moved(self._moved_from, self.correction):
             self.moved_at, self._moved_from = now, self.correction
             self.moved_by = before, self.correction
@@ -346,6 +363,20 @@ def recorrected(roads: RoadMap, before: PoseCorrection, after: PoseCorrection,
                 xy[rows] = roads.frame(g).to_ground(where.s[rows], where.d[rows] + offset)
     measured, _ = rotate(xy, heading, before.yaw, before.pivot)
     return corrected_points(roads, after, measured, heading, untrusted)[0]
+
+
+def recorrected_entry(roads: RoadMap, before: PoseCorrection, after: PoseCorrection,
+                      entry: Entry) -> Entry:
+    """``entry`` (on a road, measured with ``before`` taken out) as ``after`` takes it out:
+    an entry measured before its drone's correction had evidence, decided after."""
+    if before == after:
+        return entry
+    frame = roads.frame(entry.segment)
+    scale = frame.lateral_scale_m
+    xy = frame.to_ground(np.array([entry.s]), np.array([entry.y_rel * scale]))
+    (s,), (d,) = frame.to_road(recorrected(roads, before, after, xy))
+    heading = None if entry.heading is None else entry.heading + before.yaw - after.yaw
+    return replace(entry, s=float(s), y_rel=float(d) / scale, heading=heading)
 
 
 def moved(before: PoseCorrection, after: PoseCorrection) -> bool:

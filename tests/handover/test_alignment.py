@@ -210,6 +210,22 @@ def test_a_lock_moves_only_where_its_recent_vehicles_agree():
     assert (moved.ds, moved.dd(175.0)) == pytest.approx((-0.5, -2.5), abs=1e-6)
 
 
+def test_an_estimate_is_carried_to_its_horizon_by_the_drones_own_moves():
+    # Locked at checkpoint 18 s on (2, 1); the drone moves its own frame at 18.7 s. An entry
+    # decided at 19.5 s is measured in the new frame (as its horizon's correction has it),
+    # so the checkpoint's estimate is carried by the move; one at 18.5 s is not.
+    edge = EdgeAlignment()
+    for v in range(6):
+        _paired(edge, f"uav1-{v}", 10.0 + v, 160.0 + 5.0 * v, 2.0, 1.0)
+    edge.observe(18.0, [])
+    shift = FrameShift(ds=0.5, dd0=-1.0, db=0.0, s0=175.0)
+    edge.restart(18.7, shift)
+    edge.observe(20.0, [])
+    before, after = edge.estimate_for(18.5, 20.0), edge.estimate_for(19.5, 20.0)
+    assert (before.ds, before.dd(175.0)) == pytest.approx((2.0, 1.0))
+    assert (after.ds, after.dd(175.0)) == pytest.approx((2.5, 0.0))
+
+
 class _Forget:
     """A restart's shift that forgets the estimate (what a restart did before it carried)."""
 

@@ -10,8 +10,10 @@ import pytest
 from handover.road import RoadFrame
 from handover.pending_entry import PendingEntry
 from handover.records import Observation
+from handover.matching import Entry
 from handover.road_calibration import (PoseCorrection, RoadCalibration, apply,
-                                       estimate_correction, moved, recorrected, rotate,
+                                       corrected_points, estimate_correction, moved,
+                                       recorrected, recorrected_entry, rotate,
                                        two_way_segments)
 from handover.road_network import RoadMap, RoadNetwork
 from handover.zones import Zone, ZoneSet
@@ -141,6 +143,39 @@ def test_a_clear_error_is_corrected_before_the_first_regular_estimate():
     assert math.degrees(early.yaw) == pytest.approx(2.5, abs=0.3)
     assert early.lateral[0] == pytest.approx(2.5, abs=0.3)
     assert seen[2.0].moves  # the regular estimate, from the frames' own headings
+
+
+def test_the_correction_of_each_frames_time_is_kept():
+    # What an entry measured at 0.3 s and decided at 1.0 s needs: the correction of each.
+    calibration = RoadCalibration(swarm().map, PIVOT, heading_min_speed_mps=3.0)
+    assert calibration.correction_at(0.0) is None  # before this run's first frame
+    kept = []
+    for t, observations in frames(2.5, (0.0, 2.5), 5.0, seed=0):
+        calibration.correct(observations, t)
+        kept.append((t, calibration.correction))
+    assert calibration.correction_at(-0.1) is None
+    for t, correction in kept:  # at each frame's time, and until the next
+        assert calibration.correction_at(t) == correction == calibration.correction_at(t + 0.05)
+    assert calibration.correction_at(0.3) != calibration.correction_at(1.0)
+
+
+def test_an_entry_measured_before_a_correction_is_decided_as_after_it_measures_it():
+    roads = swarm().map
+    frame = roads.frame(0)
+    scale = frame.lateral_scale_m
+    before = PoseCorrection(0.0, PIVOT, {})
+    after = PoseCorrection(math.radians(2.0), PIVOT, {0: 0.8})
+    seen = np.array([[180.0, -2.4]])  # as measured, so as ``before`` leaves it
+    (s,), (d,) = frame.to_road(seen)
+    entry = Entry(4, 0.3, float(s), float(d) / scale, "eastbound", 0.05, 10.0, 1, ("uav1",))
+    moved_entry = recorrected_entry(roads, before, after, entry)
+    want_xy, want_h = corrected_points(roads, after, seen, np.array([0.05]),
+                                       np.ones(1, dtype=bool))
+    (want_s,), (want_d,) = frame.to_road(want_xy)
+    assert (moved_entry.s, moved_entry.y_rel * scale) == pytest.approx((want_s, want_d))
+    assert moved_entry.heading == pytest.approx(float(want_h[0]))
+    assert abs(moved_entry.y_rel - entry.y_rel) * scale > 1.0  # 2 degrees at 70 m, and 0.8 m
+    assert recorrected_entry(roads, after, after, entry) is entry
 
 
 def test_early_estimates_leave_exact_poses_and_small_errors_alone():
