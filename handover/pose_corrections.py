@@ -18,7 +18,8 @@ from collections.abc import Mapping, Sequence
 
 import shapely
 
-from handover.alignment import Offset, UpstreamAlignments
+from handover.alignment import Offset
+from handover.upstream_alignments import UpstreamAlignments
 from handover.ground_alignment import GroundAlignments, OfferShift
 from handover.messages import Offer
 from handover.offers import UpstreamView

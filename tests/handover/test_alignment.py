@@ -8,11 +8,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from handover.alignment import (EdgeAlignment, FrameShift, Offset, UpstreamAlignments,
-                                fit_offset)
+from handover.alignment import EdgeAlignment, FrameShift, Offset, fit_offset
 from handover.matching import Entry
 from handover.params import HandoverParams
 from handover.road_calibration import rotate
+from handover.upstream_alignments import UpstreamAlignments
 from protocol.memory_bus import InMemoryNetwork
 from sim_fleet.evaluation.inprocess import run_in_process
 from sim_fleet.traffic.scripted import cruise, ideal_trackers
