@@ -24,7 +24,7 @@ if TYPE_CHECKING:  # the engine imports this module
     from handover.records import Observation
 
 SHIFT_SPAN_M = 10.0  # a frame's move is measured over an overlap's length (``FrameShift``)
-REFRAMES_KEPT = 256  # upstream frame moves remembered per upstream (bounded state)
+REFRAMES_KEPT = 256  # upstreams' frame moves remembered, all upstreams together (bounded)
 
 
 class UpstreamAlignments:
