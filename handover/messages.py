@@ -46,6 +46,13 @@ class Offer:
     own_yaw: float | None = None
     own_lateral: float | None = None
 
+    @property
+    def own_frame(self) -> tuple[float, float] | None:
+        """``own_yaw`` and ``own_lateral`` together (None: the sender had no correction)."""
+        if self.own_yaw is None and self.own_lateral is None:
+            return None
+        return self.own_yaw or 0.0, self.own_lateral or 0.0
+
 
 @dataclass(frozen=True)
 class Claim:

@@ -61,10 +61,8 @@ class OutgoingBuffers:
         if offer.receiver not in self._next_seq:  # an edge the swarm file no longer has
             self._retired.append((offer.receiver, offer.gid))
             return
-        frame = (None if offer.own_yaw is None and offer.own_lateral is None
-                 else (offer.own_yaw or 0.0, offer.own_lateral or 0.0))
         sample = OfferSample(offer.t, offer.s, offer.y_rel, offer.speed, offer.heading,
-                             own_frame=frame)
+                             own_frame=offer.own_frame)
         key = (offer.gid, offer.receiver)
         known = self._offers.get(key)
         if known is None:

@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 
 import shapely
 
-from handover.alignment import Offset
+from handover.alignment import NO_FRAME, Offset
 from handover.upstream_alignments import UpstreamAlignments
 from handover.ground_alignment import GroundAlignments, OfferShift
 from handover.messages import Offer
@@ -97,7 +97,7 @@ class PoseCorrections:
             return
         self._alignments.offer(item.sender, item.gid, item.t, item.zone, item.s, item.y_rel,
                                item.heading, item.published_after, item.speed,
-                               (item.own_yaw or 0.0, item.own_lateral or 0.0))
+                               item.own_frame or NO_FRAME)
         self._ground.offer(item)
 
     def observe(self, now: float, observations: list[Observation], xy, where) -> None:

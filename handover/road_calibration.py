@@ -248,17 +248,15 @@ class RoadCalibration:
         # Restored samples are history: no early estimates on the first frames after them.
         self._first_sample_t: float | None = self._samples[0][0] if self._samples else None
         self.correction = PoseCorrection(0.0, pivot, {})
-        # (data time, the correction from then on), since this run's first frame
+        # (data time, the correction from then on), from this run's first frame on
         self._history: deque[tuple[float, PoseCorrection]] = deque(maxlen=CORRECTIONS_KEPT)
-        self._started_at: float | None = None
         self.moved_at = -math.inf  # data time the correction last moved past a deadband
         self.moved_by = (self.correction, self.correction)  # the correction before and after
         self._moved_from = self.correction
 
     def correct(self, observations: list[Observation], now: float) -> list[Observation]:
         """Record ``observations`` (as measured) and return them corrected."""
-        if self._started_at is None:
-            self._started_at = now
+        if not self._history:  # this run's first frame
             self._history.append((now, self.correction))
         trusted = np.array([o.heading_known and self._min_speed <= o.speed <= MAX_SPEED_MPS
                             for o in observations], dtype=bool)

@@ -39,6 +39,7 @@ class UpstreamAlignments:
         without which its own corrections are not followed."""
         self._roads = roads
         self._areas = areas  # upstream -> the ground area where its vehicles enter
+        self._area_roads = {u: self._road_at(area.centroid) for u, area in areas.items()}
         self._reframes: dict[tuple[str, Frame, Frame], FrameShift] = {}
         pivots = pivots or {}
         self.edges = {upstream: EdgeAlignment(
@@ -74,7 +75,7 @@ class UpstreamAlignments:
         """This drone corrected its own pose at data time ``t``: its pairs from before are in
         another frame, which ``recorrect`` (ground points, old frame to new) maps."""
         for upstream, edge in self.edges.items():
-            edge.restart(t, self._shift(self._areas[upstream], recorrect))
+            edge.restart(t, self._shift(upstream, recorrect))
 
     def _reframe(self, upstream: str, pivot: tuple[float, float], a: Frame, b: Frame
                  ) -> FrameShift:
@@ -84,25 +85,24 @@ class UpstreamAlignments:
         if key not in self._reframes:
             if len(self._reframes) >= REFRAMES_KEPT:
                 self._reframes.clear()
-            area = self._areas[upstream]
-            road = self._area_road(area)
+            road = self._area_roads[upstream]
             before, after = (PoseCorrection(yaw, pivot, {road: lateral} if lateral else {})
                              for yaw, lateral in (a, b))
             self._reframes[key] = self._shift(
-                area, lambda xy: recorrected(self._roads, before, after, xy))
+                upstream, lambda xy: recorrected(self._roads, before, after, xy))
         return self._reframes[key]
 
-    def _area_road(self, area: shapely.Geometry) -> int:
-        centre = np.array(area.centroid.coords[0]).reshape(1, 2)
+    def _road_at(self, point: shapely.Point) -> int:
+        centre = np.array(point.coords[0]).reshape(1, 2)
         return int(self._roads.locate(centre, np.zeros(1), np.zeros(1, dtype=bool))
                    .segment[0])
 
-    def _shift(self, area: shapely.Geometry, recorrect: Callable[[np.ndarray], np.ndarray]
+    def _shift(self, upstream: str, recorrect: Callable[[np.ndarray], np.ndarray]
                ) -> FrameShift:
-        """How ``recorrect`` moves road positions in ``area``: at its centre and
-        ``SHIFT_SPAN_M`` either way along its road."""
-        centre = np.array(area.centroid.coords[0]).reshape(1, 2)
-        frame = self._roads.frame(self._area_road(area))
+        """How ``recorrect`` moves road positions in ``upstream``'s entry area: at its
+        centre and ``SHIFT_SPAN_M`` either way along its road."""
+        centre = np.array(self._areas[upstream].centroid.coords[0]).reshape(1, 2)
+        frame = self._roads.frame(self._area_roads[upstream])
         s_c, d_c = (float(v[0]) for v in frame.to_road(centre))
         s = np.array([s_c - SHIFT_SPAN_M, s_c, s_c + SHIFT_SPAN_M])
         s_new, d_new = frame.to_road(recorrect(frame.to_ground(s, d_c)))
