@@ -18,8 +18,8 @@ upstream and moves an entry into its upstream's frame before it is matched. Road
 a motion frame (traffic of any shape) ``s`` is no road coordinate, and nothing is corrected.
 
 Either drone may move its own frame meanwhile (its own correction moved past a deadband).
-This drone's own move restarts the estimate, carried by how its positions moved
-(``FrameShift``); an upstream's is in its offers (``Offer.own_yaw``, ``own_lateral``): each
+This drone's own move carries the estimate and the pairs before it by how its positions
+moved (``FrameShift``); an upstream's is in its offers (``Offer.own_yaw``, ``own_lateral``): each
 checkpoint brings the pairs of earlier upstream frames into the frame of its latest pair,
 so a lateral jump of the upstream's is not read as a new offset that a neighbour lane's
 pairs outvote.
@@ -154,6 +154,7 @@ class EdgeAlignment:
         self._checkpoints: dict[int, Offset | None] = {}  # k -> the estimate at k REESTIMATE_S
         self._last_k: int | None = None
         self._first_k = 0  # checkpoints before it had no pairs
+        self._estimated_from = -math.inf if restored is not None else math.inf  # checkpoint
         # data times this drone moved its own frame, and how its positions here moved
         self._restarts: list[tuple[float, FrameShift]] = []
         self.offset: Offset | None = None  # the latest checkpoint's estimate
@@ -205,9 +206,11 @@ class EdgeAlignment:
 
     def restart(self, t: float, shift: FrameShift) -> None:
         """From data time ``t`` this drone measures in another frame (it corrected its own
-        pose), its positions here moved by ``shift``: checkpoints from then on learn from
-        pairs from then on only, following the estimate before carried by ``shift`` (pairs
-        just after a move are few, and in a queue a neighbour lane's can outvote them)."""
+        pose), its positions here moved by ``shift``: checkpoints from then on follow the
+        estimate before and learn from the pairs before, both carried by ``shift``. Dropped
+        instead, the pairs of a run's first seconds (the own correction moves every half
+        second then) left no estimate for 10 s, and the entries of those seconds took offers
+        a lane off."""
         self._restarts.append((t, shift))
 
     def estimate_for(self, horizon: float, now: float) -> Offset | None:
@@ -216,6 +219,13 @@ class EdgeAlignment:
         own moves between the two (an entry is measured as its horizon's correction has it)."""
         k = math.floor(horizon / REESTIMATE_S)
         return self._carried(self._checkpoint(k, now), k * REESTIMATE_S, horizon)
+
+    def warming_up(self, horizon: float, now: float) -> bool:
+        """Whether no checkpoint up to ``horizon``'s has had an estimate yet (a run's first
+        seconds: too few vehicles seen by both), once every sample up to ``horizon`` is here."""
+        k = math.floor(horizon / REESTIMATE_S)
+        self._checkpoint(k, now)
+        return k < self._estimated_from
 
     def _carried(self, offset: Offset | None, since: float, until: float) -> Offset | None:
         for t, shift in self._restarts:
@@ -238,25 +248,46 @@ class EdgeAlignment:
         previous = self._checkpoints.get(self._last_k, self._restored)
         for j in range(self._last_k + 1, k + 1):
             t_j = j * REESTIMATE_S
-            since = max([r for r, _ in self._restarts if r <= t_j], default=-math.inf)
             for _, shift in [r for r in self._restarts if t_j - REESTIMATE_S < r[0] <= t_j]:
                 previous = None if previous is None else shift.carried(previous)
-            chosen = pairs[(pairs[:, 0] <= t_j) & (pairs[:, 0] > max(t_j - WINDOW_S, since))
+            chosen = pairs[(pairs[:, 0] <= t_j) & (pairs[:, 0] > max(t_j - WINDOW_S,
+                                                                      self._moved_at(t_j)))
                            & (pairs[:, 5] < t_j)][-MAX_PAIRS:]
-            chosen, previous = self._in_latest_frame(chosen, previous)
+            chosen, previous = self._in_latest_frame(self._in_own_frame(chosen, t_j),
+                                                     previous)
             previous, moved = follow(previous, chosen)
             self._checkpoints[j] = previous
+            if previous is not None:
+                self._estimated_from = min(self._estimated_from, j)
             if moved:  # the pairs before a move must not outvote it back (``OUTVOTED``)
                 self._restarts.append((t_j, NO_SHIFT))
         self._last_k, self.offset = k, previous
         for old in [j for j in self._checkpoints if j < k - CHECKPOINTS_KEPT]:
             del self._checkpoints[old]
-        # Later checkpoints look only at pairs after this one's window or its last restart.
-        since = max([r for r, _ in self._restarts if r <= k * REESTIMATE_S],
-                    default=-math.inf)
+        # Later checkpoints look only at pairs after this one's window or its last move.
+        since = max(self._moved_at(k * REESTIMATE_S), k * REESTIMATE_S - WINDOW_S)
         self._restarts = [r for r in self._restarts if r[0] >= since]
-        self._pairs = [p for p in self._pairs if p[0] > k * REESTIMATE_S - WINDOW_S]
+        self._pairs = [p for p in self._pairs if p[0] > since]
         return previous
+
+    def _moved_at(self, t: float) -> float:
+        """The data time of the offset's last move (``follow``) up to ``t``."""
+        return max([r for r, shift in self._restarts if shift is NO_SHIFT and r <= t],
+                   default=-math.inf)
+
+    def _in_own_frame(self, pairs: np.ndarray, t: float) -> np.ndarray:
+        """``pairs`` in this drone's frame at data time ``t``: its own position in each pair
+        moved by every own correction made after the pair and up to ``t`` (a pair's own
+        frame is that of its data time: a move applies from the frame it is made in)."""
+        moves = [(r, shift) for r, shift in self._restarts
+                 if shift is not NO_SHIFT and r <= t and len(pairs) and pairs[0, 0] < r]
+        if not moves:
+            return pairs
+        pairs = pairs.copy()
+        for r, shift in moves:  # in data-time order
+            rows = pairs[:, 0] < r
+            pairs[rows] = shift.reversed().moved_pairs(pairs[rows])
+        return pairs
 
     def _in_latest_frame(self, pairs: np.ndarray, previous: Offset | None
                          ) -> tuple[np.ndarray, Offset | None]:

@@ -337,6 +337,10 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
+        for p in list(pending) if stage == 1 and not force else []:
+            if (later := self._poses.later_horizon(p, horizon, now, self._flying(p))):
+                self._queue.later(p, later, window)  # its upstream's first estimate is due
+                pending.remove(p)
         entries = [self._poses.entry(p, horizon, now, self._flying(p)) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s

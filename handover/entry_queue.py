@@ -33,6 +33,10 @@ class EntryQueue:
         horizon = (window + 1) * self._params.joint_window_s + self._params.first_wait_s
         self._groups.setdefault((horizon, window, 1), []).append(entry)
 
+    def later(self, entry: PendingEntry, horizon: float, window: int) -> None:
+        """Queue an entry for its first decision at a later ``horizon``."""
+        self._groups.setdefault((horizon, window, 1), []).append(entry)
+
     def second(self, entry: PendingEntry, horizon: float, window: int) -> None:
         """Queue an entry that found no candidate at its first horizon for ``horizon``."""
         self._groups.setdefault((horizon, window, 2), []).append(entry)

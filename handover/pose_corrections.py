@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 
 import shapely
 
-from handover.alignment import NO_FRAME, Offset
+from handover.alignment import NO_FRAME, REESTIMATE_S, Offset
 from handover.upstream_alignments import UpstreamAlignments
 from handover.ground_alignment import GroundAlignments, OfferShift
 from handover.messages import Offer
@@ -29,6 +29,13 @@ from handover.records import Observation
 from handover.road_calibration import (RoadCalibration, Sample, recorrected,
                                        recorrected_entry)
 from handover.topology import Edge, Swarm
+
+
+# On a drone whose own correction moved (its pose is off), an entry whose upstream's
+# alignment has had no estimate yet (a run's first seconds: too few vehicles seen by both)
+# is decided at the next checkpoints instead, up to this long after it entered: until then
+# its own offer may lie a lane off, and a neighbour's be nearer.
+ALIGNMENT_WAIT_S = 6.0
 
 
 class PoseCorrections:
@@ -123,6 +130,18 @@ class PoseCorrections:
             if before is not None and after is not None:
                 entry = recorrected_entry(self._roads, before, after, entry)
         return self._alignments.correct(entry, horizon, now, upstream)
+
+    def later_horizon(self, pending: PendingEntry, horizon: float, now: float,
+                      upstream: str | None = None) -> float | None:
+        """The next checkpoint's horizon, where ``pending`` is better decided than at
+        ``horizon`` (``ALIGNMENT_WAIT_S``); None: decide it now."""
+        later = (math.floor(horizon / REESTIMATE_S) + 1) * REESTIMATE_S
+        own = None if self._own is None else self._own.correction_at(horizon)
+        if (own is None or not own.moves or later - pending.t > ALIGNMENT_WAIT_S
+                or not self._alignments.warming_up(pending.frozen(self._roads), horizon, now,
+                                                   upstream)):
+            return None
+        return later
 
     def shift(self, horizon: float | None) -> OfferShift:
         """The ground-plane shift of the upstreams' offers at ``horizon`` (None: now)."""

@@ -120,13 +120,8 @@ class UpstreamAlignments:
                        y_rel * self._roads.frame(segment).lateral_scale_m, after, speed,
                        frame)
 
-    def correct(self, entry: Entry, horizon: float | None, now: float,
-                upstream: str | None = None) -> Entry:
-        """``entry``, decided at ``horizon``, in its one upstream's frame (or ``upstream``'s,
-        of several that are one place: a station and its relief); as it is when it may come
-        from several (a grid's corner), no estimate exists or this mode does not align.
-        ``horizon`` None: a look (a provisional ID) with the last estimate made, which
-        computes nothing a decision later sees."""
+    def _edge_of(self, entry: Entry, upstream: str | None) -> EdgeAlignment | None:
+        """The alignment that moves ``entry`` (``correct``), None where none does."""
         if upstream is None and len(entry.upstreams) == 1:
             upstream = entry.upstreams[0]
         edge = self.edges.get(upstream) if upstream is not None else None
@@ -134,10 +129,30 @@ class UpstreamAlignments:
         # measured on its nearest road: corrected there.
         segment = self._road(entry.zone) if entry.zone else entry.segment
         if edge is None or segment != entry.segment or self._roads.is_motion_frame(segment):
+            return None
+        return edge
+
+    def warming_up(self, entry: Entry, horizon: float, now: float,
+                   upstream: str | None = None) -> bool:
+        """Whether ``entry``'s alignment (``correct``) has had no estimate yet by ``horizon``
+        (``EdgeAlignment.warming_up``)."""
+        edge = self._edge_of(entry, upstream)
+        return edge is not None and edge.warming_up(horizon, now)
+
+    def correct(self, entry: Entry, horizon: float | None, now: float,
+                upstream: str | None = None) -> Entry:
+        """``entry``, decided at ``horizon``, in its one upstream's frame (or ``upstream``'s,
+        of several that are one place: a station and its relief); as it is when it may come
+        from several (a grid's corner), no estimate exists or this mode does not align.
+        ``horizon`` None: a look (a provisional ID) with the last estimate made, which
+        computes nothing a decision later sees."""
+        edge = self._edge_of(entry, upstream)
+        if edge is None:
             return entry
         offset = edge.offset if horizon is None else edge.estimate_for(horizon, now)
         if offset is None:
             return entry
+        segment = entry.segment
         ds, dd = offset.ds, offset.dd(entry.s)
         ds, dd = (ds if abs(ds) >= DEADBAND_M else 0.0), (dd if abs(dd) >= DEADBAND_M else 0.0)
         if ds == dd == 0.0:

@@ -111,28 +111,45 @@ def _paired(edge: EdgeAlignment, gid: str, t: float, s: float, ds: float, dd: fl
     edge.offer(gid, t, 0, 0.0, s, -5.25)
 
 
-def test_a_restart_carries_the_estimate_by_how_this_drone_moved_its_frame():
+def test_a_restart_carries_the_estimate_and_its_pairs_by_how_this_drone_moved_its_frame():
     # Locked on 6 vehicles at (2, 1); the drone then corrects its own pose, which moves its
     # positions here 0.5 m along and 1 m across: the first pairs after it are one vehicle's
-    # (two samples) at the new offset and two vehicles' of the next lane over. Carried, the
-    # estimate follows the one; started again, it would take the lane.
+    # (two samples) at the new offset and two vehicles' of the next lane over. Told of the
+    # move, the estimate and the six vehicles' pairs move with it; not told, those pairs
+    # outvote the one vehicle at the new offset.
     shift = FrameShift(ds=0.5, dd0=-1.0, db=0.0, s0=175.0)
     estimates = {}
-    for carried in (True, False):
+    for told in (True, False):
         edge = EdgeAlignment()
         for v in range(6):
             _paired(edge, f"uav1-{v}", 10.0 + v, 160.0 + 5.0 * v, 2.0, 1.0)
         edge.observe(17.0, [])
         assert edge.estimate_for(17.0, 17.0).vehicles == 6
-        edge.restart(18.5, shift if carried else _Forget())
+        if told:
+            edge.restart(18.5, shift)
         for t in (19.0, 19.5):
             _paired(edge, "uav1-10", t, 170.0, 2.5, 0.0)
         for v in (11, 12):
             _paired(edge, f"uav1-{v}", 19.0 + 0.1 * (v - 10), 160.0, 2.5 + 1.5, 3.5)
         edge.observe(21.0, [])
-        estimates[carried] = edge.estimate_for(20.0, 21.0)
+        estimates[told] = edge.estimate_for(20.0, 21.0)
     assert (estimates[True].ds, estimates[True].dd(175.0)) == pytest.approx((2.5, 0.0), abs=1e-6)
-    assert estimates[False].dd(175.0) == pytest.approx(3.5, abs=1e-6)
+    assert estimates[True].vehicles == 7
+    assert (estimates[False].ds, estimates[False].dd(175.0)) == pytest.approx((2.0, 1.0), abs=1e-6)
+
+
+def test_a_run_s_first_moves_keep_its_first_pairs():
+    # No estimate yet: one vehicle paired once, then the drone's first own correction moves
+    # its positions 0.5 m along and 1 m across, then the same vehicle pairs again at the new
+    # offset. The pair before, moved, and the one after make the two an estimate needs.
+    edge = EdgeAlignment()
+    _paired(edge, "uav1-0", 1.0, 160.0, 2.0, 1.0)
+    edge.restart(1.5, FrameShift(ds=0.5, dd0=-1.0, db=0.0, s0=175.0))
+    _paired(edge, "uav1-0", 1.8, 170.0, 2.5, 0.0)
+    edge.observe(2.1, [])
+    offset = edge.estimate_for(2.0, 2.1)
+    assert offset is not None and offset.inliers == 2
+    assert (offset.ds, offset.dd(170.0)) == pytest.approx((2.5, 0.0), abs=1e-6)
 
 
 def _paired_in(edge: EdgeAlignment, gid: str, t: float, s: float, ds: float, dd: float,
@@ -226,10 +243,7 @@ def test_an_estimate_is_carried_to_its_horizon_by_the_drones_own_moves():
     assert (after.ds, after.dd(175.0)) == pytest.approx((2.5, 0.0))
 
 
-class _Forget:
-    """A restart's shift that forgets the estimate (what a restart did before it carried)."""
-
-    def carried(self, offset):
+def carried(self, offset):
         return None
 
 
