@@ -16,10 +16,9 @@ Determinism under network delay rests on three rules:
 - entry groups (a joint window, first or second stage) are decided in order of their
   horizon, against samples up to that horizon; an entry with no candidate at the first
   stage waits for a second, speed-dependent horizon (a slow vehicle, a misaligned overlap).
-Minted IDs come from the local track ID (``uav2-17``), not from a counter, so they do not
-depend on the order in which decisions happen. A local track that breaks and restarts where
-the old one should be (same zone, lane and predicted position) keeps the old ID; a new track
-where one was lost standing, or after a restart where a journaled one should be, takes its ID
+Minted IDs come from the local track ID (``uav2-17``), not a counter: no decision order shows
+in them. A local track that breaks and restarts where the old one should be keeps the old ID,
+and so does one where an ID was lost standing or journaled before a restart
 (``handover/identity.py``, which keeps the engine's record of its local tracks).
 """
 
@@ -61,12 +60,11 @@ class HandoverEngine:
         restored: OutgoingState | None = None, journaled: tuple[LastSeen, ...] = (),
         own_samples: Sequence[Sample] = (), offsets: Mapping[str, Offset] | None = None,
     ) -> None:
-        """``epoch``: this agent's start number (minted IDs of a restart cannot collide with
-        the ones before it); ``restored``: its outgoing state at the end of the previous run;
+        """``epoch``: this agent's start number (a restart's minted IDs cannot collide with
+        earlier ones); ``restored``: its outgoing state at the end of the previous run;
         ``journaled``: its tracks' last sightings then (``last_seen``), to take back;
-        ``own_samples``: what its own pose correction had learnt from then
-        (``take_own_samples``; local ids apart from this run's); ``offsets``: its upstreams'
-        alignments then (``offsets``)."""
+        ``own_samples``, ``offsets``: what its own pose correction had learnt from then
+        (``take_own_samples``) and its upstreams' alignments then (``offsets``)."""
         if agent_id not in swarm.agents:
             raise ValueError(f"agent {agent_id!r} is not in swarm {swarm.name!r}")
         self.agent_id = agent_id
@@ -132,8 +130,7 @@ class HandoverEngine:
         return taken
 
     def take_retired(self) -> list[tuple[str, str]]:
-        """``(downstream, gid)`` of the offers claimed or expired since the last call: what the
-        agent's journal drops from the outgoing state it persists."""
+        """``(downstream, gid)`` of the offers claimed or expired since the last call."""
         return self._outgoing.take_retired()
 
     def offsets(self) -> dict[str, Offset]:
@@ -337,10 +334,9 @@ class HandoverEngine:
         speed-dependent horizon if it has one (a slow vehicle across a misaligned overlap),
         otherwise it gets a new ID."""
         horizon, window, stage = key
-        for p in list(pending) if stage == 1 and not force else []:
-            if (later := self._poses.later_horizon(p, horizon, now, self._flying(p))):
-                self._queue.later(p, later, window)  # its upstream's first estimate is due
-                pending.remove(p)
+        if stage == 1 and not force:  # an upstream's first alignment estimate may be due
+            pending = self._queue.hold(pending, window, lambda p: self._poses.later_horizon(
+                p, horizon, now, self._flying(p)))
         entries = [self._poses.entry(p, horizon, now, self._flying(p)) for p in pending]
         candidates = CandidatePool.of_views(views)
         window_end = (window + 1) * self.params.joint_window_s

@@ -13,7 +13,7 @@ zone's later groups wait behind its first that may not be decided.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 
 from handover.offers import UpstreamView
 from handover.params import HandoverParams
@@ -33,9 +33,17 @@ class EntryQueue:
         horizon = (window + 1) * self._params.joint_window_s + self._params.first_wait_s
         self._groups.setdefault((horizon, window, 1), []).append(entry)
 
-    def later(self, entry: PendingEntry, horizon: float, window: int) -> None:
-        """Queue an entry for its first decision at a later ``horizon``."""
-        self._groups.setdefault((horizon, window, 1), []).append(entry)
+    def hold(self, entries: list[PendingEntry], window: int,
+             later: Callable[[PendingEntry], float | None]) -> list[PendingEntry]:
+        """Of a first-stage group's ``entries``, queue each that ``later`` gives a later
+        horizon for again, at the first stage of that horizon; the others, to decide now."""
+        now = []
+        for entry in entries:
+            if (horizon := later(entry)) is None:
+                now.append(entry)
+            else:
+                self._groups.setdefault((horizon, window, 1), []).append(entry)
+        return now
 
     def second(self, entry: PendingEntry, horizon: float, window: int) -> None:
         """Queue an entry that found no candidate at its first horizon for ``horizon``."""
