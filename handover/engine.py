@@ -204,10 +204,9 @@ class HandoverEngine:
                 self._start_track(obs, s, d, y_rel[i], segments[i], zone, now)
                 started.append(obs.local_id)
             # A continued track seen again takes its ID back from its successor.
-            successor = self._identity.seen(obs, zone, now)
-            if successor is not None:
+            if (successor := self._identity.seen(obs, zone, now)) is not None:
                 self._set_gid(successor, self._mint(successor), now, now, None, 0.0)
-            self._settle_entry(obs, zone, now)
+            self._settle_entry(obs, zone, now, (d, y_rel[i], segments[i]))
             self._schedule_checks(obs, s, d, y_rel[i], segments[i], zone, in_overlaps[i], now)
             # An offer needs the vehicle's motion, and one no vehicle could have is a glitch.
             if obs.heading_known and obs.speed <= MAX_SPEED_MPS:
@@ -223,8 +222,8 @@ class HandoverEngine:
     def _guess(self, started: list[PendingEntry], now: float) -> None:
         """Provisional IDs of the entries begun this frame, and of those still waiting for a
         first candidate (``provisional_wait_s``), from copies (decisions see none)."""
-        pending = [p for p in self._unguessed.values() if self.gid_of(p.local_id) is None]
-        pending += started
+        pending = [p for p in self._unguessed.values() if self.gid_of(p.local_id) is None
+                   ] + started
         if not pending:
             return
         expecting = [now - p.t < self.params.provisional_wait_s for p in pending]
@@ -279,20 +278,21 @@ class HandoverEngine:
 
     def _pend(self, entry: PendingEntry) -> None:
         """Queue an entry for its first decision; towards the upstreams it asked, its
-        watermark does not wait for its ID, but for those it mints before
-        (``handover/wait_order.py``)."""
+        watermark does not wait for its ID, but for those it mints before (``WaitOrder``)."""
         self._entered_from[entry.local_id] = self._waits.never_waited_for(entry.upstreams,
                                                                           entry.zone)
         self._queue.first(entry)
 
-    def _settle_entry(self, obs: Observation, zone: str | None, now: float) -> None:
-        """Zone and heading of a new track firm up over its first frames (data time only)."""
+    def _settle_entry(self, obs: Observation, zone: str | None, now: float,
+                      lateral: tuple[float, float, int]) -> None:
+        """Zone, heading and lateral position (``d``, ``y_rel`` on a road segment) of a new
+        track firm up over its first frames (data time only)."""
         entry = self._settling.get(obs.local_id)
-        if entry is None:
+        if entry is None or now - entry.t > self.params.entry_settle_s:
+            self._settling.pop(obs.local_id, None)
             return
-        if now - entry.t > self.params.entry_settle_s:
-            del self._settling[obs.local_id]
-            return
+        if now > entry.t and self.params.strategy.settles_lateral:
+            entry.settle_lateral(*lateral, self._swarm.map)
         entry.zone = zone or entry.zone
         if obs.heading_known:
             entry.speed = obs.speed

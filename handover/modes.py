@@ -62,6 +62,7 @@ class HandoverMode:
     aligns_overlaps = False  # entries moved into the upstream's frame (handover.alignment)
     decides_early = False  # first decision at ``first_horizon_s``, not the full time gate
     agrees = False  # drones that see a vehicle at once agree on its ID (handover.agreement)
+    settles_lateral = False  # an entry's lateral position over its settling frames, not its first
 
     def time_gate_for(self, params: HandoverParams, speed_mps: float | None) -> float:
         """Largest allowed gap between the upstream sighting and the entry."""
@@ -130,6 +131,7 @@ class SkyrelayMode(HandoverMode):
     aligns_overlaps = True
     decides_early = True
     agrees = True
+    settles_lateral = True
 
     def time_gate_for(self, params, speed_mps):
         """A slow vehicle may need long to cover the calibration error of the overlap

@@ -31,6 +31,7 @@ class PendingEntry:
     zone: str | None = None
     heading: float | None = None  # None while no motion estimate exists
     speed: float | None = None
+    frames: int = 1  # the frames its lateral position is the mean of (``settle_lateral``)
 
     def narrow(self, roads: RoadMap, views: Mapping[str, shapely.Geometry], back_m: float
                ) -> None:
@@ -51,6 +52,16 @@ class PendingEntry:
             self.local_id, self.t, self.s, self.y_rel, self.zone or "", self.heading,
             self.speed, direction, self.upstreams, self.segment, frame_heading, frame_scale_m,
         )
+
+    def settle_lateral(self, d: float, y_rel: float, segment: int, roads: RoadMap) -> None:
+        """One more settling frame's lateral position: on a road, the entry's is the mean of
+        its frames there (one frame's is off by its box and its drone's compass jitter, a
+        metre or two at a view's edge, more than a lane's half)."""
+        if segment != self.segment or roads.is_motion_frame(segment):
+            return
+        n = self.frames
+        self.d, self.y_rel = (self.d * n + d) / (n + 1), (self.y_rel * n + y_rel) / (n + 1)
+        self.frames = n + 1
 
     def frozen(self, roads: RoadMap) -> Entry:
         """The entry as matching sees it, measured in its zone's road: before its zone
