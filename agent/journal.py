@@ -262,8 +262,9 @@ class OutgoingJournal:
 
 
 
+# A journaled entry's row (``PendingEntry`` less its id).
 ENTRY_FIELDS = ("t", "s", "d", "y_rel", "segment", "upstreams", "x", "y", "narrowed", "zone",
-                "heading", "speed")  # a journaled entry's row (``PendingEntry`` less its id)
+                "heading", "speed", "frames")
 
 
 def _track_row(j: LastSeen) -> list:
@@ -305,10 +306,13 @@ def _parse_offset(row: object) -> Offset:
 
 
 def _parse_entry(row: list) -> PendingEntry:
+    if isinstance(row, list) and len(row) == len(ENTRY_FIELDS) - 1:
+        row = [*row, 1]  # written before an entry's settling frames were kept
     fields = dict(zip(ENTRY_FIELDS, row, strict=True))
     upstreams = fields.pop("upstreams")
     if not (isinstance(upstreams, list) and all(isinstance(u, str) for u in upstreams)
             and isinstance(fields["narrowed"], bool)
+            and isinstance(fields["frames"], int) and fields["frames"] >= 1
             and (fields["zone"] is None or isinstance(fields["zone"], str))):
         raise ValueError(f"not a journaled entry: {row!r}")
     numbers = {k: float(fields[k]) for k in ("t", "s", "d", "y_rel", "x", "y")}
@@ -317,4 +321,5 @@ def _parse_entry(row: list) -> PendingEntry:
     if not all(map(math.isfinite, given)):
         raise ValueError(f"not a journaled entry: {row!r}")
     return PendingEntry(0, segment=int(fields["segment"]), upstreams=tuple(upstreams),
-                        narrowed=fields["narrowed"], zone=fields["zone"], **numbers, **optional)
+                        narrowed=fields["narrowed"], zone=fields["zone"], **numbers, **optional,
+                        frames=fields["frames"])

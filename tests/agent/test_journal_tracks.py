@@ -120,3 +120,13 @@ def test_the_alignments_outlive_a_restart(tmp_path):
     third = OutgoingJournal(tmp_path, "uav2", params)  # after the compaction at open
     assert third.offsets == {"uav1": later, "uav3": first}
     third.close()
+
+
+def test_an_entry_journaled_before_its_settling_frames_were_kept_reads_as_one_frame(tmp_path):
+    row = [None, 10.4, 152.0, -5.25, 9.0, 0.0, "eastbound",
+           [10.3, 152.0, -5.25, -0.75, 0, ["uav1"], 152.0, -5.25, False, None, None, None]]
+    with open(tmp_path / JOURNAL_FILE, "w", encoding="utf-8") as f:
+        f.write(json.dumps({"tracks": [row]}) + "\n")
+    restarted = OutgoingJournal(tmp_path, "uav2", HandoverParams())
+    assert restarted.bad_lines == 0 and restarted.tracks[0].entry.frames == 1
+    restarted.close()
