@@ -312,8 +312,9 @@ class EdgeAlignment:
 
 def follow(previous: Offset | None, pairs: np.ndarray) -> tuple[Offset | None, bool]:
     """The estimate of ``pairs`` (rows as ``fit_offset``'s, oldest first), near
-    ``previous`` once that was agreed by ``LOCK_VEHICLES``: a queue's regular gaps must not
-    pull it a car length away. Once none of the last ``RECENT_VEHICLES`` vehicles has a pair
+    ``previous`` once that was agreed by ``LOCK_VEHICLES`` (a queue's regular gaps must not
+    pull it a car length away), where the last ``RECENT_VEHICLES`` vehicles' pairs near it
+    put it. Once none of the last ``RECENT_VEHICLES`` vehicles has a pair
     near it and ``MOVED_VEHICLES`` of them agree elsewhere, the offset moved (a drone's pose
     jumped beyond what the corrections say): that one, and True, so that the pairs before
     it are dropped (the window's pairs off the lock find a queue's neighbour lane). One
@@ -335,6 +336,12 @@ def follow(previous: Offset | None, pairs: np.ndarray) -> tuple[Offset | None, b
     fitted = fit_offset(pairs[near])
     if fitted is None:
         return previous, False
+    # Where its recent vehicles' pairs near it put it, as strong as all of them: the biases
+    # wander (a GNSS bias over minutes), and in sparse traffic the window's older vehicles,
+    # 2 m off by now but still within FOLLOW_M, outvoted the new ones and held it.
+    latest = fit_offset(pairs[near & recent])
+    if latest is not None:
+        fitted = replace(latest, inliers=fitted.inliers, vehicles=fitted.vehicles)
     # Followed, it keeps its vehicles: just after a restart its pairs are a few vehicles'.
     held = replace(fitted, vehicles=max(fitted.vehicles, previous.vehicles))
     needed = max(OUTVOTED * held.vehicles, held.vehicles + LOCK_VEHICLES)

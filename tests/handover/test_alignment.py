@@ -270,6 +270,24 @@ def test_a_false_lock_is_left_once_the_vehicles_since_outvote_it():
     assert offset.vehicles == 12
 
 
+def test_a_lock_follows_its_recent_vehicles_as_the_biases_wander():
+    # Ten vehicles agree on (2, 1) over 40 s; after a gap in the traffic the relative bias
+    # has wandered 1.5 m each way (within FOLLOW_M), and the next five agree on (3.5, 2.5).
+    # Fitted on all the window's pairs near it, the ten held it where it was; its recent
+    # vehicles move it, and it keeps the strength of all ten.
+    edge = EdgeAlignment()
+    for v in range(10):
+        _paired(edge, f"uav1-{v}", 10.0 + 4.0 * v, 160.0 + 3.0 * v, 2.0, 1.0)
+    edge.observe(51.0, [])
+    assert edge.estimate_for(51.0, 51.0).ds == pytest.approx(2.0)
+    for v in range(10, 15):
+        _paired(edge, f"uav1-{v}", 70.0 + 3.0 * (v - 10), 160.0 + 3.0 * (v - 10), 3.5, 2.5)
+    edge.observe(90.0, [])
+    offset = edge.estimate_for(90.0, 90.0)
+    assert (offset.ds, offset.dd(175.0)) == pytest.approx((3.5, 2.5), abs=1e-6)
+    assert offset.vehicles == 10
+
+
 def queue_samples(rng: np.random.Generator):
     """Own observations (t, rows) and offer samples (gid, t, s, d, published_after) of a
     slow eastbound queue, 7.5 m apart, seen 2.5 m further and 1.5 m left by this drone."""

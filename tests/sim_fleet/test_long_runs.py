@@ -10,8 +10,8 @@ from sim_fleet.evaluation.parallel import available_workers
 from sim_fleet.world import WorldConfig, build_world
 
 pytestmark = pytest.mark.slow
-# The README table's floors are the method's, with exact poses; with the default pose errors
-# HOSR is lower (docs/poses.md: 91.7-98.9 % over 300 s), so these runs keep them off.
+# The README table's floors are the method's, with exact poses; the default pose errors have
+# their own runs below (docs/poses.md).
 EXACT = PoseErrorParams.none()
 
 # scenario -> skyrelay HOSR at least (measured 99.6 %, 100 %; IDF1 98.2 %, 98.4 %)
@@ -26,6 +26,19 @@ def test_ten_minutes_skyrelay_beats_every_baseline(scenario):
     sky = results.pop("skyrelay")
     assert sky["hosr"] >= FLOORS[scenario] and sky["idf1"] >= 0.975, sky
     assert all(sky["hosr"] > m["hosr"] and sky["idf1"] > m["idf1"] for m in results.values())
+
+
+# scenario -> skyrelay HOSR at least with the default pose errors, ten minutes of seed 0
+# (measured 99.8 % and 99.8 %, IDF1 97.7 % and 98.3 %; before the alignment followed its
+# recent vehicles, 97.0 % and 97.2 %: a GNSS bias that wandered 2 m held a lock off).
+FLOORS_WITH_ERRORS = {"merge": 0.995, "overtaking": 0.995}
+
+
+@pytest.mark.parametrize("scenario", sorted(FLOORS_WITH_ERRORS))
+def test_ten_minutes_with_the_default_pose_errors_keep_handovers(scenario):
+    world = build_world(WorldConfig(scenario=scenario, duration_s=600.0, seed=0))
+    sky = evaluate(world, ("skyrelay",))["skyrelay"].metrics
+    assert sky["hosr"] >= FLOORS_WITH_ERRORS[scenario] and sky["idf1"] >= 0.97, sky
 
 
 def test_twenty_metres_of_misalignment_costs_little_in_free_flow():
