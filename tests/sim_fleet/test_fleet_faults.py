@@ -140,7 +140,9 @@ def test_a_restarted_agent_takes_back_the_ids_of_the_vehicles_still_in_view(refe
     assert all(code == 0 for code in result.codes.values())
     restarted = result.summaries["uav2"][-1]
     assert restarted["epoch"] == 1 and restarted["journaled_tracks"] >= 3
-    assert restarted["taken_back"] >= 3
+    # How many are still in view depends on how long the restart took in wall time: 3-5
+    # alone, 2 in two slow runs out of many (one beside `make test`, one alone).
+    assert restarted["taken_back"] >= 2
     assert result.lost_outside == 0 and result.offers_lost == 0
 
 
