@@ -220,12 +220,13 @@ class EdgeAlignment:
         k = math.floor(horizon / REESTIMATE_S)
         return self._carried(self._checkpoint(k, now), k * REESTIMATE_S, horizon)
 
-    def warming_up(self, horizon: float, now: float) -> bool:
-        """Whether no checkpoint up to ``horizon``'s has had an estimate yet (a run's first
-        seconds: too few vehicles seen by both), once every sample up to ``horizon`` is here."""
+    def first_estimate_due(self, horizon: float, now: float) -> float | None:
+        """The next checkpoint's data time while no checkpoint up to ``horizon``'s has had an
+        estimate yet (a run's first seconds: too few vehicles seen by both), once every
+        sample up to ``horizon`` is here; None once one has."""
         k = math.floor(horizon / REESTIMATE_S)
         self._checkpoint(k, now)
-        return k < self._estimated_from
+        return (k + 1) * REESTIMATE_S if k < self._estimated_from else None
 
     def _carried(self, offset: Offset | None, since: float, until: float) -> Offset | None:
         for t, shift in self._restarts:
@@ -279,8 +280,10 @@ class EdgeAlignment:
         """``pairs`` in this drone's frame at data time ``t``: its own position in each pair
         moved by every own correction made after the pair and up to ``t`` (a pair's own
         frame is that of its data time: a move applies from the frame it is made in)."""
+        if len(pairs) == 0:
+            return pairs
         moves = [(r, shift) for r, shift in self._restarts
-                 if shift is not NO_SHIFT and r <= t and len(pairs) and pairs[0, 0] < r]
+                 if shift is not NO_SHIFT and pairs[0, 0] < r <= t]
         if not moves:
             return pairs
         pairs = pairs.copy()

@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 
 import shapely
 
-from handover.alignment import NO_FRAME, REESTIMATE_S, Offset
+from handover.alignment import NO_FRAME, Offset
 from handover.upstream_alignments import UpstreamAlignments
 from handover.ground_alignment import GroundAlignments, OfferShift
 from handover.messages import Offer
@@ -133,15 +133,14 @@ class PoseCorrections:
 
     def later_horizon(self, pending: PendingEntry, horizon: float, now: float,
                       upstream: str | None = None) -> float | None:
-        """The next checkpoint's horizon, where ``pending`` is better decided than at
-        ``horizon`` (``ALIGNMENT_WAIT_S``); None: decide it now."""
-        later = (math.floor(horizon / REESTIMATE_S) + 1) * REESTIMATE_S
+        """The next alignment checkpoint's horizon, where ``pending`` is better decided than
+        at ``horizon`` (``ALIGNMENT_WAIT_S``); None: decide it now."""
         own = None if self._own is None else self._own.correction_at(horizon)
-        if (own is None or not own.moves or later - pending.t > ALIGNMENT_WAIT_S
-                or not self._alignments.warming_up(pending.frozen(self._roads), horizon, now,
-                                                   upstream)):
+        if own is None or not own.moves:
             return None
-        return later
+        later = self._alignments.first_estimate_due(pending.frozen(self._roads), horizon, now,
+                                                    upstream)
+        return later if later is not None and later - pending.t <= ALIGNMENT_WAIT_S else None
 
     def shift(self, horizon: float | None) -> OfferShift:
         """The ground-plane shift of the upstreams' offers at ``horizon`` (None: now)."""

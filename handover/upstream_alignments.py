@@ -132,12 +132,12 @@ class UpstreamAlignments:
             return None
         return edge
 
-    def warming_up(self, entry: Entry, horizon: float, now: float,
-                   upstream: str | None = None) -> bool:
-        """Whether ``entry``'s alignment (``correct``) has had no estimate yet by ``horizon``
-        (``EdgeAlignment.warming_up``)."""
+    def first_estimate_due(self, entry: Entry, horizon: float, now: float,
+                           upstream: str | None = None) -> float | None:
+        """When ``entry``'s alignment (``correct``) may first have an estimate, while it has
+        had none by ``horizon`` (``EdgeAlignment.first_estimate_due``); else None."""
         edge = self._edge_of(entry, upstream)
-        return edge is not None and edge.warming_up(horizon, now)
+        return None if edge is None else edge.first_estimate_due(horizon, now)
 
     def correct(self, entry: Entry, horizon: float | None, now: float,
                 upstream: str | None = None) -> Entry:

@@ -393,11 +393,13 @@ def test_an_edge_warms_up_until_its_first_estimate_or_a_restored_one():
     for edge in (fresh, restored):
         _paired(edge, "uav1-0", 1.0, 160.0, 2.0, 1.0)
         edge.observe(2.1, [])
-    assert fresh.warming_up(2.0, 2.1) and not restored.warming_up(2.0, 2.1)
+    assert fresh.first_estimate_due(2.0, 2.1) == 4.0  # the next checkpoint's time
+    assert restored.first_estimate_due(2.0, 2.1) is None
     _paired(fresh, "uav1-0", 2.5, 170.0, 2.0, 1.0)
     fresh.observe(4.1, [])
-    assert not fresh.warming_up(4.0, 4.1)
+    assert fresh.first_estimate_due(4.0, 4.1) is None
     # An estimate lost later (no pairs in the window) is no warm-up: those entries wait not.
     fresh.observe(200.0, [])
-    assert fresh.estimate_for(200.0, 200.0) is None and not fresh.warming_up(200.0, 200.0)
-    assert fresh.warming_up(2.0, 200.0)  # an earlier horizon's answer stays what it was
+    assert fresh.estimate_for(200.0, 200.0) is None
+    assert fresh.first_estimate_due(200.0, 200.0) is None
+    assert fresh.first_estimate_due(2.0, 200.0) == 4.0  # an earlier horizon's answer stays
