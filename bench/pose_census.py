@@ -2,16 +2,17 @@
 parameters): each loss by its cause.
 
     .venv/bin/python -m bench.pose_census --scenario congestion [--duration 120] [--seed 11]
-        [--pose-error standard] [--params NAME=VALUE,...] [--verbose]
+        [--pose-error standard] [--params NAME=VALUE,...] [--verbose] [--every-loss]
 
 Runs the same world twice, the ``skyrelay`` method in process on each: with exact poses at
 the swarm's handover parameters, then with ``--pose-error`` and those parameters changed by
 ``--params`` (``--pose-error none --params first_horizon_s=0.5``: what earlier decisions
-lose). In the second run it records, for each entry's last decision,
-its entry as measured and as corrected, the alignment estimate it used, both drones' own
-corrections, and the vehicle's own offer (the upstream ID it carried). Each transit that
-succeeds with exact poses and fails with the errors gets the first cause that holds, in
-this order:
+lose). ``--every-loss`` runs only the second world and gives every transit it loses a cause
+(the maps' losses with exact poses: ``--pose-error none --every-loss``). In the second run
+it records, for each entry's last decision, its entry as measured and as corrected, the
+alignment estimate it used, both drones' own corrections, and the vehicle's own offer (the
+upstream ID it carried). Each transit that succeeds with exact poses and fails with the
+errors gets the first cause that holds, in this order:
 
 - not decided: the entry never reached a decision (continued, or taken by local identity);
 - taken or expired / never offered: its own offer was not among the candidates at the
@@ -136,7 +137,8 @@ def _own_offset(decision: Decision, offer, entry, scale: float) -> tuple[float, 
 
 
 def _cause(d: Decision | None, gids_up, yaw_error: dict, scale: float,
-           offered: dict, corrected_from: dict, holder) -> tuple[str, str]:
+           offered: dict, corrected_from: dict, holder, exact: bool) -> tuple[str, str]:
+    """The first cause that holds; with exact poses (``exact``) nothing warms up."""
     if d is None:
         return "not decided", ""
     own = [gid for gid in gids_up if gid in d.candidates]
@@ -158,10 +160,11 @@ def _cause(d: Decision | None, gids_up, yaw_error: dict, scale: float,
               f"{offer.zone}; heading {d.raw.heading} speed {d.raw.speed} offer heading "
               f"{offer.samples[-1].heading:.2f} speed {offer.samples[-1].speed:.2f}")
     late = [a for a in (d.agent, d.upstream) if a and corrected_from.get(a, math.inf) > d.raw.t]
-    if late:
+    if late and not exact:
         return "warm-up (own correction)", detail
-    if o is None or any(abs(yaw_error[a]) >= 0.3 and y == 0.0 for a, y in
-                        [(d.agent, d.own_yaw), (d.upstream, d.up_yaw or 0.0)] if a):
+    if not exact and (o is None or any(abs(yaw_error[a]) >= 0.3 and y == 0.0 for a, y in
+                                       [(d.agent, d.own_yaw), (d.upstream, d.up_yaw or 0.0)]
+                                       if a)):
         return "warm-up (alignment)", detail
     if math.isinf(everything):
         return "zone or direction gate", detail
@@ -172,6 +175,15 @@ def _cause(d: Decision | None, gids_up, yaw_error: dict, scale: float,
         if math.isinf(cost) and math.isfinite(value):
             return name, detail
     return ("outbid" if math.isfinite(cost) else "several gates"), detail
+
+
+def _exact_reading(exact_log: dict, exact_stage, target: str, vehicle: int) -> str:
+    """What the same vehicle's entry read in the exact-pose run, where one ran."""
+    if exact_stage is None:
+        return ""
+    before = exact_log.get((target, exact_stage.truth[target].tracks_of(vehicle)[0]))
+    return (f"; exact poses: heading {before.raw.heading if before else None} speed "
+            f"{before.raw.speed if before else None}")
 
 
 def _outcomes(world, changes: dict | None = None):
@@ -190,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params", type=parse_changes, default={},
                         help="the second run's handover parameters, NAME=VALUE,...")
     parser.add_argument("--verbose", action="store_true")
+    parser.add_argument("--every-loss", action="store_true",
+                        help="run only the second world and explain every transit it loses")
     args = parser.parse_args(argv)
     config = WorldConfig(scenario=args.scenario, duration_s=args.duration, seed=args.seed)
     exact_log: dict = {}
@@ -198,8 +212,10 @@ def main(argv: list[str] | None = None) -> int:
     corrected_from: dict = {}  # agent -> data time its own correction first moved anything
     sink = {"log": exact_log, "offered": {}, "corrected_from": {}}
     _record(sink)
-    exact, exact_stage, _ = _outcomes(build_world(replace(config,
-                                                          pose_error=parse_pose_error("none"))))
+    exact, exact_stage = {}, None
+    if not args.every_loss:
+        exact, exact_stage, _ = _outcomes(build_world(replace(
+            config, pose_error=parse_pose_error("none"))))
     sink.update(log=log, offered=offered, corrected_from=corrected_from)
     world = build_world(replace(config, pose_error=parse_pose_error(args.pose_error)))
     errored, stage, result = _outcomes(world, args.params)
@@ -213,24 +229,28 @@ def main(argv: list[str] | None = None) -> int:
     scale = world.swarm.map.frame(0).lateral_scale_m
     causes: Counter = Counter()
     for key, t in sorted(errored.items(), key=lambda item: item[1].t_entry):
-        if t.success or key not in exact or not exact[key].success:
+        if t.success or not args.every_loss and (key not in exact or not exact[key].success):
             continue
         target = t.edge.split("->")[1]
         first = stage.truth[target].tracks_of(t.vehicle)[0]
         cause, detail = _cause(log.get((target, first)), t.gids_up, yaw_error, scale,
-                               offered, corrected_from, holder)
+                               offered, corrected_from, holder,
+                               args.pose_error == "none")
         causes[cause] += 1
         if args.verbose:
-            before = exact_log.get((target, exact_stage.truth[target].tracks_of(t.vehicle)[0]))
-            print(f"{t.edge} vehicle {t.vehicle} at {t.t_entry:.1f} s: {cause}; {detail}; exact "
-                  f"poses: heading {before.raw.heading if before else None} speed "
-                  f"{before.raw.speed if before else None}")
-    kept = sum(t.success for t in exact.values())
+            print(f"{t.edge} vehicle {t.vehicle} at {t.t_entry:.1f} s: {cause}; got "
+                  f"{t.gid_down}, own {sorted(t.gids_up)}; {detail}"
+                  + _exact_reading(exact_log, exact_stage, target, t.vehicle))
     changed = "".join(f", {k}={v}" for k, v in args.params.items())
-    print(f"{args.scenario} {args.duration:g} s seed {args.seed}, {args.pose_error}{changed}: "
-          f"HOSR {sum(t.success for t in errored.values()) / max(1, len(errored)):.1%} of "
-          f"{len(errored)} (exact poses, default parameters: {kept / max(1, len(exact)):.1%} "
-          f"of {len(exact)}); lost only in the second run: {sum(causes.values())}")
+    line = (f"{args.scenario} {args.duration:g} s seed {args.seed}, {args.pose_error}{changed}: "
+            f"HOSR {sum(t.success for t in errored.values()) / max(1, len(errored)):.1%} of "
+            f"{len(errored)}")
+    if args.every_loss:
+        print(f"{line}; lost: {sum(causes.values())}")
+    else:
+        kept = sum(t.success for t in exact.values())
+        print(f"{line} (exact poses, default parameters: {kept / max(1, len(exact)):.1%} of "
+              f"{len(exact)}); lost only in the second run: {sum(causes.values())}")
     for cause, n in causes.most_common():
         print(f"  {cause}: {n}")
     return 0

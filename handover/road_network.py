@@ -152,9 +152,12 @@ class RoadMap:
                           self.zones.lateral_deadband_m, self.zones.cos_min)
             per_segment.append((np.array(members), sub))
             # No heading yet: the side of the road decides, where one zone lies on that side.
+            # A zone of either side on a carriageway (a one-way road's) lies on both; on a
+            # motion frame, not a road, a vehicle of no heading need not be of its stream.
+            either = (0,) if segment_id not in self.network.unbounded else ()
             sides = []
             for side in (-1, 1):  # columns: right, left
-                on_side = [i for i in members if self.zones.zones[i].side == side]
+                on_side = [i for i in members if self.zones.zones[i].side in (side, *either)]
                 sides.append(on_side[0] if len(on_side) == 1 else -1)
             by_side.append(sides)
         accepts = {z.id: {z.id} for z in self.zones}
@@ -195,7 +198,8 @@ class RoadMap:
         A vehicle whose heading is ``trusted`` joins the zone the rule of ``ZoneSet`` gives on
         each segment; of several segments, the one it lies on (least distance off the road),
         then the one best aligned with its heading. Without a trusted heading it joins the
-        zone on its side of the nearest segment, where only one lies there. A vehicle of no
+        zone on its side of the nearest segment, where only one lies there (a carriageway's
+        zone of either side lies on both; a motion frame's on neither). A vehicle of no
         zone is measured on its nearest segment."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         heading = np.asarray(heading, dtype=float).reshape(-1)

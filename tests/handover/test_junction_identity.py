@@ -118,6 +118,17 @@ def test_a_standing_car_in_a_queue_that_reappears_keeps_its_id():
     assert run_on_the_map(car, 50.0) == ["uav1-1"]
 
 
+def test_a_car_flickering_over_one_frame_tracks_at_the_entry_keeps_its_id():
+    # A map's one-way road carries one zone of either side, and a car on it a lane left of
+    # the centreline. Driving into uav2 (from 10.9 s) it is lost three times, and each
+    # track of one frame has no heading: its zone is the road's, or the next track could
+    # continue none of them, and took a new ID where the upstream's offer was taken.
+    car = ScriptedVehicle(1, ((0.0, 0.0, 1.6), (25.0, 300.0, 1.6)),
+                          hidden=(("uav2", 11.2, 11.5), ("uav2", 11.6, 11.9),
+                                  ("uav2", 12.0, 12.3)))
+    assert run_on_the_map(car, 25.0) == ["uav1-1"]
+
+
 def test_two_neighbours_that_feed_each_other_agree_which_id_stays():
     # UAVDT M0209: a car standing in the overlap from the start. uav2 saw it at 0.03 s but
     # offered it to uav1 only at 18.7 s (no heading, so no zone, until it moved); uav1 saw

@@ -91,6 +91,21 @@ def test_locate_puts_each_vehicle_on_its_own_road_and_measures_it_there():
     assert where.y_rel.tolist() == pytest.approx([LANE / scale] * 3 + [-30 / scale])
 
 
+def test_a_vehicle_of_no_heading_joins_a_carriageway_s_one_zone_on_either_side():
+    one_way = RoadFrame(np.array([[0.0, 0.0], [100.0, 0.0]]), 7.0)
+    zone = Zone("east", 0, 1, "road")
+    xy = np.array([[50.0, 1.6], [50.0, -1.6]])
+    untrusted = np.zeros(2, dtype=bool)
+    heading = np.zeros(2)
+    road = RoadMap(RoadNetwork({"road": one_way}), ZoneSet((zone,)))
+    assert road.locate(xy, heading, untrusted).zone.tolist() == [0, 0]
+    assert road.zone_on_side(0, 1.6) == road.zone_on_side(0, -1.6) == "east"
+    # A motion frame is no road: a standing vehicle on it need not be of its stream.
+    frame = RoadMap(RoadNetwork({"road": one_way}, unbounded=frozenset({"road"})),
+                    ZoneSet((zone,)))
+    assert frame.locate(xy, heading, untrusted).zone.tolist() == [-1, -1]
+
+
 def test_reframe_carries_road_coordinates_through_the_ground():
     roads = parse_swarm(network_file()).map
     main, side = roads.segment_index("main_east"), roads.segment_index("side_north")
