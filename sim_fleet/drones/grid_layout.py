@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import LineString, Point, Polygon
 
 from handover.camera import CameraSpec, Pose
 from handover.road import RoadFrame
@@ -133,6 +133,7 @@ def _overlap(centres: list[float], size: float) -> float:
 # lower-numbered drone carries it, so that a vehicle first seen by both at once is never
 # waited for by each on the other.
 ABREAST_TOLERANCE_M = 1.0
+ENTRY_STEP_M = 2.0  # how far before the overlap a road's traffic is looked for
 MIN_OVERLAP_M2 = 1.0  # footprints touching at a corner are not neighbours
 
 
@@ -144,9 +145,10 @@ def build_grid_swarm_mapping(
     handover: Mapping[str, Any] | None = None, network: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The swarm mapping of ``layout``: an edge each way between every two drones whose
-    footprints overlap, its polygon their intersection, carrying the zones whose traffic in
-    the overlap heads from source towards target (``ABREAST_TOLERANCE_M``): along every
-    zone of a road the edges run one way, so no two drones wait for each other. A motion
+    footprints overlap, its polygon their intersection, carrying the zones whose traffic
+    comes into the overlap from the source's view (``_entered_first``; where it comes from
+    neither, whose traffic heads from source towards target, ``ABREAST_TOLERANCE_M``): along
+    every zone of a road the edges run one way, so no two drones wait for each other. A motion
     frame's zone (a heading sector, too coarse to tell which way a vehicle crosses an
     overlap it drives along) goes both ways: the engine never waits on a neighbour for a
     vehicle that came from it (``OutgoingBuffers.sample``). ``misalign_m`` shifts
@@ -170,11 +172,16 @@ def build_grid_swarm_mapping(
             if z.segment in roads.unbounded:
                 carried.append(z.id)
                 continue
-            if not _crosses(roads.frame(z.segment), overlap):
+            frame = roads.frame(z.segment)
+            if not _crosses(frame, overlap):
                 continue
-            heading = _zone_heading(roadmap, z.id, centroid)
-            ahead = float(towards @ np.array([math.cos(heading), math.sin(heading)]))
-            if ahead > ABREAST_TOLERANCE_M or (abs(ahead) <= ABREAST_TOLERANCE_M and a < b):
+            order = _entered_first(frame, z.direction, footprints[a], footprints[b], overlap)
+            if order == 0:  # the road starts in the overlap, or enters it from neither view
+                heading = _zone_heading(roadmap, z.id, centroid)
+                ahead = float(towards @ np.array([math.cos(heading), math.sin(heading)]))
+                order = 1 if ahead > ABREAST_TOLERANCE_M or (
+                    abs(ahead) <= ABREAST_TOLERANCE_M and a < b) else -1
+            if order > 0:
                 carried.append(z.id)
         if not carried:
             continue
@@ -193,6 +200,29 @@ def _crosses(frame: RoadFrame, overlap: Polygon) -> bool:
     """Whether a road's carriageway reaches into an overlap (only those zones ride its
     edge: a map's roads mostly run elsewhere)."""
     return LineString(frame.centreline).buffer(frame.width_m).intersects(overlap)
+
+
+def _entered_first(frame: RoadFrame, direction: int, view_a: Polygon, view_b: Polygon,
+                   overlap: Polygon) -> int:
+    """+1 where a zone's traffic comes into the overlap of two views from view ``a`` alone,
+    -1 from ``b`` alone, 0 where neither (the road starts inside it, or enters it from
+    outside both), judged on the longest stretch of the road inside the overlap. A side road
+    crossing the overlap across the line between the two drones runs from the one whose view
+    it reaches first, wherever their centres lie."""
+    centreline = LineString(frame.centreline)
+    inside = centreline.intersection(overlap)
+    stretches = [g for g in getattr(inside, "geoms", [inside])
+                 if isinstance(g, LineString) and g.length > 0.0]
+    if not stretches:
+        return 0
+    longest = max(stretches, key=lambda g: g.length)
+    ends = [centreline.project(Point(xy)) for xy in (longest.coords[0], longest.coords[-1])]
+    before = (min(ends) if direction > 0 else max(ends)) - direction * ENTRY_STEP_M
+    if not 0.0 <= before <= frame.length_m:
+        return 0
+    point = centreline.interpolate(before)
+    in_a, in_b = view_a.contains(point), view_b.contains(point)
+    return 1 if in_a and not in_b else -1 if in_b and not in_a else 0
 
 
 def _zone_heading(roadmap: RoadMap, zone_id: str, point: np.ndarray) -> float:
