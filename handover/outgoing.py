@@ -125,8 +125,16 @@ class OutgoingBuffers:
                 # one: what went out under the old one is pending no more (the journal).
                 if offer.gid not in (None, gid) and offer.sent and not offer.claimed:
                     self._retired.append((edge.target, offer.gid))
+                self._unindex(edge.target, offer.gid, key)
                 offer.gid = gid
                 self._by_gid[edge.target, gid] = key
+
+    def _unindex(self, target: str, gid: str | None, key: tuple[int | str, str]) -> None:
+        """Forget that ``gid`` names offer ``key`` to ``target``, where it still does: two
+        tracks may have offered one ID (a continued track, a rename), and a claim must find
+        the live one, never one dropped or renamed since."""
+        if gid is not None and self._by_gid.get((target, gid)) == key:
+            del self._by_gid[target, gid]
 
     def first_offered(self, gid: str, target: str) -> float | None:
         """When this agent first offered ``gid`` to ``target`` (the earliest ``t_first`` of
@@ -200,6 +208,6 @@ class OutgoingBuffers:
             expired = now - offer.last_t > self._params.ttl_s(offer.samples[-1].speed) + forget
             if offer.gid is not None and (expired or offer.claimed and key[0] not in live_tracks):
                 del self._offers[key]
-                self._by_gid.pop((offer.target, offer.gid), None)
+                self._unindex(offer.target, offer.gid, key)
                 if not offer.claimed:
                     self._retired.append((offer.target, offer.gid))

@@ -183,3 +183,18 @@ def test_a_sample_sent_under_another_zone_joins_its_offer_in_that_zone_s_frame()
     assert v.offers["uav1-1"].zone == "east"
     ground = east.to_ground(np.array([second.s]), np.array([second.y_rel * 14.0]))
     assert np.allclose(ground, [[100.0, 5.0]], atol=1e-6)
+
+
+def test_a_claim_of_an_id_its_offer_no_longer_carries_is_unknown_not_a_crash():
+    # The crossroads, ten minutes: a track's offer was renamed, then dropped, and a late
+    # claim of its old ID looked it up by that ID and stopped the run (KeyError).
+    swarm = load_swarm_file(Path(__file__).resolve().parents[2] / "deploy" / "swarm-3.toml")
+    params = HandoverParams()
+    out = OutgoingBuffers("uav1", swarm.downstream_edges("uav1"), params)
+    (edge,) = swarm.downstream_edges("uav1")
+    out.sample(3, "uav1-3", edge.zones[0], OfferSample(0.0, 150.0, -0.125, 10.0, 0.0), [True],
+               0.0)
+    out.publish(0.0)
+    out.set_gid(3, "uav0-9")  # renamed: it offers under the new ID
+    out.prune(100.0, live_tracks=())  # expired, and its track gone
+    assert not out.claim("uav2", "uav1-3", 0.5) and not out.claim("uav2", "uav0-9", 0.5)
