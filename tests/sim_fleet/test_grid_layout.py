@@ -10,12 +10,14 @@ import pytest
 import shapely
 import shapely.affinity
 
+from handover.camera import CameraSpec, Pose
 from handover.road import RoadFrame
 from handover.road_network import RoadNetwork
+from handover.topology import AgentSpec
 from handover.swarm_file import parse_swarm
 from handover.zones import Zone, ZoneSet
 from shared_data import shared_data
-from sim_fleet.drones.grid_layout import build_grid_swarm_mapping, layout_grid
+from sim_fleet.drones.grid_layout import GridLayout, build_grid_swarm_mapping, layout_grid
 from sim_fleet.drones.road_cover import layout_over_roads
 from sim_fleet.evaluation.harness import evaluate
 from sim_fleet.traffic.real_roads import fit_roads
@@ -113,6 +115,24 @@ def test_motion_frame_zones_go_both_ways_and_a_road_s_zones_only_ahead():
     # The cross road at x = 300 m lies inside uav2's view, in no overlap: it rides no edge.
     assert all("north" not in zones for zones in carried.values())
     parse_swarm(mapping)  # a valid swarm file, [[roads]] and all
+
+
+def test_a_side_road_runs_from_the_view_its_traffic_enters_the_overlap_from():
+    # The arterial's west junction: uav1's view long along the main road, uav2's turned to
+    # lie along the side road. A southbound car on the side road is in uav2's view long
+    # before it reaches the overlap; the line between the drones' centres runs across the
+    # side road, so "ahead along the bearing" could not tell, and the edge ran from uav1:
+    # uav1 minted it with nothing to ask, uav2 minted it too, and it kept two IDs.
+    camera = CameraSpec(width_px=3840, height_px=2160, hfov_deg=84.0)
+    drones = (AgentSpec("uav1", camera, Pose(-305.0, 0.0, 250.0, 0.0)),
+              AgentSpec("uav2", camera, Pose(-115.0, 0.0, 250.0, -math.pi / 2)))
+    layout = GridLayout(camera, drones, 1, 2, 250.0, 30.0)
+    roads = RoadNetwork({"main": RoadFrame(np.array([[-500.0, -3.2], [0.0, -3.2]]), 6.4),
+                         "south": RoadFrame(np.array([[-151.6, 200.0], [-151.6, 10.0]]), 3.2)})
+    zones = ZoneSet((Zone("east", 0, 1, "main"), Zone("southbound", 0, 1, "south")))
+    carried = {(e["from"], e["to"]): e["zones"]
+               for e in build_grid_swarm_mapping(roads, zones, layout, base_port=None)["edges"]}
+    assert carried == {("uav1", "uav2"): ["east"], ("uav2", "uav1"): ["southbound"]}
 
 
 @pytest.fixture(scope="module")
