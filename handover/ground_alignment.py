@@ -110,13 +110,18 @@ def fit_transform(pairs: np.ndarray, prior: GroundTransform | None = None
         if inliers.sum() < MIN_INLIERS:
             return None
         fitted = _refined(up[inliers], own[inliers], fitted)
-    inliers = np.hypot(*(fitted.apply(up) - own).T) <= INLIER_M
-    _, per_vehicle = np.unique(pairs[inliers, 5], return_counts=True)
-    vehicles = int((per_vehicle >= MIN_INLIERS).sum())
+    inliers, vehicles = support(pairs, fitted)
     if vehicles < MIN_VEHICLES:
         return None
-    return GroundTransform(fitted.angle, fitted.shift, fitted.centre, int(inliers.sum()),
-                           vehicles)
+    return GroundTransform(fitted.angle, fitted.shift, fitted.centre, inliers, vehicles)
+
+
+def support(pairs: np.ndarray, transform: GroundTransform) -> tuple[int, int]:
+    """The pairs within ``INLIER_M`` of ``transform``, and the offered vehicles with
+    ``MIN_INLIERS`` of them."""
+    near = np.hypot(*(transform.apply(pairs[:, 1:3]) - pairs[:, 3:5]).T) <= INLIER_M
+    _, per_vehicle = np.unique(pairs[near, 5], return_counts=True)
+    return int(near.sum()), int((per_vehicle >= MIN_INLIERS).sum())
 
 
 def _voted(pairs: np.ndarray) -> GroundTransform | None:
@@ -245,6 +250,15 @@ class GroundAlignment:
             pairs = pairs[np.hypot(*(prior.apply(pairs[:, 1:3]) - pairs[:, 3:5]).T)
                           <= FOLLOW_M]
         fitted = fit_transform(pairs[-MAX_PAIRS:], prior if locked else None)
+        if fitted is not None:
+            # Two vehicles' pairs with strangers can agree on a transform by chance (a turn
+            # of 7 degrees and 11 m with exact poses, at a crossroads); where more vehicles
+            # meet where they were measured, the poses agree, and nothing is moved.
+            recent = self._pairs[-MAX_PAIRS:]
+            inliers, vehicles = support(recent, GroundTransform(0.0, (0.0, 0.0), (0.0, 0.0),
+                                                                0, 0))
+            if vehicles > fitted.vehicles:
+                fitted = GroundTransform(0.0, (0.0, 0.0), fitted.centre, inliers, vehicles)
         self.transform = fitted if fitted is not None or not locked else prior
         self._history.append((self._learnt_until, self.transform))
 

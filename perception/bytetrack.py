@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perception.box_pairs import assign, iou_pairs
+from perception.camera_sway import CameraSway
 from perception.detections import Detections
 from perception.kalman import KalmanXYAH, xyah_to_xyxy, xyxy_to_xyah
 
@@ -183,9 +184,13 @@ class _Frame:
 class ByteTrack:
     """One camera's ByteTrack. ``update`` once per frame, in order."""
 
-    def __init__(self, params: ByteTrackParams | None = None, kalman: KalmanXYAH | None = None):
+    def __init__(self, params: ByteTrackParams | None = None, kalman: KalmanXYAH | None = None,
+                 sway: CameraSway | None = None):
+        """``sway``: take each frame's camera sway out of the predictions before associating
+        (``perception.camera_sway``); None predicts in pixels alone, as the reference."""
         self.params = params if params is not None else ByteTrackParams()
         self._kf = kalman if kalman is not None else KalmanXYAH()
+        self._sway = sway
         self._tracks = np.empty(0, dtype=_TRACK)  # live tracks, in creation (so ID) order
         self._frame = 0
         self._next_id = 1
@@ -200,7 +205,7 @@ class ByteTrack:
         tracks = self._tracks
         tracks["det_index"] = -1
         was_lost = tracks["state"] == _LOST
-        frame = self._begin(detections, self._predict())
+        frame = self._begin(detections, self._turned(self._predict(), detections))
         self._associate_high(frame)
         self._associate_low(frame)
         dropped = self._associate_unconfirmed(frame)
@@ -228,6 +233,20 @@ class ByteTrack:
             tracks["mean"][rows], tracks["cov"][rows] = self._kf.predict_blocks(
                 mean, tracks["cov"][rows]
             )
+        return xyah_to_xyxy(tracks["mean"][:, :4])
+
+    def _turned(self, boxes: np.ndarray, detections: Detections) -> np.ndarray:
+        """The predicted boxes turned by the frame's camera sway, fit on the tracks matched
+        on the frame before and the high detections (``CameraSway.rotation``)."""
+        if self._sway is None or not len(boxes):
+            return boxes
+        tracks = self._tracks
+        followed = tracks["activated"] & (tracks["state"] == _TRACKED)
+        high = detections.confidence >= self.params.track_high_thresh
+        theta = self._sway.rotation(boxes[followed], detections.xyxy[high])
+        if theta == 0.0:
+            return boxes
+        tracks["mean"] = self._sway.turn(tracks["mean"], theta)
         return xyah_to_xyxy(tracks["mean"][:, :4])
 
     def _begin(self, detections: Detections, boxes: np.ndarray) -> _Frame:

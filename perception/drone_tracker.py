@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from handover.identity import IdentityParams
 from perception.bytetrack import ByteTrack, ByteTrackParams
+from perception.camera_sway import CameraSway
 from perception.kalman import KalmanXYAH
 
 DRONE_VIDEO_LOST_S = 2.0  # how long a lost vehicle is kept, in seconds of video
@@ -16,7 +17,8 @@ DRONE_UNCONFIRMED_MATCH = 0.9
 
 
 def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = None, *,
-                        young_frames: int | None = None) -> ByteTrack:
+                        young_frames: int | None = None,
+                        image_size: tuple[float, float] | None = None) -> ByteTrack:
     """ByteTrack set up for nadir drone video of vehicles at ``frame_rate_hz`` detections/s.
 
     At 4K and a low detection rate a vehicle moves a third of its length between frames, so
@@ -32,7 +34,8 @@ def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = N
     track (``DRONE_UNCONFIRMED_MATCH``); a track lost within its first ``young_frames``
     (default: the identity policy's ``IdentityParams.young_track_s``) has a velocity from a
     box or two and is never re-found (0, for a handover method that cannot continue the track
-    this breaks: any is).
+    this breaks: any is). With the ``image_size`` (px) known, each frame's camera sway is
+    taken out of the predictions before they are matched (``perception.camera_sway``).
     """
     params = params or ByteTrackParams(
         frame_rate=frame_rate_hz, track_buffer=round(30 * DRONE_VIDEO_LOST_S),
@@ -45,5 +48,5 @@ def drone_video_tracker(frame_rate_hz: float, params: ByteTrackParams | None = N
     return ByteTrack(params, KalmanXYAH(
         initial_velocity_weight=1.0, initial_height_velocity_weight=DRONE_HEIGHT_VELOCITY_WEIGHT,
         std_aspect_position=DRONE_ASPECT_STD,
-    ))
+    ), None if image_size is None else CameraSway((image_size[0] / 2.0, image_size[1] / 2.0)))
 

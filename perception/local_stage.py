@@ -82,7 +82,8 @@ class LocalStage:
         self.split_tracks = split_tracks
         self._identity = identity or IdentityParams()
         young_frames = self._identity.young_frames(frame_rate_hz) if split_tracks else 0
-        self._tracker = drone_video_tracker(frame_rate_hz, tracker, young_frames=young_frames)
+        self._tracker = drone_video_tracker(frame_rate_hz, tracker, young_frames=young_frames,
+                                            image_size=(camera.width_px, camera.height_px))
         self._motion = KinematicsEstimator(kinematics or KinematicsParams(
             window=max(1, round(KINEMATICS_WINDOW_S * frame_rate_hz))))
         self._jitter = PoseJitterFilter(pose_jitter)

@@ -218,3 +218,27 @@ def test_on_a_map_of_roads_a_turned_drone_keeps_every_id_whatever_the_network_do
     network = InMemoryNetwork(delay_s=0.4, jitter_s=0.6, duplicate_prob=0.2, reorder=True,
                               rng=np.random.default_rng(11))
     assert biased_run(HandoverParams(), network) == aligned
+
+
+def test_a_false_lock_gives_way_where_more_vehicles_meet_where_they_were_measured():
+    # A queue at a crossroads with exact poses: three cars offered where this drone sees
+    # only the car ahead of each, 11 m on, agree on that gap, and the estimate locks on it.
+    edge = GroundAlignment()
+
+    def drive(t0: float, t1: float, starts: list[tuple[float, float]], ahead_m: float) -> None:
+        for t in np.arange(t0, t1, 0.5).round(6).tolist():
+            own = []
+            for k, (x0, y0) in enumerate(starts):
+                x = x0 + 10.0 * (t - t0)
+                edge.offer(f"v{x0:.0f}-{y0:.0f}", t, -math.inf, x, y0, 0.0)
+                own.append((x + ahead_m, y0, 0.0))
+            edge.observe(t, own)
+            edge.learn_until(t)
+
+    drive(0.0, 8.0, [(0.0, 0.0), (40.0, 0.0), (80.0, 0.0)], ahead_m=11.0)
+    assert edge.transform is not None and edge.transform.shift[0] == pytest.approx(11.0, abs=0.5)
+    # Then five cars are each seen where they were offered: the poses agree after all.
+    drive(8.0, 20.0, [(0.0, 60.0), (40.0, 60.0), (80.0, 60.0), (120.0, 60.0), (160.0, 60.0)],
+          ahead_m=0.0)
+    assert edge.transform is not None and edge.transform.vehicles == 5
+    assert np.hypot(*edge.transform.shift) < 0.5 and edge.transform.angle == 0.0
