@@ -31,9 +31,10 @@ import numpy as np
 class CameraSway:
     """``centre``: the image centre (px). ``sway_deg``: the prior, a frame's rotation against
     the frame before. ``point_noise_px``: a predicted centre's error without sway (detector,
-    accelerations). ``gate``: a detection further than this many box heights (but at least
-    ``min_gate_px``) from a prediction is not its pair. ``outlier_px``: a pair further than
-    this off after the first fit takes no part in the second."""
+    accelerations). ``gate``: a detection further than this many times the predicted box's
+    short side (but at least ``min_gate_px``) from a prediction is not its pair.
+    ``outlier_px``: a pair further than this off after the first fit takes no part in the
+    second."""
 
     centre: tuple[float, float]
     sway_deg: float = 0.2
@@ -55,12 +56,13 @@ class CameraSway:
         if len(predicted) == 0 or len(detected) == 0:
             return 0.0
         p, d = _centres(predicted), _centres(detected)
-        height = np.minimum(predicted[:, 2] - predicted[:, 0], predicted[:, 3] - predicted[:, 1])
+        short_side = np.minimum(predicted[:, 2] - predicted[:, 0],
+                                predicted[:, 3] - predicted[:, 1])
         gap = np.hypot(*(d[None, :, :] - p[:, None, :]).transpose(2, 0, 1))
         nearest, back = gap.argmin(axis=1), gap.argmin(axis=0)
         rows = np.arange(len(p))
         paired = (back[nearest] == rows) & (
-            gap[rows, nearest] < np.maximum(self.gate * height, self.min_gate_px))
+            gap[rows, nearest] < np.maximum(self.gate * short_side, self.min_gate_px))
         if not paired.any():
             return 0.0
         arm = p[paired] - self.centre  # from the centre to each prediction
