@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 @dataclass(frozen=True)
@@ -58,11 +59,10 @@ class CameraSway:
         p, d = _centres(predicted), _centres(detected)
         short_side = np.minimum(predicted[:, 2] - predicted[:, 0],
                                 predicted[:, 3] - predicted[:, 1])
-        gap = np.hypot(*(d[None, :, :] - p[:, None, :]).transpose(2, 0, 1))
-        nearest, back = gap.argmin(axis=1), gap.argmin(axis=0)
-        rows = np.arange(len(p))
-        paired = (back[nearest] == rows) & (
-            gap[rows, nearest] < np.maximum(self.gate * short_side, self.min_gate_px))
+        gap, nearest = cKDTree(d).query(p)  # each prediction's nearest detection ...
+        back = cKDTree(p).query(d)[1]  # ... and each detection's nearest prediction
+        paired = (back[nearest] == np.arange(len(p))) & (
+            gap < np.maximum(self.gate * short_side, self.min_gate_px))
         if not paired.any():
             return 0.0
         arm = p[paired] - self.centre  # from the centre to each prediction
