@@ -27,7 +27,7 @@ from __future__ import annotations
 import bisect
 import math
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -253,12 +253,12 @@ class GroundAlignment:
         if fitted is not None:
             # Two vehicles' pairs with strangers can agree on a transform by chance (a turn
             # of 7 degrees and 11 m with exact poses, at a crossroads); where more vehicles
-            # meet where they were measured, the poses agree, and nothing is moved.
-            recent = self._pairs[-MAX_PAIRS:]
-            inliers, vehicles = support(recent, GroundTransform(0.0, (0.0, 0.0), (0.0, 0.0),
-                                                                0, 0))
+            # meet where they were measured (all recent pairs, not only those near a lock),
+            # the poses agree, and nothing is moved.
+            none = GroundTransform(0.0, (0.0, 0.0), fitted.centre, 0, 0)
+            inliers, vehicles = support(self._pairs[-MAX_PAIRS:], none)
             if vehicles > fitted.vehicles:
-                fitted = GroundTransform(0.0, (0.0, 0.0), fitted.centre, inliers, vehicles)
+                fitted = replace(none, inliers=inliers, vehicles=vehicles)
         self.transform = fitted if fitted is not None or not locked else prior
         self._history.append((self._learnt_until, self.transform))
 
